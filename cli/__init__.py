@@ -1,0 +1,1 @@
+"""The `granwarp` command line (installed as the package granwarp.cli)."""

@@ -1,0 +1,151 @@
+"""`granwarp`: a thin Typer layer over the granwarp API.
+
+Bad input (scene files, options) is reported as one line on stderr with exit status 2, before
+anything is written; nothing is left at the output path when a run fails or is interrupted.
+"""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="granwarp: Narayan's vector lattice model of granular piles, on NVIDIA Warp.")
+
+
+def _fail(message: str) -> None:
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(2)
+
+
+@app.command()
+def scenes(show: Optional[str] = typer.Option(None, "--show", help="print one built-in scene's TOML")) -> None:
+    """List the built-in scenes (or print one with --show NAME)."""
+    from granwarp import builtin_scene_names, load_scene
+    from granwarp.errors import SceneError
+
+    if show:
+        try:
+            typer.echo(load_scene(show).text, nl=False)
+        except SceneError as e:
+            _fail(str(e))
+        return
+    from granwarp.scene import DEFAULT_SCENE
+
+    for name in builtin_scene_names():
+        s = load_scene(name)
+        mark = " (default)" if name == DEFAULT_SCENE else ""
+        typer.echo(f"{name}{mark}: {s.description}")
+
+
+@app.command()
+def simulate(
+    scene: Optional[str] = typer.Argument(None, help="a scene TOML file or a built-in scene name "
+                                                     "(default: pile-400)"),
+    out: Optional[Path] = typer.Option(None, "--out", help="output folder (default: the scene's output.dir)"),
+    runs: Optional[int] = typer.Option(None, "--runs", help="number of piles"),
+    rows: Optional[int] = typer.Option(None, "--rows", help="rows per pile"),
+    seed: Optional[int] = typer.Option(None, "--seed", help="seed of the random field"),
+    backend: Optional[str] = typer.Option(None, "--backend", help="cpu or cuda"),
+    precision: Optional[str] = typer.Option(None, "--precision", help="float64 or float32"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
+) -> None:
+    """Run a scene and write <out>/<scene>.h5 with its ensemble statistics."""
+    import granwarp
+    from granwarp.errors import GranwarpError
+
+    command_line = shlex.join(["granwarp", *sys.argv[1:]]) if sys.argv else "granwarp simulate"
+    try:
+        s = granwarp.load_scene(scene).with_overrides(
+            runs=runs, rows=rows, seed=seed, backend=backend, precision=precision,
+            output_dir=str(out) if out is not None else None)
+    except GranwarpError as e:
+        _fail(str(e))
+    target = Path(s.output_dir) / f"{s.name}.h5"
+    if s.hdf5 and target.exists() and target.is_dir():
+        _fail(f"--out: {target} is a folder, not a file path")
+
+    bar = None if quiet else _progress_bar(s.runs * s.rows)
+    try:
+        result = granwarp.simulate(s, progress=bar.update if bar else None)
+    except GranwarpError as e:
+        if bar:
+            bar.close()
+        _fail(str(e))
+    except KeyboardInterrupt:
+        if bar:
+            bar.close()
+        typer.echo("interrupted: nothing written", err=True)
+        raise typer.Exit(130)
+    if bar:
+        bar.close()
+    if s.hdf5:
+        try:
+            granwarp.write_summary(target, result, command_line=command_line)
+        except OSError as e:
+            _fail(f"cannot write {target}: {e}")
+    _summary(result, target if s.hdf5 else None)
+
+
+def _summary(result, target) -> None:
+    s = result.scene
+    lines = [f"scene {s.name}: {result.n_piles} piles x {s.rows} rows, {s.geometry}, {s.precision} on {result.device}"]
+    if result.widths is not None:
+        lam, lam_se = result.widths.lambda_
+        a, a_se = result.widths.alpha_deg
+        lines.append(f"  lambda = {lam:.4f} +- {lam_se:.4f}   alpha = {a:.2f} +- {a_se:.2f} deg")
+    if result.diagnostics is not None:
+        d = result.diagnostics
+        frac = d.rolled.sum() / max(d.sites.sum(), 1)
+        lines.append(f"  rolling sites {100 * frac:.1f}%   fixpoint sweep pairs per row: mean "
+                     f"{d.iters.mean().mean():.2f}, max {int(d.iters_max.max())}   largest residual {d.residual_max:.2g}")
+    if result.floor is not None:
+        lines.append(f"  floor balance: largest relative error {result.floor.balance_max:.2g}")
+    lines.append(f"  {result.sites:,} site solves in {result.wall_time:.2f} s = "
+                 f"{result.sites_per_second / 1e6:.2f} M sites/s (kernel build {result.build_time:.1f} s not counted)")
+    if target is not None:
+        lines.append(f"  wrote {target}")
+    typer.echo("\n".join(lines))
+
+
+class _progress_bar:
+    """Progress on stderr in pile-rows; rich draws a bar on a terminal, plain lines otherwise."""
+
+    def __init__(self, total: int):
+        self.total = total
+        self._last = -1
+        self._rich = None
+        if sys.stderr.isatty():
+            from rich.console import Console
+            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self._rich = Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                                  TimeRemainingColumn(), console=Console(stderr=True), transient=True)
+            self._task = self._rich.add_task("run", total=total)
+            self._rich.start()
+
+    def update(self, done: int, total: int) -> None:
+        if self._rich is not None:
+            self._rich.update(self._task, completed=done)
+            return
+        pct = int(100 * done / max(total, 1)) // 25 * 25
+        if pct != self._last:
+            self._last = pct
+            typer.echo(f"simulating: {pct}%", err=True)
+
+    def close(self) -> None:
+        if self._rich is not None:
+            self._rich.stop()
+            self._rich = None
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,201 @@
+"""Host side of the CPU strategy: buffers, launches in row chunks, error checks, batch outputs.
+
+`run_batch` advances a batch of piles through all rows and returns what the Plan asked for as
+NumPy arrays. Nothing here touches physics; it only maps work to kernel launches.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import warp as wp
+
+from .errors import SolverError
+from .kernels import dtype_of, pile_kernels
+from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Params, Plan
+
+_initialised = False
+
+
+def init_warp() -> None:
+    """Initialise Warp once, quietly: no banner, no module-load lines, and no driver warning on a
+    machine without a GPU (granwarp says so itself when a scene asks for cuda)."""
+    global _initialised
+    if _initialised:
+        return
+    wp.config.log_level = wp.LOG_WARNING
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            wp.init()
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+    _initialised = True
+
+
+def prepare(plan: Plan, device: str = "cpu") -> float:
+    """Build (or load from Warp's kernel cache) the kernels of a plan; returns the seconds it took,
+    so that run times can be quoted without compilation."""
+    init_warp()
+    t0 = time.perf_counter()
+    for k in pile_kernels(plan):
+        dev = wp.get_device(device)
+        k.module.load(dev, 1 if dev.is_cpu else 256)  # the block size wp.launch resolves by default
+    return time.perf_counter() - t0
+
+
+def default_capacity(plan: Plan, params: Params) -> int:
+    """Slots per row buffer: a pile's rows are about 1.75 (r + 1) wide, centred; a layer's are fixed."""
+    if plan.geometry == "layer":
+        return params.layer_width
+    return 2 * params.rows + 32
+
+
+@dataclass
+class BatchOutput:
+    plan: Plan
+    pile_ids: np.ndarray
+    capacity: int
+    res_max: np.ndarray                       # (P,) largest fixpoint residual / row max V
+    bottom_s0: np.ndarray                     # (P,) slot span of the bottom row
+    bottom_n: np.ndarray
+    widths: np.ndarray                        # (P, M) sites per row
+    rolled: np.ndarray | None = None          # (P, M)
+    iterations: np.ndarray | None = None      # (P, M)
+    floor_fx: np.ndarray | None = None        # (P, capacity), zero off the bottom row
+    floor_v: np.ndarray | None = None
+    network: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def slot_k(self, slots: np.ndarray, row: int) -> np.ndarray:
+        par = row % 2
+        if self.plan.geometry == "layer":
+            return 2 * slots + par
+        return 2 * slots - self.capacity + par
+
+
+_REASONS = {
+    ERR_NOT_CONVERGED: "rollover fixpoint did not converge within {max_iter} sweep pairs "
+                       "(residual {value:.3g} of the row's largest V, tolerance {tol:.3g})",
+    ERR_NONFINITE: "a load or force became NaN or infinite",
+    ERR_CAPACITY: "the row grew wider than the row buffer ({cap} slots)",
+    ERR_FIELD: "a buttress would fall outside the given angle arrays",
+}
+
+
+def _empty(shape, dtype, device):
+    return wp.zeros(shape, dtype=dtype, device=device)
+
+
+def run_batch(
+    plan: Plan,
+    params: Params,
+    pile_ids: np.ndarray,
+    *,
+    device: str = "cpu",
+    capacity: int | None = None,
+    field: tuple[np.ndarray, np.ndarray] | None = None,
+    chunk_rows: int | None = None,
+    on_rows: Callable[[int], None] | None = None,
+) -> BatchOutput:
+    """Run piles `pile_ids` through every row. With capacity None, a row buffer that overflows is
+    doubled and the batch rerun (a pile is a pure function of its index, so nothing changes)."""
+    init_warp()
+    auto = capacity is None
+    cap = capacity or default_capacity(plan, params)
+    while True:
+        try:
+            return _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows)
+        except SolverError as e:
+            if not (auto and e.reason.startswith("the row grew wider")) or cap > 64 * params.rows + 64:
+                raise
+            cap *= 2
+
+
+def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows) -> BatchOutput:
+    T = dtype_of(plan)
+    if plan.geometry == "pile":
+        cap += cap % 2
+    P = len(pile_ids)
+    M = params.rows
+    init_k, sweep_k = pile_kernels(plan)
+    ids = wp.array(np.asarray(pile_ids, dtype=np.int32), dtype=wp.int32, device=device)
+
+    Vb = _empty((P, 2 * cap), T, device)
+    Axb = _empty((P, 2 * cap), T, device)
+    t1, t2, hi, lo, R, L = (_empty((P, cap), T, device) for _ in range(6))
+    s0, n = _empty(P, wp.int32, device), _empty(P, wp.int32, device)
+    err_code, err_row = _empty(P, wp.int32, device), _empty(P, wp.int32, device)
+    err_value, res_max = _empty(P, wp.float64, device), _empty(P, wp.float64, device)
+
+    one2i = _empty((1, 1), wp.int32, device)
+    one2t = _empty((1, 1), T, device)
+    one3t = _empty((1, 1, 1), T, device)
+    widths = _empty((P, M), wp.int32, device)  # always: the pile's shape, and the sites solved
+    rolled = _empty((P, M), wp.int32, device) if plan.diagnostics else one2i
+    iters = _empty((P, M), wp.int32, device) if plan.diagnostics else one2i
+    floor_fx = _empty((P, cap), T, device) if plan.floor else one2t
+    floor_v = _empty((P, cap), T, device) if plan.floor else one2t
+    if plan.network:
+        net_s0 = _empty((P, M), wp.int32, device)
+        net = {name: _empty((P, M, cap), T, device) for name in ("V", "Ax", "f1", "f2", "R", "L")}
+    else:
+        net_s0 = one2i
+        net = {name: one3t for name in ("V", "Ax", "f1", "f2", "R", "L")}
+
+    if plan.field == "array":
+        f1 = wp.array(np.ascontiguousarray(field[0], dtype=np.float64), dtype=wp.float64, device=device)
+        f2 = wp.array(np.ascontiguousarray(field[1], dtype=np.float64), dtype=wp.float64, device=device)
+        half = field[0].shape[1] // 2
+    else:
+        f1 = f2 = _empty((1, 1), wp.float64, device)
+        half = 0
+
+    wp.launch(init_k, dim=P, device=device,
+              inputs=[cap, T(params.weight), params.layer_width, T(params.top_load), params.top_load_site],
+              outputs=[Vb, Axb, s0, n, err_code, err_row, err_value, res_max])
+
+    span = params.theta_max - params.theta_min
+    step = chunk_rows or M
+    for r0 in range(0, M, step):
+        r1 = min(M, r0 + step)
+        wp.launch(
+            sweep_k, dim=P, device=device,
+            inputs=[r0, r1, M, cap, wp.uint32(params.seed & 0xFFFFFFFF), wp.float64(params.theta_min),
+                    wp.float64(span), T(params.weight), T(params.tolerance), int(params.max_iterations),
+                    ids, f1, f2, half],
+            outputs=[Vb, Axb, t1, t2, hi, lo, R, L, s0, n, err_code, err_row, err_value, res_max,
+                     widths, rolled, iters, floor_fx, floor_v, net_s0,
+                     net["V"], net["Ax"], net["f1"], net["f2"], net["R"], net["L"]],
+        )
+        if on_rows is not None:
+            wp.synchronize_device(device)
+            on_rows(r1 - r0)
+
+    codes = err_code.numpy()
+    bad = np.flatnonzero(codes)
+    if len(bad):
+        i = bad[0]
+        reason = _REASONS[int(codes[i])].format(max_iter=params.max_iterations, value=err_value.numpy()[i],
+                                                tol=params.tolerance, cap=cap)
+        raise SolverError(int(pile_ids[i]), int(err_row.numpy()[i]), reason)
+
+    out = BatchOutput(plan=plan, pile_ids=np.asarray(pile_ids), capacity=cap, res_max=res_max.numpy(),
+                      bottom_s0=s0.numpy(), bottom_n=n.numpy(), widths=widths.numpy())
+    if plan.diagnostics:
+        out.rolled = rolled.numpy()
+        out.iterations = iters.numpy()
+    if plan.floor:
+        out.floor_fx = floor_fx.numpy().astype(np.float64)
+        out.floor_v = floor_v.numpy().astype(np.float64)
+    if plan.network:
+        out.network = {name: a.numpy() for name, a in net.items()}
+        out.network["s0"] = net_s0.numpy()
+    return out

@@ -1,0 +1,26 @@
+"""Errors that granwarp raises for bad input and for rows it cannot solve."""
+
+from __future__ import annotations
+
+
+class GranwarpError(Exception):
+    """Base class: the CLI prints these as one line and exits with status 2."""
+
+
+class SceneError(GranwarpError, ValueError):
+    """A scene (file, dict or override) is invalid; `problems` lists one message per problem."""
+
+    def __init__(self, problems: list[str], source: str = "scene"):
+        self.problems = list(problems)
+        self.source = source
+        super().__init__("; ".join(f"{source}: {p}" for p in self.problems))
+
+
+class SolverError(GranwarpError, RuntimeError):
+    """A row that could not be solved: names the pile and the row."""
+
+    def __init__(self, pile: int, row: int, reason: str):
+        self.pile = pile
+        self.row = row
+        self.reason = reason
+        super().__init__(f"pile {pile}, row {row}: {reason}")

@@ -1,0 +1,116 @@
+"""The HDF5 summary: netCDF-4 compatible (dimension scales), written atomically.
+
+`xarray.open_dataset(path, engine="h5netcdf")` opens it with named dimensions; every variable has
+`units` and `long_name`; the file's attributes hold the provenance of the run.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from contextlib import contextmanager
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from .observables import Var, _attrs
+from .scene import scene_to_toml
+
+_COORDS = {
+    "row": ("row index r, counted from the top", "1"),
+    "x": ("horizontal position x = k / 2 of a bottom-row site", "grain diameter"),
+}
+
+
+@contextmanager
+def atomic_path(path: str | os.PathLike):
+    """Yield a temporary path beside `path`; on success it replaces `path` in one rename, on any
+    error (or Ctrl-C) it is removed, so `path` never holds a half-written file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def provenance(result, command_line: str | None = None) -> dict:
+    import warp as wp
+
+    from . import __version__
+
+    s = result.scene
+    return {
+        "title": f"granwarp summary of scene {s.name}",
+        "Conventions": "CF-1.8",
+        "scene_name": s.name,
+        "scene_toml": scene_to_toml(s),
+        "scene_source_toml": s.text,
+        "granwarp_version": __version__,
+        "warp_version": wp.config.version,
+        "backend": s.backend,
+        "device": _device_name(result.device),
+        "precision": s.precision,
+        "seed": np.int64(s.seed),
+        "piles": np.int64(result.n_piles),
+        "rows": np.int64(s.rows),
+        "sites_solved": np.int64(result.sites),
+        "wall_time_s": np.float64(result.wall_time),
+        "kernel_build_time_s": np.float64(result.build_time),
+        "command_line": command_line if command_line is not None else " ".join(sys.argv),
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+    }
+
+
+def _device_name(device: str) -> str:
+    import platform
+
+    import warp as wp
+
+    if device == "cpu":
+        return f"cpu ({platform.processor() or platform.machine()})"
+    return f"{device} ({wp.get_device(device).name})"
+
+
+def write_summary(path: str | os.PathLike, result, command_line: str | None = None) -> Path:
+    """Write the run's summary to `path` (atomically) and return the path."""
+    import h5py
+
+    variables = result.variables()
+    coords = {}
+    if result.widths is not None or result.diagnostics is not None:
+        coords["row"] = np.arange(result.scene.rows)
+    if result.floor is not None:
+        coords["x"] = result.floor.x
+    for name, var in variables.items():
+        bad = [d for d in var.dims if d not in coords]
+        if bad:
+            raise RuntimeError(f"variable {name} uses dimensions {bad} without coordinates")
+        if np.asarray(var.data).dtype.kind == "f" and not np.all(np.isfinite(var.data) | np.isnan(var.data)):
+            raise RuntimeError(f"variable {name} holds an infinite value")
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            for name, values in coords.items():
+                ds = f.create_dataset(name, data=values)
+                ds.make_scale(name)
+                long_name, units = _COORDS[name]
+                ds.attrs.update(_attrs(units, long_name))
+            for name, var in variables.items():
+                ds = f.create_dataset(name, data=np.asarray(var.data))
+                for i, d in enumerate(var.dims):
+                    ds.dims[i].attach_scale(f[d])
+                ds.attrs.update(var.attrs)
+            f.attrs.update(provenance(result, command_line))
+    return path

@@ -1,0 +1,318 @@
+"""Kernel factories: one thread per pile, sweeping rows top-down (the CPU strategy).
+
+`pile_kernels(plan)` returns (init, sweep) kernels specialised for a Plan and cached. The sweep
+kernel advances every pile of a batch over rows [r_begin, r_end), so a host loop can launch it in
+row chunks (progress, streaming) while the state of a pile stays on the device between launches:
+the loads waiting for the next row, and the span [s0, s0 + n) of that row in the row buffers.
+After the last row the span is the bottom row's.
+
+Layout (mujoco_warp style): the batch index comes first in every array, `p = wp.tid()`; kernel
+arguments are grouped as parameters, field, state, then outputs. Buffers are (piles, capacity),
+the load buffers (piles, 2 * capacity) in two halves used by alternate rows, so memory grows with
+piles x width and not with the pile's depth (except the optional full network).
+"""
+
+
+import functools
+
+import warp as wp
+
+from .field import STREAM_THETA1, STREAM_THETA2, site_key, site_uniform
+from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Plan
+from .row_solver import make_row_solver
+from .site import bond_forces
+
+_DTYPES = {"float64": wp.float64, "float32": wp.float32}
+
+
+def dtype_of(plan: Plan):
+    return _DTYPES[plan.precision]
+
+
+@functools.cache
+def pile_kernels(plan: Plan):
+    T = dtype_of(plan)
+    periodic = plan.geometry == "layer"
+    solver = make_row_solver(T, periodic)
+    zero = T(0.0)
+    use_rollover = plan.rollover
+    use_weight = plan.weight
+    field_mode = plan.field
+    top_load = plan.top_load
+    want_floor = plan.floor
+    want_diag = plan.diagnostics
+    want_net = plan.network
+
+    @wp.func
+    def slot_k(s: int, par: int, cap: int) -> int:
+        # lattice k of slot s in a row of parity par (SPEC section 1: k = r mod 2)
+        if wp.static(periodic):
+            return 2 * s + par
+        return 2 * s - cap + par
+
+    @wp.func
+    def draw_angles(
+        pid: int, r: int, k: int,
+        seed: wp.uint32, theta_min: wp.float64, theta_span: wp.float64,
+        field1: wp.array2d(dtype=wp.float64), field2: wp.array2d(dtype=wp.float64), field_half: int,
+    ):
+        # returns (theta1, theta2, ok); ok = 0 where a given field does not cover the site
+        a1 = theta_min
+        a2 = theta_min
+        ok = int(1)
+        if wp.static(field_mode == "hash"):
+            key = site_key(seed, pid, r, k)
+            a1 = theta_min + theta_span * site_uniform(key, STREAM_THETA1)
+            a2 = theta_min + theta_span * site_uniform(key, STREAM_THETA2)
+        if wp.static(field_mode == "array"):
+            col = k + field_half
+            if col >= 0 and col < field1.shape[1] and r < field1.shape[0]:
+                a1 = field1[r, col]
+                a2 = field2[r, col]
+            else:
+                ok = 0
+        return a1, a2, ok
+
+    @wp.func
+    def setup_site(
+        p: int, s: int, V: T, a1: wp.float64, a2: wp.float64,
+        t1: wp.array2d(dtype=T), t2: wp.array2d(dtype=T),
+        hi: wp.array2d(dtype=T), lo: wp.array2d(dtype=T),
+        R: wp.array2d(dtype=T), L: wp.array2d(dtype=T),
+    ):
+        x1 = T(a1)
+        x2 = T(a2)
+        t1[p, s] = x1
+        t2[p, s] = x2
+        if wp.static(use_rollover):
+            hi[p, s] = V * wp.cos(x2) / wp.sin(x2)
+            lo[p, s] = V * wp.cos(x1) / wp.sin(x1)
+            R[p, s] = zero
+            L[p, s] = zero
+
+    @wp.kernel(module="unique")
+    def init_kernel(
+        # parameters
+        cap: int, weight: T, width: int, load: T, load_site: int,
+        # state
+        Vb: wp.array2d(dtype=T), Axb: wp.array2d(dtype=T),
+        s0_state: wp.array(dtype=wp.int32), n_state: wp.array(dtype=wp.int32),
+        err_code: wp.array(dtype=wp.int32), err_row: wp.array(dtype=wp.int32),
+        err_value: wp.array(dtype=wp.float64), res_max: wp.array(dtype=wp.float64),
+    ):
+        p = wp.tid()
+        W = zero
+        if wp.static(use_weight):
+            W = weight
+        err_code[p] = 0
+        err_row[p] = -1
+        err_value[p] = wp.float64(0.0)
+        res_max[p] = wp.float64(0.0)
+        if wp.static(periodic):
+            s0_state[p] = 0
+            n_state[p] = width
+            for j in range(width):
+                V = W
+                if wp.static(top_load == "uniform"):
+                    V = V + load
+                if wp.static(top_load == "point"):
+                    if j == load_site:
+                        V = V + load
+                Vb[p, j] = V
+                Axb[p, j] = zero
+        else:
+            s0_state[p] = cap // 2
+            n_state[p] = 1
+            Vb[p, cap // 2] = W
+            Axb[p, cap // 2] = zero
+
+    @wp.kernel(module="unique")
+    def sweep_kernel(
+        # parameters
+        r_begin: int, r_end: int, n_rows: int, cap: int,
+        seed: wp.uint32, theta_min: wp.float64, theta_span: wp.float64, weight: T, tol: T, max_iter: int,
+        pile_ids: wp.array(dtype=wp.int32),
+        # field (array mode only)
+        field1: wp.array2d(dtype=wp.float64), field2: wp.array2d(dtype=wp.float64), field_half: int,
+        # state
+        Vb: wp.array2d(dtype=T), Axb: wp.array2d(dtype=T),
+        t1: wp.array2d(dtype=T), t2: wp.array2d(dtype=T),
+        hi: wp.array2d(dtype=T), lo: wp.array2d(dtype=T),
+        R: wp.array2d(dtype=T), L: wp.array2d(dtype=T),
+        s0_state: wp.array(dtype=wp.int32), n_state: wp.array(dtype=wp.int32),
+        err_code: wp.array(dtype=wp.int32), err_row: wp.array(dtype=wp.int32),
+        err_value: wp.array(dtype=wp.float64), res_max: wp.array(dtype=wp.float64),
+        # outputs
+        width_out: wp.array2d(dtype=wp.int32), rolled_out: wp.array2d(dtype=wp.int32),
+        iters_out: wp.array2d(dtype=wp.int32),
+        floor_fx: wp.array2d(dtype=T), floor_v: wp.array2d(dtype=T),
+        net_s0: wp.array2d(dtype=wp.int32),
+        net_V: wp.array3d(dtype=T), net_Ax: wp.array3d(dtype=T),
+        net_f1: wp.array3d(dtype=T), net_f2: wp.array3d(dtype=T),
+        net_R: wp.array3d(dtype=T), net_L: wp.array3d(dtype=T),
+    ):
+        p = wp.tid()
+        pid = pile_ids[p]
+        W = zero
+        if wp.static(use_weight):
+            W = weight
+        r = int(r_begin)
+        while r < r_end and err_code[p] == 0:
+            par = r % 2
+            cur = par * cap
+            nxt = (1 - par) * cap
+            s0 = int(s0_state[p])
+            n = int(n_state[p])
+            vmax = zero
+            for j in range(n):
+                s = s0 + j
+                a1, a2, ok = draw_angles(pid, r, slot_k(s, par, cap), seed, theta_min, theta_span,
+                                         field1, field2, field_half)
+                if ok == 0:
+                    err_code[p] = ERR_FIELD
+                    err_row[p] = r
+                V = Vb[p, cur + s]
+                setup_site(p, s, V, a1, a2, t1, t2, hi, lo, R, L)
+                vmax = wp.max(vmax, V)
+            if not wp.isfinite(vmax):
+                err_code[p] = ERR_NONFINITE
+                err_row[p] = r
+            tolv = tol * vmax
+            iters = int(0)
+            rel_res = wp.float64(0.0)
+
+            if wp.static(use_rollover):
+                status = int(0)  # 0: iterating, 1: solved, 2: failed
+                if err_code[p] != 0:
+                    status = 2
+                while status == 0:
+                    res = solver.residual(p, s0, n, cur, Axb, hi, lo, R, L)
+                    if not wp.isfinite(res):
+                        err_code[p] = ERR_NONFINITE
+                        err_row[p] = r
+                        status = 2
+                    elif res <= tolv:
+                        rel_res = wp.float64(res / vmax)
+                        status = 1
+                        if wp.static(not periodic):
+                            # buttresses: an end that pushes outward above tolerance gets a neighbour
+                            grow = int(0)
+                            sb = int(0)
+                            if R[p, s0 + n - 1] > tolv:
+                                grow = 1
+                                sb = s0 + n
+                            elif L[p, s0] > tolv:
+                                grow = -1
+                                sb = s0 - 1
+                            if grow != 0:
+                                if sb < 0 or sb >= cap:
+                                    err_code[p] = ERR_CAPACITY
+                                    err_row[p] = r
+                                    status = 2
+                                else:
+                                    a1, a2, ok = draw_angles(pid, r, slot_k(sb, par, cap), seed, theta_min,
+                                                             theta_span, field1, field2, field_half)
+                                    if ok == 0:
+                                        err_code[p] = ERR_FIELD
+                                        err_row[p] = r
+                                        status = 2
+                                    else:
+                                        Vb[p, cur + sb] = W
+                                        Axb[p, cur + sb] = zero
+                                        setup_site(p, sb, W, a1, a2, t1, t2, hi, lo, R, L)
+                                        n = n + 1
+                                        if grow < 0:
+                                            s0 = s0 - 1
+                                        status = 0
+                    elif iters >= max_iter:
+                        err_code[p] = ERR_NOT_CONVERGED
+                        err_row[p] = r
+                        err_value[p] = wp.float64(res / vmax)
+                        status = 2
+                    else:
+                        solver.sweep_pair(p, s0, n, cur, Axb, hi, lo, R, L)
+                        iters = iters + 1
+                if wp.static(not periodic):
+                    # what is left of an outward push at an open end is round-off: the bonds carry it
+                    R[p, s0 + n - 1] = zero
+                    L[p, s0] = zero
+
+            if err_code[p] == 0:
+                res_max[p] = wp.max(res_max[p], rel_res)
+                # next row's span and fresh loads
+                s0n = int(0)
+                nn = n
+                last = r + 1 >= n_rows
+                if wp.static(not periodic):
+                    s0n = s0 - 1 + par
+                    nn = n + 1
+                    if not last and (s0n < 0 or s0n + nn > cap):
+                        err_code[p] = ERR_CAPACITY
+                        err_row[p] = r
+                        last = True
+                if not last:
+                    for j in range(nn):
+                        Vb[p, nxt + s0n + j] = W
+                        Axb[p, nxt + s0n + j] = zero
+                check = zero
+                rolled = int(0)
+                for j in range(n):
+                    s = s0 + j
+                    V = Vb[p, cur + s]
+                    gx = Axb[p, cur + s]
+                    Rs = zero
+                    Ls = zero
+                    if wp.static(use_rollover):
+                        Rs = R[p, s]
+                        Ls = L[p, s]
+                        gx = solver.received_x(p, j, s0, n, cur, Axb, R, L) - Rs + Ls
+                        if Rs > tolv or Ls > tolv:
+                            rolled = rolled + 1
+                    x1 = t1[p, s]
+                    x2 = t2[p, s]
+                    c1 = wp.cos(x1)
+                    s1 = wp.sin(x1)
+                    c2 = wp.cos(x2)
+                    s2 = wp.sin(x2)
+                    f1, f2 = bond_forces(V, gx, c1, s1, c2, s2)
+                    check = check + f1 + f2
+                    if not last:
+                        sl = s - 1 + par
+                        sr = s + par
+                        if wp.static(periodic):
+                            sl = (sl + n) % n
+                            sr = sr % n
+                        Vb[p, nxt + sl] = Vb[p, nxt + sl] + f1 * s1
+                        Axb[p, nxt + sl] = Axb[p, nxt + sl] - f1 * c1
+                        Vb[p, nxt + sr] = Vb[p, nxt + sr] + f2 * s2
+                        Axb[p, nxt + sr] = Axb[p, nxt + sr] + f2 * c2
+                    if wp.static(want_floor):
+                        if r == n_rows - 1:
+                            floor_fx[p, s] = gx
+                            floor_v[p, s] = V
+                    if wp.static(want_net):
+                        net_V[p, r, j] = V
+                        net_Ax[p, r, j] = Axb[p, cur + s]
+                        net_f1[p, r, j] = f1
+                        net_f2[p, r, j] = f2
+                        net_R[p, r, j] = Rs
+                        net_L[p, r, j] = Ls
+                if not wp.isfinite(check) and err_code[p] == 0:
+                    err_code[p] = ERR_NONFINITE
+                    err_row[p] = r
+                if wp.static(want_net):
+                    net_s0[p, r] = s0
+                width_out[p, r] = n
+                if wp.static(want_diag):
+                    rolled_out[p, r] = rolled
+                    iters_out[p, r] = iters
+                if err_code[p] == 0:
+                    if last:
+                        s0_state[p] = s0
+                        n_state[p] = n
+                    else:
+                        s0_state[p] = s0n
+                        n_state[p] = nn
+            r = r + 1
+
+    return init_kernel, sweep_kernel

@@ -1,0 +1,59 @@
+"""A Plan says which effects and observables a kernel is built with.
+
+It is the compile-time half of a scene: every field is a `wp.static` switch in the kernel
+factory, so what a scene does not ask for is not in the generated code at all. Runtime
+parameters (seed, angles, weight, tolerance, sizes) travel separately, in `Params`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+ERR_OK = 0
+ERR_NOT_CONVERGED = 1
+ERR_NONFINITE = 2
+ERR_CAPACITY = 3
+ERR_FIELD = 4
+
+
+@dataclass(frozen=True)
+class Plan:
+    geometry: str = "pile"          # "pile" (open rows that grow buttresses) | "layer" (periodic strip)
+    precision: str = "float64"      # "float64" | "float32"
+    field: str = "hash"             # "hash" (random field), "constant" (perfect lattice), "array" (given angles)
+    rollover: bool = True           # the rollover fixpoint; off: linear model, bonds may pull
+    weight: bool = True             # grains weigh W
+    top_load: str = "none"          # layer only: "none" | "uniform" | "point"
+    widths: bool = True             # per-row widths w(r)
+    floor: bool = True              # bottom-row floor forces
+    diagnostics: bool = True        # rolling sites and fixpoint iterations per row, largest residual
+    network: bool = False           # every row's forces, for small piles and for solve_pile
+
+    def __post_init__(self):
+        checks = {
+            "geometry": ("pile", "layer"),
+            "precision": ("float64", "float32"),
+            "field": ("hash", "constant", "array"),
+            "top_load": ("none", "uniform", "point"),
+        }
+        for name, allowed in checks.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"Plan.{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if self.top_load != "none" and self.geometry != "layer":
+            raise ValueError("a top load needs the layer geometry")
+
+
+@dataclass(frozen=True)
+class Params:
+    """Runtime parameters shared by every pile of a run."""
+
+    rows: int
+    seed: int = 0
+    theta_min: float = 0.5235987755982988    # radians
+    theta_max: float = 1.0471975511965976
+    weight: float = 1.0
+    tolerance: float = 1e-12
+    max_iterations: int = 10_000
+    layer_width: int = 0                     # sites per row of a layer
+    top_load: float = 0.0                    # force on each top site (uniform) or on one (point)
+    top_load_site: int = 0

@@ -1,0 +1,351 @@
+"""The scene schema: a TOML description of a run, validated into a `Scene`.
+
+Every problem gets one message that names its key and what is allowed; unknown keys are errors.
+A Scene turns into a `Plan` (what the kernels are built with) and `Params` (runtime numbers).
+
+Schema (defaults in brackets):
+
+    name = "pile-400"                 # required: letters, digits, '-', '_', '.'
+    description = ""                  # free text
+    geometry = "pile"                 # "pile" | "layer"
+    rows = 400                        # required, >= 1
+    runs = 16                         # number of piles (ensemble size) [16]
+    seed = 0                          # 0 .. 2**32 - 1 [0]
+    weight = 1.0                      # W, grain weight > 0 [1.0]
+
+    [angles]                          # bond angles below the horizontal, degrees
+    min_deg = 30.0                    # 0 < min_deg <= max_deg < 90 [30]
+    max_deg = 60.0                    # [60]
+
+    [layer]                           # geometry = "layer" only
+    width = 64                        # sites per row, >= 3 (required for a layer)
+    load = "none"                     # top load: "none" | "uniform" | "point"
+    load_value = 0.0                  # force added on each top site (uniform) or on one (point)
+    load_site = 0                     # the loaded site (point), 0 .. width - 1
+
+    [effects]
+    weight = true                     # grains have weight
+    rollover = true                   # the rollover fixpoint; false: linear model, bonds may pull
+    disorder = true                   # random angles; default: min_deg < max_deg
+
+    [observables]
+    widths = true                     # w(r), lambda, angle of repose (pile only) [pile: true]
+    floor = true                      # bottom-row floor forces and V by x [true]
+    diagnostics = true                # rolling fraction, fixpoint iterations, residual [true]
+
+    [solver]
+    tolerance = 1e-12                 # relative to a row's largest V [1e-12 float64, 1e-5 float32]
+    max_iterations = 10000            # sweep pairs per row before the run stops with an error
+
+    [run]
+    backend = "cpu"                   # "cpu" | "cuda"
+    precision = "float64"             # "float64" | "float32"
+    batch = 0                         # piles per kernel launch; 0: automatic
+    capacity = 0                      # row-buffer slots; 0: automatic (grows as needed)
+
+    [output]
+    dir = "recordings"                # where <name>.h5 goes
+    hdf5 = true                       # write the HDF5 summary
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from .errors import SceneError
+from .plan import Params, Plan
+
+DEFAULT_SCENE = "pile-400"
+
+_NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
+_SECTIONS = {
+    "angles": {"min_deg", "max_deg"},
+    "layer": {"width", "load", "load_value", "load_site"},
+    "effects": {"weight", "rollover", "disorder"},
+    "observables": {"widths", "floor", "diagnostics"},
+    "solver": {"tolerance", "max_iterations"},
+    "run": {"backend", "precision", "batch", "capacity"},
+    "output": {"dir", "hdf5"},
+}
+_TOP = {"name", "description", "geometry", "rows", "runs", "seed", "weight"}
+
+
+@dataclass(frozen=True)
+class Scene:
+    name: str
+    rows: int
+    description: str = ""
+    geometry: str = "pile"
+    runs: int = 16
+    seed: int = 0
+    weight: float = 1.0
+    theta_min_deg: float = 30.0
+    theta_max_deg: float = 60.0
+    layer_width: int = 0
+    layer_load: str = "none"
+    layer_load_value: float = 0.0
+    layer_load_site: int = 0
+    weight_effect: bool = True
+    rollover: bool = True
+    disorder: bool = True
+    widths: bool = True
+    floor: bool = True
+    diagnostics: bool = True
+    tolerance: float | None = None                 # None: the precision's default
+    max_iterations: int = 10_000
+    backend: str = "cpu"
+    precision: str = "float64"
+    batch: int = 0
+    capacity: int = 0
+    output_dir: str = "recordings"
+    hdf5: bool = True
+    text: str = field(default="", compare=False)   # the TOML it came from, for provenance
+
+    @property
+    def theta_min(self) -> float:
+        return math.radians(self.theta_min_deg)
+
+    @property
+    def theta_max(self) -> float:
+        return math.radians(self.theta_max_deg)
+
+    @property
+    def theta_mean(self) -> float:
+        return 0.5 * (self.theta_min + self.theta_max)
+
+    @property
+    def solver_tolerance(self) -> float:
+        if self.tolerance is not None:
+            return self.tolerance
+        return 1e-12 if self.precision == "float64" else 1e-5
+
+    def plan(self) -> Plan:
+        return Plan(
+            geometry=self.geometry,
+            precision=self.precision,
+            field="hash" if self.disorder else "constant",
+            rollover=self.rollover,
+            weight=self.weight_effect,
+            top_load=self.layer_load if self.geometry == "layer" else "none",
+            widths=self.widths,
+            floor=self.floor,
+            diagnostics=self.diagnostics,
+        )
+
+    def params(self) -> Params:
+        tmin, tmax = (self.theta_min, self.theta_max) if self.disorder else (self.theta_mean, self.theta_mean)
+        return Params(
+            rows=self.rows, seed=self.seed, theta_min=tmin, theta_max=tmax, weight=self.weight,
+            tolerance=self.solver_tolerance, max_iterations=self.max_iterations, layer_width=self.layer_width,
+            top_load=self.layer_load_value, top_load_site=self.layer_load_site,
+        )
+
+    def with_overrides(self, **overrides: Any) -> "Scene":
+        """A copy with run-time overrides (rows, runs, seed, backend, precision, ...), validated again."""
+        data = scene_to_dict(self)
+        where = {"rows": None, "runs": None, "seed": None, "backend": "run", "precision": "run",
+                 "batch": "run", "output_dir": ("output", "dir")}
+        for key, value in overrides.items():
+            if value is None:
+                continue
+            if key not in where:
+                raise SceneError([f"unknown override {key!r}"], "override")
+            loc = where[key]
+            if loc is None:
+                data[key] = value
+            elif isinstance(loc, tuple):
+                data.setdefault(loc[0], {})[loc[1]] = value
+            else:
+                data.setdefault(loc, {})[key] = value
+        return scene_from_dict(data, source="scene with overrides", text=self.text)
+
+
+def scene_to_dict(s: Scene) -> dict:
+    d = {
+        "name": s.name, "description": s.description, "geometry": s.geometry, "rows": s.rows,
+        "runs": s.runs, "seed": s.seed, "weight": s.weight,
+        "angles": {"min_deg": s.theta_min_deg, "max_deg": s.theta_max_deg},
+        "effects": {"weight": s.weight_effect, "rollover": s.rollover, "disorder": s.disorder},
+        "observables": {"floor": s.floor, "diagnostics": s.diagnostics},
+        "solver": {"max_iterations": s.max_iterations},
+        "run": {"backend": s.backend, "precision": s.precision, "batch": s.batch, "capacity": s.capacity},
+        "output": {"dir": s.output_dir, "hdf5": s.hdf5},
+    }
+    if s.tolerance is not None:
+        d["solver"]["tolerance"] = s.tolerance
+    if s.geometry == "pile":
+        d["observables"]["widths"] = s.widths
+    if s.geometry == "layer":
+        d["layer"] = {"width": s.layer_width, "load": s.layer_load, "load_value": s.layer_load_value,
+                      "load_site": s.layer_load_site}
+    return d
+
+
+def scene_to_toml(s: Scene) -> str:
+    """The scene as TOML (what was run, after overrides), for provenance and `granwarp scenes --show`."""
+    d = scene_to_dict(s)
+
+    def val(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        return repr(v)
+
+    lines = [f"{k} = {val(v)}" for k, v in d.items() if not isinstance(v, dict)]
+    for k, v in d.items():
+        if isinstance(v, dict):
+            lines += ["", f"[{k}]"] + [f"{kk} = {val(vv)}" for kk, vv in v.items()]
+    return "\n".join(lines) + "\n"
+
+
+class _Checker:
+    def __init__(self, data: dict):
+        self.data = data
+        self.problems: list[str] = []
+
+    def get(self, key: str, default: Any, kind: type | tuple, rule=None, allowed: str = "") -> Any:
+        section, _, name = key.rpartition(".")
+        src = self.data.get(section, {}) if section else self.data
+        if not isinstance(src, dict) or name not in src:
+            return default
+        value = src[name]
+        ok_type = isinstance(value, kind) and not (kind in (int, float, (int, float)) and isinstance(value, bool))
+        if kind is float and isinstance(value, int) and not isinstance(value, bool):
+            value, ok_type = float(value), True
+        if not ok_type or (rule is not None and not rule(value)):
+            self.problems.append(f"{key}: must be {allowed}, got {value!r}")
+            return default
+        return value
+
+
+def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
+    if not isinstance(data, dict):
+        raise SceneError(["a scene must be a table of keys"], source)
+    problems = []
+    for key, value in data.items():
+        if key in _SECTIONS:
+            if not isinstance(value, dict):
+                problems.append(f"{key}: must be a table ([{key}]), got {value!r}")
+                continue
+            for sub in value:
+                if sub not in _SECTIONS[key]:
+                    problems.append(f"{key}.{sub}: unknown key (allowed: {', '.join(sorted(_SECTIONS[key]))})")
+        elif key not in _TOP:
+            problems.append(f"{key}: unknown key (allowed: {', '.join(sorted(_TOP | set(_SECTIONS)))})")
+
+    c = _Checker(data)
+    pos_int = lambda v: v >= 1  # noqa: E731
+    name = c.get("name", None, str, lambda v: bool(_NAME_RE.match(v)),
+                 "a name of letters, digits, '-', '_' and '.'")
+    if "name" not in data:
+        problems.append("name: missing (a name of letters, digits, '-', '_' and '.')")
+    rows = c.get("rows", None, int, pos_int, "an integer >= 1")
+    if "rows" not in data:
+        problems.append("rows: missing (an integer >= 1)")
+    description = c.get("description", "", str, None, "a string")
+    geometry = c.get("geometry", "pile", str, lambda v: v in ("pile", "layer"), "'pile' or 'layer'")
+    runs = c.get("runs", 16, int, pos_int, "an integer >= 1")
+    seed = c.get("seed", 0, int, lambda v: 0 <= v < 2**32, "an integer in 0 .. 4294967295")
+    weight = c.get("weight", 1.0, float, lambda v: math.isfinite(v) and v > 0, "a finite number > 0")
+    in_range = lambda v: math.isfinite(v) and 0 < v < 90  # noqa: E731
+    tmin = c.get("angles.min_deg", 30.0, float, in_range, "a number of degrees strictly between 0 and 90")
+    tmax = c.get("angles.max_deg", 60.0, float, in_range, "a number of degrees strictly between 0 and 90")
+    if tmin > tmax:
+        problems.append(f"angles: min_deg ({tmin!r}) must not exceed max_deg ({tmax!r})")
+
+    is_layer = geometry == "layer"
+    if not is_layer and "layer" in data:
+        problems.append("layer: only allowed with geometry = 'layer'")
+    width = c.get("layer.width", 0, int, lambda v: v >= 3, "an integer >= 3")
+    if is_layer and "width" not in data.get("layer", {}):
+        problems.append("layer.width: missing (sites per row of the layer, an integer >= 3)")
+    load = c.get("layer.load", "none", str, lambda v: v in ("none", "uniform", "point"),
+                 "'none', 'uniform' or 'point'")
+    load_value = c.get("layer.load_value", 0.0, float, lambda v: math.isfinite(v) and v >= 0,
+                       "a finite number >= 0")
+    load_site = c.get("layer.load_site", 0, int, lambda v: v >= 0, "an integer >= 0")
+    if is_layer and width >= 3 and load_site >= width:
+        problems.append(f"layer.load_site: must be in 0 .. {width - 1} (layer.width - 1), got {load_site}")
+    if load != "none" and load_value == 0.0:
+        problems.append(f"layer.load_value: must be > 0 with layer.load = {load!r}")
+
+    weight_effect = c.get("effects.weight", True, bool, None, "true or false")
+    rollover = c.get("effects.rollover", True, bool, None, "true or false")
+    disorder = c.get("effects.disorder", tmin < tmax, bool, None, "true or false")
+    if disorder and tmin == tmax:
+        problems.append("effects.disorder: true needs angles.min_deg < angles.max_deg "
+                        "(equal angles are the perfect lattice)")
+    if not weight_effect and load == "none":
+        problems.append("effects.weight: false leaves nothing to carry; keep the weight "
+                        "or put a top load on a layer (layer.load)")
+
+    widths = c.get("observables.widths", not is_layer, bool, None, "true or false")
+    if widths and is_layer:
+        problems.append("observables.widths: only for geometry = 'pile' (a layer's rows have a fixed width)")
+    floor = c.get("observables.floor", True, bool, None, "true or false")
+    diagnostics = c.get("observables.diagnostics", True, bool, None, "true or false")
+
+    backend = c.get("run.backend", "cpu", str, lambda v: v in ("cpu", "cuda"), "'cpu' or 'cuda'")
+    precision = c.get("run.precision", "float64", str, lambda v: v in ("float64", "float32"),
+                      "'float64' or 'float32'")
+    batch = c.get("run.batch", 0, int, lambda v: v >= 0, "an integer >= 0 (0: automatic)")
+    capacity = c.get("run.capacity", 0, int, lambda v: v >= 0, "an integer >= 0 (0: automatic)")
+    tolerance = c.get("solver.tolerance", None, float, lambda v: math.isfinite(v) and 0 < v < 1,
+                      "a number between 0 and 1 (exclusive)")
+    max_iterations = c.get("solver.max_iterations", 10_000, int, pos_int, "an integer >= 1")
+    output_dir = c.get("output.dir", "recordings", str, lambda v: v.strip() != "", "a non-empty path")
+    hdf5 = c.get("output.hdf5", True, bool, None, "true or false")
+
+    problems += c.problems
+    if problems:
+        raise SceneError(problems, source)
+    return Scene(
+        name=name, rows=rows, description=description, geometry=geometry, runs=runs, seed=seed,
+        weight=weight, theta_min_deg=tmin, theta_max_deg=tmax, layer_width=width, layer_load=load,
+        layer_load_value=load_value, layer_load_site=load_site, weight_effect=weight_effect,
+        rollover=rollover, disorder=disorder, widths=widths, floor=floor, diagnostics=diagnostics,
+        tolerance=tolerance, max_iterations=max_iterations, backend=backend, precision=precision,
+        batch=batch, capacity=capacity, output_dir=output_dir, hdf5=hdf5, text=text,
+    )
+
+
+def parse_scene(text: str, source: str = "scene") -> Scene:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise SceneError([f"not valid TOML ({e})"], source) from None
+    return scene_from_dict(data, source=source, text=text)
+
+
+def builtin_scene_names() -> list[str]:
+    files = resources.files("granwarp").joinpath("scenes")
+    return sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".toml"))
+
+
+def load_scene(name_or_path: str | Path | None = None) -> Scene:
+    """A built-in scene by name, or a TOML file by path; None gives the default scene."""
+    if name_or_path is None:
+        name_or_path = DEFAULT_SCENE
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        if not p.is_file():
+            raise SceneError([f"no such scene file (built-in scenes: {', '.join(builtin_scene_names())})"], str(p))
+        try:
+            text = p.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as e:
+            raise SceneError([f"cannot read the file ({e})"], str(p)) from None
+        return parse_scene(text, source=str(p))
+    names = builtin_scene_names()
+    if str(name_or_path) not in names:
+        raise SceneError([f"not a scene file or built-in scene (built-in scenes: {', '.join(names)})"],
+                         str(name_or_path))
+    text = resources.files("granwarp").joinpath("scenes", f"{name_or_path}.toml").read_text(encoding="utf-8")
+    return parse_scene(text, source=f"built-in scene {name_or_path}")
+

@@ -1,0 +1,172 @@
+"""`simulate`: run a scene's ensemble in batches and collect its observables."""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .engine import BatchOutput, init_warp, prepare, run_batch
+from .errors import GranwarpError
+from .observables import DiagnosticStats, FloorStats, Var, WidthStats
+from .scene import Scene, load_scene
+from .solve import RowForces, network_rows
+
+
+@dataclass
+class Result:
+    """What a run gives back: the scene, merged accumulators, and (on request) full networks."""
+
+    scene: Scene
+    n_piles: int
+    sites: int                                # site solves, buttresses included
+    wall_time: float
+    device: str
+    observables: dict = field(default_factory=dict)     # name -> accumulator
+    networks: dict[int, list[RowForces]] = field(default_factory=dict)   # pile index -> rows
+    build_time: float = 0.0                   # seconds spent building kernels (not in wall_time)
+
+    @property
+    def widths(self) -> WidthStats | None:
+        return self.observables.get("widths")
+
+    @property
+    def floor(self) -> FloorStats | None:
+        return self.observables.get("floor")
+
+    @property
+    def diagnostics(self) -> DiagnosticStats | None:
+        return self.observables.get("diagnostics")
+
+    @property
+    def lambda_(self) -> float:
+        return self.widths.lambda_[0] if self.widths else math.nan
+
+    @property
+    def alpha_deg(self) -> float:
+        return self.widths.alpha_deg[0] if self.widths else math.nan
+
+    @property
+    def sites_per_second(self) -> float:
+        return self.sites / self.wall_time if self.wall_time > 0 else math.nan
+
+    def variables(self) -> dict[str, Var]:
+        out: dict[str, Var] = {}
+        for acc in self.observables.values():
+            out.update(acc.variables())
+        return out
+
+    def merge(self, other: "Result") -> "Result":
+        """Combine two results of the same scene over disjoint piles."""
+        if other.scene != self.scene:
+            raise GranwarpError("can only merge results of the same scene")
+        obs = {k: v.merge(other.observables[k]) for k, v in self.observables.items()}
+        return Result(self.scene, self.n_piles + other.n_piles, self.sites + other.sites,
+                      self.wall_time + other.wall_time, self.device, obs, {**self.networks, **other.networks},
+                      self.build_time + other.build_time)
+
+
+def _accumulators(scene: Scene) -> dict:
+    acc = {}
+    if scene.widths:
+        acc["widths"] = WidthStats(scene.rows, scene.theta_mean)
+    if scene.floor:
+        W = scene.weight if scene.weight_effect else 0.0
+        top = 0.0
+        if scene.geometry == "layer" and scene.layer_load != "none":
+            top = scene.layer_load_value * (scene.layer_width if scene.layer_load == "uniform" else 1)
+        acc["floor"] = FloorStats(scene.rows, W, top)
+    if scene.diagnostics:
+        acc["diagnostics"] = DiagnosticStats(scene.rows)
+    return acc
+
+
+def auto_batch(scene: Scene) -> int:
+    """Piles per launch: enough to amortise a launch, few enough to bound memory (~256 MiB of buffers)."""
+    if scene.batch:
+        return scene.batch
+    width = scene.layer_width if scene.geometry == "layer" else 2 * scene.rows + 32
+    per_pile = width * 8 * (4 + 6) + scene.rows * 12
+    return int(max(1, min(scene.runs, (256 << 20) // per_pile, 256)))
+
+
+def device_for(backend: str) -> str:
+    init_warp()
+    import warp as wp
+
+    if backend == "cuda":
+        if not wp.is_cuda_available():
+            raise GranwarpError("run.backend = 'cuda' but no CUDA device is available here (use 'cpu')")
+        return "cuda:0"
+    return "cpu"
+
+
+def simulate(
+    scene: Scene | str | os.PathLike | None = None,
+    *,
+    piles: np.ndarray | list[int] | range | None = None,
+    networks: int | list[int] = 0,
+    progress: Callable[[int, int], None] | None = None,
+    **overrides,
+) -> Result:
+    """Run a scene and return its merged observables.
+
+    scene: a Scene, a built-in scene name or a TOML path (None: the default scene).
+    piles: the pile indices to run (default range(scene.runs)); a pile is a pure function of
+        (seed, pile index), so any subset or order gives the same piles.
+    networks: keep the full force network (every row) of the first N piles run, or of the listed
+        pile indices; returned in Result.networks. Costs memory of rows x width per pile kept.
+    progress: called as progress(done, total) in units of pile-rows.
+    overrides: rows, runs, seed, backend, precision, batch (validated like the scene file).
+    """
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene)
+    if overrides:
+        scene = scene.with_overrides(**overrides)
+    ids = np.arange(scene.runs) if piles is None else np.asarray(list(piles), dtype=np.int64)
+    if ids.ndim != 1 or len(ids) == 0 or ids.min() < 0 or ids.max() >= 2**31:
+        raise GranwarpError("piles must be a non-empty list of pile indices in 0 .. 2**31 - 1")
+    keep = set(ids[:networks].tolist()) if isinstance(networks, int) else set(networks)
+    device = device_for(scene.backend)
+    plan, params = scene.plan(), scene.params()
+    acc = _accumulators(scene)
+    batch = auto_batch(scene)
+    total = len(ids) * scene.rows
+    done = 0
+    chunk = max(1, scene.rows // 20) if progress else None
+
+    def tick(rows_done: int, n: int) -> None:
+        nonlocal done
+        done += rows_done * n
+        progress(done, total)
+
+    nets: dict[int, list[RowForces]] = {}
+    sites = 0
+    build_time = prepare(plan, device)
+    if keep:
+        build_time += prepare(type(plan)(**{**plan.__dict__, "network": True}), device)
+    t0 = time.perf_counter()
+    groups = [np.array(sorted(keep & set(ids.tolist())), dtype=np.int64)] if keep else []
+    rest = ids[~np.isin(ids, list(keep))] if keep else ids
+    groups += [rest[i:i + batch] for i in range(0, len(rest), batch)]
+    for group in groups:
+        if len(group) == 0:
+            continue
+        want_net = bool(keep) and group is groups[0]
+        gplan = plan if not want_net else type(plan)(**{**plan.__dict__, "network": True})
+        out: BatchOutput = run_batch(
+            gplan, params, group, device=device, capacity=scene.capacity or None, chunk_rows=chunk,
+            on_rows=(lambda r, n=len(group): tick(r, n)) if progress else None,
+        )
+        sites += int(out.widths.sum())
+        for a in acc.values():
+            a.add(out)
+        if want_net:
+            for i, pid in enumerate(group):
+                nets[int(pid)] = network_rows(out, i)
+    wall = time.perf_counter() - t0
+    return Result(scene, len(ids), sites, wall, device, acc, nets, build_time)
