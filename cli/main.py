@@ -58,7 +58,10 @@ def simulate(
     import granwarp
     from granwarp.errors import GranwarpError
 
-    command_line = shlex.join(["granwarp", *sys.argv[1:]]) if sys.argv else "granwarp simulate"
+    given = {"--out": out, "--runs": runs, "--rows": rows, "--seed": seed, "--backend": backend,
+             "--precision": precision}
+    command_line = shlex.join(["granwarp", "simulate", *([scene] if scene else []),
+                               *[str(a) for k, v in given.items() if v is not None for a in (k, v)]])
     try:
         s = granwarp.load_scene(scene).with_overrides(
             runs=runs, rows=rows, seed=seed, backend=backend, precision=precision,

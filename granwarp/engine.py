@@ -85,8 +85,9 @@ _REASONS = {
     ERR_NOT_CONVERGED: "rollover fixpoint did not converge within {max_iter} sweep pairs "
                        "(residual {value:.3g} of the row's largest V, tolerance {tol:.3g})",
     ERR_NONFINITE: "a load or force became NaN or infinite",
-    ERR_CAPACITY: "the row grew wider than the row buffer ({cap} slots)",
-    ERR_FIELD: "a buttress would fall outside the given angle arrays",
+    ERR_CAPACITY: "the row grew wider than the row buffer ({cap} slots; raise run.capacity, or set it to 0 "
+                  "to let it grow)",
+    ERR_FIELD: "the pile, with its buttresses, grows outside the columns of the given angle arrays",
 }
 
 

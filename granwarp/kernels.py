@@ -90,7 +90,7 @@ def pile_kernels(plan: Plan):
             R[p, s] = zero
             L[p, s] = zero
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", enable_backward=False)
     def init_kernel(
         # parameters
         cap: int, weight: T, width: int, load: T, load_site: int,
@@ -126,7 +126,7 @@ def pile_kernels(plan: Plan):
             Vb[p, cap // 2] = W
             Axb[p, cap // 2] = zero
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", enable_backward=False)
     def sweep_kernel(
         # parameters
         r_begin: int, r_end: int, n_rows: int, cap: int,

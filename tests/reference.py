@@ -1,0 +1,97 @@
+"""An independent, plain NumPy/Python implementation of SPEC section 3, for checking granwarp.
+
+It shares no code with granwarp: site-by-site Gauss-Seidel sweeps in alternating directions on the
+SPEC's own equations, buttresses added one at a time, dictionaries keyed by k. Slow, small piles only.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def _solve_row(ks, Ax, V, c1, c2, periodic, tol, max_sweeps):
+    n = len(ks)
+    R = np.zeros(n)
+    L = np.zeros(n)
+
+    def nb(i, d):
+        j = i + d
+        if periodic:
+            return j % n
+        return j if 0 <= j < n else None
+
+    def Gx(i):
+        g = Ax[i]
+        jl, jr = nb(i, -1), nb(i, +1)
+        if jl is not None:
+            g += R[jl]
+        if jr is not None:
+            g -= L[jr]
+        return g
+
+    vmax = max(V)
+    for sweep in range(max_sweeps):
+        order = range(n) if sweep % 2 == 0 else range(n - 1, -1, -1)
+        for i in order:
+            g = Gx(i)
+            R[i] = max(0.0, g - V[i] * c2[i])
+            L[i] = max(0.0, -g - V[i] * c1[i])
+        res = max(max(abs(R[i] - max(0.0, Gx(i) - V[i] * c2[i])),
+                      abs(L[i] - max(0.0, -Gx(i) - V[i] * c1[i]))) for i in range(n))
+        if res <= tol * vmax:
+            return R, L, [Gx(i) for i in range(n)]
+    raise RuntimeError("reference row did not converge")
+
+
+def reference_pile(theta1, theta2, *, weight=1.0, rollover=True, tol=1e-13, max_sweeps=200_000):
+    """Rows of a pile from angle arrays (M, K), column k + K // 2: list of dicts k, V, Ax, f1, f2, R, L."""
+    M, K = theta1.shape
+    H = K // 2
+    loads = {0: (0.0, weight)}
+    out = []
+    for r in range(M):
+        ks = sorted(loads)
+        while True:
+            Ax = [loads[k][0] for k in ks]
+            V = [loads[k][1] for k in ks]
+            t1 = [theta1[r, k + H] for k in ks]
+            t2 = [theta2[r, k + H] for k in ks]
+            c1 = [1 / math.tan(t) for t in t1]
+            c2 = [1 / math.tan(t) for t in t2]
+            if rollover:
+                R, L, G = _solve_row(ks, Ax, V, c1, c2, False, tol, max_sweeps)
+                thr = 1e-12 * max(V)
+                if R[-1] > thr:
+                    loads[ks[-1] + 2] = (0.0, weight)
+                    ks = sorted(loads)
+                    continue
+                if L[0] > thr:
+                    loads[ks[0] - 2] = (0.0, weight)
+                    ks = sorted(loads)
+                    continue
+                R[-1] = 0.0
+                L[0] = 0.0
+                gx = [G[i] - R[i] + L[i] for i in range(len(ks))]
+            else:
+                R, L = np.zeros(len(ks)), np.zeros(len(ks))
+                gx = Ax
+            break
+        f1, f2 = [], []
+        for i in range(len(ks)):
+            s = math.sin(t1[i] + t2[i])
+            f1.append((V[i] * math.cos(t2[i]) - gx[i] * math.sin(t2[i])) / s)
+            f2.append((V[i] * math.cos(t1[i]) + gx[i] * math.sin(t1[i])) / s)
+        out.append(dict(k=np.array(ks), V=np.array(V), Ax=np.array(Ax), f1=np.array(f1), f2=np.array(f2),
+                        R=np.array(R), L=np.array(L)))
+        nxt = {}
+        for i, k in enumerate(ks):
+            for kk in (k - 1, k + 1):
+                nxt.setdefault(kk, [0.0, weight])
+            nxt[k - 1][0] -= f1[i] * math.cos(t1[i])
+            nxt[k - 1][1] += f1[i] * math.sin(t1[i])
+            nxt[k + 1][0] += f2[i] * math.cos(t2[i])
+            nxt[k + 1][1] += f2[i] * math.sin(t2[i])
+        loads = {k: tuple(v) for k, v in nxt.items()}
+    return out

@@ -1,0 +1,136 @@
+"""The `granwarp` command through typer's CliRunner, and the HDF5 summary through xarray."""
+
+import os
+
+import h5py
+import numpy as np
+import pytest
+import xarray as xr
+from typer.testing import CliRunner
+
+import granwarp as gw
+from granwarp.cli.main import app
+
+SMALL = 'name = "tiny"\nrows = 30\nruns = 4\nseed = 3\n'
+
+
+@pytest.fixture
+def runner():
+    return CliRunner()
+
+
+def write(tmp_path, text, name="scene.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_simulate_writes_summary_that_xarray_opens(runner, tmp_path):
+    scene = write(tmp_path, SMALL)
+    out = tmp_path / "out"
+    r = runner.invoke(app, ["simulate", str(scene), "--out", str(out), "--runs", "6", "-q"])
+    assert r.exit_code == 0, r.output
+    assert "lambda =" in r.output and "M sites/s" in r.output
+    ds = xr.open_dataset(out / "tiny.h5", engine="h5netcdf")
+    assert set(ds.dims) == {"row", "x"}
+    assert ds["width_mean"].dims == ("row",) and ds["floor_fy"].dims == ("x",)
+    for name in ds.data_vars:
+        assert "units" in ds[name].attrs and "long_name" in ds[name].attrs, name
+    assert ds["x"].attrs["units"] == "grain diameter"
+    assert float(ds["lambda"]) == pytest.approx(30 / float(ds["width_mean"][-1]))
+    assert "alpha_deg" in ds
+    a = ds.attrs
+    assert a["piles"] == 6 and a["seed"] == 3 and a["backend"] == "cpu"
+    assert a["granwarp_version"] == gw.__version__ and a["warp_version"]
+    assert "runs = 6" in a["scene_toml"] and a["scene_source_toml"] == SMALL
+    assert "--runs 6" in a["command_line"] and a["wall_time_s"] > 0 and a["device"].startswith("cpu")
+    # the file's numbers are the API's numbers
+    res = gw.simulate(gw.parse_scene(SMALL), runs=6)
+    np.testing.assert_allclose(ds["floor_fy"].values, res.variables()["floor_fy"].data)
+    ds.close()
+
+
+def test_default_scene_from_cli(runner, tmp_path):
+    r = runner.invoke(app, ["simulate", "--out", str(tmp_path), "--runs", "2", "--rows", "40", "-q"])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "pile-400.h5").exists()
+
+
+def test_progress_goes_to_stderr(runner, tmp_path):
+    r = runner.invoke(app, ["simulate", str(write(tmp_path, SMALL)), "--out", str(tmp_path)])
+    assert r.exit_code == 0
+    assert "simulating: 100%" in r.stderr and "simulating" not in r.stdout
+
+
+def test_scenes_lists_builtins(runner):
+    r = runner.invoke(app, ["scenes"])
+    assert r.exit_code == 0
+    assert "pile-400 (default)" in r.output and "layer-64" in r.output
+    r = runner.invoke(app, ["scenes", "--show", "pile-300"])
+    assert 'name = "pile-300"' in r.output
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--runs", "0"], "runs: must be an integer >= 1, got 0"),
+    (["--rows", "-3"], "rows: must be an integer >= 1, got -3"),
+    (["--precision", "float16"], "run.precision: must be 'float64' or 'float32'"),
+    (["--backend", "gpu"], "run.backend: must be 'cpu' or 'cuda'"),
+    (["--seed", "-1"], "seed: must be an integer in 0 .. 4294967295"),
+])
+def test_bad_options_exit_2_with_one_line_and_no_file(runner, tmp_path, args, message):
+    scene = write(tmp_path, SMALL)
+    out = tmp_path / "out"
+    r = runner.invoke(app, ["simulate", str(scene), "--out", str(out), *args])
+    assert r.exit_code == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], r.stderr
+    assert "Traceback" not in r.output
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_bad_scene_file_and_unknown_scene(runner, tmp_path):
+    bad = write(tmp_path, SMALL + "colour = 3\n")
+    r = runner.invoke(app, ["simulate", str(bad), "--out", str(tmp_path)])
+    assert r.exit_code == 2 and "colour: unknown key" in r.stderr
+    r = runner.invoke(app, ["simulate", "nonexistent", "--out", str(tmp_path)])
+    assert r.exit_code == 2 and "built-in scenes" in r.stderr
+    assert list(tmp_path.glob("*.h5")) == []
+
+
+def test_cuda_backend_without_gpu_is_a_clear_error(runner, tmp_path):
+    import warp as wp
+
+    if wp.is_cuda_available():
+        pytest.skip("this machine has a GPU")
+    r = runner.invoke(app, ["simulate", str(write(tmp_path, SMALL)), "--out", str(tmp_path), "--backend", "cuda"])
+    assert r.exit_code == 2 and "no CUDA device" in r.stderr
+    assert list(tmp_path.glob("*.h5")) == []
+
+
+def test_solver_failure_exits_2_naming_pile_and_row(runner, tmp_path):
+    scene = write(tmp_path, SMALL + "[solver]\nmax_iterations = 1\n")
+    r = runner.invoke(app, ["simulate", str(scene), "--out", str(tmp_path), "-q"])
+    assert r.exit_code == 2
+    assert "pile " in r.stderr and "row " in r.stderr and "did not converge" in r.stderr
+    assert list(tmp_path.glob("*.h5")) == []
+
+
+def test_summary_is_written_atomically(tmp_path, monkeypatch):
+    res = gw.simulate(gw.parse_scene(SMALL))
+    target = tmp_path / "s.h5"
+    gw.write_summary(target, res)
+    before = target.read_bytes()
+
+    real = h5py.File.create_dataset
+
+    def failing(self, name, *a, **k):
+        if name == "floor_fy":
+            raise KeyboardInterrupt
+        return real(self, name, *a, **k)
+
+    monkeypatch.setattr(h5py.File, "create_dataset", failing, raising=False)
+    monkeypatch.setattr(h5py.Group, "create_dataset", failing)
+    with pytest.raises(KeyboardInterrupt):
+        gw.write_summary(target, res)
+    assert target.read_bytes() == before
+    assert os.listdir(tmp_path) == ["s.h5"]

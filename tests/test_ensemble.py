@@ -1,0 +1,96 @@
+"""Ensemble observables: merging, symmetry, the SPEC's reference lambda, and the layer geometry."""
+
+import math
+
+import numpy as np
+import pytest
+
+import granwarp as gw
+
+
+def scene(text):
+    return gw.parse_scene('name = "t"\n' + text)
+
+
+def test_batches_merge_to_the_joint_run():
+    s = scene("rows = 60\nruns = 10\nseed = 4\n")
+    joint = gw.simulate(s)
+    a = gw.simulate(s, piles=range(0, 4))
+    b = gw.simulate(s, piles=range(4, 10))
+    merged = a.merge(b)
+    assert merged.n_piles == 10 and merged.sites == joint.sites
+    va, vb = merged.variables(), joint.variables()
+    assert va.keys() == vb.keys()
+    for name in va:
+        np.testing.assert_allclose(va[name].data, vb[name].data, rtol=1e-12, atol=1e-12, err_msg=name)
+
+
+def test_reference_pile_lambda():
+    """SPEC section 7: a 300-row reference run gave lambda = 0.57 (alpha = 29.7 deg)."""
+    res = gw.simulate("pile-300")
+    lam, se = res.widths.lambda_
+    assert abs(lam - 0.57) < max(4 * se, 0.01)
+    assert abs(res.alpha_deg - 29.7) < 1.0
+    assert 0 < se < 0.01
+
+
+def test_ensemble_means_are_mirror_symmetric():
+    """The field is not mirror symmetric pile by pile, but the ensemble is: f_x(-x) = -f_x(x) and
+    f_y(-x) = f_y(x) within errors (z-scores of the pairs: mean square near 1, none beyond 5)."""
+    res = gw.simulate(scene("rows = 100\nruns = 96\nseed = 8\n"))
+    v = res.variables()
+    x = v["floor_fx"].data * 0 + res.floor.x
+    for name, sign in (("floor_fx", -1), ("floor_fy", 1)):
+        m, se = v[name].data, v[name + "_se"].data
+        pairs = [(i, int(np.flatnonzero(x == -xi)[0])) for i, xi in enumerate(x) if xi > 0 and (-xi in x)]
+        z = np.array([(m[i] - sign * m[j]) / math.hypot(se[i], se[j]) for i, j in pairs if se[i] > 0 and se[j] > 0])
+        assert len(z) > 50
+        assert np.mean(z ** 2) < 2.0, name
+        assert np.max(np.abs(z)) < 5.0, name
+
+
+def test_floor_profile_sums_to_weight():
+    res = gw.simulate(scene("rows = 80\nruns = 8\nseed = 2\n"))
+    v = res.variables()
+    N_mean = res.sites / res.n_piles
+    assert abs(v["floor_fy"].data.sum() - N_mean) < 1e-9 * N_mean
+    assert abs(v["floor_fx"].data.sum()) < 1e-9 * N_mean
+    assert v["floor_balance_max"].data < 1e-13
+
+
+def test_layer_with_top_load_balances():
+    s = scene('geometry = "layer"\nrows = 50\nruns = 4\n[layer]\nwidth = 16\nload = "point"\n'
+              'load_value = 100.0\nload_site = 3\n')
+    res = gw.simulate(s)
+    v = res.variables()
+    assert res.sites == 4 * 50 * 16
+    np.testing.assert_allclose(v["floor_fy"].data.sum(), 50 * 16 + 100.0, rtol=1e-12)
+    assert abs(v["floor_fx"].data.sum()) < 1e-10
+    assert v["floor_occupancy"].data.min() == 1.0
+
+
+def test_uniform_top_load_without_weight_spreads_evenly_on_perfect_layer():
+    s = scene('geometry = "layer"\nrows = 30\nruns = 1\n[angles]\nmin_deg = 45.0\nmax_deg = 45.0\n'
+              '[layer]\nwidth = 8\nload = "uniform"\nload_value = 2.0\n[effects]\nweight = false\n')
+    v = gw.simulate(s).variables()
+    np.testing.assert_allclose(v["floor_fy"].data, 2.0, rtol=1e-12)
+    np.testing.assert_allclose(v["floor_fx"].data, 0.0, atol=1e-12)
+
+
+def test_rolling_and_iterations_are_recorded():
+    res = gw.simulate(scene("rows = 100\nruns = 4\n"))
+    d = res.diagnostics
+    frac = d.rolled / d.sites
+    assert frac[0] == 0.0 and 0.1 < frac[50:].mean() < 0.5
+    assert d.iters_max.max() >= 1 and d.residual_max <= 1e-12
+    lin = gw.simulate(scene("rows = 100\nruns = 4\n[effects]\nrollover = false\n"))
+    assert lin.diagnostics.rolled.sum() == 0 and lin.widths.lambda_[0] == 1.0
+
+
+def test_float32_run_stays_close_to_float64():
+    s = scene("rows = 100\nruns = 4\n")
+    a = gw.simulate(s)
+    b = gw.simulate(s, precision="float32")
+    assert b.scene.solver_tolerance == 1e-5
+    assert abs(a.lambda_ - b.lambda_) < 0.01
+    assert b.floor.balance_max < 1e-5

@@ -1,0 +1,70 @@
+"""Rows that cannot be solved stop the run with an error naming the pile and row; buffers grow as needed."""
+
+import math
+
+import numpy as np
+import pytest
+from conftest import random_angles
+
+import granwarp as gw
+from granwarp.errors import GranwarpError, SolverError
+
+
+def test_unconverged_row_is_an_error_not_a_result(rng):
+    t1, t2 = random_angles(rng, 40, 120)
+    rows = gw.solve_pile(t1, t2)
+    needs = max(int(np.count_nonzero(r.R) + np.count_nonzero(r.L)) for r in rows)
+    assert needs > 0
+    with pytest.raises(SolverError) as e:
+        gw.solve_pile(t1, t2, max_iterations=1)
+    assert "did not converge within 1 sweep pairs" in str(e.value)
+    assert e.value.pile == 0 and 0 < e.value.row < 40
+
+
+def test_simulate_names_the_pile_that_failed():
+    s = gw.parse_scene('name = "f"\nrows = 60\nruns = 3\n[solver]\nmax_iterations = 1\n')
+    with pytest.raises(SolverError, match=r"^pile \d+, row \d+: rollover fixpoint did not converge"):
+        gw.simulate(s, piles=[7, 8, 9])
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_non_finite_angle_stops_at_its_row(rng, bad):
+    t1, t2 = random_angles(rng, 20, 60)
+    t1[12, :] = bad
+    with pytest.raises(SolverError) as e:
+        gw.solve_pile(t1, t2)
+    assert e.value.row == 12 and "NaN or infinite" in str(e.value)
+
+
+def test_buttress_outside_the_given_field_is_an_error(rng):
+    t1, t2 = random_angles(rng, 30, 15)
+    with pytest.raises(SolverError, match="grows outside the columns of the given angle arrays"):
+        gw.solve_pile(t1, t2)
+
+
+@pytest.mark.parametrize("kwargs,msg", [
+    ({"theta1": np.zeros((3, 4)), "theta2": np.zeros((3, 4))}, "odd number K"),
+    ({"theta1": np.zeros((3, 5)), "theta2": np.zeros((3, 7))}, "same shape"),
+    ({"theta1": np.zeros(5), "theta2": np.zeros(5)}, "2-D arrays"),
+])
+def test_solve_pile_rejects_bad_arrays(kwargs, msg):
+    with pytest.raises(GranwarpError, match=msg):
+        gw.solve_pile(**kwargs)
+
+
+def test_solve_pile_rejects_bad_weight_and_precision():
+    t = np.full((3, 7), 0.8)
+    with pytest.raises(GranwarpError, match="weight must be a finite number > 0"):
+        gw.solve_pile(t, t, weight=-1.0)
+    with pytest.raises(GranwarpError, match="precision must be"):
+        gw.solve_pile(t, t, precision="float16")
+
+
+def test_row_buffer_grows_for_wide_piles_and_fixed_capacity_is_an_error():
+    # near-vertical bonds roll easily: this pile grows far wider than the default buffer
+    text = 'name = "w"\nrows = 60\nruns = 2\n[angles]\nmin_deg = 0.6\nmax_deg = 89.4\n'
+    res = gw.simulate(gw.parse_scene(text), networks=1)
+    assert res.widths.w.mean()[-1] > 2 * 60 + 32
+    assert res.floor.balance_max < 1e-12
+    with pytest.raises(SolverError, match="wider than the row buffer .* raise run.capacity"):
+        gw.simulate(gw.parse_scene(text + "[run]\ncapacity = 100\n"))

@@ -1,0 +1,44 @@
+"""Only what a scene asks for is computed: disabled effects are not in the generated code."""
+
+import glob
+import os
+
+import warp as wp
+
+from granwarp.engine import prepare
+from granwarp.kernels import pile_kernels
+from granwarp.plan import Plan
+
+
+def generated_source(plan: Plan) -> str:
+    prepare(plan)
+    sweep = pile_kernels(plan)[1]
+    files = glob.glob(os.path.join(wp.config.kernel_cache_dir, f"wp_{sweep.module.name}_*", "*.cpp"))
+    assert files, f"no generated source for {sweep.module.name}"
+    with open(files[0]) as f:
+        return f.read()
+
+
+def test_no_rollover_kernel_has_no_fixpoint_loop():
+    with_rollover = generated_source(Plan())
+    without = generated_source(Plan(rollover=False))
+    for name in ("sweep_pair", "row_residual", "solve_contact", "contact_pushes"):
+        assert name in with_rollover
+        assert name not in without
+
+
+def test_perfect_lattice_kernel_draws_no_random_numbers():
+    assert "site_uniform" in generated_source(Plan())
+    src = generated_source(Plan(field="constant"))
+    assert "site_uniform" not in src and "site_key" not in src
+
+
+def test_unrequested_observables_are_not_written():
+    full = generated_source(Plan())
+    bare = generated_source(Plan(floor=False, diagnostics=False))
+    for arg in ("var_floor_fx", "var_rolled_out", "var_iters_out"):
+        assert f"{arg}," in full or f"{arg})" in full
+    # the arguments stay in the signature, but no store to them is generated
+    for store in ("floor_fx", "rolled_out", "iters_out"):
+        assert f"array_store(var_{store}" not in bare and f"address(var_{store}" not in bare
+    assert "address(var_floor_fx" in full or "array_store(var_floor_fx" in full
