@@ -16,7 +16,7 @@ import numpy as np
 import warp as wp
 
 from .errors import SolverError
-from .kernels import dtype_of, pile_kernels
+from .kernels import FORCE_SUMS, HIST_BINS, dtype_of, pile_kernels
 from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Params, Plan
 
 _initialised = False
@@ -73,6 +73,14 @@ class BatchOutput:
     floor_fx: np.ndarray | None = None        # (P, capacity), zero off the bottom row
     floor_v: np.ndarray | None = None
     network: dict[str, np.ndarray] = field(default_factory=dict)
+    depths: tuple[int, ...] = ()
+    window: int = 0
+    w0: int = 0                               # window index of x = 0 in `stress`
+    v_scale: np.ndarray | None = None         # (D,) scale of the V histogram at each depth
+    stress: np.ndarray | None = None          # (P, D, windows, 3): sigma_xx, sigma_yy, sigma_xy per window
+    force_sums: np.ndarray | None = None      # (P, D, 6): see kernels.FORCE_SUMS
+    force_hist: np.ndarray | None = None      # (D, HIST_BINS + 1) counts of V / v_scale, last = overflow
+    chains: np.ndarray | None = None          # (P, M, 2): chain bonds per row, and those in the inner region
 
     def slot_k(self, slots: np.ndarray, row: int) -> np.ndarray:
         par = row % 2
@@ -89,6 +97,15 @@ _REASONS = {
                   "to let it grow)",
     ERR_FIELD: "the pile, with its buttresses, grows outside the columns of the given angle arrays",
 }
+
+
+def _v_scale(plan: Plan, params: Params, r: int) -> float:
+    """A load scale of row r, near its mean V (the perfect lattice's (r + 2) W / 2 in a pile)."""
+    W = params.weight if plan.weight else 0.0
+    if plan.geometry == "layer":
+        top = params.top_load * (1.0 if plan.top_load == "uniform" else 1.0 / params.layer_width)
+        return (r + 1) * W + (top if plan.top_load != "none" else 0.0)
+    return (r + 2) * W / 2
 
 
 def _empty(shape, dtype, device):
@@ -151,6 +168,29 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows) 
         net_s0 = one2i
         net = {name: one3t for name in ("V", "Ax", "f1", "f2", "R", "L")}
 
+    D = len(params.depths)
+    if plan.measures_depths and D == 0:
+        raise ValueError("a plan that measures depths needs Params.depths")
+    depth_slot = np.full(M if plan.measures_depths else 1, -1, dtype=np.int32)
+    for d, r in enumerate(params.depths):
+        depth_slot[r] = d
+    v_scale = np.array([_v_scale(plan, params, r) for r in params.depths] or [1.0])
+    n_win = max(1, params.window)
+    if plan.geometry == "layer":
+        w0, NW = 0, params.layer_width // n_win + 2
+    else:
+        w0 = cap // (2 * n_win) + 2
+        NW = 2 * w0 + 1
+    one4 = _empty((1, 1, 1, 1), wp.float64, device)
+    stress = _empty((P, D, NW, 3), wp.float64, device) if plan.stress else one4
+    force_sums = _empty((P, D, FORCE_SUMS), wp.float64, device) if plan.forces else _empty((1, 1, 1), wp.float64, device)
+    force_hist = _empty((D, HIST_BINS + 1), wp.int32, device) if plan.forces else one2i
+    chains = _empty((P, M, 2), wp.int32, device) if plan.chains else _empty((1, 1, 1), wp.int32, device)
+    F1 = _empty((P, cap), T, device) if plan.chains else one2t
+    F2 = _empty((P, cap), T, device) if plan.chains else one2t
+    meas = [wp.array(depth_slot, dtype=wp.int32, device=device), wp.array(v_scale, dtype=wp.float64, device=device),
+            n_win, w0, T(params.chain_factor), F1, F2, stress, force_sums, force_hist, chains]
+
     if plan.field == "array":
         f1 = wp.array(np.ascontiguousarray(field[0], dtype=np.float64), dtype=wp.float64, device=device)
         f2 = wp.array(np.ascontiguousarray(field[1], dtype=np.float64), dtype=wp.float64, device=device)
@@ -174,7 +214,7 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows) 
                     ids, f1, f2, half],
             outputs=[Vb, Axb, t1, t2, hi, lo, R, L, s0, n, err_code, err_row, err_value, res_max,
                      widths, rolled, iters, floor_fx, floor_v, net_s0,
-                     net["V"], net["Ax"], net["f1"], net["f2"], net["R"], net["L"]],
+                     net["V"], net["Ax"], net["f1"], net["f2"], net["R"], net["L"], *meas],
         )
         if on_rows is not None:
             wp.synchronize_device(device)
@@ -196,6 +236,15 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows) 
     if plan.floor:
         out.floor_fx = floor_fx.numpy().astype(np.float64)
         out.floor_v = floor_v.numpy().astype(np.float64)
+    if plan.measures_depths:
+        out.depths, out.window, out.w0, out.v_scale = tuple(params.depths), n_win, w0, v_scale
+    if plan.stress:
+        out.stress = stress.numpy()
+    if plan.forces:
+        out.force_sums = force_sums.numpy()
+        out.force_hist = force_hist.numpy()
+    if plan.chains:
+        out.chains = chains.numpy()
     if plan.network:
         out.network = {name: a.numpy() for name, a in net.items()}
         out.network["s0"] = net_s0.numpy()

@@ -21,7 +21,52 @@ from .scene import scene_to_toml
 _COORDS = {
     "row": ("row index r, counted from the top", "1"),
     "x": ("horizontal position x = k / 2 of a bottom-row site", "grain diameter"),
+    "depth": ("measured depth: rows from the top (row index depth - 1)", "rows"),
+    "window": ("centre x of a window of sites", "grain diameter"),
+    "f_linear": ("centre of a linear bin of f = V / <V>", "1"),
+    "f_log": ("geometric centre of a logarithmic bin of f = V / <V>", "1"),
+    "v_bin": ("centre of a fine bin of V / v_scale (the last bin counts overflow)", "1"),
+    "site": ("site of a stored pile network (flattened rows)", "1"),
 }
+
+
+def result_coords(result) -> dict[str, np.ndarray]:
+    """Coordinate values of every dimension the result's variables use."""
+    coords = {"row": np.arange(result.scene.rows)}
+    if result.floor is not None:
+        coords["x"] = result.floor.x
+    if result.stress is not None or result.forces is not None:
+        coords["depth"] = np.array(result.scene.measured_depths)
+    if result.stress is not None:
+        coords["window"] = result.stress.x
+    if result.forces is not None:
+        f = result.forces
+        lin, log = f.LINEAR_EDGES, f.LOG_EDGES
+        coords["f_linear"] = 0.5 * (lin[1:] + lin[:-1])
+        coords["f_log"] = np.sqrt(log[1:] * log[:-1])
+        coords["v_bin"] = (np.arange(f.hist.shape[1]) + 0.5) / f.per_unit
+    return coords
+
+
+def network_variables(result) -> dict[str, Var]:
+    """The stored full networks (Result.networks), flattened over sites, with their pile and row."""
+    if not result.networks:
+        return {}
+    parts = {name: [] for name in ("pile", "row", "k", "V", "Ax", "f1", "f2", "R", "L")}
+    for pile in sorted(result.networks):
+        for r, row in enumerate(result.networks[pile]):
+            parts["pile"].append(np.full(len(row.k), pile))
+            parts["row"].append(np.full(len(row.k), r))
+            for name in ("k", "V", "Ax", "f1", "f2", "R", "L"):
+                parts[name].append(getattr(row, name))
+    meaning = {
+        "pile": ("1", "pile index of the site"), "row": ("1", "row r of the site"),
+        "k": ("1", "lattice index k of the site (x = k / 2)"), "V": ("W", "vertical load V on the site"),
+        "Ax": ("W", "horizontal load Ax on the site from above"),
+        "f1": ("W", "force in the left-down bond"), "f2": ("W", "force in the right-down bond"),
+        "R": ("W", "push on the right neighbour"), "L": ("W", "push on the left neighbour"),
+    }
+    return {f"net_{n}": Var(("site",), np.concatenate(v), _attrs(*meaning[n])) for n, v in parts.items()}
 
 
 @contextmanager
@@ -88,11 +133,12 @@ def write_summary(path: str | os.PathLike, result, command_line: str | None = No
     import h5py
 
     variables = result.variables()
-    coords = {}
-    if result.widths is not None or result.diagnostics is not None:
-        coords["row"] = np.arange(result.scene.rows)
-    if result.floor is not None:
-        coords["x"] = result.floor.x
+    variables.update(network_variables(result))
+    coords = result_coords(result)
+    if "net_k" in variables:
+        coords["site"] = np.arange(len(variables["net_k"].data))
+    used = {d for v in variables.values() for d in v.dims}
+    coords = {d: v for d, v in coords.items() if d in used}
     for name, var in variables.items():
         bad = [d for d in var.dims if d not in coords]
         if bad:

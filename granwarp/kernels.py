@@ -20,7 +20,12 @@ import warp as wp
 from .field import STREAM_THETA1, STREAM_THETA2, site_key, site_uniform
 from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Plan
 from .row_solver import make_row_solver
-from .site import bond_forces
+from .site import bond_forces, site_stress
+
+# histogram of V / v_scale at the measured depths: HIST_BINS bins of width 1 / HIST_PER_UNIT, then overflow
+HIST_PER_UNIT = 256
+HIST_BINS = 12 * HIST_PER_UNIT
+FORCE_SUMS = 6  # per pile and depth: inner sites, sum V, sum V^2, sum V_i V_i+1, neighbour pairs, V == W
 
 _DTYPES = {"float64": wp.float64, "float32": wp.float32}
 
@@ -42,6 +47,10 @@ def pile_kernels(plan: Plan):
     want_floor = plan.floor
     want_diag = plan.diagnostics
     want_net = plan.network
+    want_stress = plan.stress
+    want_forces = plan.forces
+    want_chains = plan.chains
+    measure = plan.measures_depths
 
     @wp.func
     def slot_k(s: int, par: int, cap: int) -> int:
@@ -150,6 +159,12 @@ def pile_kernels(plan: Plan):
         net_V: wp.array3d(dtype=T), net_Ax: wp.array3d(dtype=T),
         net_f1: wp.array3d(dtype=T), net_f2: wp.array3d(dtype=T),
         net_R: wp.array3d(dtype=T), net_L: wp.array3d(dtype=T),
+        # measurements (inputs, state, outputs)
+        depth_slot: wp.array(dtype=wp.int32), v_scale: wp.array(dtype=wp.float64),
+        window: int, w0: int, chain_factor: T,
+        F1: wp.array2d(dtype=T), F2: wp.array2d(dtype=T),
+        stress_out: wp.array4d(dtype=wp.float64), force_sums: wp.array3d(dtype=wp.float64),
+        force_hist: wp.array2d(dtype=wp.int32), chain_out: wp.array3d(dtype=wp.int32),
     ):
         p = wp.tid()
         pid = pile_ids[p]
@@ -256,6 +271,12 @@ def pile_kernels(plan: Plan):
                         Axb[p, nxt + s0n + j] = zero
                 check = zero
                 rolled = int(0)
+                d = int(-1)
+                if wp.static(measure):
+                    d = depth_slot[r]
+                prev_inner = int(0)
+                prev_v = wp.float64(0.0)
+                first_v = wp.float64(0.0)
                 for j in range(n):
                     s = s0 + j
                     V = Vb[p, cur + s]
@@ -290,6 +311,43 @@ def pile_kernels(plan: Plan):
                         if r == n_rows - 1:
                             floor_fx[p, s] = gx
                             floor_v[p, s] = V
+                    if wp.static(want_chains):
+                        F1[p, s] = f1
+                        F2[p, s] = f2
+                    if wp.static(want_stress):
+                        if d >= 0:
+                            kk = slot_k(s, par, cap)
+                            w = (kk + window + 2 * window * w0) // (2 * window)
+                            sxx, syy, sxy = site_stress(f1, f2, c1, s1, c2, s2, Rs + Ls)
+                            inv = wp.float64(1.0) / wp.float64(window)
+                            stress_out[p, d, w, 0] = stress_out[p, d, w, 0] + wp.float64(sxx) * inv
+                            stress_out[p, d, w, 1] = stress_out[p, d, w, 1] + wp.float64(syy) * inv
+                            stress_out[p, d, w, 2] = stress_out[p, d, w, 2] + wp.float64(sxy) * inv
+                    if wp.static(want_forces):
+                        if d >= 0:
+                            kk = slot_k(s, par, cap)
+                            inner = int(1)
+                            if wp.static(not periodic):
+                                if wp.abs(kk) > r:
+                                    inner = 0
+                            if inner == 1:
+                                vd = wp.float64(V)
+                                force_sums[p, d, 0] = force_sums[p, d, 0] + wp.float64(1.0)
+                                force_sums[p, d, 1] = force_sums[p, d, 1] + vd
+                                force_sums[p, d, 2] = force_sums[p, d, 2] + vd * vd
+                                if prev_inner == 1:
+                                    force_sums[p, d, 3] = force_sums[p, d, 3] + vd * prev_v
+                                    force_sums[p, d, 4] = force_sums[p, d, 4] + wp.float64(1.0)
+                                if j == 0:
+                                    first_v = vd
+                                if V - W <= tolv:
+                                    force_sums[p, d, 5] = force_sums[p, d, 5] + wp.float64(1.0)
+                                b = int(vd / v_scale[d] * wp.float64(HIST_PER_UNIT))
+                                if b > HIST_BINS:
+                                    b = HIST_BINS
+                                wp.atomic_add(force_hist, d, b, 1)
+                                prev_v = vd
+                            prev_inner = inner
                     if wp.static(want_net):
                         net_V[p, r, j] = V
                         net_Ax[p, r, j] = Axb[p, cur + s]
@@ -297,6 +355,31 @@ def pile_kernels(plan: Plan):
                         net_f2[p, r, j] = f2
                         net_R[p, r, j] = Rs
                         net_L[p, r, j] = Ls
+                if wp.static(want_forces and periodic):
+                    # the ring closes: the last site neighbours the first
+                    if d >= 0:
+                        force_sums[p, d, 3] = force_sums[p, d, 3] + prev_v * first_v
+                        force_sums[p, d, 4] = force_sums[p, d, 4] + wp.float64(1.0)
+                if wp.static(want_chains):
+                    threshold = chain_factor * check / T(2 * n)
+                    total = int(0)
+                    inside = int(0)
+                    for j in range(n):
+                        s = s0 + j
+                        strong = int(0)
+                        if F1[p, s] > threshold:
+                            strong = strong + 1
+                        if F2[p, s] > threshold:
+                            strong = strong + 1
+                        total = total + strong
+                        inner = int(1)
+                        if wp.static(not periodic):
+                            if wp.abs(slot_k(s, par, cap)) > r:
+                                inner = 0
+                        if inner == 1:
+                            inside = inside + strong
+                    chain_out[p, r, 0] = total
+                    chain_out[p, r, 1] = inside
                 if not wp.isfinite(check) and err_code[p] == 0:
                     err_code[p] = ERR_NONFINITE
                     err_row[p] = r

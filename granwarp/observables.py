@@ -266,3 +266,336 @@ class DiagnosticStats:
             "residual_max": Var((), np.float64(self.residual_max), _attrs(
                 "1", "largest fixpoint residual relative to its row's largest V")),
         }
+
+
+# ---- vector moments and the delta method ---------------------------------------------------------
+
+@dataclass
+class VectorMoments:
+    """Per-pile vector samples at many positions: count, sums (..., d) and sums of outer products (..., d, d).
+
+    Enough for the mean of each component, their covariance, and so the standard error of any smooth
+    function of the means by the delta method.
+    """
+
+    n: int
+    s1: np.ndarray
+    s2: np.ndarray
+
+    @classmethod
+    def zeros(cls, shape, d) -> "VectorMoments":
+        return cls(0, np.zeros((*shape, d)), np.zeros((*shape, d, d)))
+
+    def add(self, samples: np.ndarray) -> None:
+        """samples: (piles, *shape, d)."""
+        x = np.asarray(samples, dtype=np.float64)
+        self.n += x.shape[0]
+        self.s1 = self.s1 + x.sum(axis=0)
+        self.s2 = self.s2 + np.einsum("p...i,p...j->...ij", x, x)
+
+    def merged(self, other: "VectorMoments") -> "VectorMoments":
+        return VectorMoments(self.n + other.n, self.s1 + other.s1, self.s2 + other.s2)
+
+    def mean(self) -> np.ndarray:
+        return self.s1 / max(self.n, 1)
+
+    def cov_of_mean(self) -> np.ndarray:
+        """Covariance matrix of the mean vector, (..., d, d); NaN with fewer than 2 piles."""
+        m = self.mean()
+        if self.n < 2:
+            return np.full(self.s2.shape, np.nan)
+        cov = self.s2 / self.n - np.einsum("...i,...j->...ij", m, m)
+        return cov / (self.n - 1)
+
+
+def delta_method(g, mean: np.ndarray, cov: np.ndarray, eps: float = 1e-7) -> tuple[np.ndarray, np.ndarray]:
+    """g(mean) and its standard error sqrt(J C J^T), J the gradient of g by central differences.
+
+    g maps (..., d) -> (...); mean (..., d); cov (..., d, d).
+    """
+    value = g(mean)
+    d = mean.shape[-1]
+    grads = []
+    for i in range(d):
+        h = eps * np.maximum(np.abs(mean[..., i]), 1e-300)
+        up, dn = mean.copy(), mean.copy()
+        up[..., i] += h
+        dn[..., i] -= h
+        grads.append((g(up) - g(dn)) / (2 * h))
+    J = np.stack(grads, axis=-1)
+    var = np.einsum("...i,...ij,...j->...", J, cov, J)
+    return value, np.sqrt(np.maximum(var, 0.0))
+
+
+def stress_ratio(m: np.ndarray) -> np.ndarray:
+    return m[..., 0] / m[..., 1]
+
+
+def mohr_coulomb(m: np.ndarray) -> np.ndarray:
+    """((s_xx - s_yy)^2 + 4 s_xy^2) / (s_xx + s_yy)^2: 1 for stress along one direction, sin^2(alpha) at MC yield."""
+    a, b, c = m[..., 0], m[..., 1], m[..., 2]
+    return ((a - b) ** 2 + 4 * c * c) / (a + b) ** 2
+
+
+def _grow_axis(a: np.ndarray, axis: int, before: int, after: int) -> np.ndarray:
+    if not (before or after):
+        return a
+    pad = [(0, 0)] * a.ndim
+    pad[axis] = (before, after)
+    return np.pad(a, pad)
+
+
+class StressStats:
+    """Coarse-grained stress over windows of n sites at each measured depth (SPEC section 5).
+
+    Window w holds the sites with x in [(w - 1/2) n, (w + 1/2) n); absent sites count as empty space.
+    sigma_xx/sigma_yy and the Mohr-Coulomb ratio come from the ensemble-mean stresses, with standard
+    errors by the delta method over piles.
+    """
+
+    name = "stress"
+
+    def __init__(self, depths, window: int):
+        self.depths = tuple(depths)
+        self.window = window
+        self.w_lo = 0
+        self.m = VectorMoments.zeros((len(self.depths), 0), 3)
+
+    def _grow(self, lo: int, hi: int) -> None:
+        nw = self.m.s1.shape[1]
+        if nw == 0:
+            self.w_lo, before, after = lo, 0, hi - lo + 1
+        else:
+            before = max(0, self.w_lo - lo)
+            after = max(0, hi - (self.w_lo + nw - 1))
+            self.w_lo -= before
+        self.m.s1 = _grow_axis(self.m.s1, 1, before, after)
+        self.m.s2 = _grow_axis(self.m.s2, 1, before, after)
+
+    def _add_block(self, w_first: int, n: int, s1: np.ndarray, s2: np.ndarray) -> None:
+        self._grow(w_first, w_first + s1.shape[1] - 1)
+        i0 = w_first - self.w_lo
+        self.m.s1[:, i0:i0 + s1.shape[1]] += s1
+        self.m.s2[:, i0:i0 + s1.shape[1]] += s2
+        self.m.n += n
+
+    def add(self, out) -> None:
+        x = out.stress
+        used = np.flatnonzero(np.any(x != 0, axis=(0, 1, 3)))
+        sel = x[:, :, used[0]:used[-1] + 1] if len(used) else x[:, :, :1]
+        first = (int(used[0]) if len(used) else 0) - out.w0
+        vm = VectorMoments.zeros(sel.shape[1:3], 3)
+        vm.add(sel)
+        self._add_block(first, vm.n, vm.s1, vm.s2)
+
+    def merge(self, other: "StressStats") -> "StressStats":
+        m = StressStats(self.depths, self.window)
+        for src in (self, other):
+            if src.m.s1.shape[1]:
+                n_before = m.m.n
+                m._add_block(src.w_lo, src.m.n, src.m.s1, src.m.s2)
+                m.m.n = n_before + src.m.n
+        return m
+
+    @property
+    def x(self) -> np.ndarray:
+        return (self.w_lo + np.arange(self.m.s1.shape[1])) * float(self.window)
+
+    def ratio(self) -> tuple[np.ndarray, np.ndarray]:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return delta_method(stress_ratio, self.m.mean(), self.m.cov_of_mean())
+
+    def mc(self) -> tuple[np.ndarray, np.ndarray]:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return delta_method(mohr_coulomb, self.m.mean(), self.m.cov_of_mean())
+
+    def variables(self) -> dict[str, Var]:
+        mean = self.m.mean()
+        cov = self.m.cov_of_mean()
+        se = np.sqrt(np.maximum(np.diagonal(cov, axis1=-2, axis2=-1), 0.0)) if self.m.n >= 2 else np.full(mean.shape, np.nan)
+        occupied = np.abs(mean[..., 1]) > 0
+        ratio, ratio_se = self.ratio()
+        mc, mc_se = self.mc()
+        out = {}
+        names = {0: ("sigma_xx", "xx"), 1: ("sigma_yy", "yy"), 2: ("sigma_xy", "xy (y up)")}
+        for i, (name, comp) in names.items():
+            out[name] = Var(("depth", "window"), mean[..., i], _attrs(
+                "W per grain", f"coarse-grained stress sigma_{comp} over windows of {self.window} sites"))
+            out[name + "_se"] = Var(("depth", "window"), se[..., i], _attrs("W per grain", f"standard error of {name}"))
+        out["stress_ratio"] = Var(("depth", "window"), np.where(occupied, ratio, np.nan), _attrs(
+            "1", "sigma_xx / sigma_yy of the ensemble-mean stresses"))
+        out["stress_ratio_se"] = Var(("depth", "window"), np.where(occupied, ratio_se, np.nan), _attrs(
+            "1", "standard error of stress_ratio, delta method over piles"))
+        out["mc_ratio"] = Var(("depth", "window"), np.where(occupied, mc, np.nan), _attrs(
+            "1", "Mohr-Coulomb ratio ((s_xx - s_yy)^2 + 4 s_xy^2) / (s_xx + s_yy)^2 of the mean stresses"))
+        out["mc_ratio_se"] = Var(("depth", "window"), np.where(occupied, mc_se, np.nan), _attrs(
+            "1", "standard error of mc_ratio, delta method over piles"))
+        return out
+
+
+class ForceStats:
+    """P(f) of f = V / <V> over the inner sites (|x| <= r/2) of each measured row, the arching weight
+    P(V = W), the exponential tail slope, and the adjacent-load correlation.
+
+    The kernels histogram V / v_scale(r) in fine bins (width 1/256), so batches merge by adding counts
+    and <V>, known only at the end, rescales the bins. Standard errors: <V>, the correlation and the
+    arching weight by the delta method over piles (sites of one pile are correlated); P(f) bins by Poisson
+    counts; the tail slope by maximum likelihood, s = 1 / mean(f - f0) over f > f0, error s / sqrt(n).
+    """
+
+    name = "forces"
+    LINEAR_EDGES = np.round(np.arange(0.0, 6.0 + 1e-9, 0.1), 10)
+    LOG_EDGES = np.geomspace(0.02, 10.0, 31)
+
+    def __init__(self, depths, v_scale, tail_from: float = 1.5):
+        from .kernels import FORCE_SUMS, HIST_BINS, HIST_PER_UNIT
+
+        self.depths = tuple(depths)
+        self.v_scale = np.asarray(v_scale, dtype=np.float64)
+        self.per_unit = HIST_PER_UNIT
+        self.tail_from = tail_from
+        self.hist = np.zeros((len(self.depths), HIST_BINS + 1), dtype=np.int64)
+        self.sums = VectorMoments.zeros((len(self.depths),), FORCE_SUMS)
+
+    def add(self, out) -> None:
+        self.hist += out.force_hist
+        self.sums.add(out.force_sums)
+
+    def merge(self, other: "ForceStats") -> "ForceStats":
+        m = ForceStats(self.depths, self.v_scale, self.tail_from)
+        m.hist = self.hist + other.hist
+        m.sums = self.sums.merged(other.sums)
+        return m
+
+    @staticmethod
+    def _mean_v(m):
+        return m[..., 1] / m[..., 0]
+
+    @staticmethod
+    def _corr(m):
+        mean = m[..., 1] / m[..., 0]
+        var = m[..., 2] / m[..., 0] - mean ** 2
+        return (m[..., 3] / m[..., 4] - mean ** 2) / var
+
+    @staticmethod
+    def _arching(m):
+        return m[..., 5] / m[..., 0]
+
+    def _est(self, g):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return delta_method(g, self.sums.mean(), self.sums.cov_of_mean())
+
+    def mean_v(self):
+        return self._est(self._mean_v)
+
+    def correlation(self):
+        return self._est(self._corr)
+
+    def arching(self):
+        return self._est(self._arching)
+
+    def fine_f(self) -> np.ndarray:
+        """f at the centre of each fine bin (depth, bins), the overflow bin excluded."""
+        nb = self.hist.shape[1] - 1
+        v = (np.arange(nb) + 0.5) / self.per_unit
+        return v[None, :] * (self.v_scale / self.mean_v()[0])[:, None]
+
+    def density(self, edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """P(f) and its Poisson error on the given f bin edges, for every depth."""
+        f = self.fine_f()
+        counts = self.hist[:, :-1]
+        total = self.hist.sum(axis=1)
+        P = np.zeros((len(self.depths), len(edges) - 1))
+        for d in range(len(self.depths)):
+            idx = np.digitize(f[d], edges) - 1
+            ok = (idx >= 0) & (idx < len(edges) - 1)
+            P[d] = np.bincount(idx[ok], weights=counts[d][ok], minlength=len(edges) - 1)
+        width = np.diff(edges)[None, :]
+        norm = np.maximum(total, 1)[:, None] * width
+        return P / norm, np.sqrt(P) / norm
+
+    def tail_slope(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(slope, standard error, samples in the tail) of P(f) ~ exp(-slope f) for f > tail_from."""
+        f = self.fine_f()
+        counts = self.hist[:, :-1].astype(np.float64)
+        tail = f > self.tail_from
+        n = np.where(tail, counts, 0.0).sum(axis=1)
+        excess = np.where(tail, counts * (f - self.tail_from), 0.0).sum(axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            slope = np.where(n > 0, n / excess, np.nan)
+            se = np.where(n > 0, slope / np.sqrt(n), np.nan)
+        return slope, se, n
+
+    def variables(self) -> dict[str, Var]:
+        mean, mean_se = self.mean_v()
+        corr, corr_se = self.correlation()
+        arch, arch_se = self.arching()
+        plin, plin_se = self.density(self.LINEAR_EDGES)
+        plog, plog_se = self.density(self.LOG_EDGES)
+        slope, slope_se, n_tail = self.tail_slope()
+        D = ("depth",)
+        return {
+            "v_mean": Var(D, mean, _attrs("W", "mean vertical load <V> of the inner sites")),
+            "v_mean_se": Var(D, mean_se, _attrs("W", "standard error of v_mean, delta method over piles")),
+            "adjacent_correlation": Var(D, corr, _attrs(
+                "1", "(<V_i V_i+1> - <V>^2) / var(V) over inner neighbours")),
+            "adjacent_correlation_se": Var(D, corr_se, _attrs("1", "standard error, delta method over piles")),
+            "arching_weight": Var(D, arch, _attrs("1", "P(V = W): fraction of inner sites that carry only their own weight")),
+            "arching_weight_se": Var(D, arch_se, _attrs("1", "standard error, delta method over piles")),
+            "pf_linear": Var(("depth", "f_linear"), plin, _attrs("1", "P(f) of f = V / <V>, linear bins")),
+            "pf_linear_se": Var(("depth", "f_linear"), plin_se, _attrs("1", "Poisson error of pf_linear")),
+            "pf_log": Var(("depth", "f_log"), plog, _attrs("1", "P(f) of f = V / <V>, logarithmic bins")),
+            "pf_log_se": Var(("depth", "f_log"), plog_se, _attrs("1", "Poisson error of pf_log")),
+            "tail_slope": Var(D, slope, _attrs(
+                "1", f"slope s of P(f) ~ exp(-s f) for f > {self.tail_from}, maximum likelihood")),
+            "tail_slope_se": Var(D, slope_se, _attrs("1", "standard error of tail_slope, s / sqrt(n)")),
+            "tail_samples": Var(D, n_tail, _attrs("1", f"inner sites with f > {self.tail_from}")),
+            "v_histogram": Var(("depth", "v_bin"), self.hist, _attrs(
+                "1", "counts of inner-site V / v_scale in bins of 1/256 (last bin: overflow)")),
+            "v_scale": Var(D, self.v_scale, _attrs("W", "load scale of the V histogram at each depth")),
+        }
+
+
+class ChainStats:
+    """Force chains: bonds of row r whose force exceeds c times the mean bond force of row r."""
+
+    name = "chains"
+
+    def __init__(self, rows: int, factor: float, geometry: str = "pile"):
+        self.factor = factor
+        self.geometry = geometry
+        self.m = Moments.zeros((rows, 2))
+        self.sites = 0.0
+        self.inner_sites = 0.0
+
+    def add(self, out) -> None:
+        self.m.add(out.chains)
+        self.sites += float(out.widths.sum())
+        rows = out.widths.shape[1]
+        inner = np.minimum(np.arange(1, rows + 1)[None, :], out.widths) if self.geometry == "pile" else out.widths
+        self.inner_sites += float(inner.sum())
+
+    def merge(self, other: "ChainStats") -> "ChainStats":
+        c = ChainStats(self.m.s1.shape[0], self.factor, self.geometry)
+        c.m = self.m.merged(other.m)
+        c.sites = self.sites + other.sites
+        c.inner_sites = self.inner_sites + other.inner_sites
+        return c
+
+    def inner_fraction(self) -> float:
+        total = self.m.s1[:, 0].sum()
+        return float(self.m.s1[:, 1].sum() / total) if total else float("nan")
+
+    def variables(self) -> dict[str, Var]:
+        mean, se = self.m.mean(), self.m.stderr()
+        c = self.factor
+        return {
+            "chain_bonds": Var(("row",), mean[:, 0], _attrs("bonds", f"mean number of bonds above {c} x their row's mean force")),
+            "chain_bonds_se": Var(("row",), se[:, 0], _attrs("bonds", "standard error of chain_bonds")),
+            "chain_bonds_inner": Var(("row",), mean[:, 1], _attrs("bonds", "chain bonds emitted by inner sites (|x| <= r/2)")),
+            "chain_bonds_inner_se": Var(("row",), se[:, 1], _attrs("bonds", "standard error of chain_bonds_inner")),
+            "chain_inner_fraction": Var((), np.float64(self.inner_fraction()), _attrs(
+                "1", "fraction of all chain bonds that the inner region emits")),
+            "inner_site_fraction": Var((), np.float64(self.inner_sites / max(self.sites, 1)), _attrs(
+                "1", "fraction of all sites in the inner region (what chains spread evenly would give)")),
+        }

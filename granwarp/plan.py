@@ -28,6 +28,13 @@ class Plan:
     floor: bool = True              # bottom-row floor forces
     diagnostics: bool = True        # rolling sites and fixpoint iterations per row, largest residual
     network: bool = False           # every row's forces, for small piles and for solve_pile
+    stress: bool = False            # coarse-grained stress in windows, at the measured depths
+    forces: bool = False            # P(f) histogram, arching and adjacent-load sums, at the measured depths
+    chains: bool = False            # force chains per row (bonds above c x their row's mean)
+
+    @property
+    def measures_depths(self) -> bool:
+        return self.stress or self.forces
 
     def __post_init__(self):
         checks = {
@@ -57,3 +64,6 @@ class Params:
     layer_width: int = 0                     # sites per row of a layer
     top_load: float = 0.0                    # force on each top site (uniform) or on one (point)
     top_load_site: int = 0
+    depths: tuple[int, ...] = ()             # row indices where stress and P(f) are measured
+    window: int = 20                         # sites per stress window
+    chain_factor: float = 4.0                # chains: bonds above chain_factor x their row's mean

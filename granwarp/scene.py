@@ -32,6 +32,14 @@ Schema (defaults in brackets):
     widths = true                     # w(r), lambda, angle of repose (pile only) [pile: true]
     floor = true                      # bottom-row floor forces and V by x [true]
     diagnostics = true                # rolling fraction, fixpoint iterations, residual [true]
+    stress = false                    # coarse-grained stress, stress ratio, Mohr-Coulomb ratio [false]
+    window = 20                       # sites per stress window [20]
+    force_distribution = false        # P(f), arching weight P(V = W), tail slope, adjacent correlation [false]
+    depths = [400]                    # rows (counted 1 .. rows) where stress and P(f) are measured [rows]
+    tail_from = 1.5                   # P(f) tail fit over f > tail_from [1.5]
+    chains = false                    # force chains per row [false]
+    chain_factor = 4.0                # chains: bonds above chain_factor x their row's mean force [4]
+    network_piles = 0                 # store the full network of the first N piles (figures, recordings) [0]
 
     [solver]
     tolerance = 1e-12                 # relative to a row's largest V [1e-12 float64, 1e-5 float32]
@@ -68,7 +76,8 @@ _SECTIONS = {
     "angles": {"min_deg", "max_deg"},
     "layer": {"width", "load", "load_value", "load_site"},
     "effects": {"weight", "rollover", "disorder"},
-    "observables": {"widths", "floor", "diagnostics"},
+    "observables": {"widths", "floor", "diagnostics", "stress", "window", "force_distribution", "depths",
+                    "tail_from", "chains", "chain_factor", "network_piles"},
     "solver": {"tolerance", "max_iterations"},
     "run": {"backend", "precision", "batch", "capacity"},
     "output": {"dir", "hdf5"},
@@ -97,6 +106,14 @@ class Scene:
     widths: bool = True
     floor: bool = True
     diagnostics: bool = True
+    stress: bool = False
+    window: int = 20
+    force_distribution: bool = False
+    depths: tuple[int, ...] = ()                   # () : the bottom row only
+    tail_from: float = 1.5
+    chains: bool = False
+    chain_factor: float = 4.0
+    network_piles: int = 0
     tolerance: float | None = None                 # None: the precision's default
     max_iterations: int = 10_000
     backend: str = "cpu"
@@ -136,7 +153,15 @@ class Scene:
             widths=self.widths,
             floor=self.floor,
             diagnostics=self.diagnostics,
+            stress=self.stress,
+            forces=self.force_distribution,
+            chains=self.chains,
         )
+
+    @property
+    def measured_depths(self) -> tuple[int, ...]:
+        """Depths (1 .. rows) where stress and P(f) are measured: the row index is depth - 1."""
+        return self.depths or (self.rows,)
 
     def params(self) -> Params:
         tmin, tmax = (self.theta_min, self.theta_max) if self.disorder else (self.theta_mean, self.theta_mean)
@@ -144,6 +169,8 @@ class Scene:
             rows=self.rows, seed=self.seed, theta_min=tmin, theta_max=tmax, weight=self.weight,
             tolerance=self.solver_tolerance, max_iterations=self.max_iterations, layer_width=self.layer_width,
             top_load=self.layer_load_value, top_load_site=self.layer_load_site,
+            depths=tuple(d - 1 for d in self.measured_depths) if (self.stress or self.force_distribution) else (),
+            window=self.window, chain_factor=self.chain_factor,
         )
 
     def with_overrides(self, **overrides: Any) -> "Scene":
@@ -172,11 +199,15 @@ def scene_to_dict(s: Scene) -> dict:
         "runs": s.runs, "seed": s.seed, "weight": s.weight,
         "angles": {"min_deg": s.theta_min_deg, "max_deg": s.theta_max_deg},
         "effects": {"weight": s.weight_effect, "rollover": s.rollover, "disorder": s.disorder},
-        "observables": {"floor": s.floor, "diagnostics": s.diagnostics},
+        "observables": {"floor": s.floor, "diagnostics": s.diagnostics, "stress": s.stress, "window": s.window,
+                        "force_distribution": s.force_distribution, "tail_from": s.tail_from,
+                        "chains": s.chains, "chain_factor": s.chain_factor, "network_piles": s.network_piles},
         "solver": {"max_iterations": s.max_iterations},
         "run": {"backend": s.backend, "precision": s.precision, "batch": s.batch, "capacity": s.capacity},
         "output": {"dir": s.output_dir, "hdf5": s.hdf5},
     }
+    if s.depths:
+        d["observables"]["depths"] = list(s.depths)
     if s.tolerance is not None:
         d["solver"]["tolerance"] = s.tolerance
     if s.geometry == "pile":
@@ -196,6 +227,8 @@ def scene_to_toml(s: Scene) -> str:
             return "true" if v else "false"
         if isinstance(v, str):
             return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        if isinstance(v, list):
+            return "[" + ", ".join(val(x) for x in v) + "]"
         return repr(v)
 
     lines = [f"{k} = {val(v)}" for k, v in d.items() if not isinstance(v, dict)]
@@ -291,6 +324,20 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
         problems.append("observables.widths: only for geometry = 'pile' (a layer's rows have a fixed width)")
     floor = c.get("observables.floor", True, bool, None, "true or false")
     diagnostics = c.get("observables.diagnostics", True, bool, None, "true or false")
+    stress = c.get("observables.stress", False, bool, None, "true or false")
+    window = c.get("observables.window", 20, int, pos_int, "an integer >= 1 (sites per window)")
+    force_distribution = c.get("observables.force_distribution", False, bool, None, "true or false")
+    depths = c.get("observables.depths", [], list, lambda v: len(v) > 0 and all(
+        isinstance(d, int) and not isinstance(d, bool) and d >= 1 for d in v),
+        "a non-empty list of integers >= 1 (rows from the top, 1 .. rows)")
+    if rows is not None and any(d > rows for d in depths):
+        problems.append(f"observables.depths: every depth must be in 1 .. {rows} (rows), got {depths!r}")
+    tail_from = c.get("observables.tail_from", 1.5, float, lambda v: math.isfinite(v) and 0 < v < 10,
+                      "a number between 0 and 10")
+    chains = c.get("observables.chains", False, bool, None, "true or false")
+    chain_factor = c.get("observables.chain_factor", 4.0, float, lambda v: math.isfinite(v) and v > 0,
+                         "a finite number > 0")
+    network_piles = c.get("observables.network_piles", 0, int, lambda v: v >= 0, "an integer >= 0")
 
     backend = c.get("run.backend", "cpu", str, lambda v: v in ("cpu", "cuda"), "'cpu' or 'cuda'")
     precision = c.get("run.precision", "float64", str, lambda v: v in ("float64", "float32"),
@@ -311,6 +358,9 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
         weight=weight, theta_min_deg=tmin, theta_max_deg=tmax, layer_width=width, layer_load=load,
         layer_load_value=load_value, layer_load_site=load_site, weight_effect=weight_effect,
         rollover=rollover, disorder=disorder, widths=widths, floor=floor, diagnostics=diagnostics,
+        stress=stress, window=window, force_distribution=force_distribution,
+        depths=tuple(sorted(set(depths))), tail_from=tail_from, chains=chains, chain_factor=chain_factor,
+        network_piles=network_piles,
         tolerance=tolerance, max_iterations=max_iterations, backend=backend, precision=precision,
         batch=batch, capacity=capacity, output_dir=output_dir, hdf5=hdf5, text=text,
     )

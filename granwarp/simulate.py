@@ -12,7 +12,8 @@ import numpy as np
 
 from .engine import BatchOutput, init_warp, prepare, run_batch
 from .errors import GranwarpError
-from .observables import DiagnosticStats, FloorStats, Var, WidthStats
+from .engine import _v_scale
+from .observables import ChainStats, DiagnosticStats, FloorStats, ForceStats, StressStats, Var, WidthStats
 from .scene import Scene, load_scene
 from .solve import RowForces, network_rows
 
@@ -41,6 +42,18 @@ class Result:
     @property
     def diagnostics(self) -> DiagnosticStats | None:
         return self.observables.get("diagnostics")
+
+    @property
+    def stress(self) -> StressStats | None:
+        return self.observables.get("stress")
+
+    @property
+    def forces(self) -> ForceStats | None:
+        return self.observables.get("forces")
+
+    @property
+    def chains(self) -> ChainStats | None:
+        return self.observables.get("chains")
 
     @property
     def lambda_(self) -> float:
@@ -82,6 +95,14 @@ def _accumulators(scene: Scene) -> dict:
         acc["floor"] = FloorStats(scene.rows, W, top)
     if scene.diagnostics:
         acc["diagnostics"] = DiagnosticStats(scene.rows)
+    plan, params = scene.plan(), scene.params()
+    if scene.stress:
+        acc["stress"] = StressStats(scene.measured_depths, scene.window)
+    if scene.force_distribution:
+        acc["forces"] = ForceStats(scene.measured_depths, [_v_scale(plan, params, r) for r in params.depths],
+                                   scene.tail_from)
+    if scene.chains:
+        acc["chains"] = ChainStats(scene.rows, scene.chain_factor, scene.geometry)
     return acc
 
 
@@ -130,6 +151,8 @@ def simulate(
     ids = np.arange(scene.runs) if piles is None else np.asarray(list(piles), dtype=np.int64)
     if ids.ndim != 1 or len(ids) == 0 or ids.min() < 0 or ids.max() >= 2**31:
         raise GranwarpError("piles must be a non-empty list of pile indices in 0 .. 2**31 - 1")
+    if isinstance(networks, int):
+        networks = max(networks, scene.network_piles)
     keep = set(ids[:networks].tolist()) if isinstance(networks, int) else set(networks)
     device = device_for(scene.backend)
     plan, params = scene.plan(), scene.params()

@@ -55,3 +55,17 @@ def push_residual(R: Any, L: Any, Gx: Any, hi: Any, lo: Any):
     dr = wp.abs(R - wp.max(zero, Gx - hi))
     dl = wp.abs(L - wp.max(zero, -Gx - lo))
     return wp.max(dr, dl)
+
+
+@wp.func
+def site_stress(f1: Any, f2: Any, c1: Any, s1: Any, c2: Any, s2: Any, pushes: Any):
+    """A site's contribution to the coarse-grained stress (SPEC section 5), with y up.
+
+    Each bond is counted once, at the site that emits it, with length one grain diameter:
+    f1 n1 n1 + f2 n2 n2 with n1 = (-c1, -s1), n2 = (c2, -s2); the horizontal pushes R + L add to xx.
+    Returns (sigma_xx, sigma_yy, sigma_xy) before division by the window size.
+    """
+    sxx = f1 * c1 * c1 + f2 * c2 * c2 + pushes
+    syy = f1 * s1 * s1 + f2 * s2 * s2
+    sxy = f1 * c1 * s1 - f2 * c2 * s2
+    return sxx, syy, sxy
