@@ -94,6 +94,26 @@ def simulate(
     _summary(result, target if s.hdf5 else None)
 
 
+@app.command()
+def report(
+    result: Path = typer.Argument(..., help="an HDF5 summary written by granwarp simulate"),
+    out: Optional[Path] = typer.Option(None, "--out", help="folder for the PNG figures "
+                                                           "(default: <RESULT stem>-report beside it)"),
+) -> None:
+    """Draw the paper's figures (PNG) from a summary: pile and chains, floor forces, stress, P(f), MC ratio."""
+    from granwarp.errors import GranwarpError
+    from granwarp.report import report as draw
+
+    try:
+        written, skipped = draw(result, out)
+    except GranwarpError as e:
+        _fail(str(e))
+    for p in written:
+        typer.echo(f"wrote {p}")
+    if skipped:
+        typer.echo(f"skipped (the summary lacks their data): {', '.join(skipped)}")
+
+
 def _summary(result, target) -> None:
     s = result.scene
     lines = [f"scene {s.name}: {result.n_piles} piles x {s.rows} rows, {s.geometry}, {s.precision} on {result.device}"]

@@ -113,6 +113,8 @@ def provenance(result, command_line: str | None = None) -> dict:
         "sites_solved": np.int64(result.sites),
         "wall_time_s": np.float64(result.wall_time),
         "kernel_build_time_s": np.float64(result.build_time),
+        "theta_mean_rad": np.float64(s.theta_mean),
+        "chain_factor": np.float64(s.chain_factor),
         "command_line": command_line if command_line is not None else " ".join(sys.argv),
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
     }

@@ -413,7 +413,8 @@ class StressStats:
         mean = self.m.mean()
         cov = self.m.cov_of_mean()
         se = np.sqrt(np.maximum(np.diagonal(cov, axis1=-2, axis2=-1), 0.0)) if self.m.n >= 2 else np.full(mean.shape, np.nan)
-        occupied = np.abs(mean[..., 1]) > 0
+        # ratios of near-empty edge windows are noise: report them where sigma_yy is above 2% of its peak
+        occupied = mean[..., 1] > 0.02 * np.max(mean[..., 1], axis=-1, keepdims=True, initial=0.0)
         ratio, ratio_se = self.ratio()
         mc, mc_se = self.mc()
         out = {}

@@ -13,7 +13,8 @@ def scene(text):
 
 
 def test_batches_merge_to_the_joint_run():
-    s = scene("rows = 60\nruns = 10\nseed = 4\n")
+    s = scene("rows = 60\nruns = 10\nseed = 4\n[observables]\nstress = true\nwindow = 5\n"
+              "force_distribution = true\ndepths = [30, 60]\nchains = true\n")
     joint = gw.simulate(s)
     a = gw.simulate(s, piles=range(0, 4))
     b = gw.simulate(s, piles=range(4, 10))
@@ -22,7 +23,9 @@ def test_batches_merge_to_the_joint_run():
     va, vb = merged.variables(), joint.variables()
     assert va.keys() == vb.keys()
     for name in va:
-        np.testing.assert_allclose(va[name].data, vb[name].data, rtol=1e-12, atol=1e-12, err_msg=name)
+        # standard errors of derived quantities use a numerical gradient: equal to its round-off
+        rtol = 1e-7 if name.endswith("_se") else 1e-12
+        np.testing.assert_allclose(va[name].data, vb[name].data, rtol=rtol, atol=1e-12, err_msg=name)
 
 
 def test_reference_pile_lambda():

@@ -1,0 +1,72 @@
+"""`granwarp report`: the figures a summary supports, and clear errors."""
+
+import builtins
+
+import pytest
+from typer.testing import CliRunner
+
+import granwarp as gw
+from granwarp.cli.main import app
+from granwarp.errors import GranwarpError
+from granwarp.report import report
+
+FULL = """name = "rep"
+rows = 60
+runs = 4
+[observables]
+stress = true
+window = 5
+force_distribution = true
+depths = [30, 60]
+chains = true
+network_piles = 1
+"""
+
+
+@pytest.fixture(scope="module")
+def summary(tmp_path_factory):
+    d = tmp_path_factory.mktemp("rep")
+    return gw.write_summary(d / "rep.h5", gw.simulate(gw.parse_scene(FULL)))
+
+
+def test_report_writes_every_figure(summary, tmp_path):
+    written, skipped = report(summary, tmp_path / "figs")
+    names = sorted(p.name for p in written)
+    assert names == sorted(["fig2_pile_chains.png", "floor_forces.png", "fig5_stress.png",
+                            "fig6_mohr_coulomb.png", "fig4_pf.png", "lambda.png"])
+    assert skipped == []
+    for p in written:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 5000
+
+
+def test_report_skips_figures_without_data(tmp_path):
+    s = gw.parse_scene('name = "bare"\nrows = 30\nruns = 2\n')
+    path = gw.write_summary(tmp_path / "bare.h5", gw.simulate(s))
+    written, skipped = report(path)
+    assert sorted(p.name for p in written) == ["floor_forces.png", "lambda.png"]
+    assert set(skipped) == {"pile", "stress", "mc", "pf"}
+    assert (tmp_path / "bare-report" / "lambda.png").exists()
+
+
+def test_report_cli_and_its_errors(summary, tmp_path):
+    r = CliRunner().invoke(app, ["report", str(summary), "--out", str(tmp_path)])
+    assert r.exit_code == 0 and "fig4_pf.png" in r.output
+    bad = tmp_path / "not.h5"
+    bad.write_text("hello")
+    r = CliRunner().invoke(app, ["report", str(bad)])
+    assert r.exit_code == 2 and "not a granwarp HDF5 summary" in r.stderr
+    r = CliRunner().invoke(app, ["report", str(tmp_path / "missing.h5")])
+    assert r.exit_code == 2 and "no such summary file" in r.stderr
+
+
+def test_report_without_matplotlib_says_how_to_install(summary, monkeypatch):
+    real = builtins.__import__
+
+    def no_mpl(name, *a, **k):
+        if name == "matplotlib" or name.startswith("matplotlib."):
+            raise ImportError(name)
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", no_mpl)
+    with pytest.raises(GranwarpError, match=r"pip install 'granwarp\[plot\]'"):
+        report(summary)
