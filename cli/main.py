@@ -52,9 +52,14 @@ def simulate(
     seed: Optional[int] = typer.Option(None, "--seed", help="seed of the random field"),
     backend: Optional[str] = typer.Option(None, "--backend", help="cpu or cuda"),
     precision: Optional[str] = typer.Option(None, "--precision", help="float64 or float32"),
+    record: Optional[bool] = typer.Option(None, "--record/--no-record",
+                                          help="write the rerun recording <out>/<scene>.rrd (default: the scene's)"),
+    live: bool = typer.Option(False, "--live", help="also stream the recording to a running rerun viewer"),
+    viewer_url: str = typer.Option("rerun+http://127.0.0.1:9876/proxy", "--viewer-url",
+                                   help="the viewer's gRPC address for --live"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
 ) -> None:
-    """Run a scene and write <out>/<scene>.h5 with its ensemble statistics."""
+    """Run a scene and write <out>/<scene>.h5 with its ensemble statistics (and <scene>.rrd when recorded)."""
     import granwarp
     from granwarp.errors import GranwarpError
 
@@ -65,33 +70,60 @@ def simulate(
     try:
         s = granwarp.load_scene(scene).with_overrides(
             runs=runs, rows=rows, seed=seed, backend=backend, precision=precision,
-            output_dir=str(out) if out is not None else None)
+            output_dir=str(out) if out is not None else None, recording=record)
     except GranwarpError as e:
         _fail(str(e))
+    if live and not s.recording:
+        _fail("--live: this run writes no recording (add --record, or set [recording] enabled = true)")
     target = Path(s.output_dir) / f"{s.name}.h5"
     if s.hdf5 and target.exists() and target.is_dir():
         _fail(f"--out: {target} is a folder, not a file path")
 
+    recorder = None
+    if s.recording:
+        from granwarp.recording import Recorder
+
+        try:
+            recorder = Recorder(s, Path(s.output_dir) / f"{s.name}.rrd", piles=list(range(min(s.recording_piles, s.runs))),
+                                max_sites=s.recording_max_sites, live=viewer_url if live else None)
+        except GranwarpError as e:
+            _fail(str(e))
     bar = None if quiet else _progress_bar(s.runs * s.rows)
     try:
-        result = granwarp.simulate(s, progress=bar.update if bar else None)
+        result = granwarp.simulate(s, progress=bar.update if bar else None, recorder=recorder)
     except GranwarpError as e:
         if bar:
             bar.close()
+        if recorder:
+            recorder.abort()
         _fail(str(e))
     except KeyboardInterrupt:
         if bar:
             bar.close()
+        if recorder:
+            recorder.abort()
         typer.echo("interrupted: nothing written", err=True)
         raise typer.Exit(130)
     if bar:
         bar.close()
+    left_out = None
+    if recorder:
+        import time
+
+        t0 = time.perf_counter()
+        left_out = recorder.finish(result)
+        recorder.seconds += time.perf_counter() - t0
     if s.hdf5:
         try:
             granwarp.write_summary(target, result, command_line=command_line)
         except OSError as e:
             _fail(f"cannot write {target}: {e}")
     _summary(result, target if s.hdf5 else None)
+    if recorder:
+        typer.echo(f"  wrote {recorder.path} (piles {', '.join(map(str, recorder.piles))}; "
+                   f"{recorder.seconds:.2f} s of the run went to recording)")
+        for line in left_out:
+            typer.echo(f"  recording left out: {line}")
 
 
 @app.command()

@@ -99,6 +99,16 @@ _REASONS = {
 }
 
 
+def _check_errors(err_code, err_row, err_value, pile_ids, params, cap) -> None:
+    codes = err_code.numpy()
+    bad = np.flatnonzero(codes)
+    if len(bad):
+        i = bad[0]
+        reason = _REASONS[int(codes[i])].format(max_iter=params.max_iterations, value=err_value.numpy()[i],
+                                                tol=params.tolerance, cap=cap)
+        raise SolverError(int(pile_ids[i]), int(err_row.numpy()[i]), reason)
+
+
 def _v_scale(plan: Plan, params: Params, r: int) -> float:
     """A load scale of row r, near its mean V (the perfect lattice's (r + 2) W / 2 in a pile)."""
     W = params.weight if plan.weight else 0.0
@@ -122,22 +132,27 @@ def run_batch(
     field: tuple[np.ndarray, np.ndarray] | None = None,
     chunk_rows: int | None = None,
     on_rows: Callable[[int], None] | None = None,
+    on_network_rows: Callable[[int, int, "BatchOutput"], None] | None = None,
 ) -> BatchOutput:
     """Run piles `pile_ids` through every row. With capacity None, a row buffer that overflows is
-    doubled and the batch rerun (a pile is a pure function of its index, so nothing changes)."""
+    doubled and the batch rerun (a pile is a pure function of its index, so nothing changes).
+
+    on_rows(n) is called after each chunk of n rows; with a network plan, on_network_rows(r0, r1, part)
+    gets the rows [r0, r1) of every pile as they are solved (part.network and part.widths hold those
+    rows only), so a recording can stream while the run goes on."""
     init_warp()
     auto = capacity is None
     cap = capacity or default_capacity(plan, params)
     while True:
         try:
-            return _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows)
+            return _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, on_network_rows)
         except SolverError as e:
             if not (auto and e.reason.startswith("the row grew wider")) or cap > 64 * params.rows + 64:
                 raise
             cap *= 2
 
 
-def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows) -> BatchOutput:
+def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, on_network_rows) -> BatchOutput:
     T = dtype_of(plan)
     if plan.geometry == "pile":
         cap += cap % 2
@@ -161,9 +176,11 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows) 
     iters = _empty((P, M), wp.int32, device) if plan.diagnostics else one2i
     floor_fx = _empty((P, cap), T, device) if plan.floor else one2t
     floor_v = _empty((P, cap), T, device) if plan.floor else one2t
+    step = chunk_rows or M
     if plan.network:
-        net_s0 = _empty((P, M), wp.int32, device)
-        net = {name: _empty((P, M, cap), T, device) for name in ("V", "Ax", "f1", "f2", "R", "L")}
+        # rows of the network are written per launch (row r at r - r_begin) and copied out after it
+        net_s0 = _empty((P, step), wp.int32, device)
+        net = {name: _empty((P, step, cap), T, device) for name in ("V", "Ax", "f1", "f2", "R", "L")}
     else:
         net_s0 = one2i
         net = {name: one3t for name in ("V", "Ax", "f1", "f2", "R", "L")}
@@ -204,7 +221,7 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows) 
               outputs=[Vb, Axb, s0, n, err_code, err_row, err_value, res_max])
 
     span = params.theta_max - params.theta_min
-    step = chunk_rows or M
+    net_parts = []
     for r0 in range(0, M, step):
         r1 = min(M, r0 + step)
         wp.launch(
@@ -219,14 +236,19 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows) 
         if on_rows is not None:
             wp.synchronize_device(device)
             on_rows(r1 - r0)
+        if plan.network:
+            _check_errors(err_code, err_row, err_value, pile_ids, params, cap)
+            part = {name: a.numpy()[:, :r1 - r0].copy() for name, a in net.items()}
+            part["s0"] = net_s0.numpy()[:, :r1 - r0].copy()
+            if on_network_rows is not None:
+                view = BatchOutput(plan=plan, pile_ids=np.asarray(pile_ids), capacity=cap, res_max=res_max.numpy(),
+                                   bottom_s0=s0.numpy(), bottom_n=n.numpy(), widths=widths.numpy()[:, r0:r1])
+                view.network = part
+                on_network_rows(r0, r1, view)
+            else:
+                net_parts.append(part)
 
-    codes = err_code.numpy()
-    bad = np.flatnonzero(codes)
-    if len(bad):
-        i = bad[0]
-        reason = _REASONS[int(codes[i])].format(max_iter=params.max_iterations, value=err_value.numpy()[i],
-                                                tol=params.tolerance, cap=cap)
-        raise SolverError(int(pile_ids[i]), int(err_row.numpy()[i]), reason)
+    _check_errors(err_code, err_row, err_value, pile_ids, params, cap)
 
     out = BatchOutput(plan=plan, pile_ids=np.asarray(pile_ids), capacity=cap, res_max=res_max.numpy(),
                       bottom_s0=s0.numpy(), bottom_n=n.numpy(), widths=widths.numpy())
@@ -245,7 +267,6 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows) 
         out.force_hist = force_hist.numpy()
     if plan.chains:
         out.chains = chains.numpy()
-    if plan.network:
-        out.network = {name: a.numpy() for name, a in net.items()}
-        out.network["s0"] = net_s0.numpy()
+    if net_parts:
+        out.network = {name: np.concatenate([p[name] for p in net_parts], axis=1) for name in net_parts[0]}
     return out

@@ -349,12 +349,12 @@ def pile_kernels(plan: Plan):
                                 prev_v = vd
                             prev_inner = inner
                     if wp.static(want_net):
-                        net_V[p, r, j] = V
-                        net_Ax[p, r, j] = Axb[p, cur + s]
-                        net_f1[p, r, j] = f1
-                        net_f2[p, r, j] = f2
-                        net_R[p, r, j] = Rs
-                        net_L[p, r, j] = Ls
+                        net_V[p, r - r_begin, j] = V
+                        net_Ax[p, r - r_begin, j] = Axb[p, cur + s]
+                        net_f1[p, r - r_begin, j] = f1
+                        net_f2[p, r - r_begin, j] = f2
+                        net_R[p, r - r_begin, j] = Rs
+                        net_L[p, r - r_begin, j] = Ls
                 if wp.static(want_forces and periodic):
                     # the ring closes: the last site neighbours the first
                     if d >= 0:
@@ -384,7 +384,7 @@ def pile_kernels(plan: Plan):
                     err_code[p] = ERR_NONFINITE
                     err_row[p] = r
                 if wp.static(want_net):
-                    net_s0[p, r] = s0
+                    net_s0[p, r - r_begin] = s0
                 width_out[p, r] = n
                 if wp.static(want_diag):
                     rolled_out[p, r] = rolled

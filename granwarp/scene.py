@@ -52,8 +52,13 @@ Schema (defaults in brackets):
     capacity = 0                      # row-buffer slots; 0: automatic (grows as needed)
 
     [output]
-    dir = "recordings"                # where <name>.h5 goes
+    dir = "recordings"                # where <name>.h5 (and <name>.rrd) go
     hdf5 = true                       # write the HDF5 summary
+
+    [recording]                       # a rerun recording <name>.rrd of the first piles
+    enabled = false                   # [false; true in the default scene]
+    piles = 1                         # how many piles to record [1]
+    max_sites = 1000000               # sites per pile recorded in full; deeper rows keep chains only
 """
 
 from __future__ import annotations
@@ -81,6 +86,7 @@ _SECTIONS = {
     "solver": {"tolerance", "max_iterations"},
     "run": {"backend", "precision", "batch", "capacity"},
     "output": {"dir", "hdf5"},
+    "recording": {"enabled", "piles", "max_sites"},
 }
 _TOP = {"name", "description", "geometry", "rows", "runs", "seed", "weight"}
 
@@ -122,6 +128,9 @@ class Scene:
     capacity: int = 0
     output_dir: str = "recordings"
     hdf5: bool = True
+    recording: bool = False
+    recording_piles: int = 1
+    recording_max_sites: int = 1_000_000
     text: str = field(default="", compare=False)   # the TOML it came from, for provenance
 
     @property
@@ -177,7 +186,7 @@ class Scene:
         """A copy with run-time overrides (rows, runs, seed, backend, precision, ...), validated again."""
         data = scene_to_dict(self)
         where = {"rows": None, "runs": None, "seed": None, "backend": "run", "precision": "run",
-                 "batch": "run", "output_dir": ("output", "dir")}
+                 "batch": "run", "output_dir": ("output", "dir"), "recording": ("recording", "enabled")}
         for key, value in overrides.items():
             if value is None:
                 continue
@@ -205,6 +214,7 @@ def scene_to_dict(s: Scene) -> dict:
         "solver": {"max_iterations": s.max_iterations},
         "run": {"backend": s.backend, "precision": s.precision, "batch": s.batch, "capacity": s.capacity},
         "output": {"dir": s.output_dir, "hdf5": s.hdf5},
+        "recording": {"enabled": s.recording, "piles": s.recording_piles, "max_sites": s.recording_max_sites},
     }
     if s.depths:
         d["observables"]["depths"] = list(s.depths)
@@ -349,6 +359,9 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
     max_iterations = c.get("solver.max_iterations", 10_000, int, pos_int, "an integer >= 1")
     output_dir = c.get("output.dir", "recordings", str, lambda v: v.strip() != "", "a non-empty path")
     hdf5 = c.get("output.hdf5", True, bool, None, "true or false")
+    recording = c.get("recording.enabled", False, bool, None, "true or false")
+    recording_piles = c.get("recording.piles", 1, int, pos_int, "an integer >= 1")
+    recording_max_sites = c.get("recording.max_sites", 1_000_000, int, pos_int, "an integer >= 1")
 
     problems += c.problems
     if problems:
@@ -362,7 +375,8 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
         depths=tuple(sorted(set(depths))), tail_from=tail_from, chains=chains, chain_factor=chain_factor,
         network_piles=network_piles,
         tolerance=tolerance, max_iterations=max_iterations, backend=backend, precision=precision,
-        batch=batch, capacity=capacity, output_dir=output_dir, hdf5=hdf5, text=text,
+        batch=batch, capacity=capacity, output_dir=output_dir, hdf5=hdf5, recording=recording,
+        recording_piles=recording_piles, recording_max_sites=recording_max_sites, text=text,
     )
 
 

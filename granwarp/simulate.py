@@ -132,6 +132,7 @@ def simulate(
     piles: np.ndarray | list[int] | range | None = None,
     networks: int | list[int] = 0,
     progress: Callable[[int, int], None] | None = None,
+    recorder=None,
     **overrides,
 ) -> Result:
     """Run a scene and return its merged observables.
@@ -142,6 +143,7 @@ def simulate(
     networks: keep the full force network (every row) of the first N piles run, or of the listed
         pile indices; returned in Result.networks. Costs memory of rows x width per pile kept.
     progress: called as progress(done, total) in units of pile-rows.
+    recorder: a recording.Recorder; the rows of its piles are streamed to it while they are solved.
     overrides: rows, runs, seed, backend, precision, batch (validated like the scene file).
     """
     if not isinstance(scene, Scene):
@@ -154,6 +156,9 @@ def simulate(
     if isinstance(networks, int):
         networks = max(networks, scene.network_piles)
     keep = set(ids[:networks].tolist()) if isinstance(networks, int) else set(networks)
+    recorded = set(recorder.piles) if recorder is not None else set()
+    if recorded - set(ids.tolist()):
+        raise GranwarpError(f"recorded piles {sorted(recorded - set(ids.tolist()))} are not in this run")
     device = device_for(scene.backend)
     plan, params = scene.plan(), scene.params()
     acc = _accumulators(scene)
@@ -169,27 +174,41 @@ def simulate(
 
     nets: dict[int, list[RowForces]] = {}
     sites = 0
+    net_piles = keep | recorded
     build_time = prepare(plan, device)
-    if keep:
+    if net_piles:
         build_time += prepare(type(plan)(**{**plan.__dict__, "network": True}), device)
     t0 = time.perf_counter()
-    groups = [np.array(sorted(keep & set(ids.tolist())), dtype=np.int64)] if keep else []
-    rest = ids[~np.isin(ids, list(keep))] if keep else ids
+    net_group = np.array([p for p in ids.tolist() if p in net_piles], dtype=np.int64)
+    groups = [net_group] if len(net_group) else []
+    rest = ids[~np.isin(ids, net_group)]
     groups += [rest[i:i + batch] for i in range(0, len(rest), batch)]
-    for group in groups:
-        if len(group) == 0:
-            continue
-        want_net = bool(keep) and group is groups[0]
+
+    def stream(r0: int, r1: int, part: BatchOutput) -> None:
+        # a batch whose row buffers had to grow is rerun from row 0: its rows repeat, identical
+        for i, pid in enumerate(net_group.tolist()):
+            rows = network_rows(part, i, first_row=r0)
+            if pid in keep:
+                have = nets.setdefault(pid, [])
+                have.extend(rows[max(0, len(have) - r0):])
+            if pid in recorded:
+                recorder.rows(pid, r0, rows)
+
+    for gi, group in enumerate(groups):
+        want_net = gi == 0 and len(net_group) > 0
         gplan = plan if not want_net else type(plan)(**{**plan.__dict__, "network": True})
+        gchunk = chunk
+        if want_net:
+            # stream the network in chunks small enough to bound its buffers (~256 MiB)
+            per_row = len(group) * (2 * scene.rows + 32) * 6 * 8
+            gchunk = max(1, min(chunk or scene.rows, (256 << 20) // per_row))
         out: BatchOutput = run_batch(
-            gplan, params, group, device=device, capacity=scene.capacity or None, chunk_rows=chunk,
+            gplan, params, group, device=device, capacity=scene.capacity or None, chunk_rows=gchunk,
             on_rows=(lambda r, n=len(group): tick(r, n)) if progress else None,
+            on_network_rows=stream if want_net else None,
         )
         sites += int(out.widths.sum())
         for a in acc.values():
             a.add(out)
-        if want_net:
-            for i, pid in enumerate(group):
-                nets[int(pid)] = network_rows(out, i)
     wall = time.perf_counter() - t0
     return Result(scene, len(ids), sites, wall, device, acc, nets, build_time)

@@ -24,16 +24,17 @@ class RowForces:
     L: np.ndarray
 
 
-def network_rows(out, pile: int = 0) -> list[RowForces]:
-    """Split a batch's full network (Plan.network) into the rows of one pile of the batch."""
+def network_rows(out, pile: int = 0, first_row: int = 0) -> list[RowForces]:
+    """Split a batch's full network (Plan.network) into the rows of one pile of the batch; the arrays
+    hold rows first_row, first_row + 1, ... (a part streamed during the run starts past 0)."""
     rows = []
     net = out.network
-    for r in range(net["s0"].shape[1]):
-        n = int(out.widths[pile, r])
-        s = int(net["s0"][pile, r]) + np.arange(n)
+    for i in range(net["s0"].shape[1]):
+        n = int(out.widths[pile, i])
+        s = int(net["s0"][pile, i]) + np.arange(n)
         rows.append(RowForces(
-            k=out.slot_k(s, r),
-            **{name: net[name][pile, r, :n].astype(np.float64) for name in ("V", "Ax", "f1", "f2", "R", "L")},
+            k=out.slot_k(s, first_row + i),
+            **{name: net[name][pile, i, :n].astype(np.float64) for name in ("V", "Ax", "f1", "f2", "R", "L")},
         ))
     return rows
 

@@ -1,0 +1,319 @@
+"""Rerun recordings of piles: grains, bonds, pushes, force chains and floor forces, row by row.
+
+The recording is the way a user first sees a pile: scrub the `row` timeline and the pile builds
+top-down. rerun-sdk is imported here only, so a run without a recording (or on a machine without
+rerun) needs nothing but Warp.
+
+Entity paths:
+    scene                       the scene TOML (static text)
+    notes                       what the recording holds and what it left out (static text)
+    piles/<p>/grains            grains of row r at (k/2, -r h): inner region sand, buttresses blue
+    piles/<p>/rolled            the grains of row r that rolled (R > 0 or L > 0), ringed in red
+    piles/<p>/bonds             downward bonds, colour and width by force / the row's mean bond force
+    piles/<p>/pushes            the horizontal bonds of rolled grains (to the neighbour they lean on)
+    piles/<p>/chains            force chains: bonds above chain_factor x the row's mean bond force
+    piles/<p>/floor             floor forces of the bottom row, as arrows (at the last row)
+    ensemble/lambda, ensemble/rolling_fraction      along the row timeline
+    ensemble/floor/*, ensemble/stress/*, ensemble/pf/*   profiles of the run's ensemble (static)
+
+Large piles: each recorded pile keeps its first `max_sites` sites (whole rows) in full; deeper rows
+keep only their chains and pushes. What was left out is said in `notes` and returned by `finish`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import GranwarpError
+
+# a perceptual ramp (viridis, 6 stops) for bond force / row mean in [0, chain factor]
+_RAMP = np.array([[68, 1, 84], [65, 68, 135], [42, 120, 142], [34, 168, 132], [122, 209, 81], [253, 231, 37]], float)
+INNER_COLOR = (214, 178, 112, 255)
+OUTER_COLOR = (96, 140, 196, 255)
+ROLLED_COLOR = (220, 40, 40, 255)
+PUSH_COLOR = (255, 140, 0, 255)
+CHAIN_COLOR = (230, 20, 20, 255)
+
+
+def force_colors(rel: np.ndarray, top: float) -> np.ndarray:
+    """RGBA colours of bonds with relative force `rel` (force / row mean) on a ramp clipped at `top`."""
+    t = np.clip(rel / top, 0.0, 1.0) * (len(_RAMP) - 1)
+    i = np.minimum(t.astype(int), len(_RAMP) - 2)
+    w = (t - i)[:, None]
+    rgb = _RAMP[i] * (1 - w) + _RAMP[i + 1] * w
+    return np.hstack([rgb, np.full((len(rel), 1), 255.0)]).astype(np.uint8)
+
+
+def bond_radius(rel: np.ndarray, top: float) -> np.ndarray:
+    return (0.02 + 0.10 * np.clip(rel / top, 0.0, 1.0)).astype(np.float32)
+
+
+def _segments(rr, a: np.ndarray, b: np.ndarray):
+    """Two-point line strips a[i] -> b[i] as the arrow array rerun stores, built without rerun's
+    per-strip Python loop (the cost of a recording is mostly this conversion otherwise)."""
+    import pyarrow as pa
+    from rerun.components import LineStrip2DBatch
+    from rerun.encodings import Vec2DBatch
+
+    pts = np.empty((2 * len(a), 2), dtype=np.float32)
+    pts[0::2], pts[1::2] = a, b
+    offsets = pa.array(np.arange(0, 2 * len(a) + 1, 2, dtype=np.int32))
+    return pa.ListArray.from_arrays(offsets, Vec2DBatch(pts).as_arrow_array(), type=LineStrip2DBatch._ARROW_DATATYPE)
+
+
+def _rerun():
+    try:
+        import rerun as rr
+        import rerun.blueprint as rrb
+    except ImportError:
+        raise GranwarpError("recordings need rerun-sdk: pip install rerun-sdk") from None
+    return rr, rrb
+
+
+def blueprint(piles: list[int]):
+    _, rrb = _rerun()
+    grow = [rrb.VisibleTimeRange("row", start=rrb.TimeRangeBoundary.infinite(),
+                                 end=rrb.TimeRangeBoundary.cursor_relative())]
+    pile_views = [rrb.Spatial2DView(name=f"pile {p}", origin=f"piles/{p}", time_ranges=grow) for p in piles]
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Tabs(*pile_views) if len(pile_views) > 1 else pile_views[0],
+            rrb.Vertical(
+                rrb.TimeSeriesView(name="lambda(r) and rolling fraction", origin="ensemble",
+                                   contents=["ensemble/lambda", "ensemble/rolling_fraction"]),
+                rrb.Tabs(
+                    rrb.Spatial2DView(name="floor forces f_x, f_y vs x", origin="ensemble/floor"),
+                    rrb.Spatial2DView(name="stress vs x", origin="ensemble/stress"),
+                    rrb.Spatial2DView(name="log10 P(f) vs f", origin="ensemble/pf"),
+                ),
+                rrb.Tabs(rrb.TextDocumentView(name="notes", origin="notes"),
+                         rrb.TextDocumentView(name="scene", origin="scene")),
+                row_shares=[2, 3, 2],
+            ),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(state="expanded"),
+        collapse_panels=False,
+    )
+
+
+class Recorder:
+    """Streams the first piles of a run into a .rrd file (and, with `live`, to a running viewer).
+
+    The file is written to a temporary path beside `path` and renamed by `finish`, so an interrupted
+    run leaves no partial recording.
+    """
+
+    def __init__(self, scene, path: str | os.PathLike, *, piles: list[int], max_sites: int = 1_000_000,
+                 live: str | None = None):
+        rr, _ = _rerun()
+        self.scene = scene
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
+        self.piles = list(piles)
+        self.max_sites = int(max_sites)
+        self.h = math.tan(scene.theta_mean) / 2
+        self.c = scene.chain_factor
+        self.sites = {p: 0 for p in self.piles}
+        self.full_rows = {p: 0 for p in self.piles}
+        self.rows_seen = {p: 0 for p in self.piles}
+        self.bottom = {}
+        self.seconds = 0.0                       # time spent recording, for the cost report
+        t0 = time.perf_counter()
+        self.rec = rr.RecordingStream("granwarp", recording_id=f"{scene.name}")
+        sinks = [rr.FileSink(str(self.tmp))]
+        if live:
+            sinks.append(rr.GrpcSink(live))
+        self.rec.set_sinks(*sinks, default_blueprint=blueprint(self.piles))
+        from .scene import scene_to_toml
+
+        self.rec.log("scene", rr.TextDocument(f"```toml\n{scene_to_toml(scene)}```",
+                                              media_type=rr.MediaType.MARKDOWN), static=True)
+        self.seconds += time.perf_counter() - t0
+
+    # -- rows, as the run solves them ---------------------------------------------------------------
+    def rows(self, pile: int, first_row: int, rows) -> None:
+        """Log rows first_row, first_row + 1, ... of a recorded pile (a list of RowForces)."""
+        t0 = time.perf_counter()
+        try:
+            self._rows(pile, first_row, rows)
+        finally:
+            self.seconds += time.perf_counter() - t0
+
+    def _rows(self, pile: int, first_row: int, rows) -> None:
+        rr, _ = _rerun()
+        skip = self.rows_seen[pile] - first_row   # rows already logged (a batch rerun from row 0)
+        if skip > 0:
+            rows, first_row = rows[skip:], first_row + skip
+        if not rows:
+            return
+        r_idx = np.arange(first_row, first_row + len(rows))
+        n = np.array([len(row.k) for row in rows])
+        budget_rows = 0
+        total = self.sites[pile]
+        if self.full_rows[pile] == self.rows_seen[pile]:      # still recording in full
+            for cnt in n:
+                if total + cnt > self.max_sites:
+                    break
+                total += cnt
+                budget_rows += 1
+        self.sites[pile] = total
+        self.full_rows[pile] += budget_rows
+        self.rows_seen[pile] += len(rows)
+        self.bottom[pile] = (r_idx[-1], rows[-1])
+
+        k = np.concatenate([row.k for row in rows])
+        rr_site = np.repeat(r_idx, n)
+        x, y = k / 2.0, -rr_site * self.h
+        V = np.concatenate([row.V for row in rows])
+        f1 = np.concatenate([row.f1 for row in rows])
+        f2 = np.concatenate([row.f2 for row in rows])
+        R = np.concatenate([row.R for row in rows])
+        L = np.concatenate([row.L for row in rows])
+        mean = np.repeat([(row.f1.sum() + row.f2.sum()) / (2 * len(row.k)) for row in rows], n)
+        pos = np.stack([x, y], -1).astype(np.float32)
+        base = f"piles/{pile}"
+
+        def send(entity, counts, rows_mask, archetype_columns):
+            keep = rows_mask
+            if not keep.any():
+                return
+            self.rec.send_columns(f"{base}/{entity}", indexes=[rr.TimeColumn("row", sequence=r_idx[keep])],
+                                  columns=archetype_columns.partition(counts[keep]))
+
+        full = np.arange(len(rows)) < budget_rows
+        site_full = np.repeat(full, n)
+        if full.any():
+            inner = np.abs(k) <= rr_site
+            colors = np.where(inner[:, None], np.array(INNER_COLOR, np.uint8), np.array(OUTER_COLOR, np.uint8))
+            sel = site_full
+            send("grains", n, full, rr.Points2D.columns(positions=pos[sel], colors=colors[sel].astype(np.uint8),
+                                                        radii=np.full(sel.sum(), 0.25, np.float32)))
+            rolled = sel & ((R > 0) | (L > 0))
+            per_row = np.bincount(np.repeat(np.arange(len(rows)), n)[rolled], minlength=len(rows))
+            send("rolled", per_row, full & (per_row > 0), rr.Points2D.columns(
+                positions=pos[rolled], colors=np.tile(np.array(ROLLED_COLOR, np.uint8), (rolled.sum(), 1)),
+                radii=np.full(rolled.sum(), 0.4, np.float32)))
+            # bonds: two per site, to (x -/+ 1/2, y - h)
+            a = np.repeat(pos[sel], 2, axis=0)
+            b = a.copy()
+            b[0::2, 0] -= 0.5
+            b[1::2, 0] += 0.5
+            b[:, 1] -= self.h
+            rel = (np.stack([f1[sel], f2[sel]], 1) / mean[sel, None]).ravel()
+            send("bonds", 2 * n, full, rr.LineStrips2D.columns(
+                strips=_segments(rr, a, b), colors=force_colors(rel, self.c), radii=bond_radius(rel, self.c)))
+        # pushes and chains: every recorded row
+        row_of_site = np.repeat(np.arange(len(rows)), n)
+        push = (R > 0) | (L > 0)
+        if push.any():
+            dx = np.where(R > 0, 1.0, -1.0)[push]
+            a = pos[push]
+            b = a.copy()
+            b[:, 0] += dx
+            force = np.where(R > 0, R, L)[push]
+            per_row = np.bincount(row_of_site[push], minlength=len(rows))
+            send("pushes", per_row, per_row > 0, rr.LineStrips2D.columns(
+                strips=_segments(rr, a, b), colors=np.tile(np.array(PUSH_COLOR, np.uint8), (push.sum(), 1)),
+                radii=bond_radius(force / mean[push], self.c)))
+        thr = self.c * mean
+        strong1, strong2 = f1 > thr, f2 > thr
+        if strong1.any() or strong2.any():
+            starts = np.concatenate([pos[strong1], pos[strong2]])
+            ends = starts.copy()
+            ends[: strong1.sum(), 0] -= 0.5
+            ends[strong1.sum():, 0] += 0.5
+            ends[:, 1] -= self.h
+            rows_of = np.concatenate([row_of_site[strong1], row_of_site[strong2]])
+            order = np.argsort(rows_of, kind="stable")
+            per_row = np.bincount(rows_of, minlength=len(rows))
+            rel = np.concatenate([f1[strong1] / mean[strong1], f2[strong2] / mean[strong2]])[order]
+            send("chains", per_row, per_row > 0, rr.LineStrips2D.columns(
+                strips=_segments(rr, starts[order], ends[order]),
+                colors=np.tile(np.array(CHAIN_COLOR, np.uint8), (len(order), 1)),
+                radii=(0.08 + 0.04 * np.clip(rel / self.c - 1, 0, 2)).astype(np.float32)))
+        del V
+
+    # -- the end of the run --------------------------------------------------------------------------
+    def finish(self, result) -> list[str]:
+        """Log the floor forces and the ensemble results, close the file; returns what was left out."""
+        rr, _ = _rerun()
+        left_out = []
+        for p in self.piles:
+            if p not in self.bottom:
+                continue
+            r, row = self.bottom[p]
+            Rl = np.concatenate([[0.0], row.R[:-1]])
+            Lr = np.concatenate([row.L[1:], [0.0]])
+            gx = row.Ax + Rl - Lr - row.R + row.L
+            scale = 3 * self.h / max(row.V.max(), 1e-300)
+            origins = np.stack([row.k / 2, np.full(len(row.k), -r * self.h - self.h)], -1)
+            self.rec.set_time("row", sequence=int(r))
+            self.rec.log(f"piles/{p}/floor", rr.Arrows2D(origins=origins, vectors=np.stack([gx, -row.V], -1) * scale,
+                                                         colors=[(40, 40, 40, 255)], radii=0.08))
+            if self.full_rows[p] < self.rows_seen[p]:
+                left_out.append(f"pile {p}: rows {self.full_rows[p]}..{self.rows_seen[p] - 1} keep only chains and "
+                                f"pushes (grains and other bonds past {self.max_sites:,} sites are left out)")
+        self.rec.reset_time()
+        self._ensemble(rr, result)
+        notes = ["# granwarp recording", "",
+                 f"Scene `{self.scene.name}`: {result.n_piles} piles x {self.scene.rows} rows; recorded piles "
+                 f"{', '.join(map(str, self.piles))}.", "",
+                 "Scrub the `row` timeline: the pile builds top-down. Grains: sand = inner region (|x| <= r/2), "
+                 "blue = buttresses, red rings = grains that rolled. Bonds: colour and width by force over "
+                 f"the row's mean bond force (ramp clipped at {self.c:g}); orange = pushes of rolled grains on "
+                 f"their neighbours; red = force chains (bonds above {self.c:g} x the row's mean). Arrows: "
+                 "floor forces of the bottom row.", ""]
+        notes += ["Left out: " + "; ".join(left_out) + "."] if left_out else ["Nothing was left out."]
+        self.rec.log("notes", rr.TextDocument("\n".join(notes), media_type=rr.MediaType.MARKDOWN), static=True)
+        self.rec.flush()
+        self.rec.disconnect()
+        os.replace(self.tmp, self.path)
+        return left_out
+
+    def _ensemble(self, rr, result) -> None:
+        v = result.variables()
+        M = result.scene.rows
+        rows = np.arange(M)
+        if "lambda_row" in v:
+            self.rec.send_columns("ensemble/lambda", indexes=[rr.TimeColumn("row", sequence=rows)],
+                                  columns=rr.Scalars.columns(scalars=v["lambda_row"].data))
+        if "rolling_fraction" in v:
+            self.rec.send_columns("ensemble/rolling_fraction", indexes=[rr.TimeColumn("row", sequence=rows)],
+                                  columns=rr.Scalars.columns(scalars=v["rolling_fraction"].data))
+
+        def curve(path, x, y, color):
+            ok = np.isfinite(y)
+            if ok.sum() > 1:
+                self.rec.log(path, rr.LineStrips2D([np.stack([x[ok], y[ok]], -1)], colors=[color], radii=0.5),
+                             static=True)
+
+        if result.floor is not None:
+            x = result.floor.x
+            curve("ensemble/floor/f_y", x, v["floor_fy"].data, (31, 119, 180))
+            curve("ensemble/floor/f_x", x, v["floor_fx"].data, (255, 127, 14))
+        if result.stress is not None:
+            x = result.stress.x
+            for name, col in (("sigma_yy", (31, 119, 180)), ("sigma_xx", (255, 127, 14)), ("sigma_xy", (44, 160, 44))):
+                curve(f"ensemble/stress/{name}", x, v[name].data[-1], col)
+        if result.forces is not None:
+            f = 0.5 * (result.forces.LINEAR_EDGES[1:] + result.forces.LINEAR_EDGES[:-1])
+            for d, depth in enumerate(result.scene.measured_depths):
+                P = v["pf_linear"].data[d]
+                with np.errstate(divide="ignore"):
+                    # f stretched x10 so that the curve is not flat against log10 P in a 2D view
+                    curve(f"ensemble/pf/depth_{depth}", 10 * f, np.where(P > 0, np.log10(P), np.nan),
+                          tuple(int(c) for c in _RAMP[d % len(_RAMP)]))
+
+    def abort(self) -> None:
+        try:
+            self.rec.disconnect()
+        finally:
+            if self.tmp.exists():
+                self.tmp.unlink()

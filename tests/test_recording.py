@@ -1,0 +1,162 @@
+"""Rerun recordings, read back with rerun's own reader (rerun.chunk.RrdReader)."""
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import granwarp as gw
+from granwarp.cli.main import app
+from granwarp.recording import Recorder, force_colors
+
+SCENE = """name = "rec"
+rows = 40
+runs = 3
+seed = 17
+[observables]
+stress = true
+window = 5
+force_distribution = true
+chains = true
+chain_factor = 2.0
+[recording]
+enabled = true
+"""
+
+
+@pytest.fixture(autouse=True)
+def private_home(tmp_path, monkeypatch):
+    """Keep rerun's config and analytics out of the user's home."""
+    home = tmp_path / "home"
+    home.mkdir()
+    for var in ("HOME", "XDG_CONFIG_HOME", "XDG_DATA_HOME", "XDG_CACHE_HOME"):
+        monkeypatch.setenv(var, str(home))
+    monkeypatch.setenv("RERUN_ANALYTICS", "0")
+
+
+def read(path):
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(path)
+    chunks = {}
+    for ch in reader.stream():
+        chunks.setdefault(ch.entity_path, []).append(ch.to_record_batch())
+    return reader, chunks
+
+
+def by_row(batches, column):
+    """{row: list of values} of a component column over the `row` timeline."""
+    out = {}
+    for rb in batches:
+        rows = rb.column("row").to_pylist()
+        vals = rb.column(column).to_pylist()
+        for r, v in zip(rows, vals):
+            out.setdefault(r, []).extend(v)
+    return out
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    d = tmp_path_factory.mktemp("rrd")
+    scene = gw.parse_scene(SCENE)
+    rec = Recorder(scene, d / "rec.rrd", piles=[0])
+    res = gw.simulate(scene, recorder=rec, networks=1)
+    left = rec.finish(res)
+    return scene, res, d / "rec.rrd", left
+
+
+def test_entities_blueprint_and_static_data(recorded):
+    scene, res, path, left = recorded
+    reader, chunks = read(path)
+    assert len(reader.recordings()) == 1 and len(reader.blueprints()) == 1
+    for entity in ("grains", "rolled", "bonds", "pushes", "chains", "floor"):
+        assert f"/piles/0/{entity}" in chunks
+    for entity in ("/scene", "/notes", "/ensemble/lambda", "/ensemble/floor/f_y", "/ensemble/stress/sigma_yy",
+                   f"/ensemble/pf/depth_{scene.rows}"):
+        assert entity in chunks, entity
+    assert left == []
+    scene_text = chunks["/scene"][0].column("TextDocument:text").to_pylist()[0][0]
+    assert 'name = "rec"' in scene_text
+    assert "Nothing was left out" in chunks["/notes"][0].column("TextDocument:text").to_pylist()[0][0]
+    # per-row data lives on the row timeline, not as static data
+    assert "row" in chunks["/piles/0/grains"][0].schema.names
+    assert "row" not in chunks["/scene"][0].schema.names
+
+
+def test_grains_and_bonds_per_row_follow_the_pile(recorded):
+    scene, res, path, _ = recorded
+    _, chunks = read(path)
+    rows = res.networks[0]
+    grains = by_row(chunks["/piles/0/grains"], "Points2D:positions")
+    bonds = by_row(chunks["/piles/0/bonds"], "LineStrips2D:strips")
+    colors = by_row(chunks["/piles/0/bonds"], "LineStrips2D:colors")
+    rolled = by_row(chunks["/piles/0/rolled"], "Points2D:positions")
+    assert sorted(grains) == list(range(scene.rows))
+    h = np.tan(scene.theta_mean) / 2
+    for r, row in enumerate(rows):
+        pos = np.array(grains[r])
+        assert len(pos) == len(row.k)
+        np.testing.assert_allclose(pos[:, 0], row.k / 2, atol=1e-6)
+        np.testing.assert_allclose(pos[:, 1], -r * h, atol=1e-5)
+        assert len(bonds[r]) == 2 * len(row.k)
+        assert len(rolled.get(r, [])) == np.count_nonzero((row.R > 0) | (row.L > 0))
+        # bond colours are the ramp of force / row mean, f1 then f2 at each site
+        mean = (row.f1.sum() + row.f2.sum()) / (2 * len(row.k))
+        rel = np.stack([row.f1, row.f2], 1).ravel() / mean
+        want = force_colors(rel, scene.chain_factor)
+        got = np.array([[(c >> 24) & 255, (c >> 16) & 255, (c >> 8) & 255, c & 255] for c in colors[r]])
+        np.testing.assert_array_equal(got, want)
+
+
+def test_chains_are_exactly_the_bonds_over_threshold(recorded):
+    scene, res, path, _ = recorded
+    _, chunks = read(path)
+    chains = by_row(chunks["/piles/0/chains"], "LineStrips2D:strips")
+    for r, row in enumerate(res.networks[0]):
+        mean = (row.f1.sum() + row.f2.sum()) / (2 * len(row.k))
+        thr = scene.chain_factor * mean
+        want = sorted([(k / 2, -0.5) for k in row.k[row.f1 > thr]] + [(k / 2, 0.5) for k in row.k[row.f2 > thr]])
+        got = sorted((round(s[0][0], 4), round(s[1][0] - s[0][0], 4)) for s in chains.get(r, []))
+        assert got == [(round(x, 4), round(d, 4)) for x, d in want], f"row {r}"
+    assert sum(len(v) for v in chains.values()) > 0
+
+
+def test_floor_arrows_are_the_bottom_row_forces(recorded):
+    scene, res, path, _ = recorded
+    _, chunks = read(path)
+    rb = chunks["/piles/0/floor"][0]
+    vec = np.array(rb.column("Arrows2D:vectors").to_pylist()[0])
+    bottom = res.networks[0][-1]
+    assert rb.column("row").to_pylist() == [scene.rows - 1]
+    assert len(vec) == len(bottom.k)
+    # arrows point down, scaled in proportion to V
+    np.testing.assert_allclose(vec[:, 1] / vec[:, 1].min(), bottom.V / bottom.V.max(), rtol=1e-5)
+
+
+def test_large_pile_keeps_chains_only_past_the_budget_and_says_so(tmp_path):
+    scene = gw.parse_scene(SCENE.replace("enabled = true", "enabled = true\nmax_sites = 300"))
+    rec = Recorder(scene, tmp_path / "big.rrd", piles=[0], max_sites=scene.recording_max_sites)
+    res = gw.simulate(scene, recorder=rec, networks=1)
+    left = rec.finish(res)
+    _, chunks = read(tmp_path / "big.rrd")
+    grains = by_row(chunks["/piles/0/grains"], "Points2D:positions")
+    widths = [len(r.k) for r in res.networks[0]]
+    full = int(np.searchsorted(np.cumsum(widths), 300, side="right"))
+    assert sorted(grains) == list(range(full))
+    assert max(by_row(chunks["/piles/0/chains"], "LineStrips2D:strips")) > full
+    assert len(left) == 1 and f"rows {full}..{scene.rows - 1} keep only chains" in left[0]
+    notes = chunks["/notes"][0].column("TextDocument:text").to_pylist()[0][0]
+    assert f"rows {full}..{scene.rows - 1}" in notes
+
+
+def test_cli_writes_recording_for_the_default_scene_and_none_on_failure(tmp_path):
+    r = CliRunner().invoke(app, ["simulate", "--out", str(tmp_path), "--rows", "30", "--runs", "2", "-q"])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "pile-400.rrd").exists() and "of the run went to recording" in r.output
+    scene = tmp_path / "bad.toml"
+    scene.write_text(SCENE + "[solver]\nmax_iterations = 1\n")
+    out = tmp_path / "bad"
+    r = CliRunner().invoke(app, ["simulate", str(scene), "--out", str(out), "-q"])
+    assert r.exit_code == 2
+    assert not out.exists() or list(out.iterdir()) == []
+    r = CliRunner().invoke(app, ["simulate", str(scene), "--out", str(out), "--no-record", "--live"])
+    assert r.exit_code == 2 and "--live: this run writes no recording" in r.stderr
