@@ -17,7 +17,7 @@ Entity paths:
     ensemble/floor/*, ensemble/stress/*, ensemble/pf/*   profiles of the run's ensemble (static)
 
 Large piles: each recorded pile keeps its first `max_sites` sites (whole rows) in full; deeper rows
-keep only their chains and pushes. What was left out is said in `notes` and returned by `finish`.
+keep only their force chains. What was left out is said in `notes` and returned by `finish`.
 """
 
 from __future__ import annotations
@@ -209,9 +209,9 @@ class Recorder:
             rel = (np.stack([f1[sel], f2[sel]], 1) / mean[sel, None]).ravel()
             send("bonds", 2 * n, full, rr.LineStrips2D.columns(
                 strips=_segments(rr, a, b), colors=force_colors(rel, self.c), radii=bond_radius(rel, self.c)))
-        # pushes and chains: every recorded row
+        # pushes in the rows recorded in full, chains in every row
         row_of_site = np.repeat(np.arange(len(rows)), n)
-        push = (R > 0) | (L > 0)
+        push = ((R > 0) | (L > 0)) & site_full
         if push.any():
             dx = np.where(R > 0, 1.0, -1.0)[push]
             a = pos[push]
@@ -258,8 +258,8 @@ class Recorder:
             self.rec.log(f"piles/{p}/floor", rr.Arrows2D(origins=origins, vectors=np.stack([gx, -row.V], -1) * scale,
                                                          colors=[(40, 40, 40, 255)], radii=0.08))
             if self.full_rows[p] < self.rows_seen[p]:
-                left_out.append(f"pile {p}: rows {self.full_rows[p]}..{self.rows_seen[p] - 1} keep only chains and "
-                                f"pushes (grains and other bonds past {self.max_sites:,} sites are left out)")
+                left_out.append(f"pile {p}: rows {self.full_rows[p]}..{self.rows_seen[p] - 1} keep only their force chains "
+                                f"(grains, other bonds and pushes past {self.max_sites:,} sites are left out)")
         self.rec.reset_time()
         self._ensemble(rr, result)
         notes = ["# granwarp recording", "",

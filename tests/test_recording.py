@@ -143,7 +143,8 @@ def test_large_pile_keeps_chains_only_past_the_budget_and_says_so(tmp_path):
     full = int(np.searchsorted(np.cumsum(widths), 300, side="right"))
     assert sorted(grains) == list(range(full))
     assert max(by_row(chunks["/piles/0/chains"], "LineStrips2D:strips")) > full
-    assert len(left) == 1 and f"rows {full}..{scene.rows - 1} keep only chains" in left[0]
+    assert max(by_row(chunks["/piles/0/pushes"], "LineStrips2D:strips")) < full
+    assert len(left) == 1 and f"rows {full}..{scene.rows - 1} keep only their force chains" in left[0]
     notes = chunks["/notes"][0].column("TextDocument:text").to_pylist()[0][0]
     assert f"rows {full}..{scene.rows - 1}" in notes
 
