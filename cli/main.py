@@ -157,7 +157,8 @@ def _summary(result, target) -> None:
         d = result.diagnostics
         frac = d.rolled.sum() / max(d.sites.sum(), 1)
         lines.append(f"  rolling sites {100 * frac:.1f}%   fixpoint sweep pairs per row: mean "
-                     f"{d.iters.mean().mean():.2f}, max {int(d.iters_max.max())}   largest residual {d.residual_max:.2g}")
+                     f"{d.iters.mean().mean():.2f}, max {int(d.iters_max.max())}   largest residual {d.residual_max:.2g}, "
+                     f"site balance {d.site_balance_max:.2g}")
     if result.floor is not None:
         lines.append(f"  floor balance: largest relative error {result.floor.balance_max:.2g}")
     lines.append(f"  {result.sites:,} site solves in {result.wall_time:.2f} s = "

@@ -70,6 +70,7 @@ class BatchOutput:
     widths: np.ndarray                        # (P, M) sites per row
     rolled: np.ndarray | None = None          # (P, M)
     iterations: np.ndarray | None = None      # (P, M)
+    site_balance: np.ndarray | None = None    # (P,) largest site force-balance error / row max V
     floor_fx: np.ndarray | None = None        # (P, capacity), zero off the bottom row
     floor_v: np.ndarray | None = None
     network: dict[str, np.ndarray] = field(default_factory=dict)
@@ -167,6 +168,7 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, 
     s0, n = _empty(P, wp.int32, device), _empty(P, wp.int32, device)
     err_code, err_row = _empty(P, wp.int32, device), _empty(P, wp.int32, device)
     err_value, res_max = _empty(P, wp.float64, device), _empty(P, wp.float64, device)
+    site_bal = _empty(P, wp.float64, device)
 
     one2i = _empty((1, 1), wp.int32, device)
     one2t = _empty((1, 1), T, device)
@@ -229,7 +231,7 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, 
             inputs=[r0, r1, M, cap, wp.uint32(params.seed & 0xFFFFFFFF), wp.float64(params.theta_min),
                     wp.float64(span), T(params.weight), T(params.tolerance), int(params.max_iterations),
                     ids, f1, f2, half],
-            outputs=[Vb, Axb, t1, t2, hi, lo, R, L, s0, n, err_code, err_row, err_value, res_max,
+            outputs=[Vb, Axb, t1, t2, hi, lo, R, L, s0, n, err_code, err_row, err_value, res_max, site_bal,
                      widths, rolled, iters, floor_fx, floor_v, net_s0,
                      net["V"], net["Ax"], net["f1"], net["f2"], net["R"], net["L"], *meas],
         )
@@ -253,6 +255,7 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, 
     out = BatchOutput(plan=plan, pile_ids=np.asarray(pile_ids), capacity=cap, res_max=res_max.numpy(),
                       bottom_s0=s0.numpy(), bottom_n=n.numpy(), widths=widths.numpy())
     if plan.diagnostics:
+        out.site_balance = site_bal.numpy()
         out.rolled = rolled.numpy()
         out.iterations = iters.numpy()
     if plan.floor:

@@ -152,6 +152,7 @@ def pile_kernels(plan: Plan):
         err_code: wp.array(dtype=wp.int32), err_row: wp.array(dtype=wp.int32),
         err_value: wp.array(dtype=wp.float64), res_max: wp.array(dtype=wp.float64),
         # outputs
+        site_bal: wp.array(dtype=wp.float64),
         width_out: wp.array2d(dtype=wp.int32), rolled_out: wp.array2d(dtype=wp.int32),
         iters_out: wp.array2d(dtype=wp.int32),
         floor_fx: wp.array2d(dtype=T), floor_v: wp.array2d(dtype=T),
@@ -275,6 +276,7 @@ def pile_kernels(plan: Plan):
                 if wp.static(measure):
                     d = depth_slot[r]
                 prev_inner = int(0)
+                row_bal = wp.float64(0.0)
                 prev_v = wp.float64(0.0)
                 first_v = wp.float64(0.0)
                 for j in range(n):
@@ -297,6 +299,11 @@ def pile_kernels(plan: Plan):
                     s2 = wp.sin(x2)
                     f1, f2 = bond_forces(V, gx, c1, s1, c2, s2)
                     check = check + f1 + f2
+                    if wp.static(want_diag):
+                        # how well the two bonds carry the site's load, in the kernel's precision
+                        bx = wp.abs(f2 * c2 - f1 * c1 - gx)
+                        by = wp.abs(f1 * s1 + f2 * s2 - V)
+                        row_bal = wp.max(row_bal, wp.float64(wp.max(bx, by) / vmax))
                     if not last:
                         sl = s - 1 + par
                         sr = s + par
@@ -389,6 +396,7 @@ def pile_kernels(plan: Plan):
                 if wp.static(want_diag):
                     rolled_out[p, r] = rolled
                     iters_out[p, r] = iters
+                    site_bal[p] = wp.max(site_bal[p], row_bal)
                 if err_code[p] == 0:
                     if last:
                         s0_state[p] = s0

@@ -239,8 +239,10 @@ class DiagnosticStats:
         self.iters = Moments.zeros(rows)
         self.iters_max = np.zeros(rows, dtype=np.int64)
         self.residual_max = 0.0
+        self.site_balance_max = 0.0
 
     def add(self, out) -> None:
+        self.site_balance_max = max(self.site_balance_max, float(out.site_balance.max()))
         self.rolled += out.rolled.sum(axis=0)
         self.sites += out.widths.sum(axis=0)
         self.iters.add(out.iterations)
@@ -254,6 +256,7 @@ class DiagnosticStats:
         m.iters = self.iters.merged(other.iters)
         m.iters_max = np.maximum(self.iters_max, other.iters_max)
         m.residual_max = max(self.residual_max, other.residual_max)
+        m.site_balance_max = max(self.site_balance_max, other.site_balance_max)
         return m
 
     def variables(self) -> dict[str, Var]:
@@ -265,6 +268,9 @@ class DiagnosticStats:
             "iterations_max": Var(("row",), self.iters_max, _attrs("1", "most fixpoint sweep pairs in row r")),
             "residual_max": Var((), np.float64(self.residual_max), _attrs(
                 "1", "largest fixpoint residual relative to its row's largest V")),
+            "site_balance_max": Var((), np.float64(self.site_balance_max), _attrs(
+                "1", "largest force-balance error of a site (its bonds against its load), relative to its "
+                     "row's largest V, in the run's precision")),
         }
 
 

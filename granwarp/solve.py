@@ -22,6 +22,7 @@ class RowForces:
     f2: np.ndarray
     R: np.ndarray
     L: np.ndarray
+    iterations: int = -1       # rollover fixpoint sweep pairs this row took (-1: not recorded)
 
 
 def network_rows(out, pile: int = 0, first_row: int = 0) -> list[RowForces]:
@@ -35,6 +36,8 @@ def network_rows(out, pile: int = 0, first_row: int = 0) -> list[RowForces]:
         rows.append(RowForces(
             k=out.slot_k(s, first_row + i),
             **{name: net[name][pile, i, :n].astype(np.float64) for name in ("V", "Ax", "f1", "f2", "R", "L")},
+            iterations=int(out.iterations[pile, first_row + i]) if out.iterations is not None
+            and out.iterations.shape[1] > first_row + i else -1,
         ))
     return rows
 

@@ -11,6 +11,9 @@ import math
 import numpy as np
 
 
+SWEEPS: list[int] = []   # sweeps each row solve took (for finding slow cases)
+
+
 def _solve_row(ks, Ax, V, c1, c2, periodic, tol, max_sweeps):
     n = len(ks)
     R = np.zeros(n)
@@ -41,6 +44,7 @@ def _solve_row(ks, Ax, V, c1, c2, periodic, tol, max_sweeps):
         res = max(max(abs(R[i] - max(0.0, Gx(i) - V[i] * c2[i])),
                       abs(L[i] - max(0.0, -Gx(i) - V[i] * c1[i]))) for i in range(n))
         if res <= tol * vmax:
+            SWEEPS.append(sweep + 1)
             return R, L, [Gx(i) for i in range(n)]
     raise RuntimeError("reference row did not converge")
 
