@@ -17,7 +17,7 @@ import functools
 
 import warp as wp
 
-from .field import STREAM_THETA1, STREAM_THETA2, site_key, site_uniform
+from .field import STREAM_Q, STREAM_THETA1, STREAM_THETA2, site_key, site_uniform
 from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Plan
 from .row_solver import make_row_solver
 from .site import bond_forces, site_stress
@@ -51,6 +51,7 @@ def pile_kernels(plan: Plan):
     want_forces = plan.forces
     want_chains = plan.chains
     measure = plan.measures_depths
+    q_model = plan.model == "q"
 
     @wp.func
     def slot_k(s: int, par: int, cap: int) -> int:
@@ -182,13 +183,14 @@ def pile_kernels(plan: Plan):
             vmax = zero
             for j in range(n):
                 s = s0 + j
-                a1, a2, ok = draw_angles(pid, r, slot_k(s, par, cap), seed, theta_min, theta_span,
-                                         field1, field2, field_half)
-                if ok == 0:
-                    err_code[p] = ERR_FIELD
-                    err_row[p] = r
                 V = Vb[p, cur + s]
-                setup_site(p, s, V, a1, a2, t1, t2, hi, lo, R, L)
+                if wp.static(not q_model):
+                    a1, a2, ok = draw_angles(pid, r, slot_k(s, par, cap), seed, theta_min, theta_span,
+                                             field1, field2, field_half)
+                    if ok == 0:
+                        err_code[p] = ERR_FIELD
+                        err_row[p] = r
+                    setup_site(p, s, V, a1, a2, t1, t2, hi, lo, R, L)
                 vmax = wp.max(vmax, V)
             if not wp.isfinite(vmax):
                 err_code[p] = ERR_NONFINITE
@@ -291,13 +293,28 @@ def pile_kernels(plan: Plan):
                         gx = solver.received_x(p, j, s0, n, cur, Axb, R, L) - Rs + Ls
                         if Rs > tolv or Ls > tolv:
                             rolled = rolled + 1
-                    x1 = t1[p, s]
-                    x2 = t2[p, s]
-                    c1 = wp.cos(x1)
-                    s1 = wp.sin(x1)
-                    c2 = wp.cos(x2)
-                    s2 = wp.sin(x2)
-                    f1, f2 = bond_forces(V, gx, c1, s1, c2, s2)
+                    c1 = zero
+                    s1 = T(1.0)
+                    c2 = zero
+                    s2 = T(1.0)
+                    f1 = zero
+                    f2 = zero
+                    if wp.static(q_model):
+                        # the scalar q-model (SPEC section 6): a fraction q of the load goes down-left,
+                        # 1 - q down-right, as vertical "bonds"; q is keyed like the angles
+                        q = T(0.5)
+                        if wp.static(field_mode == "hash"):
+                            q = T(site_uniform(site_key(seed, pid, r, slot_k(s, par, cap)), STREAM_Q))
+                        f1 = q * V
+                        f2 = V - f1
+                    else:
+                        x1 = t1[p, s]
+                        x2 = t2[p, s]
+                        c1 = wp.cos(x1)
+                        s1 = wp.sin(x1)
+                        c2 = wp.cos(x2)
+                        s2 = wp.sin(x2)
+                        f1, f2 = bond_forces(V, gx, c1, s1, c2, s2)
                     check = check + f1 + f2
                     if wp.static(want_diag):
                         # how well the two bonds carry the site's load, in the kernel's precision

@@ -18,6 +18,7 @@ ERR_FIELD = 4
 
 @dataclass(frozen=True)
 class Plan:
+    model: str = "vector"           # "vector" (Narayan's model) | "q" (the scalar q-model)
     geometry: str = "pile"          # "pile" (open rows that grow buttresses) | "layer" (periodic strip)
     precision: str = "float64"      # "float64" | "float32"
     field: str = "hash"             # "hash" (random field), "constant" (perfect lattice), "array" (given angles)
@@ -38,6 +39,7 @@ class Plan:
 
     def __post_init__(self):
         checks = {
+            "model": ("vector", "q"),
             "geometry": ("pile", "layer"),
             "precision": ("float64", "float32"),
             "field": ("hash", "constant", "array"),
@@ -48,6 +50,8 @@ class Plan:
                 raise ValueError(f"Plan.{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.top_load != "none" and self.geometry != "layer":
             raise ValueError("a top load needs the layer geometry")
+        if self.model == "q" and (self.rollover or self.stress or self.field == "array"):
+            raise ValueError("the q-model has no rollover, no stress tensor and no angle field")
 
 
 @dataclass(frozen=True)

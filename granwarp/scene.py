@@ -7,6 +7,7 @@ Schema (defaults in brackets):
 
     name = "pile-400"                 # required: letters, digits, '-', '_', '.'
     description = ""                  # free text
+    model = "vector"                  # "vector" (Narayan's model) | "q" (the scalar q-model, SPEC 6)
     geometry = "pile"                 # "pile" | "layer"
     rows = 400                        # required, >= 1
     runs = 16                         # number of piles (ensemble size) [16]
@@ -88,7 +89,7 @@ _SECTIONS = {
     "output": {"dir", "hdf5"},
     "recording": {"enabled", "piles", "max_sites"},
 }
-_TOP = {"name", "description", "geometry", "rows", "runs", "seed", "weight"}
+_TOP = {"name", "description", "model", "geometry", "rows", "runs", "seed", "weight"}
 
 
 @dataclass(frozen=True)
@@ -96,6 +97,7 @@ class Scene:
     name: str
     rows: int
     description: str = ""
+    model: str = "vector"
     geometry: str = "pile"
     runs: int = 16
     seed: int = 0
@@ -153,10 +155,11 @@ class Scene:
 
     def plan(self) -> Plan:
         return Plan(
+            model=self.model,
             geometry=self.geometry,
             precision=self.precision,
             field="hash" if self.disorder else "constant",
-            rollover=self.rollover,
+            rollover=self.rollover and self.model == "vector",
             weight=self.weight_effect,
             top_load=self.layer_load if self.geometry == "layer" else "none",
             widths=self.widths,
@@ -185,7 +188,7 @@ class Scene:
     def with_overrides(self, **overrides: Any) -> "Scene":
         """A copy with run-time overrides (rows, runs, seed, backend, precision, ...), validated again."""
         data = scene_to_dict(self)
-        where = {"rows": None, "runs": None, "seed": None, "backend": "run", "precision": "run",
+        where = {"rows": None, "runs": None, "seed": None, "model": None, "name": None, "backend": "run", "precision": "run",
                  "batch": "run", "output_dir": ("output", "dir"), "recording": ("recording", "enabled")}
         for key, value in overrides.items():
             if value is None:
@@ -204,7 +207,7 @@ class Scene:
 
 def scene_to_dict(s: Scene) -> dict:
     d = {
-        "name": s.name, "description": s.description, "geometry": s.geometry, "rows": s.rows,
+        "name": s.name, "description": s.description, "model": s.model, "geometry": s.geometry, "rows": s.rows,
         "runs": s.runs, "seed": s.seed, "weight": s.weight,
         "angles": {"min_deg": s.theta_min_deg, "max_deg": s.theta_max_deg},
         "effects": {"weight": s.weight_effect, "rollover": s.rollover, "disorder": s.disorder},
@@ -294,6 +297,7 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
         problems.append("rows: missing (an integer >= 1)")
     description = c.get("description", "", str, None, "a string")
     geometry = c.get("geometry", "pile", str, lambda v: v in ("pile", "layer"), "'pile' or 'layer'")
+    model = c.get("model", "vector", str, lambda v: v in ("vector", "q"), "'vector' or 'q'")
     runs = c.get("runs", 16, int, pos_int, "an integer >= 1")
     seed = c.get("seed", 0, int, lambda v: 0 <= v < 2**32, "an integer in 0 .. 4294967295")
     weight = c.get("weight", 1.0, float, lambda v: math.isfinite(v) and v > 0, "a finite number > 0")
@@ -335,6 +339,8 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
     floor = c.get("observables.floor", True, bool, None, "true or false")
     diagnostics = c.get("observables.diagnostics", True, bool, None, "true or false")
     stress = c.get("observables.stress", False, bool, None, "true or false")
+    if stress and model == "q":
+        problems.append("observables.stress: the q-model is scalar and has no stress tensor (use model = 'vector')")
     window = c.get("observables.window", 20, int, pos_int, "an integer >= 1 (sites per window)")
     force_distribution = c.get("observables.force_distribution", False, bool, None, "true or false")
     depths = c.get("observables.depths", [], list, lambda v: len(v) > 0 and all(
@@ -367,7 +373,7 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
     if problems:
         raise SceneError(problems, source)
     return Scene(
-        name=name, rows=rows, description=description, geometry=geometry, runs=runs, seed=seed,
+        name=name, rows=rows, description=description, model=model, geometry=geometry, runs=runs, seed=seed,
         weight=weight, theta_min_deg=tmin, theta_max_deg=tmax, layer_width=width, layer_load=load,
         layer_load_value=load_value, layer_load_site=load_site, weight_effect=weight_effect,
         rollover=rollover, disorder=disorder, widths=widths, floor=floor, diagnostics=diagnostics,
