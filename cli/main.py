@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
 import typer
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
@@ -124,6 +125,67 @@ def simulate(
                    f"{recorder.seconds:.2f} s of the run went to recording)")
         for line in left_out:
             typer.echo(f"  recording left out: {line}")
+
+
+@app.command()
+def compare(
+    scene: Optional[str] = typer.Argument(None, help="a scene file or built-in name (default: compare-quick)"),
+    out: Optional[Path] = typer.Option(None, "--out", help="output folder (default: the scene's output.dir)"),
+    runs: Optional[int] = typer.Option(None, "--runs", help="number of piles"),
+    rows: Optional[int] = typer.Option(None, "--rows", help="rows per pile"),
+    seed: Optional[int] = typer.Option(None, "--seed", help="seed of the random field"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress"),
+) -> None:
+    """Run the vector and q models on the same lattice, add the FPA wedge and closure fits (piles), and
+    write <out>/<scene>-compare.h5 with its figures (compare_stress, compare_mc, compare_pf)."""
+    import granwarp
+    from granwarp.compare import compare as run_compare
+    from granwarp.errors import GranwarpError
+
+    try:
+        s = granwarp.load_scene(scene or "compare-quick").with_overrides(
+            runs=runs, rows=rows, seed=seed, output_dir=str(out) if out is not None else None)
+    except GranwarpError as e:
+        _fail(str(e))
+    bar = None if quiet else _progress_bar(2 * s.runs * s.rows)
+    offset = [0]
+
+    def tick(done, total):
+        if done >= total and offset[0] == 0:
+            offset[0] = total
+        if bar:
+            bar.update(min(offset[0] + done if done < total or offset[0] == total else done, 2 * total), 2 * total)
+
+    try:
+        vec, q, extra, coords, attrs = run_compare(s, progress=tick if bar else None)
+    except GranwarpError as e:
+        if bar:
+            bar.close()
+        _fail(str(e))
+    if bar:
+        bar.close()
+    target = Path(s.output_dir) / f"{s.name}-compare.h5"
+    granwarp.write_summary(target, vec, command_line=shlex.join(["granwarp", "compare", *sys.argv[2:]]),
+                           extra=extra, extra_coords=coords, extra_attrs=attrs)
+    _summary(vec, target)
+    v = {k: float(np.asarray(e.data)) for k, e in extra.items() if np.ndim(e.data) == 0}
+    qv = q.variables()
+    typer.echo(f"  q-model: tail slope {float(qv['tail_slope'].data[-1]):.3f} (mean field 2), "
+               f"P(V = W) = {float(qv['arching_weight'].data[-1]):.4f}, "
+               f"adjacent correlation {float(qv['adjacent_correlation'].data[-1]):+.3f}")
+    if "bcc_c0_squared" in v:
+        typer.echo(f"  FPA at phi = alpha = {vec.alpha_deg:.2f} deg; BCC fit c0^2 = {v['bcc_c0_squared']:.3f} "
+                   f"(rms misfit {100 * v['bcc_rms_residual']:.1f}%, chi2/dof {v['bcc_chi2_per_dof']:.1f}); "
+                   f"OSL fit k1 = {v['osl_k1']:.3f}, k2 = {v['osl_k2']:.3f} (rms misfit {100 * v['osl_rms_residual']:.1f}%, "
+                   f"chi2/dof {v['osl_chi2_per_dof']:.1f})")
+    try:
+        from granwarp.report import compare_report
+
+        written, _ = compare_report(target)
+        for p in written:
+            typer.echo(f"  wrote {p}")
+    except GranwarpError as e:
+        typer.echo(f"  figures skipped: {e}")
 
 
 @app.command()

@@ -27,6 +27,7 @@ _COORDS = {
     "f_log": ("geometric centre of a logarithmic bin of f = V / <V>", "1"),
     "v_bin": ("centre of a fine bin of V / v_scale (the last bin counts overflow)", "1"),
     "site": ("site of a stored pile network (flattened rows)", "1"),
+    "q_x": ("horizontal position x = k / 2 of a bottom-row site of the q-model pile", "grain diameter"),
 }
 
 
@@ -130,13 +131,18 @@ def _device_name(device: str) -> str:
     return f"{device} ({wp.get_device(device).name})"
 
 
-def write_summary(path: str | os.PathLike, result, command_line: str | None = None) -> Path:
-    """Write the run's summary to `path` (atomically) and return the path."""
+def write_summary(path: str | os.PathLike, result, command_line: str | None = None, *,
+                  extra: dict[str, Var] | None = None, extra_coords: dict[str, np.ndarray] | None = None,
+                  extra_attrs: dict | None = None) -> Path:
+    """Write the run's summary to `path` (atomically) and return the path. `extra` variables (with their
+    `extra_coords`) are written beside the run's own, as `granwarp compare` does for the q-model and FPA."""
     import h5py
 
     variables = result.variables()
     variables.update(network_variables(result))
+    variables.update(extra or {})
     coords = result_coords(result)
+    coords.update(extra_coords or {})
     if "net_k" in variables:
         coords["site"] = np.arange(len(variables["net_k"].data))
     used = {d for v in variables.values() for d in v.dims}
@@ -153,7 +159,7 @@ def write_summary(path: str | os.PathLike, result, command_line: str | None = No
             for name, values in coords.items():
                 ds = f.create_dataset(name, data=values)
                 ds.make_scale(name)
-                long_name, units = _COORDS[name]
+                long_name, units = _COORDS.get(name, (name, "1"))
                 ds.attrs.update(_attrs(units, long_name))
             for name, var in variables.items():
                 ds = f.create_dataset(name, data=np.asarray(var.data))
@@ -161,4 +167,5 @@ def write_summary(path: str | os.PathLike, result, command_line: str | None = No
                     ds.dims[i].attach_scale(f[d])
                 ds.attrs.update(var.attrs)
             f.attrs.update(provenance(result, command_line))
+            f.attrs.update(extra_attrs or {})
     return path

@@ -154,3 +154,29 @@ def test_closure_fits_recover_their_constants_and_report_misfit():
     # a profile that is not of the closure's form leaves a residual
     bad = fit_bcc(syy + 0.05 * syy ** 2, syy)
     assert bad.rms_residual > 0.01
+
+
+def test_compare_command_writes_three_models_in_one_file(tmp_path):
+    import xarray as xr
+    from typer.testing import CliRunner
+
+    from granwarp.cli.main import app
+
+    r = CliRunner().invoke(app, ["compare", "--rows", "120", "--runs", "8", "--out", str(tmp_path), "-q"])
+    assert r.exit_code == 0, r.output
+    ds = xr.open_dataset(tmp_path / "compare-quick-compare.h5", engine="h5netcdf")
+    for name in ("sigma_yy", "mc_ratio", "pf_linear", "q_pf_linear", "q_floor_fy", "fpa_sigma_yy", "fpa_mc_ratio",
+                 "bcc_c0_squared", "osl_k1", "osl_k2", "bcc_rms_residual", "principal_angle_deg"):
+        assert name in ds, name
+    assert ds["q_floor_fy"].dims == ("q_x",) and ds["fpa_sigma_yy"].dims == ("window",)
+    # the FPA profile carries the lattice pile's weight (its exact integral does; sampled at the window
+    # centres, the wedge's corners make a few percent), and saturates MC outside its inner region
+    assert float(ds["fpa_sigma_yy"].sum()) == pytest.approx(float(ds["sigma_yy"][-1].sum()), rel=0.05)
+    s2 = math.sin(math.radians(float(ds.attrs["fpa_phi_deg"]))) ** 2
+    mc = ds["fpa_mc_ratio"].values
+    assert np.nanmax(mc) == pytest.approx(s2, rel=1e-9)
+    # the q-model balances the same weight on a pile without buttresses
+    assert float(ds["q_floor_balance_max"]) < 1e-13
+    ds.close()
+    for f in ("compare_stress.png", "compare_mc.png", "compare_pf.png"):
+        assert (tmp_path / "compare-quick-compare-report" / f).exists()
