@@ -189,6 +189,45 @@ def compare(
 
 
 @app.command()
+def bench(
+    workload: list[str] = typer.Option(["400x64", "2000x16"], "--workload", "-w",
+                                       help="400x64, 2000x16 or 8000x2000 (rows x piles); repeat for several"),
+    precision: list[str] = typer.Option(["float64", "float32"], "--precision", help="float64 and/or float32"),
+    backend: str = typer.Option("cpu", "--backend", help="cpu or cuda"),
+    repeats: int = typer.Option(3, "--repeats", help="timed repeats per case (the median is reported)"),
+    peers: bool = typer.Option(True, "--peers/--no-peers", help="also time the NumPy and Numba peers"),
+    out: Optional[Path] = typer.Option(None, "--out", help="also write the table to this file"),
+) -> None:
+    """Sites per second on fixed workloads, granwarp against NumPy and Numba peers on the same work."""
+    from granwarp import bench as b
+    from granwarp.errors import GranwarpError
+    from granwarp.simulate import device_for
+
+    if repeats < 1:
+        _fail(f"--repeats: must be >= 1, got {repeats}")
+    bad = [p for p in precision if p not in ("float64", "float32")]
+    if bad:
+        _fail(f"--precision: must be float64 or float32, got {bad[0]!r}")
+    if backend not in ("cpu", "cuda"):
+        _fail(f"--backend: must be cpu or cuda, got {backend!r}")
+    try:
+        device = device_for(backend)
+        timings = b.run(tuple(workload), tuple(precision), repeats, peers, backend,
+                        log=lambda m: typer.echo(m, err=True))
+    except GranwarpError as e:
+        _fail(str(e))
+    import warp as wp
+
+    text = b.table(timings, f"{device} ({wp.get_device(device).name})")
+    typer.echo(text)
+    if out is not None:
+        from granwarp.io import atomic_path
+
+        with atomic_path(out) as tmp:
+            tmp.write_text(text + "\n")
+
+
+@app.command()
 def report(
     result: Path = typer.Argument(..., help="an HDF5 summary written by granwarp simulate"),
     out: Optional[Path] = typer.Option(None, "--out", help="folder for the PNG figures "

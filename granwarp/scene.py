@@ -51,6 +51,7 @@ Schema (defaults in brackets):
     precision = "float64"             # "float64" | "float32"
     batch = 0                         # piles per kernel launch; 0: automatic
     capacity = 0                      # row-buffer slots; 0: automatic (grows as needed)
+    workers = 0                       # CPU threads running batches at once; 0: all cores
 
     [output]
     dir = "recordings"                # where <name>.h5 (and <name>.rrd) go
@@ -85,7 +86,7 @@ _SECTIONS = {
     "observables": {"widths", "floor", "diagnostics", "stress", "window", "force_distribution", "depths",
                     "tail_from", "chains", "chain_factor", "network_piles"},
     "solver": {"tolerance", "max_iterations"},
-    "run": {"backend", "precision", "batch", "capacity"},
+    "run": {"backend", "precision", "batch", "capacity", "workers"},
     "output": {"dir", "hdf5"},
     "recording": {"enabled", "piles", "max_sites"},
 }
@@ -128,6 +129,7 @@ class Scene:
     precision: str = "float64"
     batch: int = 0
     capacity: int = 0
+    workers: int = 0
     output_dir: str = "recordings"
     hdf5: bool = True
     recording: bool = False
@@ -189,7 +191,7 @@ class Scene:
         """A copy with run-time overrides (rows, runs, seed, backend, precision, ...), validated again."""
         data = scene_to_dict(self)
         where = {"rows": None, "runs": None, "seed": None, "model": None, "name": None, "backend": "run", "precision": "run",
-                 "batch": "run", "output_dir": ("output", "dir"), "recording": ("recording", "enabled")}
+                 "batch": "run", "workers": "run", "output_dir": ("output", "dir"), "recording": ("recording", "enabled")}
         for key, value in overrides.items():
             if value is None:
                 continue
@@ -215,7 +217,8 @@ def scene_to_dict(s: Scene) -> dict:
                         "force_distribution": s.force_distribution, "tail_from": s.tail_from,
                         "chains": s.chains, "chain_factor": s.chain_factor, "network_piles": s.network_piles},
         "solver": {"max_iterations": s.max_iterations},
-        "run": {"backend": s.backend, "precision": s.precision, "batch": s.batch, "capacity": s.capacity},
+        "run": {"backend": s.backend, "precision": s.precision, "batch": s.batch, "capacity": s.capacity,
+                "workers": s.workers},
         "output": {"dir": s.output_dir, "hdf5": s.hdf5},
         "recording": {"enabled": s.recording, "piles": s.recording_piles, "max_sites": s.recording_max_sites},
     }
@@ -360,6 +363,7 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
                       "'float64' or 'float32'")
     batch = c.get("run.batch", 0, int, lambda v: v >= 0, "an integer >= 0 (0: automatic)")
     capacity = c.get("run.capacity", 0, int, lambda v: v >= 0, "an integer >= 0 (0: automatic)")
+    workers = c.get("run.workers", 0, int, lambda v: v >= 0, "an integer >= 0 (0: all cores)")
     tolerance = c.get("solver.tolerance", None, float, lambda v: math.isfinite(v) and 0 < v < 1,
                       "a number between 0 and 1 (exclusive)")
     max_iterations = c.get("solver.max_iterations", 10_000, int, pos_int, "an integer >= 1")
@@ -381,7 +385,7 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
         depths=tuple(sorted(set(depths))), tail_from=tail_from, chains=chains, chain_factor=chain_factor,
         network_piles=network_piles,
         tolerance=tolerance, max_iterations=max_iterations, backend=backend, precision=precision,
-        batch=batch, capacity=capacity, output_dir=output_dir, hdf5=hdf5, recording=recording,
+        batch=batch, capacity=capacity, workers=workers, output_dir=output_dir, hdf5=hdf5, recording=recording,
         recording_piles=recording_piles, recording_max_sites=recording_max_sites, text=text,
     )
 

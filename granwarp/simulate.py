@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -107,12 +109,21 @@ def _accumulators(scene: Scene) -> dict:
 
 
 def auto_batch(scene: Scene) -> int:
-    """Piles per launch: enough to amortise a launch, few enough to bound memory (~256 MiB of buffers)."""
+    """Piles per launch: enough to amortise a launch, few enough to bound memory (~256 MiB of buffers),
+    and on the CPU small enough that every core gets batches."""
     if scene.batch:
         return scene.batch
     width = scene.layer_width if scene.geometry == "layer" else 2 * scene.rows + 32
     per_pile = width * 8 * (4 + 6) + scene.rows * 12
-    return int(max(1, min(scene.runs, (256 << 20) // per_pile, 256)))
+    cap = 256 if scene.backend == "cuda" else 16
+    return int(max(1, min(scene.runs, (256 << 20) // per_pile, cap)))
+
+
+def workers_for(scene: Scene, device: str, workers: int | None) -> int:
+    if device != "cpu":
+        return 1
+    n = workers if workers is not None else scene.workers
+    return n if n > 0 else (os.cpu_count() or 1)
 
 
 def device_for(backend: str) -> str:
@@ -133,6 +144,7 @@ def simulate(
     networks: int | list[int] = 0,
     progress: Callable[[int, int], None] | None = None,
     recorder=None,
+    workers: int | None = None,
     **overrides,
 ) -> Result:
     """Run a scene and return its merged observables.
@@ -144,6 +156,7 @@ def simulate(
         pile indices; returned in Result.networks. Costs memory of rows x width per pile kept.
     progress: called as progress(done, total) in units of pile-rows.
     recorder: a recording.Recorder; the rows of its piles are streamed to it while they are solved.
+    workers: CPU threads that run batches at once (default: run.workers, 0 there meaning all cores).
     overrides: rows, runs, seed, backend, precision, batch (validated like the scene file).
     """
     if not isinstance(scene, Scene):
@@ -194,7 +207,9 @@ def simulate(
             if pid in recorded:
                 recorder.rows(pid, r0, rows)
 
-    for gi, group in enumerate(groups):
+    lock = threading.Lock()
+
+    def run_group(gi: int, group: np.ndarray) -> BatchOutput:
         want_net = gi == 0 and len(net_group) > 0
         gplan = plan if not want_net else type(plan)(**{**plan.__dict__, "network": True})
         gchunk = chunk
@@ -202,13 +217,37 @@ def simulate(
             # stream the network in chunks small enough to bound its buffers (~256 MiB)
             per_row = len(group) * (2 * scene.rows + 32) * 6 * 8
             gchunk = max(1, min(chunk or scene.rows, (256 << 20) // per_row))
-        out: BatchOutput = run_batch(
+
+        def on_rows(r: int, n=len(group)) -> None:
+            with lock:
+                tick(r, n)
+
+        return run_batch(
             gplan, params, group, device=device, capacity=scene.capacity or None, chunk_rows=gchunk,
-            on_rows=(lambda r, n=len(group): tick(r, n)) if progress else None,
-            on_network_rows=stream if want_net else None,
+            on_rows=on_rows if progress else None, on_network_rows=stream if want_net else None,
         )
+
+    def collect(out: BatchOutput) -> None:
+        nonlocal sites
         sites += int(out.widths.sum())
         for a in acc.values():
             a.add(out)
+
+    n_workers = workers_for(scene, device, workers)
+    if n_workers <= 1 or len(groups) <= 1:
+        for gi, group in enumerate(groups):
+            collect(run_group(gi, group))
+    else:
+        # Warp releases the GIL during a CPU launch, so batches run in parallel on threads; outputs are
+        # merged in batch order, so the result does not depend on the number of workers
+        with ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="granwarp") as pool:
+            futures = [pool.submit(run_group, gi, g) for gi, g in enumerate(groups)]
+            try:
+                for f in futures:
+                    collect(f.result())
+            except BaseException:
+                for f in futures:
+                    f.cancel()
+                raise
     wall = time.perf_counter() - t0
     return Result(scene, len(ids), sites, wall, device, acc, nets, build_time)

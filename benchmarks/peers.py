@@ -1,0 +1,219 @@
+"""Peers for the speed benchmark: what a user would otherwise write, on the same work as granwarp.
+
+- `numba_piles`: one pile per call of an @njit function: the SPEC's site-by-site Gauss-Seidel in
+  alternating directions, buttresses, the same random field (the hash ported to Numba).
+- `numpy_piles`: vectorised across piles, row by row; each half-sweep of the fixpoint is the max-plus
+  recurrence R_i = max(0, e_i + R_{i-1}) done as a prefix scan (R = S - min(0, cummin S)).
+
+Both return, per pile, the bottom row's k, V, f1, f2 and the per-row widths, so the benchmark can check
+that they give the same forces as granwarp before it times them. Written for benchmarks only.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from granwarp.field import K_OFFSET, _GOLD, _M, angles_numpy
+
+
+# ---- Numba -------------------------------------------------------------------------------------
+
+def _numba_kernel():
+    import numba as nb
+
+    @nb.njit(cache=True, inline="always")
+    def mix(h):
+        h = np.uint32(((h >> np.uint32(16)) ^ h) * np.uint32(_M))
+        h = np.uint32(((h >> np.uint32(16)) ^ h) * np.uint32(_M))
+        return np.uint32((h >> np.uint32(16)) ^ h)
+
+    @nb.njit(cache=True, inline="always")
+    def uniform(key, stream):
+        a = mix(np.uint32(key + np.uint32(2 * stream + 1) * np.uint32(_GOLD)))
+        b = mix(np.uint32(key + np.uint32(2 * stream + 2) * np.uint32(_GOLD)))
+        return (float(a >> np.uint32(5)) * 67108864.0 + float(b >> np.uint32(6))) * 1.1102230246251565e-16
+
+    @nb.njit(cache=True)
+    def angles(seed, pile, r, k, tmin, span):
+        h = mix(np.uint32(seed) ^ np.uint32(_GOLD))
+        h = mix(h ^ np.uint32(pile))
+        h = mix(h ^ np.uint32(r))
+        h = mix(h ^ np.uint32(k + K_OFFSET))
+        return tmin + span * uniform(h, 0), tmin + span * uniform(h, 1)
+
+    @nb.njit(cache=True)
+    def pile(seed, p, M, tmin, tmax, W, tol, cap):
+        span = tmax - tmin
+        V = np.zeros(cap)
+        Ax = np.zeros(cap)
+        Vn = np.zeros(cap)
+        Axn = np.zeros(cap)
+        t1 = np.zeros(cap)
+        t2 = np.zeros(cap)
+        R = np.zeros(cap)
+        L = np.zeros(cap)
+        hi = np.zeros(cap)       # V cot(theta2), V cot(theta1): the bonds' x capacities
+        lo = np.zeros(cap)
+        widths = np.zeros(M, np.int64)
+        off = cap // 2          # index of k = 0 in a row of even parity; site index i <-> k = 2 i - off (+ par)
+        s0, n = off // 2, 1
+        V[s0] = W
+        f1 = np.zeros(cap)
+        f2 = np.zeros(cap)
+        for r in range(M):
+            par = r % 2
+            for i in range(s0, s0 + n):
+                t1[i], t2[i] = angles(seed, p, r, 2 * i - off + par, tmin, span)
+                hi[i] = V[i] / math.tan(t2[i])
+                lo[i] = V[i] / math.tan(t1[i])
+                R[i] = 0.0
+                L[i] = 0.0
+            while True:
+                vmax = V[s0:s0 + n].max()
+                for sweep in range(100000):
+                    lo_i, hi_i, step = (s0, s0 + n, 1) if sweep % 2 == 0 else (s0 + n - 1, s0 - 1, -1)
+                    for i in range(lo_i, hi_i, step):
+                        g = Ax[i] + (R[i - 1] if i > s0 else 0.0) - (L[i + 1] if i < s0 + n - 1 else 0.0)
+                        R[i] = max(0.0, g - hi[i])
+                        L[i] = max(0.0, -g - lo[i])
+                    res = 0.0
+                    for i in range(s0, s0 + n):
+                        g = Ax[i] + (R[i - 1] if i > s0 else 0.0) - (L[i + 1] if i < s0 + n - 1 else 0.0)
+                        res = max(res, abs(R[i] - max(0.0, g - hi[i])), abs(L[i] - max(0.0, -g - lo[i])))
+                    if res <= tol * vmax:
+                        break
+                if R[s0 + n - 1] > tol * vmax:
+                    b = s0 + n
+                elif L[s0] > tol * vmax:
+                    b = s0 - 1
+                    s0 -= 1
+                else:
+                    break
+                n += 1
+                V[b], Ax[b], R[b], L[b] = W, 0.0, 0.0, 0.0
+                t1[b], t2[b] = angles(seed, p, r, 2 * b - off + par, tmin, span)
+                hi[b] = W / math.tan(t2[b])
+                lo[b] = W / math.tan(t1[b])
+            R[s0 + n - 1] = 0.0
+            L[s0] = 0.0
+            widths[r] = n
+            s0n = s0 - 1 + par
+            for i in range(s0n, s0n + n + 1):
+                Vn[i] = W
+                Axn[i] = 0.0
+            for i in range(s0, s0 + n):
+                g = Ax[i] + (R[i - 1] if i > s0 else 0.0) - (L[i + 1] if i < s0 + n - 1 else 0.0) - R[i] + L[i]
+                c1, s1, c2, s2 = math.cos(t1[i]), math.sin(t1[i]), math.cos(t2[i]), math.sin(t2[i])
+                s12 = s1 * c2 + c1 * s2
+                f1[i] = (V[i] * c2 - g * s2) / s12
+                f2[i] = (V[i] * c1 + g * s1) / s12
+                Vn[i - 1 + par] += f1[i] * s1
+                Axn[i - 1 + par] -= f1[i] * c1
+                Vn[i + par] += f2[i] * s2
+                Axn[i + par] += f2[i] * c2
+            if r < M - 1:
+                V, Vn = Vn, V
+                Ax, Axn = Axn, Ax
+                s0, n = s0n, n + 1
+        par = (M - 1) % 2
+        ks = 2 * np.arange(s0, s0 + n) - off + par
+        return ks, V[s0:s0 + n].copy(), f1[s0:s0 + n].copy(), f2[s0:s0 + n].copy(), widths
+
+    return pile
+
+
+_NUMBA = None
+
+
+def numba_piles(seed, piles, rows, tmin, tmax, weight=1.0, tol=1e-12):
+    global _NUMBA
+    if _NUMBA is None:
+        _NUMBA = _numba_kernel()
+    cap = 4 * rows + 64
+    cap += cap % 4
+    return [_NUMBA(np.uint32(seed), p, rows, tmin, tmax, weight, tol, cap) for p in piles]
+
+
+# ---- NumPy ---------------------------------------------------------------------------------------
+
+def _scan_right(e, live):
+    """R_i = max(0, e_i + R_{i-1}) along axis 1, restarting at 0; entries outside `live` stay 0."""
+    S = np.cumsum(np.where(live, e, 0.0), axis=1)
+    R = S - np.minimum(np.minimum.accumulate(S, axis=1), 0.0)
+    return np.where(live, R, 0.0)
+
+
+def numpy_piles(seed, piles, rows, tmin, tmax, weight=1.0, tol=1e-12, max_sweeps=100000):
+    piles = np.asarray(piles)
+    P = len(piles)
+    cap = 4 * rows + 64
+    off = cap // 2
+    V = np.zeros((P, cap))
+    Ax = np.zeros((P, cap))
+    V[:, off // 2] = weight
+    s0 = np.full(P, off // 2)
+    n = np.ones(P, dtype=int)
+    idx = np.arange(cap)[None, :]
+    widths = np.zeros((P, rows), dtype=int)
+    rows_i = np.arange(P)
+    for r in range(rows):
+        par = r % 2
+        k = 2 * idx - off + par
+        t1, t2 = angles_numpy(seed, piles[:, None], r, k, tmin, tmax)
+        hi, lo = V / np.tan(t2), V / np.tan(t1)
+        R = np.zeros((P, cap))
+        L = np.zeros((P, cap))
+        while True:
+            live = (idx >= s0[:, None]) & (idx < (s0 + n)[:, None])
+            vmax = np.where(live, V, 0).max(axis=1)
+            for _ in range(max_sweeps):
+                Lr = np.concatenate([L[:, 1:], np.zeros((P, 1))], axis=1)
+                R = _scan_right(Ax - Lr - hi, live)
+                Rl = np.concatenate([np.zeros((P, 1)), R[:, :-1]], axis=1)
+                L = _scan_right((-Ax - Rl - lo)[:, ::-1], live[:, ::-1])[:, ::-1]
+                Lr = np.concatenate([L[:, 1:], np.zeros((P, 1))], axis=1)
+                G = Ax + Rl - Lr
+                res = np.where(live, np.maximum(np.abs(R - np.maximum(0, G - hi)), np.abs(L - np.maximum(0, -G - lo))), 0)
+                if np.all(res.max(axis=1) <= tol * vmax):
+                    break
+            last, first = s0 + n - 1, s0
+            grow_r = R[rows_i, last] > tol * vmax
+            grow_l = ~grow_r & (L[rows_i, first] > tol * vmax)
+            if not (grow_r.any() or grow_l.any()):
+                break
+            for p in np.flatnonzero(grow_r | grow_l):
+                b = s0[p] + n[p] if grow_r[p] else s0[p] - 1
+                V[p, b], Ax[p, b] = weight, 0.0
+                hi[p, b], lo[p, b] = weight / np.tan(t2[p, b]), weight / np.tan(t1[p, b])
+                if grow_l[p]:
+                    s0[p] -= 1
+                n[p] += 1
+        R[rows_i, s0 + n - 1] = 0.0
+        L[rows_i, s0] = 0.0
+        live = (idx >= s0[:, None]) & (idx < (s0 + n)[:, None])
+        widths[:, r] = n
+        Rl = np.concatenate([np.zeros((P, 1)), R[:, :-1]], axis=1)
+        Lr = np.concatenate([L[:, 1:], np.zeros((P, 1))], axis=1)
+        g = Ax + Rl - Lr - R + L
+        c1, s1, c2, s2 = np.cos(t1), np.sin(t1), np.cos(t2), np.sin(t2)
+        s12 = s1 * c2 + c1 * s2
+        f1 = np.where(live, (V * c2 - g * s2) / s12, 0.0)
+        f2 = np.where(live, (V * c1 + g * s1) / s12, 0.0)
+        if r == rows - 1:
+            break
+        Vn = np.where((idx >= (s0 - 1 + par)[:, None]) & (idx < (s0 + n + par)[:, None]), weight, 0.0)
+        Axn = np.zeros((P, cap))
+        sh = -1 + par   # left descendant index = i - 1 + par, right = i + par
+        Vn += np.roll(f1 * s1, sh, axis=1) + np.roll(f2 * s2, par, axis=1)
+        Axn += -np.roll(f1 * c1, sh, axis=1) + np.roll(f2 * c2, par, axis=1)
+        V, Ax = Vn, Axn
+        s0, n = s0 - 1 + par, n + 1
+    out = []
+    par = (rows - 1) % 2
+    for p in range(P):
+        sl = slice(s0[p], s0[p] + n[p])
+        out.append((2 * np.arange(s0[p], s0[p] + n[p]) - off + par, V[p, sl].copy(), f1[p, sl].copy(),
+                    f2[p, sl].copy(), widths[p]))
+    return out
