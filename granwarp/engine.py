@@ -41,15 +41,29 @@ def init_warp() -> None:
     _initialised = True
 
 
-def prepare(plan: Plan, device: str = "cpu") -> float:
+def prepare(plan: Plan, device: str = "cpu", strategy: str = "thread", block_dim: int = 128) -> float:
     """Build (or load from Warp's kernel cache) the kernels of a plan; returns the seconds it took,
     so that run times can be quoted without compilation."""
     init_warp()
     t0 = time.perf_counter()
-    for k in pile_kernels(plan):
-        dev = wp.get_device(device)
-        k.module.load(dev, 1 if dev.is_cpu else 256)  # the block size wp.launch resolves by default
+    dev = wp.get_device(device)
+    kernels = list(pile_kernels(plan))
+    init_k = kernels[0]
+    init_k.module.load(dev, 1 if dev.is_cpu else 256)  # the block size wp.launch resolves by default
+    if strategy == "block":
+        from .kernels_block import block_kernel
+
+        _enable_cpu_blocks(dev)
+        block_kernel(plan, block_dim).module.load(dev, block_dim)
+    else:
+        kernels[1].module.load(dev, 1 if dev.is_cpu else 256)
     return time.perf_counter() - t0
+
+
+def _enable_cpu_blocks(dev) -> None:
+    # the block strategy on the CPU (for tests and checks) needs Warp's cooperative CPU blocks
+    if dev.is_cpu and not wp.config.enable_cpu_blocks:
+        wp.config.enable_cpu_blocks = True
 
 
 def default_capacity(plan: Plan, params: Params) -> int:
@@ -129,6 +143,8 @@ def run_batch(
     pile_ids: np.ndarray,
     *,
     device: str = "cpu",
+    strategy: str = "thread",
+    block_dim: int = 128,
     capacity: int | None = None,
     field: tuple[np.ndarray, np.ndarray] | None = None,
     chunk_rows: int | None = None,
@@ -146,14 +162,16 @@ def run_batch(
     cap = capacity or default_capacity(plan, params)
     while True:
         try:
-            return _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, on_network_rows)
+            return _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, on_network_rows,
+                              strategy, block_dim)
         except SolverError as e:
             if not (auto and e.reason.startswith("the row grew wider")) or cap > 64 * params.rows + 64:
                 raise
             cap *= 2
 
 
-def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, on_network_rows) -> BatchOutput:
+def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, on_network_rows,
+               strategy="thread", block_dim=128) -> BatchOutput:
     T = dtype_of(plan)
     if plan.geometry == "pile":
         cap += cap % 2
@@ -210,6 +228,9 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, 
     meas = [wp.array(depth_slot, dtype=wp.int32, device=device), wp.array(v_scale, dtype=wp.float64, device=device),
             n_win, w0, T(params.chain_factor), F1, F2, stress, force_sums, force_hist, chains]
 
+    if strategy == "block":
+        BF1, BF2 = _empty((P, cap), T, device), _empty((P, cap), T, device)
+
     if plan.field == "array":
         f1 = wp.array(np.ascontiguousarray(field[0], dtype=np.float64), dtype=wp.float64, device=device)
         f2 = wp.array(np.ascontiguousarray(field[1], dtype=np.float64), dtype=wp.float64, device=device)
@@ -226,15 +247,22 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, 
     net_parts = []
     for r0 in range(0, M, step):
         r1 = min(M, r0 + step)
-        wp.launch(
-            sweep_k, dim=P, device=device,
-            inputs=[r0, r1, M, cap, wp.uint32(params.seed & 0xFFFFFFFF), wp.float64(params.theta_min),
-                    wp.float64(span), T(params.weight), T(params.tolerance), int(params.max_iterations),
-                    ids, f1, f2, half],
-            outputs=[Vb, Axb, t1, t2, hi, lo, R, L, s0, n, err_code, err_row, err_value, res_max, site_bal,
-                     widths, rolled, iters, floor_fx, floor_v, net_s0,
-                     net["V"], net["Ax"], net["f1"], net["f2"], net["R"], net["L"], *meas],
-        )
+        head = [r0, r1, M, cap, wp.uint32(params.seed & 0xFFFFFFFF), wp.float64(params.theta_min),
+                wp.float64(span), T(params.weight), T(params.tolerance), int(params.max_iterations), ids, f1, f2, half]
+        nets = [net["V"], net["Ax"], net["f1"], net["f2"], net["R"], net["L"]]
+        if strategy == "block":
+            from .kernels_block import block_kernel
+
+            _enable_cpu_blocks(wp.get_device(device))
+            wp.launch_tiled(
+                block_kernel(plan, block_dim), dim=[P], block_dim=block_dim, device=device,
+                inputs=[*head, Vb, Axb, t1, t2, hi, lo, R, L, BF1, BF2, s0, n, err_code, err_row, err_value,
+                        res_max, site_bal, widths, rolled, iters, floor_fx, floor_v, net_s0, *nets,
+                        meas[0], meas[1], meas[2], meas[3], meas[4], *meas[7:]])
+        else:
+            wp.launch(sweep_k, dim=P, device=device, inputs=head,
+                      outputs=[Vb, Axb, t1, t2, hi, lo, R, L, s0, n, err_code, err_row, err_value, res_max, site_bal,
+                               widths, rolled, iters, floor_fx, floor_v, net_s0, *nets, *meas])
         if on_rows is not None:
             wp.synchronize_device(device)
             on_rows(r1 - r0)

@@ -52,6 +52,9 @@ Schema (defaults in brackets):
     batch = 0                         # piles per kernel launch; 0: automatic
     capacity = 0                      # row-buffer slots; 0: automatic (grows as needed)
     workers = 0                       # CPU threads running batches at once; 0: all cores
+    strategy = "auto"                 # "thread" (a thread per pile), "block" (a block of threads per pile,
+                                      # parallel within rows), "auto": thread on cpu, block on cuda
+    block_dim = 128                   # threads per pile for the block strategy
 
     [output]
     dir = "recordings"                # where <name>.h5 (and <name>.rrd) go
@@ -86,7 +89,7 @@ _SECTIONS = {
     "observables": {"widths", "floor", "diagnostics", "stress", "window", "force_distribution", "depths",
                     "tail_from", "chains", "chain_factor", "network_piles"},
     "solver": {"tolerance", "max_iterations"},
-    "run": {"backend", "precision", "batch", "capacity", "workers"},
+    "run": {"backend", "precision", "batch", "capacity", "workers", "strategy", "block_dim"},
     "output": {"dir", "hdf5"},
     "recording": {"enabled", "piles", "max_sites"},
 }
@@ -130,6 +133,8 @@ class Scene:
     batch: int = 0
     capacity: int = 0
     workers: int = 0
+    strategy: str = "auto"
+    block_dim: int = 128
     output_dir: str = "recordings"
     hdf5: bool = True
     recording: bool = False
@@ -148,6 +153,12 @@ class Scene:
     @property
     def theta_mean(self) -> float:
         return 0.5 * (self.theta_min + self.theta_max)
+
+    @property
+    def resolved_strategy(self) -> str:
+        if self.strategy != "auto":
+            return self.strategy
+        return "block" if self.backend == "cuda" and self.model == "vector" else "thread"
 
     @property
     def solver_tolerance(self) -> float:
@@ -191,7 +202,7 @@ class Scene:
         """A copy with run-time overrides (rows, runs, seed, backend, precision, ...), validated again."""
         data = scene_to_dict(self)
         where = {"rows": None, "runs": None, "seed": None, "model": None, "name": None, "backend": "run", "precision": "run",
-                 "batch": "run", "workers": "run", "output_dir": ("output", "dir"), "recording": ("recording", "enabled")}
+                 "batch": "run", "workers": "run", "strategy": "run", "block_dim": "run", "output_dir": ("output", "dir"), "recording": ("recording", "enabled")}
         for key, value in overrides.items():
             if value is None:
                 continue
@@ -218,7 +229,7 @@ def scene_to_dict(s: Scene) -> dict:
                         "chains": s.chains, "chain_factor": s.chain_factor, "network_piles": s.network_piles},
         "solver": {"max_iterations": s.max_iterations},
         "run": {"backend": s.backend, "precision": s.precision, "batch": s.batch, "capacity": s.capacity,
-                "workers": s.workers},
+                "workers": s.workers, "strategy": s.strategy, "block_dim": s.block_dim},
         "output": {"dir": s.output_dir, "hdf5": s.hdf5},
         "recording": {"enabled": s.recording, "piles": s.recording_piles, "max_sites": s.recording_max_sites},
     }
@@ -364,6 +375,12 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
     batch = c.get("run.batch", 0, int, lambda v: v >= 0, "an integer >= 0 (0: automatic)")
     capacity = c.get("run.capacity", 0, int, lambda v: v >= 0, "an integer >= 0 (0: automatic)")
     workers = c.get("run.workers", 0, int, lambda v: v >= 0, "an integer >= 0 (0: all cores)")
+    strategy = c.get("run.strategy", "auto", str, lambda v: v in ("auto", "thread", "block"),
+                     "'auto', 'thread' or 'block'")
+    block_dim = c.get("run.block_dim", 128, int, lambda v: 1 <= v <= 1024 and v & (v - 1) == 0,
+                      "a power of two in 1 .. 1024")
+    if strategy == "block" and model == "q":
+        problems.append("run.strategy: 'block' runs the vector model only (use 'thread' for model = 'q')")
     tolerance = c.get("solver.tolerance", None, float, lambda v: math.isfinite(v) and 0 < v < 1,
                       "a number between 0 and 1 (exclusive)")
     max_iterations = c.get("solver.max_iterations", 10_000, int, pos_int, "an integer >= 1")
@@ -385,7 +402,7 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
         depths=tuple(sorted(set(depths))), tail_from=tail_from, chains=chains, chain_factor=chain_factor,
         network_piles=network_piles,
         tolerance=tolerance, max_iterations=max_iterations, backend=backend, precision=precision,
-        batch=batch, capacity=capacity, workers=workers, output_dir=output_dir, hdf5=hdf5, recording=recording,
+        batch=batch, capacity=capacity, workers=workers, strategy=strategy, block_dim=block_dim, output_dir=output_dir, hdf5=hdf5, recording=recording,
         recording_piles=recording_piles, recording_max_sites=recording_max_sites, text=text,
     )
 

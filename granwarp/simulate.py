@@ -115,8 +115,10 @@ def auto_batch(scene: Scene) -> int:
         return scene.batch
     width = scene.layer_width if scene.geometry == "layer" else 2 * scene.rows + 32
     per_pile = width * 8 * (4 + 6) + scene.rows * 12
-    cap = 256 if scene.backend == "cuda" else 16
-    return int(max(1, min(scene.runs, (256 << 20) // per_pile, cap)))
+    if scene.backend == "cuda":
+        per_pile += width * 8 * 2 + scene.rows * 8  # the block strategy's forces, chains per row
+        return int(max(1, min(scene.runs, (8 << 30) // per_pile, 4096)))
+    return int(max(1, min(scene.runs, (256 << 20) // per_pile, 16)))
 
 
 def workers_for(scene: Scene, device: str, workers: int | None) -> int:
@@ -188,9 +190,10 @@ def simulate(
     nets: dict[int, list[RowForces]] = {}
     sites = 0
     net_piles = keep | recorded
-    build_time = prepare(plan, device)
+    strategy = scene.resolved_strategy
+    build_time = prepare(plan, device, strategy, scene.block_dim)
     if net_piles:
-        build_time += prepare(type(plan)(**{**plan.__dict__, "network": True}), device)
+        build_time += prepare(type(plan)(**{**plan.__dict__, "network": True}), device, strategy, scene.block_dim)
     t0 = time.perf_counter()
     net_group = np.array([p for p in ids.tolist() if p in net_piles], dtype=np.int64)
     groups = [net_group] if len(net_group) else []
@@ -223,7 +226,8 @@ def simulate(
                 tick(r, n)
 
         return run_batch(
-            gplan, params, group, device=device, capacity=scene.capacity or None, chunk_rows=gchunk,
+            gplan, params, group, device=device, strategy=strategy, block_dim=scene.block_dim,
+            capacity=scene.capacity or None, chunk_rows=gchunk,
             on_rows=on_rows if progress else None, on_network_rows=stream if want_net else None,
         )
 

@@ -1,0 +1,560 @@
+"""The block strategy: one block of threads per pile, parallel within each row (for CUDA).
+
+`block_kernel(plan, block_dim)` returns a kernel for `wp.launch_tiled(dim=[piles], block_dim=...)`:
+`p, lane = wp.tid()`. The threads of a block share a pile's row buffers (the same buffers as the CPU
+strategy, see kernels.py) and step through the rows together; Warp's tile reductions are the block's
+barriers and broadcasts. Per row:
+
+1. set up the sites (angles, the bonds' x capacities hi, lo), lanes taking sites in turn;
+2. the rollover fixpoint on the device, with no host round trip: each lane owns a contiguous run of
+   contacts and, per iteration, reads the two boundary pushes its neighbours own, then solves its run
+   with a forward and a backward sweep of exact contact solves (site.contact_pushes, as the CPU's row
+   solver); a block-wide max of the SPEC residual decides convergence; buttresses as on the CPU;
+3. bond forces per site, then the observables with block reductions (deterministic for a block size);
+4. the next row's loads gathered from each site's two ancestors (no write conflicts).
+
+Reading the neighbours' boundary values only between barriers makes the result independent of thread
+scheduling; it agrees with the CPU strategy to round-off (the fixpoint is unique). With
+`wp.config.enable_cpu_blocks` the same kernel runs on the CPU, which is how the tests check it.
+"""
+
+import functools
+
+import warp as wp
+
+from .field import STREAM_THETA1, STREAM_THETA2, site_key, site_uniform
+from .kernels import HIST_BINS, HIST_PER_UNIT, dtype_of
+from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Plan
+from .site import bond_forces, contact_pushes, push_residual, site_stress
+
+vec6d = wp.types.vector(length=6, dtype=wp.float64)
+
+
+@functools.cache
+def block_kernel(plan: Plan, block_dim: int):
+    if plan.model != "vector":
+        raise ValueError("the block strategy runs the vector model")
+    T = dtype_of(plan)
+    BD = block_dim
+    periodic = plan.geometry == "layer"
+    zero = T(0.0)
+    use_rollover = plan.rollover
+    use_weight = plan.weight
+    field_mode = plan.field
+    want_floor = plan.floor
+    want_diag = plan.diagnostics
+    want_net = plan.network
+    want_stress = plan.stress
+    want_forces = plan.forces
+    want_chains = plan.chains
+    measure = plan.measures_depths
+
+    @wp.func
+    def slot_k(s: int, par: int, cap: int) -> int:
+        if wp.static(periodic):
+            return 2 * s + par
+        return 2 * s - cap + par
+
+    @wp.func
+    def angles(pid: int, r: int, k: int, seed: wp.uint32, theta_min: wp.float64, theta_span: wp.float64,
+               field1: wp.array2d(dtype=wp.float64), field2: wp.array2d(dtype=wp.float64), field_half: int):
+        a1 = theta_min
+        a2 = theta_min
+        ok = int(1)
+        if wp.static(field_mode == "hash"):
+            key = site_key(seed, pid, r, k)
+            a1 = theta_min + theta_span * site_uniform(key, STREAM_THETA1)
+            a2 = theta_min + theta_span * site_uniform(key, STREAM_THETA2)
+        if wp.static(field_mode == "array"):
+            col = k + field_half
+            if col >= 0 and col < field1.shape[1] and r < field1.shape[0]:
+                a1 = field1[r, col]
+                a2 = field2[r, col]
+            else:
+                ok = 0
+        return a1, a2, ok
+
+    @wp.func
+    def left_of(j: int, n: int) -> int:
+        if wp.static(periodic):
+            return (j - 1 + n) % n
+        return j - 1
+
+    @wp.func
+    def right_of(j: int, n: int) -> int:
+        if wp.static(periodic):
+            return (j + 1) % n
+        if j + 1 < n:
+            return j + 1
+        return -1
+
+    @wp.func
+    def contact(p: int, t: int, s0: int, n: int, base: int, Rl: T, Lr: T,
+                Ax: wp.array2d(dtype=T), hi: wp.array2d(dtype=T), lo: wp.array2d(dtype=T),
+                R: wp.array2d(dtype=T), L: wp.array2d(dtype=T)):
+        # contact t joins local sites a = t and b = t + 1 (see row_solver.solve_contact); Rl = R of the
+        # site left of a, Lr = L of the site right of b, passed in so that boundary values can come
+        # from a snapshot
+        a = t
+        b = t + 1
+        if wp.static(periodic):
+            b = (t + 1) % n
+        u = zero
+        v = zero
+        if a >= 0:
+            u = Ax[p, base + s0 + a] + Rl - hi[p, s0 + a]
+        if b < n:
+            v = -Ax[p, base + s0 + b] + Lr - lo[p, s0 + b]
+        if a >= 0 and b < n:
+            Ra, Lb = contact_pushes(u, v)
+            R[p, s0 + a] = Ra
+            L[p, s0 + b] = Lb
+        elif a >= 0:
+            R[p, s0 + a] = wp.max(zero, u)
+        else:
+            L[p, s0 + b] = wp.max(zero, v)
+
+    @wp.func
+    def r_left(p: int, t: int, s0: int, n: int, R: wp.array2d(dtype=T)) -> T:
+        # R of the site left of contact t's left site
+        if t < 0:
+            return zero
+        am = left_of(t, n)
+        if am < 0:
+            return zero
+        return R[p, s0 + am]
+
+    @wp.func
+    def l_right(p: int, t: int, s0: int, n: int, L: wp.array2d(dtype=T)) -> T:
+        b = t + 1
+        if wp.static(periodic):
+            b = (t + 1) % n
+        if b >= n:
+            return zero
+        bp = right_of(b, n)
+        if bp < 0:
+            return zero
+        return L[p, s0 + bp]
+
+    @wp.func
+    def barrier_max(x: T) -> T:
+        return wp.tile_max(wp.tile(x))[0]
+
+    @wp.func
+    def barrier_sum_i(x: int) -> int:
+        return wp.tile_sum(wp.tile(x))[0]
+
+    @wp.func
+    def barrier_sum(x: T) -> T:
+        return wp.tile_sum(wp.tile(x))[0]
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def block_sweep(
+        # parameters
+        r_begin: int, r_end: int, n_rows: int, cap: int,
+        seed: wp.uint32, theta_min: wp.float64, theta_span: wp.float64, weight: T, tol: T, max_iter: int,
+        pile_ids: wp.array(dtype=wp.int32),
+        field1: wp.array2d(dtype=wp.float64), field2: wp.array2d(dtype=wp.float64), field_half: int,
+        # state
+        Vb: wp.array2d(dtype=T), Axb: wp.array2d(dtype=T),
+        t1: wp.array2d(dtype=T), t2: wp.array2d(dtype=T),
+        hi: wp.array2d(dtype=T), lo: wp.array2d(dtype=T),
+        R: wp.array2d(dtype=T), L: wp.array2d(dtype=T),
+        F1: wp.array2d(dtype=T), F2: wp.array2d(dtype=T),
+        s0_state: wp.array(dtype=wp.int32), n_state: wp.array(dtype=wp.int32),
+        err_code: wp.array(dtype=wp.int32), err_row: wp.array(dtype=wp.int32),
+        err_value: wp.array(dtype=wp.float64), res_max: wp.array(dtype=wp.float64),
+        # outputs
+        site_bal: wp.array(dtype=wp.float64),
+        width_out: wp.array2d(dtype=wp.int32), rolled_out: wp.array2d(dtype=wp.int32),
+        iters_out: wp.array2d(dtype=wp.int32),
+        floor_fx: wp.array2d(dtype=T), floor_v: wp.array2d(dtype=T),
+        net_s0: wp.array2d(dtype=wp.int32),
+        net_V: wp.array3d(dtype=T), net_Ax: wp.array3d(dtype=T),
+        net_f1: wp.array3d(dtype=T), net_f2: wp.array3d(dtype=T),
+        net_R: wp.array3d(dtype=T), net_L: wp.array3d(dtype=T),
+        depth_slot: wp.array(dtype=wp.int32), v_scale: wp.array(dtype=wp.float64),
+        window: int, w0: int, chain_factor: T,
+        stress_out: wp.array4d(dtype=wp.float64), force_sums: wp.array3d(dtype=wp.float64),
+        force_hist: wp.array2d(dtype=wp.int32), chain_out: wp.array3d(dtype=wp.int32),
+    ):
+        p, lane = wp.tid()
+        pid = pile_ids[p]
+        W = zero
+        if wp.static(use_weight):
+            W = weight
+        ok = int(1)
+        if err_code[p] != 0:
+            ok = 0
+        r = int(r_begin)
+        while r < r_end and ok == 1:
+            par = r % 2
+            cur = par * cap
+            nxt = (1 - par) * cap
+            s0 = int(s0_state[p])
+            n = int(n_state[p])
+            # 1. set up the row's sites
+            local_max = zero
+            bad = int(0)
+            j = int(lane)
+            while j < n:
+                s = s0 + j
+                a1, a2, good = angles(pid, r, slot_k(s, par, cap), seed, theta_min, theta_span,
+                                      field1, field2, field_half)
+                if good == 0:
+                    bad = 1
+                V = Vb[p, cur + s]
+                t1[p, s] = T(a1)
+                t2[p, s] = T(a2)
+                if wp.static(use_rollover):
+                    hi[p, s] = V * wp.cos(T(a2)) / wp.sin(T(a2))
+                    lo[p, s] = V * wp.cos(T(a1)) / wp.sin(T(a1))
+                    R[p, s] = zero
+                    L[p, s] = zero
+                local_max = wp.max(local_max, V)
+                j += BD
+            vmax = barrier_max(local_max)
+            if barrier_sum_i(bad) > 0:
+                ok = 0
+                if lane == 0:
+                    err_code[p] = ERR_FIELD
+                    err_row[p] = r
+            elif not wp.isfinite(vmax):
+                ok = 0
+                if lane == 0:
+                    err_code[p] = ERR_NONFINITE
+                    err_row[p] = r
+            tolv = tol * vmax
+            iters = int(0)
+            rel_res = wp.float64(0.0)
+
+            # 2. the rollover fixpoint
+            if wp.static(use_rollover):
+                status = int(0)
+                if ok == 0:
+                    status = 2
+                while status == 0:
+                    # residual of the SPEC's equations over the row (block-wide max)
+                    loc = zero
+                    chk = zero
+                    j = int(lane)
+                    while j < n:
+                        s = s0 + j
+                        g = Axb[p, cur + s]
+                        jl = left_of(j, n)
+                        if jl >= 0:
+                            g = g + R[p, s0 + jl]
+                        jr = right_of(j, n)
+                        if jr >= 0:
+                            g = g - L[p, s0 + jr]
+                        loc = wp.max(loc, push_residual(R[p, s], L[p, s], g, hi[p, s], lo[p, s]))
+                        chk = chk + g + hi[p, s] + lo[p, s]
+                        j += BD
+                    res = barrier_max(loc)
+                    finite = barrier_sum_i(int(not wp.isfinite(chk)))
+                    if finite > 0:
+                        status = 2
+                        ok = 0
+                        if lane == 0:
+                            err_code[p] = ERR_NONFINITE
+                            err_row[p] = r
+                    elif res <= tolv:
+                        rel_res = wp.float64(res / vmax)
+                        status = 1
+                        if wp.static(not periodic):
+                            grow = int(0)
+                            sb = int(0)
+                            if R[p, s0 + n - 1] > tolv:
+                                grow = 1
+                                sb = s0 + n
+                            elif L[p, s0] > tolv:
+                                grow = -1
+                                sb = s0 - 1
+                            if grow != 0:
+                                if sb < 0 or sb >= cap:
+                                    status = 2
+                                    ok = 0
+                                    if lane == 0:
+                                        err_code[p] = ERR_CAPACITY
+                                        err_row[p] = r
+                                else:
+                                    a1, a2, good = angles(pid, r, slot_k(sb, par, cap), seed, theta_min,
+                                                          theta_span, field1, field2, field_half)
+                                    if good == 0:
+                                        status = 2
+                                        ok = 0
+                                        if lane == 0:
+                                            err_code[p] = ERR_FIELD
+                                            err_row[p] = r
+                                    else:
+                                        if lane == 0:
+                                            Vb[p, cur + sb] = W
+                                            Axb[p, cur + sb] = zero
+                                            t1[p, sb] = T(a1)
+                                            t2[p, sb] = T(a2)
+                                            hi[p, sb] = W * wp.cos(T(a2)) / wp.sin(T(a2))
+                                            lo[p, sb] = W * wp.cos(T(a1)) / wp.sin(T(a1))
+                                            R[p, sb] = zero
+                                            L[p, sb] = zero
+                                        n = n + 1
+                                        if grow < 0:
+                                            s0 = s0 - 1
+                                        status = 0
+                                        barrier_max(zero)
+                    elif iters >= max_iter:
+                        status = 2
+                        ok = 0
+                        if lane == 0:
+                            err_code[p] = ERR_NOT_CONVERGED
+                            err_row[p] = r
+                            err_value[p] = wp.float64(res / vmax)
+                    else:
+                        # each lane owns the contacts [c_lo, c_hi)
+                        first = int(-1)
+                        count = n + 1
+                        if wp.static(periodic):
+                            first = 0
+                            count = n
+                        chunk = (count + BD - 1) // BD
+                        c_lo = first + lane * chunk
+                        c_hi = wp.min(c_lo + chunk, first + count)
+                        rb = zero
+                        lb = zero
+                        if c_lo < c_hi:
+                            rb = r_left(p, c_lo, s0, n, R)
+                            lb = l_right(p, c_hi - 1, s0, n, L)
+                        barrier_max(zero)
+                        if c_lo < c_hi:
+                            for t in range(c_lo, c_hi):
+                                Rl = rb
+                                if t > c_lo:
+                                    Rl = r_left(p, t, s0, n, R)
+                                Lr = lb
+                                if t < c_hi - 1:
+                                    Lr = l_right(p, t, s0, n, L)
+                                contact(p, t, s0, n, cur, Rl, Lr, Axb, hi, lo, R, L)
+                            for i in range(c_hi - c_lo):
+                                t = c_hi - 1 - i
+                                Rl = rb
+                                if t > c_lo:
+                                    Rl = r_left(p, t, s0, n, R)
+                                Lr = lb
+                                if t < c_hi - 1:
+                                    Lr = l_right(p, t, s0, n, L)
+                                contact(p, t, s0, n, cur, Rl, Lr, Axb, hi, lo, R, L)
+                        barrier_max(zero)
+                        iters = iters + 1
+                if ok == 1 and wp.static(not periodic):
+                    if lane == 0:
+                        R[p, s0 + n - 1] = zero
+                        L[p, s0] = zero
+                barrier_max(zero)
+            if ok == 1:
+                # 3. bond forces and the observables of the row
+                d = int(-1)
+                if wp.static(measure):
+                    d = depth_slot[r]
+                last = r + 1 >= n_rows
+                rolled = int(0)
+                fsum = zero
+                bal = wp.float64(0.0)
+                sn_ = wp.float64(0.0)
+                sv_ = wp.float64(0.0)
+                svv_ = wp.float64(0.0)
+                spair_ = wp.float64(0.0)
+                npair_ = wp.float64(0.0)
+                sarch_ = wp.float64(0.0)
+                j = int(lane)
+                while j < n:
+                    s = s0 + j
+                    V = Vb[p, cur + s]
+                    gx = Axb[p, cur + s]
+                    Rs = zero
+                    Ls = zero
+                    if wp.static(use_rollover):
+                        Rs = R[p, s]
+                        Ls = L[p, s]
+                        jl = left_of(j, n)
+                        if jl >= 0:
+                            gx = gx + R[p, s0 + jl]
+                        jr = right_of(j, n)
+                        if jr >= 0:
+                            gx = gx - L[p, s0 + jr]
+                        gx = gx - Rs + Ls
+                        if Rs > tolv or Ls > tolv:
+                            rolled = rolled + 1
+                    c1 = wp.cos(t1[p, s])
+                    s1 = wp.sin(t1[p, s])
+                    c2 = wp.cos(t2[p, s])
+                    s2 = wp.sin(t2[p, s])
+                    f1, f2 = bond_forces(V, gx, c1, s1, c2, s2)
+                    F1[p, s] = f1
+                    F2[p, s] = f2
+                    fsum = fsum + f1 + f2
+                    if wp.static(want_diag):
+                        bx = wp.abs(f2 * c2 - f1 * c1 - gx)
+                        by = wp.abs(f1 * s1 + f2 * s2 - V)
+                        bal = wp.max(bal, wp.float64(wp.max(bx, by) / vmax))
+                    if wp.static(want_floor):
+                        if last:
+                            floor_fx[p, s] = gx
+                            floor_v[p, s] = V
+                    if wp.static(want_net):
+                        net_V[p, r - r_begin, j] = V
+                        net_Ax[p, r - r_begin, j] = Axb[p, cur + s]
+                        net_f1[p, r - r_begin, j] = f1
+                        net_f2[p, r - r_begin, j] = f2
+                        net_R[p, r - r_begin, j] = Rs
+                        net_L[p, r - r_begin, j] = Ls
+                    if wp.static(want_forces):
+                        if d >= 0:
+                            kk = slot_k(s, par, cap)
+                            inner = int(1)
+                            if wp.static(not periodic):
+                                if wp.abs(kk) > r:
+                                    inner = 0
+                            if inner == 1:
+                                vd = wp.float64(V)
+                                sn_ = sn_ + wp.float64(1.0)
+                                sv_ = sv_ + vd
+                                svv_ = svv_ + vd * vd
+                                jr = right_of(j, n)
+                                if jr >= 0:
+                                    kr = slot_k(s0 + jr, par, cap)
+                                    inner_r = int(1)
+                                    if wp.static(not periodic):
+                                        if wp.abs(kr) > r:
+                                            inner_r = 0
+                                    if inner_r == 1:
+                                        spair_ = spair_ + vd * wp.float64(Vb[p, cur + s0 + jr])
+                                        npair_ = npair_ + wp.float64(1.0)
+                                if V - W <= tolv:
+                                    sarch_ = sarch_ + wp.float64(1.0)
+                                b = int(vd / v_scale[d] * wp.float64(HIST_PER_UNIT))
+                                if b > HIST_BINS:
+                                    b = HIST_BINS
+                                wp.atomic_add(force_hist, d, b, 1)
+                    j += BD
+                total_f = barrier_sum(fsum)
+                if not wp.isfinite(total_f):
+                    ok = 0
+                    if lane == 0:
+                        err_code[p] = ERR_NONFINITE
+                        err_row[p] = r
+                n_rolled = barrier_sum_i(rolled)
+                if wp.static(want_diag):
+                    row_bal = wp.tile_max(wp.tile(bal))[0]
+                    if lane == 0:
+                        site_bal[p] = wp.max(site_bal[p], row_bal)
+                        rolled_out[p, r] = n_rolled
+                        iters_out[p, r] = iters
+                if wp.static(want_forces):
+                    sums = vec6d(sn_, sv_, svv_, spair_, npair_, sarch_)
+                    tot = wp.tile_sum(wp.tile(sums, preserve_type=True))[0]
+                    if lane == 0 and d >= 0:
+                        for q in range(6):
+                            force_sums[p, d, q] = force_sums[p, d, q] + tot[q]
+                if wp.static(want_stress):
+                    if d >= 0:
+                        # one lane per window, summing its sites in order (deterministic)
+                        inv = wp.float64(1.0) / wp.float64(window)
+                        k_first = slot_k(s0, par, cap)
+                        k_last = slot_k(s0 + n - 1, par, cap)
+                        w_first = (k_first + window + 2 * window * w0) // (2 * window)
+                        w_last = (k_last + window + 2 * window * w0) // (2 * window)
+                        wi = w_first + lane
+                        while wi <= w_last:
+                            # window wi holds at most `window` consecutive sites, starting near
+                            # index (wi - w_first - 1) * window + 1 (the first window may be partial)
+                            m = wi - w_first
+                            jj = wp.max(0, (m - 1) * window)
+                            j_end = wp.min(n, (m + 1) * window)
+                            while jj < j_end:
+                                s = s0 + jj
+                                kk = slot_k(s, par, cap)
+                                if (kk + window + 2 * window * w0) // (2 * window) == wi:
+                                    c1 = wp.cos(t1[p, s])
+                                    s1 = wp.sin(t1[p, s])
+                                    c2 = wp.cos(t2[p, s])
+                                    s2 = wp.sin(t2[p, s])
+                                    pushes = zero
+                                    if wp.static(use_rollover):
+                                        pushes = R[p, s] + L[p, s]
+                                    sxx, syy, sxy = site_stress(F1[p, s], F2[p, s], c1, s1, c2, s2, pushes)
+                                    stress_out[p, d, wi, 0] = stress_out[p, d, wi, 0] + wp.float64(sxx) * inv
+                                    stress_out[p, d, wi, 1] = stress_out[p, d, wi, 1] + wp.float64(syy) * inv
+                                    stress_out[p, d, wi, 2] = stress_out[p, d, wi, 2] + wp.float64(sxy) * inv
+                                jj += 1
+                            wi += BD
+                if wp.static(want_chains):
+                    threshold = chain_factor * total_f / T(2 * n)
+                    strong_all = int(0)
+                    strong_in = int(0)
+                    j = int(lane)
+                    while j < n:
+                        s = s0 + j
+                        strong = int(0)
+                        if F1[p, s] > threshold:
+                            strong = strong + 1
+                        if F2[p, s] > threshold:
+                            strong = strong + 1
+                        strong_all = strong_all + strong
+                        inner = int(1)
+                        if wp.static(not periodic):
+                            if wp.abs(slot_k(s, par, cap)) > r:
+                                inner = 0
+                        if inner == 1:
+                            strong_in = strong_in + strong
+                        j += BD
+                    c_all = barrier_sum_i(strong_all)
+                    c_in = barrier_sum_i(strong_in)
+                    if lane == 0:
+                        chain_out[p, r, 0] = c_all
+                        chain_out[p, r, 1] = c_in
+                if lane == 0:
+                    width_out[p, r] = n
+                    res_max[p] = wp.max(res_max[p], rel_res)
+                    if wp.static(want_net):
+                        net_s0[p, r - r_begin] = s0
+                # 4. the next row's loads, gathered from each site's two ancestors
+                s0n = int(0)
+                nn = n
+                if wp.static(not periodic):
+                    s0n = s0 - 1 + par
+                    nn = n + 1
+                    if not last and (s0n < 0 or s0n + nn > cap):
+                        ok = 0
+                        if lane == 0:
+                            err_code[p] = ERR_CAPACITY
+                            err_row[p] = r
+                if ok == 1 and not last:
+                    j = int(lane)
+                    while j < nn:
+                        sn = s0n + j
+                        V = W
+                        Ax = zero
+                        ul = sn - par          # upper-left ancestor (it sends f2 down-right)
+                        ur = sn + 1 - par      # upper-right ancestor (it sends f1 down-left)
+                        if wp.static(periodic):
+                            ul = (ul + n) % n
+                            ur = ur % n
+                        if ul >= s0 and ul < s0 + n:
+                            V = V + F2[p, ul] * wp.sin(t2[p, ul])
+                            Ax = Ax + F2[p, ul] * wp.cos(t2[p, ul])
+                        if ur >= s0 and ur < s0 + n:
+                            V = V + F1[p, ur] * wp.sin(t1[p, ur])
+                            Ax = Ax - F1[p, ur] * wp.cos(t1[p, ur])
+                        Vb[p, nxt + sn] = V
+                        Axb[p, nxt + sn] = Ax
+                        j += BD
+                if lane == 0 and ok == 1:
+                    if last:
+                        s0_state[p] = s0
+                        n_state[p] = n
+                    else:
+                        s0_state[p] = s0n
+                        n_state[p] = nn
+                barrier_max(zero)
+            r = r + 1
+
+    return block_sweep
