@@ -1,0 +1,117 @@
+"""GPU check and benchmark: the block strategy on CUDA against the CPU strategy, then timings.
+
+    python benchmarks/gpu_check.py [--paper] [--out DIR]
+
+1. correctness: a 300-row, 8-pile ensemble with every observable, on cuda (block strategy) and on the
+   CPU (thread strategy): the largest relative difference of any force, pile by pile, and of every
+   summary variable;
+2. timings (kernel build excluded) of 400x64, 2000x16 and, with --paper, 8000 rows x 2000 piles with the
+   reproduction observables on, float64 and float32, with sites per second, peak device memory, and the
+   float32 run's deviation from float64 in the ensemble observables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+import time
+
+import numpy as np
+
+import granwarp as gw
+
+OBS = "[observables]\nstress = true\nforce_distribution = true\nchains = true\n"
+
+
+def scene(rows, runs, backend, precision="float64", extra="", depths=None):
+    d = f"depths = {depths}\n" if depths else ""
+    return gw.parse_scene(f'name = "gpu"\nrows = {rows}\nruns = {runs}\nseed = 20261213\n{OBS}{d}'
+                          f'[run]\nbackend = "{backend}"\nprecision = "{precision}"\n{extra}')
+
+
+def log(*a):
+    print(*a, flush=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--paper", action="store_true")
+    ap.add_argument("--block-dim", type=int, default=128)
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args()
+    import warp as wp
+
+    gw.engine.init_warp()
+    dev = wp.get_device("cuda:0")
+    log(f"device: {dev.name}, warp {wp.config.version}")
+    report = {"device": dev.name}
+    bd = f"block_dim = {a.block_dim}\n"
+
+    # 1. correctness against the CPU strategy
+    g = gw.simulate(scene(300, 8, "cuda", extra=bd), networks=8)
+    c = gw.simulate(scene(300, 8, "cpu", extra='strategy = "thread"\n'), networks=8)
+    worst = 0.0
+    same_rows = True
+    for p in c.networks:
+        for x, y in zip(c.networks[p], g.networks[p]):
+            if not np.array_equal(x.k, y.k):
+                same_rows = False
+                continue
+            for f in ("V", "Ax", "f1", "f2", "R", "L"):
+                worst = max(worst, float(np.abs(getattr(x, f) - getattr(y, f)).max() / x.V.max()))
+    vc, vg = c.variables(), g.variables()
+    var_worst = max(float(np.nanmax(np.abs(vg[k].data - vc[k].data) / np.maximum(np.abs(vc[k].data), 1e-300)))
+                    for k in vc if not k.startswith("iterations") and not k.endswith("_se")
+                    and np.nanmax(np.abs(vc[k].data)) > 0)
+    log(f"check: same rows {same_rows}; largest force difference {worst:.2e} (relative to row max V); "
+        f"largest summary-variable difference {var_worst:.2e} (relative)")
+    report["check"] = {"same_rows": same_rows, "force_rel": worst, "variables_rel": var_worst}
+
+    # 2. timings
+    runs = [(400, 64, "float64"), (400, 64, "float32"), (2000, 16, "float64"), (2000, 16, "float32"),
+            (8000, 132, "float64")]
+    if a.paper:
+        runs += [(8000, 2000, "float64"), (8000, 2000, "float32")]
+    results = {}
+    for rows, piles, prec in runs:
+        depths = "[1000, 2000, 4000, 8000]" if rows == 8000 else None
+        s = scene(rows, piles, "cuda", prec, extra=bd, depths=depths)
+        gw.simulate(s, runs=1, rows=min(rows, 50))   # build the kernels
+        wp.synchronize()
+        t0 = time.perf_counter()
+        res = gw.simulate(s)
+        wall = time.perf_counter() - t0
+        mem = wp.get_mempool_used_mem_high(dev) if hasattr(wp, "get_mempool_used_mem_high") else -1
+        key = f"{rows}x{piles} {prec}"
+        results[key] = res
+        host_peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        log(f"{key}: {res.wall_time:.2f} s ({wall:.2f} s with host reductions), {res.sites:.3e} sites, "
+            f"{res.sites / res.wall_time / 1e9:.3f} G sites/s, lambda {res.lambda_:.4f}, "
+            f"device mempool high {mem / 2**30:.2f} GiB, host peak RSS {host_peak:.0f} MiB")
+        report[key] = {"wall_s": res.wall_time, "sites": res.sites, "gsites_per_s": res.sites / res.wall_time / 1e9,
+                       "device_mem_high_gib": mem / 2**30, "host_peak_mib": host_peak, "lambda": res.lambda_}
+        if wall > 400:
+            log("stopping: the next case would not fit the time limit")
+            break
+    for rows, piles in ((8000, 2000), (2000, 16)):
+        k64, k32 = f"{rows}x{piles} float64", f"{rows}x{piles} float32"
+        if k64 in results and k32 in results:
+            v64, v32 = results[k64].variables(), results[k32].variables()
+            dev_obs = {}
+            for name in ("lambda", "sigma_yy", "mc_ratio", "tail_slope", "v_mean", "adjacent_correlation"):
+                if name in v64:
+                    x, y = np.asarray(v64[name].data), np.asarray(v32[name].data)
+                    m = np.isfinite(x) & np.isfinite(y) & (np.abs(x) > 0)
+                    dev_obs[name] = float(np.max(np.abs(y[m] - x[m]) / np.abs(x[m]))) if m.any() else float("nan")
+            log(f"float32 vs float64 at {rows}x{piles}: largest relative deviation {json.dumps(dev_obs)}; "
+                f"speed-up {results[k64].wall_time / results[k32].wall_time:.2f}x")
+            report[f"f32_vs_f64 {rows}x{piles}"] = dev_obs
+    if a.out:
+        with open(f"{a.out}/gpu_check.json", "w") as f:
+            json.dump(report, f, indent=1, default=float)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
