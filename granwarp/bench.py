@@ -40,6 +40,17 @@ class Timing:
         return self.sites / self.seconds
 
 
+def parse_workload(wl: str) -> tuple[int, int]:
+    """'ROWSxPILES', e.g. '400x64' (the fixed workloads are 400x64, 2000x16 and 8000x2000)."""
+    try:
+        rows, runs = (int(v) for v in wl.lower().split("x"))
+        if rows < 1 or runs < 1:
+            raise ValueError
+    except ValueError:
+        raise GranwarpError(f"--workload: {wl!r} is not ROWSxPILES with both >= 1 (e.g. {', '.join(WORKLOADS)})") from None
+    return rows, runs
+
+
 def bench_scene(rows: int, runs: int, precision: str = "float64", backend: str = "cpu", observables: bool = False):
     obs = "[observables]\nstress = true\nforce_distribution = true\nchains = true\n" if observables else \
         "[observables]\nfloor = false\ndiagnostics = false\n"
@@ -80,9 +91,7 @@ def run(workloads=("400x64", "2000x16"), precisions=("float64", "float32"), repe
     if peers and peer_mod is None:
         log("peers: benchmarks/peers.py not found (run from the repository root); timing granwarp only")
     for wl in workloads:
-        if wl not in WORKLOADS:
-            raise GranwarpError(f"--workload: {wl!r} is not one of {', '.join(WORKLOADS)}")
-        rows, runs = WORKLOADS[wl]
+        rows, runs = parse_workload(wl)
         for prec in precisions:
             scene = bench_scene(rows, runs, prec, backend)
             simulate(scene, runs=1)  # build kernels
@@ -109,6 +118,8 @@ def run(workloads=("400x64", "2000x16"), precisions=("float64", "float32"), repe
                     t0 = time.perf_counter()
                     fn(scene.seed, list(range(runs)), rows, scene.theta_min, scene.theta_max)
                     ts.append(time.perf_counter() - t0)
+                    if ts[-1] > 30:   # a slow peer is timed once
+                        break
                 timings.append(Timing(wl, name, "float64", 1, statistics.median(ts), sites))
                 log(f"{wl} {name} float64 1 worker(s): {statistics.median(ts):.3f} s")
     return timings

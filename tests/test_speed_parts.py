@@ -1,0 +1,38 @@
+"""The CPU on all cores and `granwarp bench`: behaviour, not timings (those are in benchmarks/)."""
+
+import numpy as np
+from typer.testing import CliRunner
+
+import granwarp as gw
+from granwarp.cli.main import app
+
+SCENE = 'name = "w"\nrows = 60\nruns = 12\nseed = 5\n[observables]\nstress = true\nforce_distribution = true\n'
+
+
+def test_result_does_not_depend_on_the_number_of_workers():
+    s = gw.parse_scene(SCENE + "[run]\nbatch = 3\n")
+    one = gw.simulate(s, workers=1).variables()
+    for w in (2, 3):
+        many = gw.simulate(s, workers=w).variables()
+        for name in one:
+            np.testing.assert_array_equal(many[name].data, one[name].data, err_msg=name)
+
+
+def test_bench_command_times_granwarp_and_checks_peers(tmp_path):
+    out = tmp_path / "bench.txt"
+    r = CliRunner().invoke(app, ["bench", "-w", "40x3", "--precision", "float64", "--repeats", "1",
+                                 "--no-peers", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "40x3" in r.stdout and "granwarp" in r.stdout and out.read_text().startswith("# machine:")
+    r = CliRunner().invoke(app, ["bench", "-w", "lots"])
+    assert r.exit_code == 2 and "--workload: 'lots' is not ROWSxPILES" in r.stderr
+    r = CliRunner().invoke(app, ["bench", "--precision", "float16"])
+    assert r.exit_code == 2 and "--precision" in r.stderr
+
+
+def test_numpy_peer_gives_granwarp_forces():
+    from granwarp.bench import check_peer, load_peers
+
+    peers = load_peers()
+    s = gw.parse_scene('name = "p"\nrows = 30\nruns = 2\nseed = 9\n')
+    assert check_peer("numpy", peers.numpy_piles, s) < 1e-9
