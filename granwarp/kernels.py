@@ -17,7 +17,8 @@ import functools
 
 import warp as wp
 
-from .field import STREAM_Q, STREAM_THETA1, STREAM_THETA2, site_key, site_uniform
+from .field import STREAM_Q, site_key, site_uniform
+from .lattice import lattice_funcs
 from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Plan
 from .row_solver import make_row_solver
 from .site import bond_forces, site_stress
@@ -53,35 +54,7 @@ def pile_kernels(plan: Plan):
     measure = plan.measures_depths
     q_model = plan.model == "q"
 
-    @wp.func
-    def slot_k(s: int, par: int, cap: int) -> int:
-        # lattice k of slot s in a row of parity par (SPEC section 1: k = r mod 2)
-        if wp.static(periodic):
-            return 2 * s + par
-        return 2 * s - cap + par
-
-    @wp.func
-    def draw_angles(
-        pid: int, r: int, k: int,
-        seed: wp.uint32, theta_min: wp.float64, theta_span: wp.float64,
-        field1: wp.array2d(dtype=wp.float64), field2: wp.array2d(dtype=wp.float64), field_half: int,
-    ):
-        # returns (theta1, theta2, ok); ok = 0 where a given field does not cover the site
-        a1 = theta_min
-        a2 = theta_min
-        ok = int(1)
-        if wp.static(field_mode == "hash"):
-            key = site_key(seed, pid, r, k)
-            a1 = theta_min + theta_span * site_uniform(key, STREAM_THETA1)
-            a2 = theta_min + theta_span * site_uniform(key, STREAM_THETA2)
-        if wp.static(field_mode == "array"):
-            col = k + field_half
-            if col >= 0 and col < field1.shape[1] and r < field1.shape[0]:
-                a1 = field1[r, col]
-                a2 = field2[r, col]
-            else:
-                ok = 0
-        return a1, a2, ok
+    slot_k, _, _, draw_angles = lattice_funcs(periodic, field_mode)
 
     @wp.func
     def setup_site(

@@ -22,7 +22,7 @@ import functools
 
 import warp as wp
 
-from .field import STREAM_THETA1, STREAM_THETA2, site_key, site_uniform
+from .lattice import lattice_funcs
 from .kernels import HIST_BINS, HIST_PER_UNIT, dtype_of
 from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Plan
 from .site import bond_forces, contact_pushes, push_residual, site_stress
@@ -49,44 +49,7 @@ def block_kernel(plan: Plan, block_dim: int):
     want_chains = plan.chains
     measure = plan.measures_depths
 
-    @wp.func
-    def slot_k(s: int, par: int, cap: int) -> int:
-        if wp.static(periodic):
-            return 2 * s + par
-        return 2 * s - cap + par
-
-    @wp.func
-    def angles(pid: int, r: int, k: int, seed: wp.uint32, theta_min: wp.float64, theta_span: wp.float64,
-               field1: wp.array2d(dtype=wp.float64), field2: wp.array2d(dtype=wp.float64), field_half: int):
-        a1 = theta_min
-        a2 = theta_min
-        ok = int(1)
-        if wp.static(field_mode == "hash"):
-            key = site_key(seed, pid, r, k)
-            a1 = theta_min + theta_span * site_uniform(key, STREAM_THETA1)
-            a2 = theta_min + theta_span * site_uniform(key, STREAM_THETA2)
-        if wp.static(field_mode == "array"):
-            col = k + field_half
-            if col >= 0 and col < field1.shape[1] and r < field1.shape[0]:
-                a1 = field1[r, col]
-                a2 = field2[r, col]
-            else:
-                ok = 0
-        return a1, a2, ok
-
-    @wp.func
-    def left_of(j: int, n: int) -> int:
-        if wp.static(periodic):
-            return (j - 1 + n) % n
-        return j - 1
-
-    @wp.func
-    def right_of(j: int, n: int) -> int:
-        if wp.static(periodic):
-            return (j + 1) % n
-        if j + 1 < n:
-            return j + 1
-        return -1
+    slot_k, left_of, right_of, angles = lattice_funcs(periodic, field_mode)
 
     @wp.func
     def contact(p: int, t: int, s0: int, n: int, base: int, Rl: T, Lr: T,

@@ -204,11 +204,7 @@ FIGURES = [
 ]
 
 
-def report(path, out_dir=None) -> tuple[list[Path], list[str]]:
-    """Draw every figure the summary at `path` supports into out_dir (default: <stem>-report beside it).
-
-    Returns (written files, names of figures skipped for lack of data).
-    """
+def _draw(figures, path, out_dir) -> tuple[list[Path], list[str]]:
     summary = load_summary(path)
     plt = _pyplot()
     path = Path(path)
@@ -216,13 +212,21 @@ def report(path, out_dir=None) -> tuple[list[Path], list[str]]:
     out.mkdir(parents=True, exist_ok=True)
     v, attrs = summary["vars"], summary["attrs"]
     written, skipped = [], []
-    for fig, needs in FIGURES:
+    for fig, needs in figures:
         if all(n in v for n in needs):
             written.append(fig(plt, v, attrs, out))
             plt.close("all")
         else:
             skipped.append(fig.__name__[4:])
     return written, skipped
+
+
+def report(path, out_dir=None) -> tuple[list[Path], list[str]]:
+    """Draw every figure the summary at `path` supports into out_dir (default: <stem>-report beside it).
+
+    Returns (written files, names of figures skipped for lack of data).
+    """
+    return _draw(FIGURES, path, out_dir)
 
 
 # ---- granwarp compare --------------------------------------------------------------------------
@@ -309,17 +313,4 @@ COMPARE_FIGURES = [
 
 def compare_report(path, out_dir=None) -> tuple[list[Path], list[str]]:
     """The comparison figures of a `granwarp compare` summary."""
-    summary = load_summary(path)
-    plt = _pyplot()
-    path = Path(path)
-    out = Path(out_dir) if out_dir is not None else path.with_name(path.stem + "-report")
-    out.mkdir(parents=True, exist_ok=True)
-    v, attrs = summary["vars"], summary["attrs"]
-    written, skipped = [], []
-    for fig, needs in COMPARE_FIGURES:
-        if all(n in v for n in needs):
-            written.append(fig(plt, v, attrs, out))
-            plt.close("all")
-        else:
-            skipped.append(fig.__name__[4:])
-    return written, skipped
+    return _draw(COMPARE_FIGURES, path, out_dir)

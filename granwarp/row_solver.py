@@ -17,6 +17,7 @@ import functools
 
 import warp as wp
 
+from .lattice import lattice_funcs
 from .site import contact_pushes, push_residual
 
 
@@ -24,20 +25,7 @@ from .site import contact_pushes, push_residual
 def make_row_solver(T, periodic: bool):
     zero = T(0.0)
 
-    @wp.func
-    def left_of(j: int, n: int) -> int:
-        # local index of the left neighbour, or -1 where there is none
-        if wp.static(periodic):
-            return (j - 1 + n) % n
-        return j - 1
-
-    @wp.func
-    def right_of(j: int, n: int) -> int:
-        if wp.static(periodic):
-            return (j + 1) % n
-        if j + 1 < n:
-            return j + 1
-        return -1
+    _, left_of, right_of, _ = lattice_funcs(periodic, "constant")
 
     @wp.func
     def solve_contact(
