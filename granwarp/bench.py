@@ -85,7 +85,7 @@ def check_peer(name, fn, scene, piles=(0, 1)) -> float:
 
 
 def run(workloads=("400x64", "2000x16"), precisions=("float64", "float32"), repeats=3, peers=True,
-        backend="cpu", workers=(1, 0), peers_folder=None, log=print) -> list[Timing]:
+        backend="cpu", workers=(1, 0), peers_folder=None, log=print, peer_names=("numba", "numpy")) -> list[Timing]:
     timings: list[Timing] = []
     peer_mod = load_peers(peers_folder) if peers else None
     if peers and peer_mod is None:
@@ -108,6 +108,8 @@ def run(workloads=("400x64", "2000x16"), precisions=("float64", "float32"), repe
             scene = bench_scene(rows, runs)
             sites = timings[-1].sites
             for name, fn in (("numba", peer_mod.numba_piles), ("numpy", peer_mod.numpy_piles)):
+                if name not in peer_names:
+                    continue
                 if name == "numba" and importlib.util.find_spec("numba") is None:
                     log("numba peer: numba not installed (pip install numba); skipped")
                     continue
