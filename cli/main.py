@@ -58,6 +58,12 @@ def simulate(
     live: bool = typer.Option(False, "--live", help="also stream the recording to a running rerun viewer"),
     viewer_url: str = typer.Option("rerun+http://127.0.0.1:9876/proxy", "--viewer-url",
                                    help="the viewer's gRPC address for --live"),
+    target_error: Optional[float] = typer.Option(None, "--target-error",
+                                                 help="run batches until this relative standard error"),
+    observable: str = typer.Option("lambda", "--observable",
+                                   help="for --target-error: lambda, sigma_yy, mc_outer, tail_slope, v_mean"),
+    max_piles: int = typer.Option(100_000, "--max-piles", help="for --target-error: budget of piles"),
+    max_seconds: float = typer.Option(float("inf"), "--max-seconds", help="for --target-error: budget of seconds"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
 ) -> None:
     """Run a scene and write <out>/<scene>.h5 with its ensemble statistics (and <scene>.rrd when recorded)."""
@@ -89,6 +95,27 @@ def simulate(
                                 max_sites=s.recording_max_sites, live=viewer_url if live else None)
         except GranwarpError as e:
             _fail(str(e))
+    if target_error is not None:
+        if recorder:
+            recorder.abort()
+            recorder = None
+        from granwarp.study import target_run
+
+        try:
+            tr = target_run(s, target_error, observable, max_piles=max_piles, max_seconds=max_seconds,
+                            progress=None if quiet else (lambda n, rel: typer.echo(
+                                f"{n} piles: relative error {rel:.3g}", err=True)))
+        except GranwarpError as e:
+            _fail(str(e))
+        result = tr.result
+        typer.echo(f"target: {tr.reason}; {observable} = {tr.value:.6g} +- {tr.stderr:.3g} "
+                   f"({result.n_piles} piles, {result.wall_time:.2f} s)")
+        if s.hdf5:
+            granwarp.write_summary(target, result, command_line=command_line)
+        _summary(result, target if s.hdf5 else None)
+        if not tr.reached:
+            raise typer.Exit(1)
+        return
     bar = None if quiet else _progress_bar(s.runs * s.rows)
     try:
         result = granwarp.simulate(s, progress=bar.update if bar else None, recorder=recorder)
@@ -186,6 +213,49 @@ def compare(
             typer.echo(f"  wrote {p}")
     except GranwarpError as e:
         typer.echo(f"  figures skipped: {e}")
+
+
+study_app = typer.Typer(help="Studies of what accuracy costs.", no_args_is_help=True)
+app.add_typer(study_app, name="study")
+
+
+@study_app.command("accuracy")
+def study_accuracy(
+    scene: Optional[str] = typer.Argument(None, help="a scene file or built-in name (default: study-quick)"),
+    out: Optional[Path] = typer.Option(None, "--out", help="output folder (default: the scene's output.dir)"),
+    sizes: str = typer.Option("8,16,32,64", "--sizes", help="ensemble sizes, comma separated"),
+    tolerances: str = typer.Option("1e-12,1e-9,1e-6,1e-3", "--tolerances", help="fixpoint tolerances"),
+    rows: Optional[int] = typer.Option(None, "--rows", help="rows per pile"),
+) -> None:
+    """Error against time for ensemble size, precision, fixpoint tolerance and depth; HDF5, figure, table."""
+    import granwarp
+    from granwarp.errors import GranwarpError
+    from granwarp.study import accuracy_study, study_table, write_study
+
+    try:
+        sz = [int(v) for v in sizes.split(",")]
+    except ValueError:
+        _fail(f"--sizes: must be integers separated by commas, got {sizes!r}")
+    try:
+        tl = [float(v) for v in tolerances.split(",")]
+    except ValueError:
+        _fail(f"--tolerances: must be numbers separated by commas, got {tolerances!r}")
+    if any(n < 2 for n in sz):
+        _fail(f"--sizes: every size must be >= 2, got {sizes!r}")
+    if any(not (0 < t < 1) for t in tl):
+        _fail(f"--tolerances: every tolerance must be between 0 and 1, got {tolerances!r}")
+    try:
+        s = granwarp.load_scene(scene or "study-quick").with_overrides(
+            rows=rows, output_dir=str(out) if out is not None else None)
+        st = accuracy_study(s, sz, tl, log=lambda m: typer.echo(m, err=True))
+        written, notes = write_study(st, s.output_dir)
+    except GranwarpError as e:
+        _fail(str(e))
+    typer.echo(study_table(st))
+    for p in written:
+        typer.echo(f"wrote {p}")
+    for n in notes:
+        typer.echo(f"figure skipped: {n}")
 
 
 @app.command()

@@ -169,3 +169,24 @@ def write_summary(path: str | os.PathLike, result, command_line: str | None = No
             f.attrs.update(provenance(result, command_line))
             f.attrs.update(extra_attrs or {})
     return path
+
+
+def write_datasets(path: str | os.PathLike, coords: dict[str, tuple[np.ndarray, str, str]],
+                   variables: dict[str, Var], attrs: dict) -> Path:
+    """A small netCDF-4 compatible file: coords name -> (values, units, long_name), atomically."""
+    import h5py
+
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            for name, (values, units, long_name) in coords.items():
+                ds = f.create_dataset(name, data=np.asarray(values))
+                ds.make_scale(name)
+                ds.attrs.update(_attrs(units, long_name))
+            for name, var in variables.items():
+                ds = f.create_dataset(name, data=np.asarray(var.data))
+                for i, d in enumerate(var.dims):
+                    ds.dims[i].attach_scale(f[d])
+                ds.attrs.update(var.attrs)
+            f.attrs.update(attrs)
+    return path
