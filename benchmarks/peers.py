@@ -173,6 +173,26 @@ def numpy_piles(seed, piles, rows, tmin, tmax, weight=1.0, tol=1e-12, max_sweeps
                 R = _scan_right(Ax - Lr - hi, live)
                 Rl = np.concatenate([np.zeros((P, 1)), R[:, :-1]], axis=1)
                 L = _scan_right((-Ax - Rl - lo)[:, ::-1], live[:, ::-1])[:, ::-1]
+                # contacts whose two sides both push: solve each pair exactly, even contacts then odd
+                # (plain sweeps crawl there when the two pushes nearly cancel)
+                for color in (0, 1):
+                    both = live & np.concatenate([live[:, 1:], np.zeros((P, 1), bool)], axis=1)
+                    both &= (idx % 2 == color)
+                    if not both.any():
+                        continue
+                    Rl = np.concatenate([np.zeros((P, 1)), R[:, :-1]], axis=1)
+                    L2 = np.concatenate([L[:, 2:], np.zeros((P, 2))], axis=1)
+                    Axr = np.concatenate([Ax[:, 1:], np.zeros((P, 1))], axis=1)
+                    lor = np.concatenate([lo[:, 1:], np.zeros((P, 1))], axis=1)
+                    u = Ax + Rl - hi
+                    v = -Axr + L2 - lor
+                    keep_r = u >= v
+                    newR = np.where(both, np.where(keep_r, np.maximum(u, 0.0), 0.0), R)
+                    newLr = np.where(both, np.where(keep_r, 0.0, np.maximum(v, 0.0)), 0.0)
+                    R = newR
+                    Lshift = np.concatenate([np.zeros((P, 1)), newLr[:, :-1]], axis=1)
+                    mask = np.concatenate([np.zeros((P, 1), bool), both[:, :-1]], axis=1)
+                    L = np.where(mask, Lshift, L)
                 Lr = np.concatenate([L[:, 1:], np.zeros((P, 1))], axis=1)
                 G = Ax + Rl - Lr
                 res = np.where(live, np.maximum(np.abs(R - np.maximum(0, G - hi)), np.abs(L - np.maximum(0, -G - lo))), 0)
