@@ -64,6 +64,10 @@ def simulate(
                                    help="for --target-error: lambda, sigma_yy, mc_outer, tail_slope, v_mean"),
     max_piles: int = typer.Option(100_000, "--max-piles", help="for --target-error: budget of piles"),
     max_seconds: float = typer.Option(float("inf"), "--max-seconds", help="for --target-error: budget of seconds"),
+    use_ray: bool = typer.Option(False, "--ray", help="run the piles as shards on Ray (a local instance "
+                                                      "unless --ray-address)"),
+    ray_address: Optional[str] = typer.Option(None, "--ray-address", help="a Ray cluster's address (implies --ray)"),
+    shards: Optional[int] = typer.Option(None, "--shards", help="with --ray: number of shards (default: one per batch)"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
 ) -> None:
     """Run a scene and write <out>/<scene>.h5 with its ensemble statistics (and <scene>.rrd when recorded)."""
@@ -95,6 +99,11 @@ def simulate(
                                 max_sites=s.recording_max_sites, live=viewer_url if live else None)
         except GranwarpError as e:
             _fail(str(e))
+    if use_ray or ray_address or s.sweep:
+        if recorder:
+            recorder.abort()
+        _distributed(s, use_ray or bool(ray_address), ray_address, shards, target, command_line)
+        return
     if target_error is not None:
         if recorder:
             recorder.abort()
@@ -319,6 +328,45 @@ def report(
         typer.echo(f"wrote {p}")
     if skipped:
         typer.echo(f"skipped (the summary lacks their data): {', '.join(skipped)}")
+
+
+def _distributed(s, use_ray: bool, address, shards, target: Path, command_line: str) -> None:
+    """--ray and/or a scene with a [sweep]: shards on Ray with checkpoints, or sub-runs one by one."""
+    import granwarp
+    from granwarp.distributed import run_on_ray, sweep_scenes
+    from granwarp.errors import GranwarpError
+    from granwarp.io import write_sweep
+
+    subs = sweep_scenes(s)
+    try:
+        if use_ray:
+            runs = run_on_ray([(label, sub) for label, sub, _ in subs], address=address, shards=shards,
+                              log=lambda m: typer.echo(m, err=True))
+            done = [(label, res, prov, ck) for label, res, prov, ck in runs]
+        else:
+            done = [(label, granwarp.simulate(sub), {}, None) for label, sub, _ in subs]
+    except GranwarpError as e:
+        _fail(str(e))
+    except KeyboardInterrupt:
+        typer.echo("interrupted: finished shards are kept; run the same command again to resume", err=True)
+        raise typer.Exit(130)
+    params = {label: p for label, _, p in subs}
+    if s.sweep:
+        write_sweep(target, [(label, res, {**prov, **params[label]}) for label, res, prov, _ in done],
+                    command_line=command_line)
+        for label, res, _, _ in done:
+            lam = f", lambda = {res.lambda_:.4f}" if res.widths is not None else ""
+            typer.echo(f"{label} {params[label]}: {res.n_piles} piles x {res.scene.rows} rows{lam}")
+        typer.echo(f"  wrote {target} (one group per sub-run: {', '.join(label for label, *_ in done)})")
+    else:
+        label, res, prov, _ = done[0]
+        granwarp.write_summary(target, res, command_line=command_line, extra_attrs=prov)
+        _summary(res, target)
+        if prov:
+            typer.echo(f"  ray: {len(__import__('json').loads(prov['ray_shards']))} shards on {prov['ray_workers']}")
+    for *_, ck in done:
+        if ck is not None:
+            ck.remove()
 
 
 def _summary(result, target) -> None:

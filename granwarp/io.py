@@ -131,13 +131,8 @@ def _device_name(device: str) -> str:
     return f"{device} ({wp.get_device(device).name})"
 
 
-def write_summary(path: str | os.PathLike, result, command_line: str | None = None, *,
-                  extra: dict[str, Var] | None = None, extra_coords: dict[str, np.ndarray] | None = None,
-                  extra_attrs: dict | None = None) -> Path:
-    """Write the run's summary to `path` (atomically) and return the path. `extra` variables (with their
-    `extra_coords`) are written beside the run's own, as `granwarp compare` does for the q-model and FPA."""
-    import h5py
-
+def _summary_into(group, result, command_line=None, extra=None, extra_coords=None, extra_attrs=None) -> None:
+    """The summary of one run into an open h5py File or Group."""
     variables = result.variables()
     variables.update(network_variables(result))
     variables.update(extra or {})
@@ -153,21 +148,46 @@ def write_summary(path: str | os.PathLike, result, command_line: str | None = No
             raise RuntimeError(f"variable {name} uses dimensions {bad} without coordinates")
         if np.asarray(var.data).dtype.kind == "f" and not np.all(np.isfinite(var.data) | np.isnan(var.data)):
             raise RuntimeError(f"variable {name} holds an infinite value")
+    for name, values in coords.items():
+        ds = group.create_dataset(name, data=values)
+        ds.make_scale(name)
+        long_name, units = _COORDS.get(name, (name, "1"))
+        ds.attrs.update(_attrs(units, long_name))
+    for name, var in variables.items():
+        ds = group.create_dataset(name, data=np.asarray(var.data))
+        for i, d in enumerate(var.dims):
+            ds.dims[i].attach_scale(group[d])
+        ds.attrs.update(var.attrs)
+    group.attrs.update(provenance(result, command_line))
+    group.attrs.update(extra_attrs or {})
+
+
+def write_summary(path: str | os.PathLike, result, command_line: str | None = None, *,
+                  extra: dict[str, Var] | None = None, extra_coords: dict[str, np.ndarray] | None = None,
+                  extra_attrs: dict | None = None) -> Path:
+    """Write the run's summary to `path` (atomically) and return the path. `extra` variables (with their
+    `extra_coords`) are written beside the run's own, as `granwarp compare` does for the q-model and FPA."""
+    import h5py
+
     path = Path(path)
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as f:
-            for name, values in coords.items():
-                ds = f.create_dataset(name, data=values)
-                ds.make_scale(name)
-                long_name, units = _COORDS.get(name, (name, "1"))
-                ds.attrs.update(_attrs(units, long_name))
-            for name, var in variables.items():
-                ds = f.create_dataset(name, data=np.asarray(var.data))
-                for i, d in enumerate(var.dims):
-                    ds.dims[i].attach_scale(f[d])
-                ds.attrs.update(var.attrs)
-            f.attrs.update(provenance(result, command_line))
-            f.attrs.update(extra_attrs or {})
+            _summary_into(f, result, command_line, extra, extra_coords, extra_attrs)
+    return path
+
+
+def write_sweep(path: str | os.PathLike, runs: list[tuple[str, object, dict]], command_line: str | None = None) -> Path:
+    """A parameter sweep: one group per sub-run (name, result, attributes of its parameter values),
+    each a full summary (`xarray.open_dataset(path, engine="h5netcdf", group=name)`)."""
+    import h5py
+
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            for name, result, attrs in runs:
+                _summary_into(f.create_group(name), result, command_line, extra_attrs=attrs)
+            f.attrs["sweep_groups"] = ", ".join(name for name, _, _ in runs)
+            f.attrs["scene_name"] = runs[0][1].scene.name if runs else ""
     return path
 
 

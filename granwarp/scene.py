@@ -92,7 +92,10 @@ _SECTIONS = {
     "run": {"backend", "precision", "batch", "capacity", "workers", "strategy", "block_dim"},
     "output": {"dir", "hdf5"},
     "recording": {"enabled", "piles", "max_sites"},
+    "sweep": None,    # any scene key (dotted, e.g. "angles.max_deg") -> a list of values
 }
+_SWEEPABLE = {"rows", "runs", "seed", "weight", "angles.min_deg", "angles.max_deg", "layer.width",
+              "layer.load_value", "solver.tolerance", "run.precision", "observables.window"}
 _TOP = {"name", "description", "model", "geometry", "rows", "runs", "seed", "weight"}
 
 
@@ -140,6 +143,7 @@ class Scene:
     recording: bool = False
     recording_piles: int = 1
     recording_max_sites: int = 1_000_000
+    sweep: tuple = ()                              # ((key, (values...)), ...)
     text: str = field(default="", compare=False)   # the TOML it came from, for provenance
 
     @property
@@ -233,6 +237,8 @@ def scene_to_dict(s: Scene) -> dict:
         "output": {"dir": s.output_dir, "hdf5": s.hdf5},
         "recording": {"enabled": s.recording, "piles": s.recording_piles, "max_sites": s.recording_max_sites},
     }
+    if s.sweep:
+        d["sweep"] = {k: list(v) for k, v in s.sweep}
     if s.depths:
         d["observables"]["depths"] = list(s.depths)
     if s.tolerance is not None:
@@ -293,6 +299,8 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
         if key in _SECTIONS:
             if not isinstance(value, dict):
                 problems.append(f"{key}: must be a table ([{key}]), got {value!r}")
+                continue
+            if _SECTIONS[key] is None:
                 continue
             for sub in value:
                 if sub not in _SECTIONS[key]:
@@ -389,6 +397,14 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
     recording = c.get("recording.enabled", False, bool, None, "true or false")
     recording_piles = c.get("recording.piles", 1, int, pos_int, "an integer >= 1")
     recording_max_sites = c.get("recording.max_sites", 1_000_000, int, pos_int, "an integer >= 1")
+    sweep = []
+    for key, values in (data.get("sweep") or {}).items() if isinstance(data.get("sweep"), dict) else []:
+        if key not in _SWEEPABLE:
+            problems.append(f"sweep.{key}: not a key that can be swept (allowed: {', '.join(sorted(_SWEEPABLE))})")
+        elif not isinstance(values, list) or not values:
+            problems.append(f"sweep.{key}: must be a non-empty list of values, got {values!r}")
+        else:
+            sweep.append((key, tuple(values)))
 
     problems += c.problems
     if problems:
@@ -403,7 +419,7 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
         network_piles=network_piles,
         tolerance=tolerance, max_iterations=max_iterations, backend=backend, precision=precision,
         batch=batch, capacity=capacity, workers=workers, strategy=strategy, block_dim=block_dim, output_dir=output_dir, hdf5=hdf5, recording=recording,
-        recording_piles=recording_piles, recording_max_sites=recording_max_sites, text=text,
+        recording_piles=recording_piles, recording_max_sites=recording_max_sites, sweep=tuple(sweep), text=text,
     )
 
 

@@ -1,0 +1,192 @@
+"""Ensembles beyond one machine, on Ray: shards of piles as tasks, checkpoints, resume, sweeps.
+
+A scene's piles are split into shards of consecutive pile indices (by default one batch each); each
+shard runs as a Ray task (one GPU per task on the cuda backend) and returns its mergeable accumulators;
+the driver merges them in shard order. Piles are pure functions of (seed, pile index), so the merged
+result equals a single-process run of the scene (exactly per pile; the ensemble sums to round-off).
+
+Checkpoints: every finished shard is saved atomically under <output>/<scene>.shards/ together with a
+fingerprint of the scene and the shard layout; the same command started again loads the finished
+shards and runs only the rest; a changed scene is refused. The folder is removed once the summary is
+written.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import pickle
+import shutil
+import socket
+import time
+from pathlib import Path
+
+from .errors import GranwarpError
+from .io import atomic_path
+from .scene import Scene, scene_from_dict, scene_to_dict, scene_to_toml
+from .simulate import Result, auto_batch, simulate
+
+RAY_HINT = "--ray needs Ray: pip install 'granwarp[ray]' (or pip install 'ray[default]')"
+
+
+def _ray():
+    try:
+        import ray
+    except ImportError:
+        raise GranwarpError(RAY_HINT) from None
+    return ray
+
+
+def shard_ranges(scene: Scene, shards: int | None = None) -> list[tuple[int, int]]:
+    n = scene.runs
+    if shards is None:
+        size = auto_batch(scene)
+    else:
+        if shards < 1:
+            raise GranwarpError(f"--shards: must be >= 1, got {shards}")
+        size = math.ceil(n / min(shards, n))
+    return [(a, min(a + size, n)) for a in range(0, n, size)]
+
+
+def fingerprint(scene: Scene, ranges) -> str:
+    text = scene_to_toml(scene) + json.dumps(ranges)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _run_shard(scene: Scene, lo: int, hi: int):
+    res = simulate(scene, piles=range(lo, hi))
+    return res, {"host": socket.gethostname(), "pid": os.getpid(), "piles": [lo, hi]}
+
+
+class Checkpoints:
+    def __init__(self, folder: Path, scene: Scene, ranges):
+        self.folder = Path(folder)
+        self.key = fingerprint(scene, ranges)
+        meta = self.folder / "fingerprint.json"
+        if meta.exists():
+            have = json.loads(meta.read_text()).get("fingerprint")
+            if have != self.key:
+                raise GranwarpError(f"{self.folder}: these checkpoints were made for a different scene or shard "
+                                    f"layout (fingerprint {have}, this run {self.key}); remove the folder to start "
+                                    f"over, or run the scene that made them")
+        else:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            with atomic_path(meta) as tmp:
+                tmp.write_text(json.dumps({"fingerprint": self.key, "scene_toml": scene_to_toml(scene),
+                                           "shards": ranges}))
+
+    def path(self, i: int) -> Path:
+        return self.folder / f"shard-{i:05d}.pkl"
+
+    def load(self, i: int):
+        p = self.path(i)
+        if not p.exists():
+            return None
+        with open(p, "rb") as f:
+            return pickle.load(f)
+
+    def save(self, i: int, payload) -> None:
+        with atomic_path(self.path(i)) as tmp:
+            with open(tmp, "wb") as f:
+                pickle.dump(payload, f)
+
+    def remove(self) -> None:
+        shutil.rmtree(self.folder, ignore_errors=True)
+        try:
+            self.folder.parent.rmdir()   # <scene>.shards, once its last run is gone
+        except OSError:
+            pass
+
+
+def run_on_ray(scenes: list[tuple[str, Scene]], *, address: str | None = None, shards: int | None = None,
+               checkpoint_root: Path | None = None, log=print, stop_after: int | None = None,
+               num_cpus: int | None = None):
+    """Run every (label, scene) as shards on Ray; returns [(label, Result, provenance)] in order.
+
+    stop_after: stop (as if killed) once this many new shards have been saved (for tests of resume).
+    """
+    ray = _ray()
+    started_here = False
+    if not ray.is_initialized():
+        kw = {"include_dashboard": False, "log_to_driver": False, "ignore_reinit_error": True}
+        if address:
+            ray.init(address=address, **kw)
+        else:
+            ray.init(num_cpus=num_cpus, **kw)
+        started_here = True
+    try:
+        return _run(ray, scenes, shards, checkpoint_root, log, stop_after, address)
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def _run(ray, scenes, shards, checkpoint_root, log, stop_after, address):
+    task = ray.remote(_run_shard)
+    plans = []
+    pending = {}
+    for label, scene in scenes:
+        ranges = shard_ranges(scene, shards)
+        folder = (checkpoint_root or Path(scene.output_dir)) / f"{scene.name}.shards" / label
+        ck = Checkpoints(folder, scene, ranges)
+        done = {i: ck.load(i) for i in range(len(ranges))}
+        done = {i: v for i, v in done.items() if v is not None}
+        if done:
+            log(f"{label}: resuming, {len(done)} of {len(ranges)} shards already finished")
+        opts = {"num_gpus": 1} if scene.backend == "cuda" else {"num_cpus": 1}
+        for i, (lo, hi) in enumerate(ranges):
+            if i not in done:
+                pending[task.options(**opts).remote(scene, lo, hi)] = (len(plans), i)
+        plans.append((label, scene, ranges, ck, done))
+    saved = 0
+    t0 = time.perf_counter()
+    while pending:
+        ready, _ = ray.wait(list(pending), num_returns=1)
+        ref = ready[0]
+        pi, i = pending.pop(ref)
+        label, scene, ranges, ck, done = plans[pi]
+        payload = ray.get(ref)
+        ck.save(i, payload)
+        done[i] = payload
+        saved += 1
+        log(f"{label}: shard {i + 1}/{len(ranges)} (piles {ranges[i][0]}..{ranges[i][1] - 1}) on "
+            f"{payload[1]['host']} pid {payload[1]['pid']}, {time.perf_counter() - t0:.1f} s")
+        if stop_after is not None and saved >= stop_after:
+            for r in pending:
+                ray.cancel(r, force=True)
+            raise KeyboardInterrupt(f"stopped after {saved} shards (stop_after)")
+    out = []
+    for label, scene, ranges, ck, done in plans:
+        total = None
+        for i in range(len(ranges)):
+            res = done[i][0]
+            total = res if total is None else total.merge(res)
+        workers = sorted({f"{done[i][1]['host']}:{done[i][1]['pid']}" for i in done})
+        prov = {"ray_address": address or "local", "ray_shards": json.dumps(ranges),
+                "ray_workers": ", ".join(workers), "ray_checkpoints": str(ck.folder)}
+        out.append((label, total, prov, ck))
+    return out
+
+
+# ---- sweeps ------------------------------------------------------------------------------------
+
+def sweep_scenes(scene: Scene) -> list[tuple[str, Scene, dict]]:
+    """Every combination of the scene's [sweep] values as (group name, sub-scene, {key: value})."""
+    if not scene.sweep:
+        return [("run", scene, {})]
+    import itertools
+
+    keys = [k for k, _ in scene.sweep]
+    combos = list(itertools.product(*[v for _, v in scene.sweep]))
+    out = []
+    for n, values in enumerate(combos):
+        d = scene_to_dict(scene)
+        d.pop("sweep", None)
+        for key, value in zip(keys, values):
+            section, _, name = key.rpartition(".")
+            (d.setdefault(section, {}) if section else d)[name] = value
+        sub = scene_from_dict(d, source=f"sweep {dict(zip(keys, values))}", text=scene.text)
+        out.append((f"sweep_{n:03d}", sub, {f"sweep_{k}": v for k, v in zip(keys, values)}))
+    return out

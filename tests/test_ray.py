@@ -1,0 +1,109 @@
+"""Ensembles on Ray: shards match a single-process run, kill-and-resume, sweeps (a local 2-CPU Ray)."""
+
+import builtins
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import granwarp as gw
+from granwarp.distributed import run_on_ray, shard_ranges
+from granwarp.errors import GranwarpError
+
+ray = pytest.importorskip("ray")
+
+SCENE = """name = "rayrun"
+rows = 50
+runs = 9
+seed = 21
+[observables]
+stress = true
+window = 5
+force_distribution = true
+[run]
+batch = 3
+"""
+
+
+@pytest.fixture(scope="module", autouse=True)
+def local_ray():
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
+    yield
+    ray.shutdown()
+
+
+def assert_same(a, b):
+    va, vb = a.variables(), b.variables()
+    assert va.keys() == vb.keys() and a.n_piles == b.n_piles and a.sites == b.sites
+    for name in va:
+        rtol = 1e-7 if name.endswith("_se") else 1e-12
+        np.testing.assert_allclose(va[name].data, vb[name].data, rtol=rtol, atol=1e-12, err_msg=name)
+
+
+def test_shards_merge_to_the_single_process_result(tmp_path):
+    scene = gw.parse_scene(SCENE)
+    single = gw.simulate(scene)
+    for shards in (None, 2, 9):
+        [(label, res, prov, ck)] = run_on_ray([("run", scene)], shards=shards, checkpoint_root=tmp_path / str(shards))
+        assert_same(res, single)
+        assert len(eval(prov["ray_shards"])) == len(shard_ranges(scene, shards))
+        assert prov["ray_workers"]
+        ck.remove()
+        assert not (tmp_path / str(shards) / "rayrun.shards").exists()
+
+
+def test_kill_and_resume_gives_the_uninterrupted_result(tmp_path):
+    scene = gw.parse_scene(SCENE)
+    with pytest.raises(KeyboardInterrupt):
+        run_on_ray([("run", scene)], checkpoint_root=tmp_path, stop_after=1)
+    saved = list((tmp_path / "rayrun.shards" / "run").glob("shard-*.pkl"))
+    assert 1 <= len(saved) < 3
+    logs = []
+    [(label, res, prov, ck)] = run_on_ray([("run", scene)], checkpoint_root=tmp_path, log=logs.append)
+    assert any("resuming" in m for m in logs)
+    assert_same(res, gw.simulate(scene))
+    # a changed scene refuses the old checkpoints
+    changed = gw.parse_scene(SCENE.replace("seed = 21", "seed = 22"))
+    with pytest.raises(GranwarpError, match="made for a different scene"):
+        run_on_ray([("run", changed)], checkpoint_root=tmp_path)
+
+
+def test_sweep_on_ray_writes_one_group_per_combination(tmp_path):
+    import xarray as xr
+
+    from granwarp.cli.main import app
+
+    scene = tmp_path / "sweep.toml"
+    scene.write_text(SCENE + '[sweep]\n"angles.max_deg" = [50.0, 60.0]\nrows = [30, 50]\n')
+    r = CliRunner().invoke(app, ["simulate", str(scene), "--out", str(tmp_path), "--ray", "-q"])
+    assert r.exit_code == 0, r.output
+    groups = []
+    for g in ("sweep_000", "sweep_001", "sweep_002", "sweep_003"):
+        ds = xr.open_dataset(tmp_path / "rayrun.h5", engine="h5netcdf", group=g)
+        groups.append((ds.attrs["sweep_angles.max_deg"], int(ds.attrs["sweep_rows"]), ds.sizes["row"],
+                       float(ds["lambda"])))
+        assert ds.attrs["ray_workers"]
+        ds.close()
+    assert [(a, r) for a, r, *_ in groups] == [(50.0, 30), (50.0, 50), (60.0, 30), (60.0, 50)]
+    assert all(r == n for _, r, n, _ in groups)
+    # each group is its own run: steeper bonds (a larger theta_mean) give a smaller lambda
+    assert groups[2][3] < groups[0][3]
+    assert not (tmp_path / "rayrun.shards").exists()
+
+
+def test_without_ray_the_cli_says_how_to_install(tmp_path, monkeypatch):
+    from granwarp.cli.main import app
+
+    real = builtins.__import__
+
+    def no_ray(name, *a, **k):
+        if name == "ray" or name.startswith("ray."):
+            raise ImportError(name)
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", no_ray)
+    scene = tmp_path / "s.toml"
+    scene.write_text(SCENE)
+    r = CliRunner().invoke(app, ["simulate", str(scene), "--out", str(tmp_path), "--ray", "-q"])
+    assert r.exit_code == 2 and "pip install 'granwarp[ray]'" in r.stderr
+    assert not (tmp_path / "rayrun.h5").exists()
