@@ -56,7 +56,7 @@ def fingerprint(scene: Scene, ranges) -> str:
 
 
 def _run_shard(scene: Scene, lo: int, hi: int):
-    res = simulate(scene, piles=range(lo, hi))
+    res = simulate(scene, piles=range(lo, hi), workers=1)   # Ray runs the shards in parallel
     return res, {"host": socket.gethostname(), "pid": os.getpid(), "piles": [lo, hi]}
 
 
