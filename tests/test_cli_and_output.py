@@ -97,14 +97,15 @@ def test_bad_scene_file_and_unknown_scene(runner, tmp_path):
     assert list(tmp_path.glob("*.h5")) == []
 
 
-def test_cuda_backend_without_gpu_is_a_clear_error(runner, tmp_path):
+def test_cuda_backend_runs_or_is_a_clear_error(runner, tmp_path):
     import warp as wp
 
+    r = runner.invoke(app, ["simulate", str(write(tmp_path, SMALL)), "--out", str(tmp_path), "--backend", "cuda", "-q"])
     if wp.is_cuda_available():
-        pytest.skip("this machine has a GPU")
-    r = runner.invoke(app, ["simulate", str(write(tmp_path, SMALL)), "--out", str(tmp_path), "--backend", "cuda"])
-    assert r.exit_code == 2 and "no CUDA device" in r.stderr
-    assert list(tmp_path.glob("*.h5")) == []
+        assert r.exit_code == 0 and (tmp_path / "tiny.h5").exists()
+    else:
+        assert r.exit_code == 2 and "no CUDA device" in r.stderr
+        assert list(tmp_path.glob("*.h5")) == []
 
 
 def test_solver_failure_exits_2_naming_pile_and_row(runner, tmp_path):
