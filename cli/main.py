@@ -102,6 +102,8 @@ def simulate(
     if use_ray or ray_address or s.sweep:
         if recorder:
             recorder.abort()
+            typer.echo("recording: not written for --ray runs and sweeps (run the scene alone to record it)",
+                       err=True)
         _distributed(s, use_ray or bool(ray_address), ray_address, shards, target, command_line)
         return
     if target_error is not None:
