@@ -69,8 +69,14 @@ def load_peers(folder: str | Path | None = None):
     return None
 
 
-def check_peer(name, fn, scene, piles=(0, 1)) -> float:
-    """Largest relative difference of a peer's bottom-row forces from granwarp's, on `piles`."""
+def check_peer(name, fn, scene, piles=(0, 1), max_rows: int = 500) -> float:
+    """Largest relative difference of a peer's bottom-row forces from granwarp's, on `piles`, at
+    min(rows, max_rows) rows: round-off differences between two codes grow about 1000-fold every 500 rows
+    (README, Numerical limits), so deeper piles of two codes agree statistically, not site by site."""
+    if scene.rows > max_rows:
+        from dataclasses import replace
+
+        scene = replace(scene, rows=max_rows)
     res = simulate(scene, piles=list(piles), networks=len(piles), workers=1)
     out = fn(scene.seed, list(piles), scene.rows, scene.theta_min, scene.theta_max)
     worst = 0.0

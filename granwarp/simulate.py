@@ -108,9 +108,9 @@ def _accumulators(scene: Scene) -> dict:
     return acc
 
 
-def auto_batch(scene: Scene) -> int:
+def auto_batch(scene: Scene, workers: int = 1) -> int:
     """Piles per launch: enough to amortise a launch, few enough to bound memory (~256 MiB of buffers),
-    and on the CPU small enough that every core gets batches."""
+    and on the CPU small enough that every worker gets batches."""
     if scene.batch:
         return scene.batch
     width = scene.layer_width if scene.geometry == "layer" else 2 * scene.rows + 32
@@ -118,7 +118,8 @@ def auto_batch(scene: Scene) -> int:
     if scene.backend == "cuda":
         per_pile += width * 8 * 2 + scene.rows * 8  # the block strategy's forces, chains per row
         return int(max(1, min(scene.runs, (8 << 30) // per_pile, 4096)))
-    return int(max(1, min(scene.runs, (256 << 20) // per_pile, 16)))
+    share = -(-scene.runs // max(1, workers))    # ceil(runs / workers)
+    return int(max(1, min(share, (256 << 20) // per_pile, 16)))
 
 
 def workers_for(scene: Scene, device: str, workers: int | None) -> int:
@@ -177,7 +178,8 @@ def simulate(
     device = device_for(scene.backend)
     plan, params = scene.plan(), scene.params()
     acc = _accumulators(scene)
-    batch = auto_batch(scene)
+    n_workers = workers_for(scene, device, workers)
+    batch = auto_batch(scene, n_workers)
     total = len(ids) * scene.rows
     done = 0
     chunk = max(1, scene.rows // 20) if progress else None
@@ -237,7 +239,6 @@ def simulate(
         for a in acc.values():
             a.add(out)
 
-    n_workers = workers_for(scene, device, workers)
     if n_workers <= 1 or len(groups) <= 1:
         for gi, group in enumerate(groups):
             collect(run_group(gi, group))
