@@ -47,6 +47,17 @@ def main() -> None:
             res, t = got[prec]
             print(f"{rows:6d} {prec:>8s} {res.floor.balance_max:14.2e} {res.diagnostics.site_balance_max:13.2e} "
                   f"{(dev if prec == 'float32' else 0.0):13.2e} {t:7.2f}")
+    print("\n# sensitivity: the same pile with W = 1 and W = 1 + 2^-52 (one ulp), float64")
+    print(f"{'rows':>6s} {'floor V/W deviation':>20s}")
+    for rows in [d for d in (250, 500, 1000, 1500, 2000) if d <= a.max_rows]:
+        base = gw.simulate(scene(rows))
+        ulp = 1.0 + 2.0 ** -52
+        bumped = gw.simulate(gw.parse_scene(f'name = "limits"\nrows = {rows}\nruns = 1\nseed = 8\nweight = {ulp!r}\n'))
+        fa, fb = base.variables()["floor_fy"].data, bumped.variables()["floor_fy"].data / ulp
+        same = np.array_equal(base.floor.x, bumped.floor.x)
+        dev = np.max(np.abs(fa - fb)) / np.max(fa) if same else float("nan")
+        print(f"{rows:6d} {dev:20.2e}" + ("" if same else "  (the piles grew different widths)"))
+
     print("\n# angle ranges, 200 rows x 4 piles, float64")
     print(f"{'angles (deg)':>28s} {'lambda':>8s} {'max sweeps':>10s} {'floor balance':>14s} {'site balance':>13s}")
     cases = [(30.0, 60.0), (0.6, 89.4), (math.degrees(1e-4), math.degrees(1e-2)),
