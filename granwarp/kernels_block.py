@@ -24,8 +24,9 @@ import warp as wp
 
 from .lattice import lattice_funcs
 from .kernels import HIST_BINS, HIST_PER_UNIT, dtype_of
+from .row_solver import make_row_solver
 from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Plan
-from .site import bond_forces, contact_pushes, push_residual, site_stress
+from .site import bond_forces, push_residual, site_stress
 
 vec6d = wp.types.vector(length=6, dtype=wp.float64)
 
@@ -51,53 +52,10 @@ def block_kernel(plan: Plan, block_dim: int):
 
     slot_k, left_of, right_of, angles = lattice_funcs(periodic, field_mode)
 
-    @wp.func
-    def contact(p: int, t: int, s0: int, n: int, base: int, Rl: T, Lr: T,
-                Ax: wp.array2d(dtype=T), hi: wp.array2d(dtype=T), lo: wp.array2d(dtype=T),
-                R: wp.array2d(dtype=T), L: wp.array2d(dtype=T)):
-        # contact t joins local sites a = t and b = t + 1 (see row_solver.solve_contact); Rl = R of the
-        # site left of a, Lr = L of the site right of b, passed in so that boundary values can come
-        # from a snapshot
-        a = t
-        b = t + 1
-        if wp.static(periodic):
-            b = (t + 1) % n
-        u = zero
-        v = zero
-        if a >= 0:
-            u = Ax[p, base + s0 + a] + Rl - hi[p, s0 + a]
-        if b < n:
-            v = -Ax[p, base + s0 + b] + Lr - lo[p, s0 + b]
-        if a >= 0 and b < n:
-            Ra, Lb = contact_pushes(u, v)
-            R[p, s0 + a] = Ra
-            L[p, s0 + b] = Lb
-        elif a >= 0:
-            R[p, s0 + a] = wp.max(zero, u)
-        else:
-            L[p, s0 + b] = wp.max(zero, v)
-
-    @wp.func
-    def r_left(p: int, t: int, s0: int, n: int, R: wp.array2d(dtype=T)) -> T:
-        # R of the site left of contact t's left site
-        if t < 0:
-            return zero
-        am = left_of(t, n)
-        if am < 0:
-            return zero
-        return R[p, s0 + am]
-
-    @wp.func
-    def l_right(p: int, t: int, s0: int, n: int, L: wp.array2d(dtype=T)) -> T:
-        b = t + 1
-        if wp.static(periodic):
-            b = (t + 1) % n
-        if b >= n:
-            return zero
-        bp = right_of(b, n)
-        if bp < 0:
-            return zero
-        return L[p, s0 + bp]
+    solver = make_row_solver(T, periodic)
+    contact = solver.update_contact
+    r_left = solver.push_left_of
+    l_right = solver.push_right_of
 
     @wp.func
     def barrier_max(x: T) -> T:

@@ -28,13 +28,37 @@ def make_row_solver(T, periodic: bool):
     _, left_of, right_of, _ = lattice_funcs(periodic, "constant")
 
     @wp.func
-    def solve_contact(
-        p: int, t: int, s0: int, n: int, base: int,
+    def push_left_of(p: int, t: int, s0: int, n: int, R: wp.array2d(dtype=T)) -> T:
+        # R of the site left of contact t's left site (0 where there is none)
+        if t < 0:
+            return zero
+        am = left_of(t, n)
+        if am < 0:
+            return zero
+        return R[p, s0 + am]
+
+    @wp.func
+    def push_right_of(p: int, t: int, s0: int, n: int, L: wp.array2d(dtype=T)) -> T:
+        # L of the site right of contact t's right site (0 where there is none)
+        b = t + 1
+        if wp.static(periodic):
+            b = (t + 1) % n
+        if b >= n:
+            return zero
+        bp = right_of(b, n)
+        if bp < 0:
+            return zero
+        return L[p, s0 + bp]
+
+    @wp.func
+    def update_contact(
+        p: int, t: int, s0: int, n: int, base: int, Rl: T, Lr: T,
         Ax: wp.array2d(dtype=T), hi: wp.array2d(dtype=T), lo: wp.array2d(dtype=T),
         R: wp.array2d(dtype=T), L: wp.array2d(dtype=T),
     ):
         # contact t joins local sites a = t and b = t + 1 (wrapped on a ring; on a line t = -1 and
-        # t = n - 1 are the open ends, where only the inner site's outward push is updated)
+        # t = n - 1 are the open ends, where only the inner site's outward push is updated). Rl and Lr
+        # are the outer neighbours' pushes, passed in so that a parallel strategy can use a snapshot.
         a = t
         b = t + 1
         if wp.static(periodic):
@@ -42,16 +66,8 @@ def make_row_solver(T, periodic: bool):
         u = zero
         v = zero
         if a >= 0:
-            am = left_of(a, n)
-            Rl = zero
-            if am >= 0:
-                Rl = R[p, s0 + am]
             u = Ax[p, base + s0 + a] + Rl - hi[p, s0 + a]
         if b < n:
-            bp = right_of(b, n)
-            Lr = zero
-            if bp >= 0:
-                Lr = L[p, s0 + bp]
             v = -Ax[p, base + s0 + b] + Lr - lo[p, s0 + b]
         if a >= 0 and b < n:
             Ra, Lb = contact_pushes(u, v)
@@ -61,6 +77,15 @@ def make_row_solver(T, periodic: bool):
             R[p, s0 + a] = wp.max(zero, u)
         else:
             L[p, s0 + b] = wp.max(zero, v)
+
+    @wp.func
+    def solve_contact(
+        p: int, t: int, s0: int, n: int, base: int,
+        Ax: wp.array2d(dtype=T), hi: wp.array2d(dtype=T), lo: wp.array2d(dtype=T),
+        R: wp.array2d(dtype=T), L: wp.array2d(dtype=T),
+    ):
+        update_contact(p, t, s0, n, base, push_left_of(p, t, s0, n, R), push_right_of(p, t, s0, n, L),
+                       Ax, hi, lo, R, L)
 
     @wp.func
     def sweep_pair(
@@ -110,11 +135,16 @@ def make_row_solver(T, periodic: bool):
             res = check
         return res
 
-    return _RowSolver(sweep_pair, row_residual, received_x)
+    return _RowSolver(sweep_pair, row_residual, received_x, update_contact, push_left_of, push_right_of)
 
 
 class _RowSolver:
-    def __init__(self, sweep_pair, residual, received_x):
+    """The row solver's functions: a sweep pair, the residual, and the pieces a parallel strategy uses."""
+
+    def __init__(self, sweep_pair, residual, received_x, update_contact, push_left_of, push_right_of):
         self.sweep_pair = sweep_pair
         self.residual = residual
         self.received_x = received_x
+        self.update_contact = update_contact
+        self.push_left_of = push_left_of
+        self.push_right_of = push_right_of
