@@ -185,23 +185,12 @@ def compare(
             runs=runs, rows=rows, seed=seed, output_dir=str(out) if out is not None else None)
     except GranwarpError as e:
         _fail(str(e))
-    bar = None if quiet else _progress_bar(2 * s.runs * s.rows)
-    offset = [0]
-
-    def tick(done, total):
-        if done >= total and offset[0] == 0:
-            offset[0] = total
-        if bar:
-            bar.update(min(offset[0] + done if done < total or offset[0] == total else done, 2 * total), 2 * total)
-
+    if not quiet:
+        typer.echo(f"comparing on {s.runs} piles x {s.rows} rows: vector model, then q-model", err=True)
     try:
-        vec, q, extra, coords, attrs = run_compare(s, progress=tick if bar else None)
+        vec, q, extra, coords, attrs = run_compare(s)
     except GranwarpError as e:
-        if bar:
-            bar.close()
         _fail(str(e))
-    if bar:
-        bar.close()
     target = Path(s.output_dir) / f"{s.name}-compare.h5"
     granwarp.write_summary(target, vec, command_line=shlex.join(["granwarp", "compare", *sys.argv[2:]]),
                            extra=extra, extra_coords=coords, extra_attrs=attrs)

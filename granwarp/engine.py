@@ -124,7 +124,7 @@ def _check_errors(err_code, err_row, err_value, pile_ids, params, cap) -> None:
         raise SolverError(int(pile_ids[i]), int(err_row.numpy()[i]), reason)
 
 
-def _v_scale(plan: Plan, params: Params, r: int) -> float:
+def v_scale_for(plan: Plan, params: Params, r: int) -> float:
     """A load scale of row r, near its mean V (the perfect lattice's (r + 2) W / 2 in a pile)."""
     W = params.weight if plan.weight else 0.0
     if plan.geometry == "layer":
@@ -211,7 +211,7 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, 
     depth_slot = np.full(M if plan.measures_depths else 1, -1, dtype=np.int32)
     for d, r in enumerate(params.depths):
         depth_slot[r] = d
-    v_scale = np.array([_v_scale(plan, params, r) for r in params.depths] or [1.0])
+    v_scale = np.array([v_scale_for(plan, params, r) for r in params.depths] or [1.0])
     n_win = max(1, params.window)
     if plan.geometry == "layer":
         w0, NW = 0, params.layer_width // n_win + 2

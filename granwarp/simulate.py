@@ -14,7 +14,7 @@ import numpy as np
 
 from .engine import BatchOutput, init_warp, prepare, run_batch
 from .errors import GranwarpError
-from .engine import _v_scale
+from .engine import v_scale_for
 from .observables import ChainStats, DiagnosticStats, FloorStats, ForceStats, StressStats, Var, WidthStats
 from .scene import Scene, load_scene
 from .solve import RowForces, network_rows
@@ -101,7 +101,7 @@ def _accumulators(scene: Scene) -> dict:
     if scene.stress:
         acc["stress"] = StressStats(scene.measured_depths, scene.window)
     if scene.force_distribution:
-        acc["forces"] = ForceStats(scene.measured_depths, [_v_scale(plan, params, r) for r in params.depths],
+        acc["forces"] = ForceStats(scene.measured_depths, [v_scale_for(plan, params, r) for r in params.depths],
                                    scene.tail_from)
     if scene.chains:
         acc["chains"] = ChainStats(scene.rows, scene.chain_factor, scene.geometry)
