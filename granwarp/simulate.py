@@ -119,7 +119,7 @@ def auto_batch(scene: Scene, workers: int = 1) -> int:
         per_pile += width * 8 * 2 + scene.rows * 8  # the block strategy's forces, chains per row
         return int(max(1, min(scene.runs, (8 << 30) // per_pile, 4096)))
     share = -(-scene.runs // max(1, workers))    # ceil(runs / workers)
-    return int(max(1, min(share, (256 << 20) // per_pile, 16)))
+    return int(max(1, min(share, (256 << 20) // per_pile, 8)))
 
 
 def workers_for(scene: Scene, device: str, workers: int | None) -> int:
