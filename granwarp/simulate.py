@@ -123,7 +123,9 @@ def auto_batch(scene: Scene, workers: int = 1) -> int:
 
 
 def workers_for(scene: Scene, device: str, workers: int | None) -> int:
-    if device != "cpu":
+    # Warp's cooperative CPU blocks (the block strategy on the CPU) are not safe to launch from two
+    # threads at once: that strategy runs on one worker here (it is for checking the CUDA kernel)
+    if device != "cpu" or scene.resolved_strategy == "block":
         return 1
     n = workers if workers is not None else scene.workers
     return n if n > 0 else (os.cpu_count() or 1)
