@@ -28,6 +28,15 @@ HIST_PER_UNIT = 256
 HIST_BINS = 12 * HIST_PER_UNIT
 FORCE_SUMS = 6  # per pile and depth: inner sites, sum V, sum V^2, sum V_i V_i+1, neighbour pairs, V == W
 
+
+@wp.func
+def hist_bin(v: wp.float64, scale: wp.float64) -> int:
+    """Bin of a load in the histogram of V / v_scale (the last bin counts overflow)."""
+    b = int(v / scale * wp.float64(HIST_PER_UNIT))
+    if b > HIST_BINS:
+        b = HIST_BINS
+    return b
+
 _DTYPES = {"float64": wp.float64, "float32": wp.float32}
 
 
@@ -54,7 +63,7 @@ def pile_kernels(plan: Plan):
     measure = plan.measures_depths
     q_model = plan.model == "q"
 
-    slot_k, _, _, draw_angles = lattice_funcs(periodic, field_mode)
+    slot_k, _, _, draw_angles, is_inner = lattice_funcs(periodic, field_mode)
 
     @wp.func
     def setup_site(
@@ -322,11 +331,7 @@ def pile_kernels(plan: Plan):
                             stress_out[p, d, w, 2] = stress_out[p, d, w, 2] + wp.float64(sxy) * inv
                     if wp.static(want_forces):
                         if d >= 0:
-                            kk = slot_k(s, par, cap)
-                            inner = int(1)
-                            if wp.static(not periodic):
-                                if wp.abs(kk) > r:
-                                    inner = 0
+                            inner = is_inner(slot_k(s, par, cap), r)
                             if inner == 1:
                                 vd = wp.float64(V)
                                 force_sums[p, d, 0] = force_sums[p, d, 0] + wp.float64(1.0)
@@ -339,10 +344,7 @@ def pile_kernels(plan: Plan):
                                     first_v = vd
                                 if V - W <= tolv:
                                     force_sums[p, d, 5] = force_sums[p, d, 5] + wp.float64(1.0)
-                                b = int(vd / v_scale[d] * wp.float64(HIST_PER_UNIT))
-                                if b > HIST_BINS:
-                                    b = HIST_BINS
-                                wp.atomic_add(force_hist, d, b, 1)
+                                wp.atomic_add(force_hist, d, hist_bin(vd, v_scale[d]), 1)
                                 prev_v = vd
                             prev_inner = inner
                     if wp.static(want_net):
@@ -369,11 +371,7 @@ def pile_kernels(plan: Plan):
                         if F2[p, s] > threshold:
                             strong = strong + 1
                         total = total + strong
-                        inner = int(1)
-                        if wp.static(not periodic):
-                            if wp.abs(slot_k(s, par, cap)) > r:
-                                inner = 0
-                        if inner == 1:
+                        if is_inner(slot_k(s, par, cap), r) == 1:
                             inside = inside + strong
                     chain_out[p, r, 0] = total
                     chain_out[p, r, 1] = inside

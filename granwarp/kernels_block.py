@@ -23,7 +23,7 @@ import functools
 import warp as wp
 
 from .lattice import lattice_funcs
-from .kernels import HIST_BINS, HIST_PER_UNIT, dtype_of
+from .kernels import dtype_of, hist_bin
 from .row_solver import make_row_solver
 from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Plan
 from .site import bond_forces, push_residual, site_stress
@@ -50,12 +50,25 @@ def block_kernel(plan: Plan, block_dim: int):
     want_chains = plan.chains
     measure = plan.measures_depths
 
-    slot_k, left_of, right_of, angles = lattice_funcs(periodic, field_mode)
+    slot_k, left_of, right_of, angles, is_inner = lattice_funcs(periodic, field_mode)
 
     solver = make_row_solver(T, periodic)
     contact = solver.update_contact
     r_left = solver.push_left_of
     l_right = solver.push_right_of
+
+    @wp.func
+    def owned_contact(p: int, t: int, c_lo: int, c_hi: int, rb: T, lb: T, s0: int, n: int, base: int,
+                      Ax: wp.array2d(dtype=T), hi: wp.array2d(dtype=T), lo: wp.array2d(dtype=T),
+                      R: wp.array2d(dtype=T), L: wp.array2d(dtype=T)):
+        # a lane's contact t: at the ends of its run the outer pushes come from the snapshot rb, lb
+        Rl = rb
+        if t > c_lo:
+            Rl = r_left(p, t, s0, n, R)
+        Lr = lb
+        if t < c_hi - 1:
+            Lr = l_right(p, t, s0, n, L)
+        contact(p, t, s0, n, base, Rl, Lr, Ax, hi, lo, R, L)
 
     @wp.func
     def barrier_max(x: T) -> T:
@@ -161,13 +174,7 @@ def block_kernel(plan: Plan, block_dim: int):
                     j = int(lane)
                     while j < n:
                         s = s0 + j
-                        g = Axb[p, cur + s]
-                        jl = left_of(j, n)
-                        if jl >= 0:
-                            g = g + R[p, s0 + jl]
-                        jr = right_of(j, n)
-                        if jr >= 0:
-                            g = g - L[p, s0 + jr]
+                        g = solver.received_x(p, j, s0, n, cur, Axb, R, L)
                         loc = wp.max(loc, push_residual(R[p, s], L[p, s], g, hi[p, s], lo[p, s]))
                         chk = chk + g + hi[p, s] + lo[p, s]
                         j += BD
@@ -247,22 +254,9 @@ def block_kernel(plan: Plan, block_dim: int):
                         barrier_max(zero)
                         if c_lo < c_hi:
                             for t in range(c_lo, c_hi):
-                                Rl = rb
-                                if t > c_lo:
-                                    Rl = r_left(p, t, s0, n, R)
-                                Lr = lb
-                                if t < c_hi - 1:
-                                    Lr = l_right(p, t, s0, n, L)
-                                contact(p, t, s0, n, cur, Rl, Lr, Axb, hi, lo, R, L)
+                                owned_contact(p, t, c_lo, c_hi, rb, lb, s0, n, cur, Axb, hi, lo, R, L)
                             for i in range(c_hi - c_lo):
-                                t = c_hi - 1 - i
-                                Rl = rb
-                                if t > c_lo:
-                                    Rl = r_left(p, t, s0, n, R)
-                                Lr = lb
-                                if t < c_hi - 1:
-                                    Lr = l_right(p, t, s0, n, L)
-                                contact(p, t, s0, n, cur, Rl, Lr, Axb, hi, lo, R, L)
+                                owned_contact(p, c_hi - 1 - i, c_lo, c_hi, rb, lb, s0, n, cur, Axb, hi, lo, R, L)
                         barrier_max(zero)
                         iters = iters + 1
                 if ok == 1 and wp.static(not periodic):
@@ -295,13 +289,7 @@ def block_kernel(plan: Plan, block_dim: int):
                     if wp.static(use_rollover):
                         Rs = R[p, s]
                         Ls = L[p, s]
-                        jl = left_of(j, n)
-                        if jl >= 0:
-                            gx = gx + R[p, s0 + jl]
-                        jr = right_of(j, n)
-                        if jr >= 0:
-                            gx = gx - L[p, s0 + jr]
-                        gx = gx - Rs + Ls
+                        gx = solver.received_x(p, j, s0, n, cur, Axb, R, L) - Rs + Ls
                         if Rs > tolv or Ls > tolv:
                             rolled = rolled + 1
                     c1 = wp.cos(t1[p, s])
@@ -329,32 +317,19 @@ def block_kernel(plan: Plan, block_dim: int):
                         net_L[p, r - r_begin, j] = Ls
                     if wp.static(want_forces):
                         if d >= 0:
-                            kk = slot_k(s, par, cap)
-                            inner = int(1)
-                            if wp.static(not periodic):
-                                if wp.abs(kk) > r:
-                                    inner = 0
-                            if inner == 1:
+                            if is_inner(slot_k(s, par, cap), r) == 1:
                                 vd = wp.float64(V)
                                 sn_ = sn_ + wp.float64(1.0)
                                 sv_ = sv_ + vd
                                 svv_ = svv_ + vd * vd
                                 jr = right_of(j, n)
                                 if jr >= 0:
-                                    kr = slot_k(s0 + jr, par, cap)
-                                    inner_r = int(1)
-                                    if wp.static(not periodic):
-                                        if wp.abs(kr) > r:
-                                            inner_r = 0
-                                    if inner_r == 1:
+                                    if is_inner(slot_k(s0 + jr, par, cap), r) == 1:
                                         spair_ = spair_ + vd * wp.float64(Vb[p, cur + s0 + jr])
                                         npair_ = npair_ + wp.float64(1.0)
                                 if V - W <= tolv:
                                     sarch_ = sarch_ + wp.float64(1.0)
-                                b = int(vd / v_scale[d] * wp.float64(HIST_PER_UNIT))
-                                if b > HIST_BINS:
-                                    b = HIST_BINS
-                                wp.atomic_add(force_hist, d, b, 1)
+                                wp.atomic_add(force_hist, d, hist_bin(vd, v_scale[d]), 1)
                     j += BD
                 total_f = barrier_sum(fsum)
                 if not wp.isfinite(total_f):
@@ -420,11 +395,7 @@ def block_kernel(plan: Plan, block_dim: int):
                         if F2[p, s] > threshold:
                             strong = strong + 1
                         strong_all = strong_all + strong
-                        inner = int(1)
-                        if wp.static(not periodic):
-                            if wp.abs(slot_k(s, par, cap)) > r:
-                                inner = 0
-                        if inner == 1:
+                        if is_inner(slot_k(s, par, cap), r) == 1:
                             strong_in = strong_in + strong
                         j += BD
                     c_all = barrier_sum_i(strong_all)

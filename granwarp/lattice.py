@@ -1,6 +1,6 @@
 """The lattice as Warp functions: slots of a row buffer, neighbours, and the angles of a site.
 
-`lattice_funcs(periodic, field_mode)` returns (slot_k, left_of, right_of, draw_angles) for a geometry
+`lattice_funcs(periodic, field_mode)` returns (slot_k, left_of, right_of, draw_angles, is_inner) for a geometry
 (pile: an open line; layer: a ring) and a field source ("hash": the random field of field.py,
 "constant": theta_min everywhere, "array": angles given by the caller). Every strategy uses these.
 """
@@ -59,4 +59,13 @@ def lattice_funcs(periodic: bool, field_mode: str):
                 ok = 0
         return a1, a2, ok
 
-    return slot_k, left_of, right_of, draw_angles
+    @wp.func
+    def is_inner(k: int, r: int) -> int:
+        # the inner region of a pile's row r is |x| <= r/2, i.e. |k| <= r; a layer is all inner
+        if wp.static(periodic):
+            return 1
+        if wp.abs(k) > r:
+            return 0
+        return 1
+
+    return slot_k, left_of, right_of, draw_angles, is_inner
