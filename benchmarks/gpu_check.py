@@ -25,10 +25,22 @@ import granwarp as gw
 OBS = "[observables]\nstress = true\nforce_distribution = true\nchains = true\n"
 
 
+DRY = False   # --dry-run: the script's logic on the CPU (block strategy through Warp's CPU blocks), tiny sizes
+
+
+def shrink(s):
+    if not DRY or s.backend != "cuda":
+        return s
+    return s.with_overrides(backend="cpu", strategy="block",                           rows=s.rows if s.rows <= 300 else max(60, s.rows // 40),
+                          runs=s.runs if s.runs <= 8 else max(2, s.runs // 100))
+
+
 def scene(rows, runs, backend, precision="float64", extra="", depths=None):
     d = f"depths = {depths}\n" if depths else ""
-    return gw.parse_scene(f'name = "gpu"\nrows = {rows}\nruns = {runs}\nseed = 20261213\n{OBS}{d}'
-                          f'[run]\nbackend = "{backend}"\nprecision = "{precision}"\n{extra}')
+    if DRY and depths:
+        d = "depths = [50, 100, 150, 200]\n"
+    return shrink(gw.parse_scene(f'name = "gpu"\nrows = {rows}\nruns = {runs}\nseed = 20261213\n{OBS}{d}'
+                          f'[run]\nbackend = "{backend}"\nprecision = "{precision}"\n{extra}'))
 
 
 def log(*a):
@@ -38,16 +50,29 @@ def log(*a):
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--paper", action="store_true")
-    ap.add_argument("--block-dim", type=int, default=128)
+    ap.add_argument("--block-dim", type=int, default=0, help="0: the fastest of --sweep")
+    ap.add_argument("--sweep", default="64,128,256", help="block sizes timed on 2000 rows x 528 piles")
+    ap.add_argument("--skip-small", action="store_true", help="only the sweep and the paper's run")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--dry-run", action="store_true", help="check this script on the CPU at tiny sizes")
     a = ap.parse_args()
     import warp as wp
 
+    global DRY
+    DRY = a.dry_run
     gw.engine.init_warp()
-    dev = wp.get_device("cuda:0")
+    if DRY:
+        wp.config.enable_cpu_blocks = True
+    dev = wp.get_device("cpu" if DRY else "cuda:0")
     log(f"device: {dev.name}, warp {wp.config.version}")
-    report = {"device": dev.name}
-    bd = f"block_dim = {a.block_dim}\n"
+    report = {"device": dev.name, "warp": wp.config.version}
+
+    def save():
+        if a.out:
+            with open(f"{a.out}/gpu_check.json", "w") as f:
+                json.dump(report, f, indent=1, default=float)
+
+    bd = "block_dim = 128\n"
 
     # 1. correctness against the CPU strategy
     g = gw.simulate(scene(300, 8, "cuda", extra=bd), networks=8)
@@ -68,22 +93,42 @@ def main() -> None:
     log(f"check: same rows {same_rows}; largest force difference {worst:.2e} (relative to row max V); "
         f"largest summary-variable difference {var_worst:.2e} (relative)")
     report["check"] = {"same_rows": same_rows, "force_rel": worst, "variables_rel": var_worst}
+    save()
+
+    # block size: the whole pile's cost at a load of 4 blocks per SM
+    best = a.block_dim
+    if not best:
+        times = {}
+        for b in (int(x) for x in a.sweep.split(",")):
+            s = scene(2000, 528, "cuda", extra=f"block_dim = {b}\n")
+            res = gw.simulate(s)
+            times[b] = res.wall_time
+            log(f"block_dim {b}: 2000x528 in {res.wall_time:.3f} s, {res.sites / res.wall_time / 1e9:.3f} G sites/s")
+        best = min(times, key=times.get)
+        report["block_dim_sweep"] = times
+        save()
+    log(f"block_dim {best} for the timings")
+    report["block_dim"] = best
+    bd = f"block_dim = {best}\n"
 
     # 2. timings
-    runs = [(400, 64, "float64"), (400, 64, "float32"), (2000, 16, "float64"), (2000, 16, "float32"),
-            (8000, 132, "float64")]
+    runs = [] if a.skip_small else [(400, 64, "float64"), (400, 64, "float32"), (2000, 16, "float64"),
+                                    (2000, 16, "float32"), (8000, 132, "float64")]
     if a.paper:
         runs += [(8000, 2000, "float64"), (8000, 2000, "float32")]
     results = {}
     for rows, piles, prec in runs:
         depths = "[1000, 2000, 4000, 8000]" if rows == 8000 else None
-        s = scene(rows, piles, "cuda", prec, extra=bd, depths=depths)
-        gw.simulate(s, runs=1, rows=min(rows, 50))   # build the kernels
-        wp.synchronize()
+        if (rows, piles) == (8000, 2000):   # the paper's run: the built-in scene of Figs. 5 and 6
+            s = gw.load_scene("paper-fig5-6").with_overrides(precision=prec, block_dim=best)
+            if DRY:
+                s = scene(rows, piles, "cuda", prec, extra=bd, depths=depths)
+        else:
+            s = scene(rows, piles, "cuda", prec, extra=bd, depths=depths)
         t0 = time.perf_counter()
         res = gw.simulate(s)
         wall = time.perf_counter() - t0
-        mem = wp.get_mempool_used_mem_high(dev) if hasattr(wp, "get_mempool_used_mem_high") else -1
+        mem = wp.get_mempool_used_mem_high(dev) if dev.is_cuda else -1
         key = f"{rows}x{piles} {prec}"
         results[key] = res
         host_peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -92,6 +137,10 @@ def main() -> None:
             f"device mempool high {mem / 2**30:.2f} GiB, host peak RSS {host_peak:.0f} MiB")
         report[key] = {"wall_s": res.wall_time, "sites": res.sites, "gsites_per_s": res.sites / res.wall_time / 1e9,
                        "device_mem_high_gib": mem / 2**30, "host_peak_mib": host_peak, "lambda": res.lambda_}
+        save()
+        if a.out and (rows, piles) == (8000, 2000):
+            gw.write_summary(f"{a.out}/paper-fig5-6-{prec}.h5", res,
+                             command_line="python benchmarks/gpu_check.py --paper")
         if wall > 400:
             log("stopping: the next case would not fit the time limit")
             break
@@ -108,9 +157,7 @@ def main() -> None:
             log(f"float32 vs float64 at {rows}x{piles}: largest relative deviation {json.dumps(dev_obs)}; "
                 f"speed-up {results[k64].wall_time / results[k32].wall_time:.2f}x")
             report[f"f32_vs_f64 {rows}x{piles}"] = dev_obs
-    if a.out:
-        with open(f"{a.out}/gpu_check.json", "w") as f:
-            json.dump(report, f, indent=1, default=float)
+    save()
 
 
 if __name__ == "__main__":
