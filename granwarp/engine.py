@@ -16,6 +16,7 @@ import numpy as np
 import warp as wp
 
 from .errors import SolverError
+from .buffers import buffer_types
 from .kernels import FORCE_SUMS, HIST_BINS, dtype_of, pile_kernels
 from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Params, Plan
 
@@ -114,14 +115,14 @@ _REASONS = {
 }
 
 
-def _check_errors(err_code, err_row, err_value, pile_ids, params, cap) -> None:
-    codes = err_code.numpy()
+def _check_errors(st, pile_ids, params, cap) -> None:
+    codes = st.err_code.numpy()
     bad = np.flatnonzero(codes)
     if len(bad):
         i = bad[0]
-        reason = _REASONS[int(codes[i])].format(max_iter=params.max_iterations, value=err_value.numpy()[i],
+        reason = _REASONS[int(codes[i])].format(max_iter=params.max_iterations, value=st.err_value.numpy()[i],
                                                 tol=params.tolerance, cap=cap)
-        raise SolverError(int(pile_ids[i]), int(err_row.numpy()[i]), reason)
+        raise SolverError(int(pile_ids[i]), int(st.err_row.numpy()[i]), reason)
 
 
 def v_scale_for(plan: Plan, params: Params, r: int) -> float:
@@ -178,32 +179,20 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, 
     P = len(pile_ids)
     M = params.rows
     init_k, sweep_k = pile_kernels(plan)
-    ids = wp.array(np.asarray(pile_ids, dtype=np.int32), dtype=wp.int32, device=device)
+    Model, State, Outputs, Network, _ = buffer_types(T)
 
-    Vb = _empty((P, 2 * cap), T, device)
-    Axb = _empty((P, 2 * cap), T, device)
-    t1, t2, hi, lo, R, L = (_empty((P, cap), T, device) for _ in range(6))
-    s0, n = _empty(P, wp.int32, device), _empty(P, wp.int32, device)
-    err_code, err_row = _empty(P, wp.int32, device), _empty(P, wp.int32, device)
-    err_value, res_max = _empty(P, wp.float64, device), _empty(P, wp.float64, device)
-    site_bal = _empty(P, wp.float64, device)
+    def empty(shape, dtype, used=True):
+        # an unused buffer is a placeholder of the right rank: the code that would touch it is compiled out
+        return _empty(shape if used else (1,) * len(shape), dtype, device)
 
-    one2i = _empty((1, 1), wp.int32, device)
-    one2t = _empty((1, 1), T, device)
-    one3t = _empty((1, 1, 1), T, device)
-    widths = _empty((P, M), wp.int32, device)  # always: the pile's shape, and the sites solved
-    rolled = _empty((P, M), wp.int32, device) if plan.diagnostics else one2i
-    iters = _empty((P, M), wp.int32, device) if plan.diagnostics else one2i
-    floor_fx = _empty((P, cap), T, device) if plan.floor else one2t
-    floor_v = _empty((P, cap), T, device) if plan.floor else one2t
-    step = chunk_rows or M
-    if plan.network:
-        # rows of the network are written per launch (row r at r - r_begin) and copied out after it
-        net_s0 = _empty((P, step), wp.int32, device)
-        net = {name: _empty((P, step, cap), T, device) for name in ("V", "Ax", "f1", "f2", "R", "L")}
-    else:
-        net_s0 = one2i
-        net = {name: one3t for name in ("V", "Ax", "f1", "f2", "R", "L")}
+    st = State()
+    st.V, st.Ax = empty((P, 2 * cap), T), empty((P, 2 * cap), T)
+    st.t1, st.t2, st.hi, st.lo, st.R, st.L = (empty((P, cap), T) for _ in range(6))
+    st.F1 = empty((P, cap), T, plan.chains or strategy == "block")   # the block strategy keeps the row's forces
+    st.F2 = empty((P, cap), T, plan.chains or strategy == "block")
+    st.s0, st.n = empty(P, wp.int32), empty(P, wp.int32)
+    st.err_code, st.err_row = empty(P, wp.int32), empty(P, wp.int32)
+    st.err_value, st.res_max = empty(P, wp.float64), empty(P, wp.float64)
 
     D = len(params.depths)
     if plan.measures_depths and D == 0:
@@ -218,86 +207,93 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, 
     else:
         w0 = cap // (2 * n_win) + 2
         NW = 2 * w0 + 1
-    one4 = _empty((1, 1, 1, 1), wp.float64, device)
-    stress = _empty((P, D, NW, 3), wp.float64, device) if plan.stress else one4
-    force_sums = _empty((P, D, FORCE_SUMS), wp.float64, device) if plan.forces else _empty((1, 1, 1), wp.float64, device)
-    force_hist = _empty((D, HIST_BINS + 1), wp.int32, device) if plan.forces else one2i
-    chains = _empty((P, M, 2), wp.int32, device) if plan.chains else _empty((1, 1, 1), wp.int32, device)
-    F1 = _empty((P, cap), T, device) if plan.chains else one2t
-    F2 = _empty((P, cap), T, device) if plan.chains else one2t
-    meas = [wp.array(depth_slot, dtype=wp.int32, device=device), wp.array(v_scale, dtype=wp.float64, device=device),
-            n_win, w0, T(params.chain_factor), F1, F2, stress, force_sums, force_hist, chains]
 
-    if strategy == "block":
-        BF1, BF2 = _empty((P, cap), T, device), _empty((P, cap), T, device)
+    out_b = Outputs()
+    out_b.site_bal = empty(P, wp.float64)
+    out_b.widths = empty((P, M), wp.int32)   # always: the pile's shape, and the sites solved
+    out_b.rolled = empty((P, M), wp.int32, plan.diagnostics)
+    out_b.iters = empty((P, M), wp.int32, plan.diagnostics)
+    out_b.floor_fx = empty((P, cap), T, plan.floor)
+    out_b.floor_v = empty((P, cap), T, plan.floor)
+    out_b.stress = empty((P, D, NW, 3), wp.float64, plan.stress)
+    out_b.force_sums = empty((P, D, FORCE_SUMS), wp.float64, plan.forces)
+    out_b.force_hist = empty((D, HIST_BINS + 1), wp.int32, plan.forces)
+    out_b.chains = empty((P, M, 2), wp.int32, plan.chains)
 
+    step = chunk_rows or M
+    # rows of the network are written per launch (row r at r - r_begin) and copied out after it
+    net = Network()
+    net.s0 = empty((P, step), wp.int32, plan.network)
+    net.V, net.Ax, net.f1, net.f2, net.R, net.L = (empty((P, step, cap), T, plan.network) for _ in range(6))
+    net_arrays = {"V": net.V, "Ax": net.Ax, "f1": net.f1, "f2": net.f2, "R": net.R, "L": net.L}
+
+    m = Model()
+    m.n_rows, m.cap = M, cap
+    m.seed = wp.uint32(params.seed & 0xFFFFFFFF)
+    m.theta_min, m.theta_span = wp.float64(params.theta_min), wp.float64(params.theta_max - params.theta_min)
+    m.weight, m.tol, m.max_iter = T(params.weight), T(params.tolerance), int(params.max_iterations)
+    m.layer_width, m.top_load, m.top_site = params.layer_width, T(params.top_load), params.top_load_site
+    m.pile_ids = wp.array(np.asarray(pile_ids, dtype=np.int32), dtype=wp.int32, device=device)
     if plan.field == "array":
-        f1 = wp.array(np.ascontiguousarray(field[0], dtype=np.float64), dtype=wp.float64, device=device)
-        f2 = wp.array(np.ascontiguousarray(field[1], dtype=np.float64), dtype=wp.float64, device=device)
-        half = field[0].shape[1] // 2
+        m.field1 = wp.array(np.ascontiguousarray(field[0], dtype=np.float64), dtype=wp.float64, device=device)
+        m.field2 = wp.array(np.ascontiguousarray(field[1], dtype=np.float64), dtype=wp.float64, device=device)
+        m.field_half = field[0].shape[1] // 2
     else:
-        f1 = f2 = _empty((1, 1), wp.float64, device)
-        half = 0
+        m.field1 = m.field2 = empty((1, 1), wp.float64)
+        m.field_half = 0
+    m.depth_slot = wp.array(depth_slot, dtype=wp.int32, device=device)
+    m.v_scale = wp.array(v_scale, dtype=wp.float64, device=device)
+    m.window, m.w0, m.chain_factor = n_win, w0, T(params.chain_factor)
 
-    wp.launch(init_k, dim=P, device=device,
-              inputs=[cap, T(params.weight), params.layer_width, T(params.top_load), params.top_load_site],
-              outputs=[Vb, Axb, s0, n, err_code, err_row, err_value, res_max])
+    wp.launch(init_k, dim=P, device=device, inputs=[m, st])
 
-    span = params.theta_max - params.theta_min
     net_parts = []
     for r0 in range(0, M, step):
         r1 = min(M, r0 + step)
-        head = [r0, r1, M, cap, wp.uint32(params.seed & 0xFFFFFFFF), wp.float64(params.theta_min),
-                wp.float64(span), T(params.weight), T(params.tolerance), int(params.max_iterations), ids, f1, f2, half]
-        nets = [net["V"], net["Ax"], net["f1"], net["f2"], net["R"], net["L"]]
         if strategy == "block":
             from .kernels_block import block_kernel
 
             _enable_cpu_blocks(wp.get_device(device))
-            wp.launch_tiled(
-                block_kernel(plan, block_dim), dim=[P], block_dim=block_dim, device=device,
-                inputs=[*head, Vb, Axb, t1, t2, hi, lo, R, L, BF1, BF2, s0, n, err_code, err_row, err_value,
-                        res_max, site_bal, widths, rolled, iters, floor_fx, floor_v, net_s0, *nets,
-                        meas[0], meas[1], meas[2], meas[3], meas[4], *meas[7:]])
+            wp.launch_tiled(block_kernel(plan, block_dim), dim=[P], block_dim=block_dim, device=device,
+                            inputs=[r0, r1, m, st, out_b, net])
         else:
-            wp.launch(sweep_k, dim=P, device=device, inputs=head,
-                      outputs=[Vb, Axb, t1, t2, hi, lo, R, L, s0, n, err_code, err_row, err_value, res_max, site_bal,
-                               widths, rolled, iters, floor_fx, floor_v, net_s0, *nets, *meas])
+            wp.launch(sweep_k, dim=P, device=device, inputs=[r0, r1, m, st, out_b, net])
         if on_rows is not None:
             wp.synchronize_device(device)
             on_rows(r1 - r0)
         if plan.network:
-            _check_errors(err_code, err_row, err_value, pile_ids, params, cap)
-            part = {name: a.numpy()[:, :r1 - r0].copy() for name, a in net.items()}
-            part["s0"] = net_s0.numpy()[:, :r1 - r0].copy()
+            _check_errors(st, pile_ids, params, cap)
+            part = {name: a.numpy()[:, :r1 - r0].copy() for name, a in net_arrays.items()}
+            part["s0"] = net.s0.numpy()[:, :r1 - r0].copy()
             if on_network_rows is not None:
-                view = BatchOutput(plan=plan, pile_ids=np.asarray(pile_ids), capacity=cap, res_max=res_max.numpy(),
-                                   bottom_s0=s0.numpy(), bottom_n=n.numpy(), widths=widths.numpy()[:, r0:r1])
+                view = BatchOutput(plan=plan, pile_ids=np.asarray(pile_ids), capacity=cap,
+                                   res_max=st.res_max.numpy(), bottom_s0=st.s0.numpy(), bottom_n=st.n.numpy(),
+                                   widths=out_b.widths.numpy()[:, r0:r1])
                 view.network = part
                 on_network_rows(r0, r1, view)
             else:
                 net_parts.append(part)
 
-    _check_errors(err_code, err_row, err_value, pile_ids, params, cap)
+    _check_errors(st, pile_ids, params, cap)
 
-    out = BatchOutput(plan=plan, pile_ids=np.asarray(pile_ids), capacity=cap, res_max=res_max.numpy(),
-                      bottom_s0=s0.numpy(), bottom_n=n.numpy(), widths=widths.numpy())
+    out = BatchOutput(plan=plan, pile_ids=np.asarray(pile_ids), capacity=cap, res_max=st.res_max.numpy(),
+                      bottom_s0=st.s0.numpy(), bottom_n=st.n.numpy(), widths=out_b.widths.numpy())
     if plan.diagnostics:
-        out.site_balance = site_bal.numpy()
-        out.rolled = rolled.numpy()
-        out.iterations = iters.numpy()
+        out.site_balance = out_b.site_bal.numpy()
+        out.rolled = out_b.rolled.numpy()
+        out.iterations = out_b.iters.numpy()
     if plan.floor:
-        out.floor_fx = floor_fx.numpy().astype(np.float64)
-        out.floor_v = floor_v.numpy().astype(np.float64)
+        out.floor_fx = out_b.floor_fx.numpy().astype(np.float64)
+        out.floor_v = out_b.floor_v.numpy().astype(np.float64)
     if plan.measures_depths:
         out.depths, out.window, out.w0, out.v_scale = tuple(params.depths), n_win, w0, v_scale
     if plan.stress:
-        out.stress = stress.numpy()
+        out.stress = out_b.stress.numpy()
     if plan.forces:
-        out.force_sums = force_sums.numpy()
-        out.force_hist = force_hist.numpy()
+        out.force_sums = out_b.force_sums.numpy()
+        out.force_hist = out_b.force_hist.numpy()
     if plan.chains:
-        out.chains = chains.numpy()
+        out.chains = out_b.chains.numpy()
     if net_parts:
         out.network = {name: np.concatenate([p[name] for p in net_parts], axis=1) for name in net_parts[0]}
     return out

@@ -6,8 +6,8 @@ row chunks (progress, streaming) while the state of a pile stays on the device b
 the loads waiting for the next row, and the span [s0, s0 + n) of that row in the row buffers.
 After the last row the span is the bottom row's.
 
-Layout (mujoco_warp style): the batch index comes first in every array, `p = wp.tid()`; kernel
-arguments are grouped as parameters, field, state, then outputs. Buffers are (piles, capacity),
+Layout (mujoco_warp style): the batch index comes first in every array, `p = wp.tid()`; a kernel
+takes its row range, then the structs of buffers.py: Model (read only), State, Outputs, Network. Buffers are (piles, capacity),
 the load buffers (piles, 2 * capacity) in two halves used by alternate rows, so memory grows with
 piles x width and not with the pile's depth (except the optional full network).
 """
@@ -17,6 +17,7 @@ import functools
 
 import warp as wp
 
+from .buffers import buffer_types
 from .field import STREAM_Q, site_key, site_uniform
 from .lattice import lattice_funcs
 from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Plan
@@ -64,6 +65,7 @@ def pile_kernels(plan: Plan):
     q_model = plan.model == "q"
 
     slot_k, _, _, draw_angles, is_inner = lattice_funcs(periodic, field_mode)
+    Model, State, Outputs, Network, store_network = buffer_types(T)
 
     @wp.func
     def setup_site(
@@ -83,15 +85,20 @@ def pile_kernels(plan: Plan):
             L[p, s] = zero
 
     @wp.kernel(module="unique", enable_backward=False)
-    def init_kernel(
-        # parameters
-        cap: int, weight: T, width: int, load: T, load_site: int,
-        # state
-        Vb: wp.array2d(dtype=T), Axb: wp.array2d(dtype=T),
-        s0_state: wp.array(dtype=wp.int32), n_state: wp.array(dtype=wp.int32),
-        err_code: wp.array(dtype=wp.int32), err_row: wp.array(dtype=wp.int32),
-        err_value: wp.array(dtype=wp.float64), res_max: wp.array(dtype=wp.float64),
-    ):
+    def init_kernel(m: Model, st: State):
+        cap = m.cap
+        weight = m.weight
+        width = m.layer_width
+        load = m.top_load
+        load_site = m.top_site
+        Vb = st.V
+        Axb = st.Ax
+        s0_state = st.s0
+        n_state = st.n
+        err_code = st.err_code
+        err_row = st.err_row
+        err_value = st.err_value
+        res_max = st.res_max
         p = wp.tid()
         W = zero
         if wp.static(use_weight):
@@ -119,37 +126,51 @@ def pile_kernels(plan: Plan):
             Axb[p, cap // 2] = zero
 
     @wp.kernel(module="unique", enable_backward=False)
-    def sweep_kernel(
-        # parameters
-        r_begin: int, r_end: int, n_rows: int, cap: int,
-        seed: wp.uint32, theta_min: wp.float64, theta_span: wp.float64, weight: T, tol: T, max_iter: int,
-        pile_ids: wp.array(dtype=wp.int32),
-        # field (array mode only)
-        field1: wp.array2d(dtype=wp.float64), field2: wp.array2d(dtype=wp.float64), field_half: int,
-        # state
-        Vb: wp.array2d(dtype=T), Axb: wp.array2d(dtype=T),
-        t1: wp.array2d(dtype=T), t2: wp.array2d(dtype=T),
-        hi: wp.array2d(dtype=T), lo: wp.array2d(dtype=T),
-        R: wp.array2d(dtype=T), L: wp.array2d(dtype=T),
-        s0_state: wp.array(dtype=wp.int32), n_state: wp.array(dtype=wp.int32),
-        err_code: wp.array(dtype=wp.int32), err_row: wp.array(dtype=wp.int32),
-        err_value: wp.array(dtype=wp.float64), res_max: wp.array(dtype=wp.float64),
-        # outputs
-        site_bal: wp.array(dtype=wp.float64),
-        width_out: wp.array2d(dtype=wp.int32), rolled_out: wp.array2d(dtype=wp.int32),
-        iters_out: wp.array2d(dtype=wp.int32),
-        floor_fx: wp.array2d(dtype=T), floor_v: wp.array2d(dtype=T),
-        net_s0: wp.array2d(dtype=wp.int32),
-        net_V: wp.array3d(dtype=T), net_Ax: wp.array3d(dtype=T),
-        net_f1: wp.array3d(dtype=T), net_f2: wp.array3d(dtype=T),
-        net_R: wp.array3d(dtype=T), net_L: wp.array3d(dtype=T),
-        # measurements (inputs, state, outputs)
-        depth_slot: wp.array(dtype=wp.int32), v_scale: wp.array(dtype=wp.float64),
-        window: int, w0: int, chain_factor: T,
-        F1: wp.array2d(dtype=T), F2: wp.array2d(dtype=T),
-        stress_out: wp.array4d(dtype=wp.float64), force_sums: wp.array3d(dtype=wp.float64),
-        force_hist: wp.array2d(dtype=wp.int32), chain_out: wp.array3d(dtype=wp.int32),
-    ):
+    def sweep_kernel(r_begin: int, r_end: int, m: Model, st: State, out: Outputs, net: Network):
+        # local names for the structs' fields keep the physics below readable
+        n_rows = m.n_rows
+        cap = m.cap
+        seed = m.seed
+        theta_min = m.theta_min
+        theta_span = m.theta_span
+        weight = m.weight
+        tol = m.tol
+        max_iter = m.max_iter
+        pile_ids = m.pile_ids
+        field1 = m.field1
+        field2 = m.field2
+        field_half = m.field_half
+        depth_slot = m.depth_slot
+        v_scale = m.v_scale
+        window = m.window
+        w0 = m.w0
+        chain_factor = m.chain_factor
+        Vb = st.V
+        Axb = st.Ax
+        t1 = st.t1
+        t2 = st.t2
+        hi = st.hi
+        lo = st.lo
+        R = st.R
+        L = st.L
+        F1 = st.F1
+        F2 = st.F2
+        s0_state = st.s0
+        n_state = st.n
+        err_code = st.err_code
+        err_row = st.err_row
+        err_value = st.err_value
+        res_max = st.res_max
+        site_bal = out.site_bal
+        width_out = out.widths
+        rolled_out = out.rolled
+        iters_out = out.iters
+        floor_fx = out.floor_fx
+        floor_v = out.floor_v
+        stress_out = out.stress
+        force_sums = out.force_sums
+        force_hist = out.force_hist
+        chain_out = out.chains
         p = wp.tid()
         pid = pile_ids[p]
         W = zero
@@ -348,12 +369,7 @@ def pile_kernels(plan: Plan):
                                 prev_v = vd
                             prev_inner = inner
                     if wp.static(want_net):
-                        net_V[p, r - r_begin, j] = V
-                        net_Ax[p, r - r_begin, j] = Axb[p, cur + s]
-                        net_f1[p, r - r_begin, j] = f1
-                        net_f2[p, r - r_begin, j] = f2
-                        net_R[p, r - r_begin, j] = Rs
-                        net_L[p, r - r_begin, j] = Ls
+                        store_network(net, p, r - r_begin, j, V, Axb[p, cur + s], f1, f2, Rs, Ls)
                 if wp.static(want_forces and periodic):
                     # the ring closes: the last site neighbours the first
                     if d >= 0:
@@ -379,7 +395,7 @@ def pile_kernels(plan: Plan):
                     err_code[p] = ERR_NONFINITE
                     err_row[p] = r
                 if wp.static(want_net):
-                    net_s0[p, r - r_begin] = s0
+                    net.s0[p, r - r_begin] = s0
                 width_out[p, r] = n
                 if wp.static(want_diag):
                     rolled_out[p, r] = rolled

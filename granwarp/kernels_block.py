@@ -1,8 +1,8 @@
 """The block strategy: one block of threads per pile, parallel within each row (for CUDA).
 
 `block_kernel(plan, block_dim)` returns a kernel for `wp.launch_tiled(dim=[piles], block_dim=...)`:
-`p, lane = wp.tid()`. The threads of a block share a pile's row buffers (the same buffers as the CPU
-strategy, see kernels.py) and step through the rows together; Warp's tile reductions are the block's
+`p, lane = wp.tid()`. The threads of a block share a pile's row buffers (the same structs as the CPU
+strategy, see buffers.py) and step through the rows together; Warp's tile reductions are the block's
 barriers and broadcasts. Per row:
 
 1. set up the sites (angles, the bonds' x capacities hi, lo), lanes taking sites in turn;
@@ -22,6 +22,7 @@ import functools
 
 import warp as wp
 
+from .buffers import buffer_types
 from .lattice import lattice_funcs
 from .kernels import dtype_of, hist_bin
 from .row_solver import make_row_solver
@@ -51,6 +52,7 @@ def block_kernel(plan: Plan, block_dim: int):
     measure = plan.measures_depths
 
     slot_k, left_of, right_of, angles, is_inner = lattice_funcs(periodic, field_mode)
+    Model, State, Outputs, Network, store_network = buffer_types(T)
 
     solver = make_row_solver(T, periodic)
     contact = solver.update_contact
@@ -83,35 +85,51 @@ def block_kernel(plan: Plan, block_dim: int):
         return wp.tile_sum(wp.tile(x))[0]
 
     @wp.kernel(module="unique", enable_backward=False)
-    def block_sweep(
-        # parameters
-        r_begin: int, r_end: int, n_rows: int, cap: int,
-        seed: wp.uint32, theta_min: wp.float64, theta_span: wp.float64, weight: T, tol: T, max_iter: int,
-        pile_ids: wp.array(dtype=wp.int32),
-        field1: wp.array2d(dtype=wp.float64), field2: wp.array2d(dtype=wp.float64), field_half: int,
-        # state
-        Vb: wp.array2d(dtype=T), Axb: wp.array2d(dtype=T),
-        t1: wp.array2d(dtype=T), t2: wp.array2d(dtype=T),
-        hi: wp.array2d(dtype=T), lo: wp.array2d(dtype=T),
-        R: wp.array2d(dtype=T), L: wp.array2d(dtype=T),
-        F1: wp.array2d(dtype=T), F2: wp.array2d(dtype=T),
-        s0_state: wp.array(dtype=wp.int32), n_state: wp.array(dtype=wp.int32),
-        err_code: wp.array(dtype=wp.int32), err_row: wp.array(dtype=wp.int32),
-        err_value: wp.array(dtype=wp.float64), res_max: wp.array(dtype=wp.float64),
-        # outputs
-        site_bal: wp.array(dtype=wp.float64),
-        width_out: wp.array2d(dtype=wp.int32), rolled_out: wp.array2d(dtype=wp.int32),
-        iters_out: wp.array2d(dtype=wp.int32),
-        floor_fx: wp.array2d(dtype=T), floor_v: wp.array2d(dtype=T),
-        net_s0: wp.array2d(dtype=wp.int32),
-        net_V: wp.array3d(dtype=T), net_Ax: wp.array3d(dtype=T),
-        net_f1: wp.array3d(dtype=T), net_f2: wp.array3d(dtype=T),
-        net_R: wp.array3d(dtype=T), net_L: wp.array3d(dtype=T),
-        depth_slot: wp.array(dtype=wp.int32), v_scale: wp.array(dtype=wp.float64),
-        window: int, w0: int, chain_factor: T,
-        stress_out: wp.array4d(dtype=wp.float64), force_sums: wp.array3d(dtype=wp.float64),
-        force_hist: wp.array2d(dtype=wp.int32), chain_out: wp.array3d(dtype=wp.int32),
-    ):
+    def block_sweep(r_begin: int, r_end: int, m: Model, st: State, out: Outputs, net: Network):
+        # local names for the structs' fields keep the physics below readable
+        n_rows = m.n_rows
+        cap = m.cap
+        seed = m.seed
+        theta_min = m.theta_min
+        theta_span = m.theta_span
+        weight = m.weight
+        tol = m.tol
+        max_iter = m.max_iter
+        pile_ids = m.pile_ids
+        field1 = m.field1
+        field2 = m.field2
+        field_half = m.field_half
+        depth_slot = m.depth_slot
+        v_scale = m.v_scale
+        window = m.window
+        w0 = m.w0
+        chain_factor = m.chain_factor
+        Vb = st.V
+        Axb = st.Ax
+        t1 = st.t1
+        t2 = st.t2
+        hi = st.hi
+        lo = st.lo
+        R = st.R
+        L = st.L
+        F1 = st.F1
+        F2 = st.F2
+        s0_state = st.s0
+        n_state = st.n
+        err_code = st.err_code
+        err_row = st.err_row
+        err_value = st.err_value
+        res_max = st.res_max
+        site_bal = out.site_bal
+        width_out = out.widths
+        rolled_out = out.rolled
+        iters_out = out.iters
+        floor_fx = out.floor_fx
+        floor_v = out.floor_v
+        stress_out = out.stress
+        force_sums = out.force_sums
+        force_hist = out.force_hist
+        chain_out = out.chains
         p, lane = wp.tid()
         pid = pile_ids[p]
         W = zero
@@ -309,12 +327,7 @@ def block_kernel(plan: Plan, block_dim: int):
                             floor_fx[p, s] = gx
                             floor_v[p, s] = V
                     if wp.static(want_net):
-                        net_V[p, r - r_begin, j] = V
-                        net_Ax[p, r - r_begin, j] = Axb[p, cur + s]
-                        net_f1[p, r - r_begin, j] = f1
-                        net_f2[p, r - r_begin, j] = f2
-                        net_R[p, r - r_begin, j] = Rs
-                        net_L[p, r - r_begin, j] = Ls
+                        store_network(net, p, r - r_begin, j, V, Axb[p, cur + s], f1, f2, Rs, Ls)
                     if wp.static(want_forces):
                         if d >= 0:
                             if is_inner(slot_k(s, par, cap), r) == 1:
@@ -362,9 +375,9 @@ def block_kernel(plan: Plan, block_dim: int):
                         while wi <= w_last:
                             # window wi holds at most `window` consecutive sites, starting near
                             # index (wi - w_first - 1) * window + 1 (the first window may be partial)
-                            m = wi - w_first
-                            jj = wp.max(0, (m - 1) * window)
-                            j_end = wp.min(n, (m + 1) * window)
+                            mw = wi - w_first
+                            jj = wp.max(0, (mw - 1) * window)
+                            j_end = wp.min(n, (mw + 1) * window)
                             while jj < j_end:
                                 s = s0 + jj
                                 kk = slot_k(s, par, cap)
@@ -407,7 +420,7 @@ def block_kernel(plan: Plan, block_dim: int):
                     width_out[p, r] = n
                     res_max[p] = wp.max(res_max[p], rel_res)
                     if wp.static(want_net):
-                        net_s0[p, r - r_begin] = s0
+                        net.s0[p, r - r_begin] = s0
                 # 4. the next row's loads, gathered from each site's two ancestors
                 s0n = int(0)
                 nn = n

@@ -36,9 +36,8 @@ def test_perfect_lattice_kernel_draws_no_random_numbers():
 def test_unrequested_observables_are_not_written():
     full = generated_source(Plan())
     bare = generated_source(Plan(floor=False, diagnostics=False))
-    for arg in ("var_floor_fx", "var_rolled_out", "var_iters_out"):
-        assert f"{arg}," in full or f"{arg})" in full
-    # the arguments stay in the signature, but no store to them is generated
-    for store in ("floor_fx", "rolled_out", "iters_out"):
-        assert f"array_store(var_{store}" not in bare and f"address(var_{store}" not in bare
-    assert "address(var_floor_fx" in full or "array_store(var_floor_fx" in full
+    # the buffers stay in the Outputs struct, but no store to them is generated (Warp writes each
+    # statement it generates code for as a comment above that code)
+    for store in ("floor_fx[p, s] =", "floor_v[p, s] =", "rolled_out[p, r] =", "iters_out[p, r] ="):
+        assert f"// {store}" in full
+        assert f"// {store}" not in bare
