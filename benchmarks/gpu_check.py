@@ -31,7 +31,7 @@ DRY = False   # --dry-run: the script's logic on the CPU (block strategy through
 def shrink(s):
     if not DRY or s.backend != "cuda":
         return s
-    return s.with_overrides(backend="cpu", strategy="block",                           rows=s.rows if s.rows <= 300 else max(60, s.rows // 40),
+    return s.with_overrides(backend="cpu", strategy="block" if s.strategy == "auto" else s.strategy,                           rows=s.rows if s.rows <= 300 else max(60, s.rows // 40),
                           runs=s.runs if s.runs <= 8 else max(2, s.runs // 100))
 
 
@@ -106,6 +106,10 @@ def main() -> None:
             log(f"block_dim {b}: 2000x528 in {res.wall_time:.3f} s, {res.sites / res.wall_time / 1e9:.3f} G sites/s")
         best = min(times, key=times.get)
         report["block_dim_sweep"] = times
+        # the other strategy on the same work: one thread per pile (528 threads on the whole GPU)
+        res = gw.simulate(scene(2000, 528, "cuda", extra='strategy = "thread"\n'))
+        log(f"thread strategy: 2000x528 in {res.wall_time:.3f} s, {res.sites / res.wall_time / 1e9:.3f} G sites/s")
+        report["thread_strategy_2000x528"] = res.wall_time
         save()
     log(f"block_dim {best} for the timings")
     report["block_dim"] = best
