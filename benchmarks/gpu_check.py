@@ -51,7 +51,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--paper", action="store_true")
     ap.add_argument("--block-dim", type=int, default=0, help="0: the fastest of --sweep")
-    ap.add_argument("--sweep", default="64,128,256", help="block sizes timed on 2000 rows x 528 piles")
+    ap.add_argument("--sweep", default="32,64,128,256", help="block sizes timed on 2000 rows x 528 piles")
     ap.add_argument("--skip-small", action="store_true", help="only the sweep and the paper's run")
     ap.add_argument("--out", default=None)
     ap.add_argument("--dry-run", action="store_true", help="check this script on the CPU at tiny sizes")
