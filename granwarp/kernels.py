@@ -7,9 +7,10 @@ the loads waiting for the next row, and the span [s0, s0 + n) of that row in the
 After the last row the span is the bottom row's.
 
 Layout (mujoco_warp style): the batch index comes first in every array, `p = wp.tid()`; a kernel
-takes its row range, then the structs of buffers.py: Model (read only), State, Outputs, Network. Buffers are (piles, capacity),
-the load buffers (piles, 2 * capacity) in two halves used by alternate rows, so memory grows with
-piles x width and not with the pile's depth (except the optional full network).
+takes its row range, then the structs of buffers.py: Model (read only), State, Outputs, Network.
+Buffers are (piles, capacity), the load buffers (piles, 2 * capacity) in two halves used by
+alternate rows, so memory grows with piles x width and not with the pile's depth (except the
+optional full network).
 """
 
 
@@ -86,131 +87,74 @@ def pile_kernels(plan: Plan):
 
     @wp.kernel(module="unique", enable_backward=False)
     def init_kernel(m: Model, st: State):
-        cap = m.cap
-        weight = m.weight
-        width = m.layer_width
-        load = m.top_load
-        load_site = m.top_site
-        Vb = st.V
-        Axb = st.Ax
-        s0_state = st.s0
-        n_state = st.n
-        err_code = st.err_code
-        err_row = st.err_row
-        err_value = st.err_value
-        res_max = st.res_max
         p = wp.tid()
         W = zero
         if wp.static(use_weight):
-            W = weight
-        err_code[p] = 0
-        err_row[p] = -1
-        err_value[p] = wp.float64(0.0)
-        res_max[p] = wp.float64(0.0)
+            W = m.weight
+        st.err_code[p] = 0
+        st.err_row[p] = -1
+        st.err_value[p] = wp.float64(0.0)
+        st.res_max[p] = wp.float64(0.0)
         if wp.static(periodic):
-            s0_state[p] = 0
-            n_state[p] = width
-            for j in range(width):
+            st.s0[p] = 0
+            st.n[p] = m.layer_width
+            for j in range(m.layer_width):
                 V = W
                 if wp.static(top_load == "uniform"):
-                    V = V + load
+                    V = V + m.top_load
                 if wp.static(top_load == "point"):
-                    if j == load_site:
-                        V = V + load
-                Vb[p, j] = V
-                Axb[p, j] = zero
+                    if j == m.top_site:
+                        V = V + m.top_load
+                st.V[p, j] = V
+                st.Ax[p, j] = zero
         else:
-            s0_state[p] = cap // 2
-            n_state[p] = 1
-            Vb[p, cap // 2] = W
-            Axb[p, cap // 2] = zero
+            st.s0[p] = m.cap // 2
+            st.n[p] = 1
+            st.V[p, m.cap // 2] = W
+            st.Ax[p, m.cap // 2] = zero
 
     @wp.kernel(module="unique", enable_backward=False)
     def sweep_kernel(r_begin: int, r_end: int, m: Model, st: State, out: Outputs, net: Network):
-        # local names for the structs' fields keep the physics below readable
-        n_rows = m.n_rows
-        cap = m.cap
-        seed = m.seed
-        theta_min = m.theta_min
-        theta_span = m.theta_span
-        weight = m.weight
-        tol = m.tol
-        max_iter = m.max_iter
-        pile_ids = m.pile_ids
-        field1 = m.field1
-        field2 = m.field2
-        field_half = m.field_half
-        depth_slot = m.depth_slot
-        v_scale = m.v_scale
-        window = m.window
-        w0 = m.w0
-        chain_factor = m.chain_factor
-        Vb = st.V
-        Axb = st.Ax
-        t1 = st.t1
-        t2 = st.t2
-        hi = st.hi
-        lo = st.lo
-        R = st.R
-        L = st.L
-        F1 = st.F1
-        F2 = st.F2
-        s0_state = st.s0
-        n_state = st.n
-        err_code = st.err_code
-        err_row = st.err_row
-        err_value = st.err_value
-        res_max = st.res_max
-        site_bal = out.site_bal
-        width_out = out.widths
-        rolled_out = out.rolled
-        iters_out = out.iters
-        floor_fx = out.floor_fx
-        floor_v = out.floor_v
-        stress_out = out.stress
-        force_sums = out.force_sums
-        force_hist = out.force_hist
-        chain_out = out.chains
         p = wp.tid()
-        pid = pile_ids[p]
+        pid = m.pile_ids[p]
         W = zero
         if wp.static(use_weight):
-            W = weight
+            W = m.weight
         r = int(r_begin)
-        while r < r_end and err_code[p] == 0:
+        while r < r_end and st.err_code[p] == 0:
             par = r % 2
-            cur = par * cap
-            nxt = (1 - par) * cap
-            s0 = int(s0_state[p])
-            n = int(n_state[p])
+            cur = par * m.cap
+            nxt = (1 - par) * m.cap
+            s0 = int(st.s0[p])
+            n = int(st.n[p])
             vmax = zero
             for j in range(n):
                 s = s0 + j
-                V = Vb[p, cur + s]
+                V = st.V[p, cur + s]
                 if wp.static(not q_model):
-                    a1, a2, ok = draw_angles(pid, r, slot_k(s, par, cap), seed, theta_min, theta_span,
-                                             field1, field2, field_half)
+                    a1, a2, ok = draw_angles(pid, r, slot_k(s, par, m.cap), m.seed, m.theta_min, m.theta_span,
+                                             m.field1, m.field2, m.field_half)
                     if ok == 0:
-                        err_code[p] = ERR_FIELD
-                        err_row[p] = r
-                    setup_site(p, s, V, a1, a2, t1, t2, hi, lo, R, L)
+                        st.err_code[p] = ERR_FIELD
+                        st.err_row[p] = r
+                    setup_site(p, s, V, a1, a2, st.t1, st.t2, st.hi, st.lo, st.R, st.L)
                 vmax = wp.max(vmax, V)
             if not wp.isfinite(vmax):
-                err_code[p] = ERR_NONFINITE
-                err_row[p] = r
-            tolv = tol * vmax
+                st.err_code[p] = ERR_NONFINITE
+                st.err_row[p] = r
+            tolv = m.tol * vmax
             iters = int(0)
             rel_res = wp.float64(0.0)
 
             if wp.static(use_rollover):
                 status = int(0)  # 0: iterating, 1: solved, 2: failed
-                if err_code[p] != 0:
+                if st.err_code[p] != 0:
                     status = 2
                 while status == 0:
-                    res = solver.residual(p, s0, n, cur, Axb, hi, lo, R, L)
+                    res = solver.residual(p, s0, n, cur, st.Ax, st.hi, st.lo, st.R, st.L)
                     if not wp.isfinite(res):
-                        err_code[p] = ERR_NONFINITE
-                        err_row[p] = r
+                        st.err_code[p] = ERR_NONFINITE
+                        st.err_row[p] = r
                         status = 2
                     elif res <= tolv:
                         rel_res = wp.float64(res / vmax)
@@ -219,81 +163,81 @@ def pile_kernels(plan: Plan):
                             # buttresses: an end that pushes outward above tolerance gets a neighbour
                             grow = int(0)
                             sb = int(0)
-                            if R[p, s0 + n - 1] > tolv:
+                            if st.R[p, s0 + n - 1] > tolv:
                                 grow = 1
                                 sb = s0 + n
-                            elif L[p, s0] > tolv:
+                            elif st.L[p, s0] > tolv:
                                 grow = -1
                                 sb = s0 - 1
                             if grow != 0:
-                                if sb < 0 or sb >= cap:
-                                    err_code[p] = ERR_CAPACITY
-                                    err_row[p] = r
+                                if sb < 0 or sb >= m.cap:
+                                    st.err_code[p] = ERR_CAPACITY
+                                    st.err_row[p] = r
                                     status = 2
                                 else:
-                                    a1, a2, ok = draw_angles(pid, r, slot_k(sb, par, cap), seed, theta_min,
-                                                             theta_span, field1, field2, field_half)
+                                    a1, a2, ok = draw_angles(pid, r, slot_k(sb, par, m.cap), m.seed, m.theta_min,
+                                                             m.theta_span, m.field1, m.field2, m.field_half)
                                     if ok == 0:
-                                        err_code[p] = ERR_FIELD
-                                        err_row[p] = r
+                                        st.err_code[p] = ERR_FIELD
+                                        st.err_row[p] = r
                                         status = 2
                                     else:
-                                        Vb[p, cur + sb] = W
-                                        Axb[p, cur + sb] = zero
-                                        setup_site(p, sb, W, a1, a2, t1, t2, hi, lo, R, L)
+                                        st.V[p, cur + sb] = W
+                                        st.Ax[p, cur + sb] = zero
+                                        setup_site(p, sb, W, a1, a2, st.t1, st.t2, st.hi, st.lo, st.R, st.L)
                                         n = n + 1
                                         if grow < 0:
                                             s0 = s0 - 1
                                         status = 0
-                    elif iters >= max_iter:
-                        err_code[p] = ERR_NOT_CONVERGED
-                        err_row[p] = r
-                        err_value[p] = wp.float64(res / vmax)
+                    elif iters >= m.max_iter:
+                        st.err_code[p] = ERR_NOT_CONVERGED
+                        st.err_row[p] = r
+                        st.err_value[p] = wp.float64(res / vmax)
                         status = 2
                     else:
-                        solver.sweep_pair(p, s0, n, cur, Axb, hi, lo, R, L)
+                        solver.sweep_pair(p, s0, n, cur, st.Ax, st.hi, st.lo, st.R, st.L)
                         iters = iters + 1
                 if wp.static(not periodic):
                     # what is left of an outward push at an open end is round-off: the bonds carry it
-                    R[p, s0 + n - 1] = zero
-                    L[p, s0] = zero
+                    st.R[p, s0 + n - 1] = zero
+                    st.L[p, s0] = zero
 
-            if err_code[p] == 0:
-                res_max[p] = wp.max(res_max[p], rel_res)
+            if st.err_code[p] == 0:
+                st.res_max[p] = wp.max(st.res_max[p], rel_res)
                 # next row's span and fresh loads
                 s0n = int(0)
                 nn = n
-                last = r + 1 >= n_rows
+                last = r + 1 >= m.n_rows
                 if wp.static(not periodic):
                     s0n = s0 - 1 + par
                     nn = n + 1
-                    if not last and (s0n < 0 or s0n + nn > cap):
-                        err_code[p] = ERR_CAPACITY
-                        err_row[p] = r
+                    if not last and (s0n < 0 or s0n + nn > m.cap):
+                        st.err_code[p] = ERR_CAPACITY
+                        st.err_row[p] = r
                         last = True
                 if not last:
                     for j in range(nn):
-                        Vb[p, nxt + s0n + j] = W
-                        Axb[p, nxt + s0n + j] = zero
+                        st.V[p, nxt + s0n + j] = W
+                        st.Ax[p, nxt + s0n + j] = zero
                 check = zero
                 rolled = int(0)
                 d = int(-1)
                 if wp.static(measure):
-                    d = depth_slot[r]
+                    d = m.depth_slot[r]
                 prev_inner = int(0)
                 row_bal = wp.float64(0.0)
                 prev_v = wp.float64(0.0)
                 first_v = wp.float64(0.0)
                 for j in range(n):
                     s = s0 + j
-                    V = Vb[p, cur + s]
-                    gx = Axb[p, cur + s]
+                    V = st.V[p, cur + s]
+                    gx = st.Ax[p, cur + s]
                     Rs = zero
                     Ls = zero
                     if wp.static(use_rollover):
-                        Rs = R[p, s]
-                        Ls = L[p, s]
-                        gx = solver.received_x(p, j, s0, n, cur, Axb, R, L) - Rs + Ls
+                        Rs = st.R[p, s]
+                        Ls = st.L[p, s]
+                        gx = solver.received_x(p, j, s0, n, cur, st.Ax, st.R, st.L) - Rs + Ls
                         if Rs > tolv or Ls > tolv:
                             rolled = rolled + 1
                     c1 = zero
@@ -307,12 +251,12 @@ def pile_kernels(plan: Plan):
                         # 1 - q down-right, as vertical "bonds"; q is keyed like the angles
                         q = T(0.5)
                         if wp.static(field_mode == "hash"):
-                            q = T(site_uniform(site_key(seed, pid, r, slot_k(s, par, cap)), STREAM_Q))
+                            q = T(site_uniform(site_key(m.seed, pid, r, slot_k(s, par, m.cap)), STREAM_Q))
                         f1 = q * V
                         f2 = V - f1
                     else:
-                        x1 = t1[p, s]
-                        x2 = t2[p, s]
+                        x1 = st.t1[p, s]
+                        x2 = st.t2[p, s]
                         c1 = wp.cos(x1)
                         s1 = wp.sin(x1)
                         c2 = wp.cos(x2)
@@ -330,84 +274,84 @@ def pile_kernels(plan: Plan):
                         if wp.static(periodic):
                             sl = (sl + n) % n
                             sr = sr % n
-                        Vb[p, nxt + sl] = Vb[p, nxt + sl] + f1 * s1
-                        Axb[p, nxt + sl] = Axb[p, nxt + sl] - f1 * c1
-                        Vb[p, nxt + sr] = Vb[p, nxt + sr] + f2 * s2
-                        Axb[p, nxt + sr] = Axb[p, nxt + sr] + f2 * c2
+                        st.V[p, nxt + sl] = st.V[p, nxt + sl] + f1 * s1
+                        st.Ax[p, nxt + sl] = st.Ax[p, nxt + sl] - f1 * c1
+                        st.V[p, nxt + sr] = st.V[p, nxt + sr] + f2 * s2
+                        st.Ax[p, nxt + sr] = st.Ax[p, nxt + sr] + f2 * c2
                     if wp.static(want_floor):
-                        if r == n_rows - 1:
-                            floor_fx[p, s] = gx
-                            floor_v[p, s] = V
+                        if r == m.n_rows - 1:
+                            out.floor_fx[p, s] = gx
+                            out.floor_v[p, s] = V
                     if wp.static(want_chains):
-                        F1[p, s] = f1
-                        F2[p, s] = f2
+                        st.F1[p, s] = f1
+                        st.F2[p, s] = f2
                     if wp.static(want_stress):
                         if d >= 0:
-                            kk = slot_k(s, par, cap)
-                            w = (kk + window + 2 * window * w0) // (2 * window)
+                            kk = slot_k(s, par, m.cap)
+                            w = (kk + m.window + 2 * m.window * m.w0) // (2 * m.window)
                             sxx, syy, sxy = site_stress(f1, f2, c1, s1, c2, s2, Rs + Ls)
-                            inv = wp.float64(1.0) / wp.float64(window)
-                            stress_out[p, d, w, 0] = stress_out[p, d, w, 0] + wp.float64(sxx) * inv
-                            stress_out[p, d, w, 1] = stress_out[p, d, w, 1] + wp.float64(syy) * inv
-                            stress_out[p, d, w, 2] = stress_out[p, d, w, 2] + wp.float64(sxy) * inv
+                            inv = wp.float64(1.0) / wp.float64(m.window)
+                            out.stress[p, d, w, 0] = out.stress[p, d, w, 0] + wp.float64(sxx) * inv
+                            out.stress[p, d, w, 1] = out.stress[p, d, w, 1] + wp.float64(syy) * inv
+                            out.stress[p, d, w, 2] = out.stress[p, d, w, 2] + wp.float64(sxy) * inv
                     if wp.static(want_forces):
                         if d >= 0:
-                            inner = is_inner(slot_k(s, par, cap), r)
+                            inner = is_inner(slot_k(s, par, m.cap), r)
                             if inner == 1:
                                 vd = wp.float64(V)
-                                force_sums[p, d, 0] = force_sums[p, d, 0] + wp.float64(1.0)
-                                force_sums[p, d, 1] = force_sums[p, d, 1] + vd
-                                force_sums[p, d, 2] = force_sums[p, d, 2] + vd * vd
+                                out.force_sums[p, d, 0] = out.force_sums[p, d, 0] + wp.float64(1.0)
+                                out.force_sums[p, d, 1] = out.force_sums[p, d, 1] + vd
+                                out.force_sums[p, d, 2] = out.force_sums[p, d, 2] + vd * vd
                                 if prev_inner == 1:
-                                    force_sums[p, d, 3] = force_sums[p, d, 3] + vd * prev_v
-                                    force_sums[p, d, 4] = force_sums[p, d, 4] + wp.float64(1.0)
+                                    out.force_sums[p, d, 3] = out.force_sums[p, d, 3] + vd * prev_v
+                                    out.force_sums[p, d, 4] = out.force_sums[p, d, 4] + wp.float64(1.0)
                                 if j == 0:
                                     first_v = vd
                                 if V - W <= tolv:
-                                    force_sums[p, d, 5] = force_sums[p, d, 5] + wp.float64(1.0)
-                                wp.atomic_add(force_hist, d, hist_bin(vd, v_scale[d]), 1)
+                                    out.force_sums[p, d, 5] = out.force_sums[p, d, 5] + wp.float64(1.0)
+                                wp.atomic_add(out.force_hist, d, hist_bin(vd, m.v_scale[d]), 1)
                                 prev_v = vd
                             prev_inner = inner
                     if wp.static(want_net):
-                        store_network(net, p, r - r_begin, j, V, Axb[p, cur + s], f1, f2, Rs, Ls)
+                        store_network(net, p, r - r_begin, j, V, st.Ax[p, cur + s], f1, f2, Rs, Ls)
                 if wp.static(want_forces and periodic):
                     # the ring closes: the last site neighbours the first
                     if d >= 0:
-                        force_sums[p, d, 3] = force_sums[p, d, 3] + prev_v * first_v
-                        force_sums[p, d, 4] = force_sums[p, d, 4] + wp.float64(1.0)
+                        out.force_sums[p, d, 3] = out.force_sums[p, d, 3] + prev_v * first_v
+                        out.force_sums[p, d, 4] = out.force_sums[p, d, 4] + wp.float64(1.0)
                 if wp.static(want_chains):
-                    threshold = chain_factor * check / T(2 * n)
+                    threshold = m.chain_factor * check / T(2 * n)
                     total = int(0)
                     inside = int(0)
                     for j in range(n):
                         s = s0 + j
                         strong = int(0)
-                        if F1[p, s] > threshold:
+                        if st.F1[p, s] > threshold:
                             strong = strong + 1
-                        if F2[p, s] > threshold:
+                        if st.F2[p, s] > threshold:
                             strong = strong + 1
                         total = total + strong
-                        if is_inner(slot_k(s, par, cap), r) == 1:
+                        if is_inner(slot_k(s, par, m.cap), r) == 1:
                             inside = inside + strong
-                    chain_out[p, r, 0] = total
-                    chain_out[p, r, 1] = inside
-                if not wp.isfinite(check) and err_code[p] == 0:
-                    err_code[p] = ERR_NONFINITE
-                    err_row[p] = r
+                    out.chains[p, r, 0] = total
+                    out.chains[p, r, 1] = inside
+                if not wp.isfinite(check) and st.err_code[p] == 0:
+                    st.err_code[p] = ERR_NONFINITE
+                    st.err_row[p] = r
                 if wp.static(want_net):
                     net.s0[p, r - r_begin] = s0
-                width_out[p, r] = n
+                out.widths[p, r] = n
                 if wp.static(want_diag):
-                    rolled_out[p, r] = rolled
-                    iters_out[p, r] = iters
-                    site_bal[p] = wp.max(site_bal[p], row_bal)
-                if err_code[p] == 0:
+                    out.rolled[p, r] = rolled
+                    out.iters[p, r] = iters
+                    out.site_bal[p] = wp.max(out.site_bal[p], row_bal)
+                if st.err_code[p] == 0:
                     if last:
-                        s0_state[p] = s0
-                        n_state[p] = n
+                        st.s0[p] = s0
+                        st.n[p] = n
                     else:
-                        s0_state[p] = s0n
-                        n_state[p] = nn
+                        st.s0[p] = s0n
+                        st.n[p] = nn
             r = r + 1
 
     return init_kernel, sweep_kernel

@@ -61,16 +61,15 @@ def block_kernel(plan: Plan, block_dim: int):
 
     @wp.func
     def owned_contact(p: int, t: int, c_lo: int, c_hi: int, rb: T, lb: T, s0: int, n: int, base: int,
-                      Ax: wp.array2d(dtype=T), hi: wp.array2d(dtype=T), lo: wp.array2d(dtype=T),
-                      R: wp.array2d(dtype=T), L: wp.array2d(dtype=T)):
+                      st: State):
         # a lane's contact t: at the ends of its run the outer pushes come from the snapshot rb, lb
         Rl = rb
         if t > c_lo:
-            Rl = r_left(p, t, s0, n, R)
+            Rl = r_left(p, t, s0, n, st.R)
         Lr = lb
         if t < c_hi - 1:
-            Lr = l_right(p, t, s0, n, L)
-        contact(p, t, s0, n, base, Rl, Lr, Ax, hi, lo, R, L)
+            Lr = l_right(p, t, s0, n, st.L)
+        contact(p, t, s0, n, base, Rl, Lr, st.Ax, st.hi, st.lo, st.R, st.L)
 
     @wp.func
     def barrier_max(x: T) -> T:
@@ -86,97 +85,53 @@ def block_kernel(plan: Plan, block_dim: int):
 
     @wp.kernel(module="unique", enable_backward=False)
     def block_sweep(r_begin: int, r_end: int, m: Model, st: State, out: Outputs, net: Network):
-        # local names for the structs' fields keep the physics below readable
-        n_rows = m.n_rows
-        cap = m.cap
-        seed = m.seed
-        theta_min = m.theta_min
-        theta_span = m.theta_span
-        weight = m.weight
-        tol = m.tol
-        max_iter = m.max_iter
-        pile_ids = m.pile_ids
-        field1 = m.field1
-        field2 = m.field2
-        field_half = m.field_half
-        depth_slot = m.depth_slot
-        v_scale = m.v_scale
-        window = m.window
-        w0 = m.w0
-        chain_factor = m.chain_factor
-        Vb = st.V
-        Axb = st.Ax
-        t1 = st.t1
-        t2 = st.t2
-        hi = st.hi
-        lo = st.lo
-        R = st.R
-        L = st.L
-        F1 = st.F1
-        F2 = st.F2
-        s0_state = st.s0
-        n_state = st.n
-        err_code = st.err_code
-        err_row = st.err_row
-        err_value = st.err_value
-        res_max = st.res_max
-        site_bal = out.site_bal
-        width_out = out.widths
-        rolled_out = out.rolled
-        iters_out = out.iters
-        floor_fx = out.floor_fx
-        floor_v = out.floor_v
-        stress_out = out.stress
-        force_sums = out.force_sums
-        force_hist = out.force_hist
-        chain_out = out.chains
         p, lane = wp.tid()
-        pid = pile_ids[p]
+        pid = m.pile_ids[p]
         W = zero
         if wp.static(use_weight):
-            W = weight
+            W = m.weight
         ok = int(1)
-        if err_code[p] != 0:
+        if st.err_code[p] != 0:
             ok = 0
         r = int(r_begin)
         while r < r_end and ok == 1:
             par = r % 2
-            cur = par * cap
-            nxt = (1 - par) * cap
-            s0 = int(s0_state[p])
-            n = int(n_state[p])
+            cur = par * m.cap
+            nxt = (1 - par) * m.cap
+            s0 = int(st.s0[p])
+            n = int(st.n[p])
             # 1. set up the row's sites
             local_max = zero
             bad = int(0)
             j = int(lane)
             while j < n:
                 s = s0 + j
-                a1, a2, good = angles(pid, r, slot_k(s, par, cap), seed, theta_min, theta_span,
-                                      field1, field2, field_half)
+                a1, a2, good = angles(pid, r, slot_k(s, par, m.cap), m.seed, m.theta_min, m.theta_span,
+                                      m.field1, m.field2, m.field_half)
                 if good == 0:
                     bad = 1
-                V = Vb[p, cur + s]
-                t1[p, s] = T(a1)
-                t2[p, s] = T(a2)
+                V = st.V[p, cur + s]
+                st.t1[p, s] = T(a1)
+                st.t2[p, s] = T(a2)
                 if wp.static(use_rollover):
-                    hi[p, s] = V * wp.cos(T(a2)) / wp.sin(T(a2))
-                    lo[p, s] = V * wp.cos(T(a1)) / wp.sin(T(a1))
-                    R[p, s] = zero
-                    L[p, s] = zero
+                    st.hi[p, s] = V * wp.cos(T(a2)) / wp.sin(T(a2))
+                    st.lo[p, s] = V * wp.cos(T(a1)) / wp.sin(T(a1))
+                    st.R[p, s] = zero
+                    st.L[p, s] = zero
                 local_max = wp.max(local_max, V)
                 j += BD
             vmax = barrier_max(local_max)
             if barrier_sum_i(bad) > 0:
                 ok = 0
                 if lane == 0:
-                    err_code[p] = ERR_FIELD
-                    err_row[p] = r
+                    st.err_code[p] = ERR_FIELD
+                    st.err_row[p] = r
             elif not wp.isfinite(vmax):
                 ok = 0
                 if lane == 0:
-                    err_code[p] = ERR_NONFINITE
-                    err_row[p] = r
-            tolv = tol * vmax
+                    st.err_code[p] = ERR_NONFINITE
+                    st.err_row[p] = r
+            tolv = m.tol * vmax
             iters = int(0)
             rel_res = wp.float64(0.0)
 
@@ -192,9 +147,9 @@ def block_kernel(plan: Plan, block_dim: int):
                     j = int(lane)
                     while j < n:
                         s = s0 + j
-                        g = solver.received_x(p, j, s0, n, cur, Axb, R, L)
-                        loc = wp.max(loc, push_residual(R[p, s], L[p, s], g, hi[p, s], lo[p, s]))
-                        chk = chk + g + hi[p, s] + lo[p, s]
+                        g = solver.received_x(p, j, s0, n, cur, st.Ax, st.R, st.L)
+                        loc = wp.max(loc, push_residual(st.R[p, s], st.L[p, s], g, st.hi[p, s], st.lo[p, s]))
+                        chk = chk + g + st.hi[p, s] + st.lo[p, s]
                         j += BD
                     res = barrier_max(loc)
                     finite = barrier_sum_i(int(not wp.isfinite(chk)))
@@ -202,58 +157,58 @@ def block_kernel(plan: Plan, block_dim: int):
                         status = 2
                         ok = 0
                         if lane == 0:
-                            err_code[p] = ERR_NONFINITE
-                            err_row[p] = r
+                            st.err_code[p] = ERR_NONFINITE
+                            st.err_row[p] = r
                     elif res <= tolv:
                         rel_res = wp.float64(res / vmax)
                         status = 1
                         if wp.static(not periodic):
                             grow = int(0)
                             sb = int(0)
-                            if R[p, s0 + n - 1] > tolv:
+                            if st.R[p, s0 + n - 1] > tolv:
                                 grow = 1
                                 sb = s0 + n
-                            elif L[p, s0] > tolv:
+                            elif st.L[p, s0] > tolv:
                                 grow = -1
                                 sb = s0 - 1
                             if grow != 0:
-                                if sb < 0 or sb >= cap:
+                                if sb < 0 or sb >= m.cap:
                                     status = 2
                                     ok = 0
                                     if lane == 0:
-                                        err_code[p] = ERR_CAPACITY
-                                        err_row[p] = r
+                                        st.err_code[p] = ERR_CAPACITY
+                                        st.err_row[p] = r
                                 else:
-                                    a1, a2, good = angles(pid, r, slot_k(sb, par, cap), seed, theta_min,
-                                                          theta_span, field1, field2, field_half)
+                                    a1, a2, good = angles(pid, r, slot_k(sb, par, m.cap), m.seed, m.theta_min,
+                                                          m.theta_span, m.field1, m.field2, m.field_half)
                                     if good == 0:
                                         status = 2
                                         ok = 0
                                         if lane == 0:
-                                            err_code[p] = ERR_FIELD
-                                            err_row[p] = r
+                                            st.err_code[p] = ERR_FIELD
+                                            st.err_row[p] = r
                                     else:
                                         if lane == 0:
-                                            Vb[p, cur + sb] = W
-                                            Axb[p, cur + sb] = zero
-                                            t1[p, sb] = T(a1)
-                                            t2[p, sb] = T(a2)
-                                            hi[p, sb] = W * wp.cos(T(a2)) / wp.sin(T(a2))
-                                            lo[p, sb] = W * wp.cos(T(a1)) / wp.sin(T(a1))
-                                            R[p, sb] = zero
-                                            L[p, sb] = zero
+                                            st.V[p, cur + sb] = W
+                                            st.Ax[p, cur + sb] = zero
+                                            st.t1[p, sb] = T(a1)
+                                            st.t2[p, sb] = T(a2)
+                                            st.hi[p, sb] = W * wp.cos(T(a2)) / wp.sin(T(a2))
+                                            st.lo[p, sb] = W * wp.cos(T(a1)) / wp.sin(T(a1))
+                                            st.R[p, sb] = zero
+                                            st.L[p, sb] = zero
                                         n = n + 1
                                         if grow < 0:
                                             s0 = s0 - 1
                                         status = 0
                                         barrier_max(zero)
-                    elif iters >= max_iter:
+                    elif iters >= m.max_iter:
                         status = 2
                         ok = 0
                         if lane == 0:
-                            err_code[p] = ERR_NOT_CONVERGED
-                            err_row[p] = r
-                            err_value[p] = wp.float64(res / vmax)
+                            st.err_code[p] = ERR_NOT_CONVERGED
+                            st.err_row[p] = r
+                            st.err_value[p] = wp.float64(res / vmax)
                     else:
                         # each lane owns the contacts [c_lo, c_hi)
                         first = int(-1)
@@ -267,27 +222,27 @@ def block_kernel(plan: Plan, block_dim: int):
                         rb = zero
                         lb = zero
                         if c_lo < c_hi:
-                            rb = r_left(p, c_lo, s0, n, R)
-                            lb = l_right(p, c_hi - 1, s0, n, L)
+                            rb = r_left(p, c_lo, s0, n, st.R)
+                            lb = l_right(p, c_hi - 1, s0, n, st.L)
                         barrier_max(zero)
                         if c_lo < c_hi:
                             for t in range(c_lo, c_hi):
-                                owned_contact(p, t, c_lo, c_hi, rb, lb, s0, n, cur, Axb, hi, lo, R, L)
+                                owned_contact(p, t, c_lo, c_hi, rb, lb, s0, n, cur, st)
                             for i in range(c_hi - c_lo):
-                                owned_contact(p, c_hi - 1 - i, c_lo, c_hi, rb, lb, s0, n, cur, Axb, hi, lo, R, L)
+                                owned_contact(p, c_hi - 1 - i, c_lo, c_hi, rb, lb, s0, n, cur, st)
                         barrier_max(zero)
                         iters = iters + 1
                 if ok == 1 and wp.static(not periodic):
                     if lane == 0:
-                        R[p, s0 + n - 1] = zero
-                        L[p, s0] = zero
+                        st.R[p, s0 + n - 1] = zero
+                        st.L[p, s0] = zero
                 barrier_max(zero)
             if ok == 1:
                 # 3. bond forces and the observables of the row
                 d = int(-1)
                 if wp.static(measure):
-                    d = depth_slot[r]
-                last = r + 1 >= n_rows
+                    d = m.depth_slot[r]
+                last = r + 1 >= m.n_rows
                 rolled = int(0)
                 fsum = zero
                 bal = wp.float64(0.0)
@@ -300,23 +255,23 @@ def block_kernel(plan: Plan, block_dim: int):
                 j = int(lane)
                 while j < n:
                     s = s0 + j
-                    V = Vb[p, cur + s]
-                    gx = Axb[p, cur + s]
+                    V = st.V[p, cur + s]
+                    gx = st.Ax[p, cur + s]
                     Rs = zero
                     Ls = zero
                     if wp.static(use_rollover):
-                        Rs = R[p, s]
-                        Ls = L[p, s]
-                        gx = solver.received_x(p, j, s0, n, cur, Axb, R, L) - Rs + Ls
+                        Rs = st.R[p, s]
+                        Ls = st.L[p, s]
+                        gx = solver.received_x(p, j, s0, n, cur, st.Ax, st.R, st.L) - Rs + Ls
                         if Rs > tolv or Ls > tolv:
                             rolled = rolled + 1
-                    c1 = wp.cos(t1[p, s])
-                    s1 = wp.sin(t1[p, s])
-                    c2 = wp.cos(t2[p, s])
-                    s2 = wp.sin(t2[p, s])
+                    c1 = wp.cos(st.t1[p, s])
+                    s1 = wp.sin(st.t1[p, s])
+                    c2 = wp.cos(st.t2[p, s])
+                    s2 = wp.sin(st.t2[p, s])
                     f1, f2 = bond_forces(V, gx, c1, s1, c2, s2)
-                    F1[p, s] = f1
-                    F2[p, s] = f2
+                    st.F1[p, s] = f1
+                    st.F2[p, s] = f2
                     fsum = fsum + f1 + f2
                     if wp.static(want_diag):
                         bx = wp.abs(f2 * c2 - f1 * c1 - gx)
@@ -324,101 +279,101 @@ def block_kernel(plan: Plan, block_dim: int):
                         bal = wp.max(bal, wp.float64(wp.max(bx, by) / vmax))
                     if wp.static(want_floor):
                         if last:
-                            floor_fx[p, s] = gx
-                            floor_v[p, s] = V
+                            out.floor_fx[p, s] = gx
+                            out.floor_v[p, s] = V
                     if wp.static(want_net):
-                        store_network(net, p, r - r_begin, j, V, Axb[p, cur + s], f1, f2, Rs, Ls)
+                        store_network(net, p, r - r_begin, j, V, st.Ax[p, cur + s], f1, f2, Rs, Ls)
                     if wp.static(want_forces):
                         if d >= 0:
-                            if is_inner(slot_k(s, par, cap), r) == 1:
+                            if is_inner(slot_k(s, par, m.cap), r) == 1:
                                 vd = wp.float64(V)
                                 sn_ = sn_ + wp.float64(1.0)
                                 sv_ = sv_ + vd
                                 svv_ = svv_ + vd * vd
                                 jr = right_of(j, n)
                                 if jr >= 0:
-                                    if is_inner(slot_k(s0 + jr, par, cap), r) == 1:
-                                        spair_ = spair_ + vd * wp.float64(Vb[p, cur + s0 + jr])
+                                    if is_inner(slot_k(s0 + jr, par, m.cap), r) == 1:
+                                        spair_ = spair_ + vd * wp.float64(st.V[p, cur + s0 + jr])
                                         npair_ = npair_ + wp.float64(1.0)
                                 if V - W <= tolv:
                                     sarch_ = sarch_ + wp.float64(1.0)
-                                wp.atomic_add(force_hist, d, hist_bin(vd, v_scale[d]), 1)
+                                wp.atomic_add(out.force_hist, d, hist_bin(vd, m.v_scale[d]), 1)
                     j += BD
                 total_f = barrier_sum(fsum)
                 if not wp.isfinite(total_f):
                     ok = 0
                     if lane == 0:
-                        err_code[p] = ERR_NONFINITE
-                        err_row[p] = r
+                        st.err_code[p] = ERR_NONFINITE
+                        st.err_row[p] = r
                 n_rolled = barrier_sum_i(rolled)
                 if wp.static(want_diag):
                     row_bal = wp.tile_max(wp.tile(bal))[0]
                     if lane == 0:
-                        site_bal[p] = wp.max(site_bal[p], row_bal)
-                        rolled_out[p, r] = n_rolled
-                        iters_out[p, r] = iters
+                        out.site_bal[p] = wp.max(out.site_bal[p], row_bal)
+                        out.rolled[p, r] = n_rolled
+                        out.iters[p, r] = iters
                 if wp.static(want_forces):
                     sums = vec6d(sn_, sv_, svv_, spair_, npair_, sarch_)
                     tot = wp.tile_sum(wp.tile(sums, preserve_type=True))[0]
                     if lane == 0 and d >= 0:
                         for q in range(6):
-                            force_sums[p, d, q] = force_sums[p, d, q] + tot[q]
+                            out.force_sums[p, d, q] = out.force_sums[p, d, q] + tot[q]
                 if wp.static(want_stress):
                     if d >= 0:
                         # one lane per window, summing its sites in order (deterministic)
-                        inv = wp.float64(1.0) / wp.float64(window)
-                        k_first = slot_k(s0, par, cap)
-                        k_last = slot_k(s0 + n - 1, par, cap)
-                        w_first = (k_first + window + 2 * window * w0) // (2 * window)
-                        w_last = (k_last + window + 2 * window * w0) // (2 * window)
+                        inv = wp.float64(1.0) / wp.float64(m.window)
+                        k_first = slot_k(s0, par, m.cap)
+                        k_last = slot_k(s0 + n - 1, par, m.cap)
+                        w_first = (k_first + m.window + 2 * m.window * m.w0) // (2 * m.window)
+                        w_last = (k_last + m.window + 2 * m.window * m.w0) // (2 * m.window)
                         wi = w_first + lane
                         while wi <= w_last:
                             # window wi holds at most `window` consecutive sites, starting near
                             # index (wi - w_first - 1) * window + 1 (the first window may be partial)
                             mw = wi - w_first
-                            jj = wp.max(0, (mw - 1) * window)
-                            j_end = wp.min(n, (mw + 1) * window)
+                            jj = wp.max(0, (mw - 1) * m.window)
+                            j_end = wp.min(n, (mw + 1) * m.window)
                             while jj < j_end:
                                 s = s0 + jj
-                                kk = slot_k(s, par, cap)
-                                if (kk + window + 2 * window * w0) // (2 * window) == wi:
-                                    c1 = wp.cos(t1[p, s])
-                                    s1 = wp.sin(t1[p, s])
-                                    c2 = wp.cos(t2[p, s])
-                                    s2 = wp.sin(t2[p, s])
+                                kk = slot_k(s, par, m.cap)
+                                if (kk + m.window + 2 * m.window * m.w0) // (2 * m.window) == wi:
+                                    c1 = wp.cos(st.t1[p, s])
+                                    s1 = wp.sin(st.t1[p, s])
+                                    c2 = wp.cos(st.t2[p, s])
+                                    s2 = wp.sin(st.t2[p, s])
                                     pushes = zero
                                     if wp.static(use_rollover):
-                                        pushes = R[p, s] + L[p, s]
-                                    sxx, syy, sxy = site_stress(F1[p, s], F2[p, s], c1, s1, c2, s2, pushes)
-                                    stress_out[p, d, wi, 0] = stress_out[p, d, wi, 0] + wp.float64(sxx) * inv
-                                    stress_out[p, d, wi, 1] = stress_out[p, d, wi, 1] + wp.float64(syy) * inv
-                                    stress_out[p, d, wi, 2] = stress_out[p, d, wi, 2] + wp.float64(sxy) * inv
+                                        pushes = st.R[p, s] + st.L[p, s]
+                                    sxx, syy, sxy = site_stress(st.F1[p, s], st.F2[p, s], c1, s1, c2, s2, pushes)
+                                    out.stress[p, d, wi, 0] = out.stress[p, d, wi, 0] + wp.float64(sxx) * inv
+                                    out.stress[p, d, wi, 1] = out.stress[p, d, wi, 1] + wp.float64(syy) * inv
+                                    out.stress[p, d, wi, 2] = out.stress[p, d, wi, 2] + wp.float64(sxy) * inv
                                 jj += 1
                             wi += BD
                 if wp.static(want_chains):
-                    threshold = chain_factor * total_f / T(2 * n)
+                    threshold = m.chain_factor * total_f / T(2 * n)
                     strong_all = int(0)
                     strong_in = int(0)
                     j = int(lane)
                     while j < n:
                         s = s0 + j
                         strong = int(0)
-                        if F1[p, s] > threshold:
+                        if st.F1[p, s] > threshold:
                             strong = strong + 1
-                        if F2[p, s] > threshold:
+                        if st.F2[p, s] > threshold:
                             strong = strong + 1
                         strong_all = strong_all + strong
-                        if is_inner(slot_k(s, par, cap), r) == 1:
+                        if is_inner(slot_k(s, par, m.cap), r) == 1:
                             strong_in = strong_in + strong
                         j += BD
                     c_all = barrier_sum_i(strong_all)
                     c_in = barrier_sum_i(strong_in)
                     if lane == 0:
-                        chain_out[p, r, 0] = c_all
-                        chain_out[p, r, 1] = c_in
+                        out.chains[p, r, 0] = c_all
+                        out.chains[p, r, 1] = c_in
                 if lane == 0:
-                    width_out[p, r] = n
-                    res_max[p] = wp.max(res_max[p], rel_res)
+                    out.widths[p, r] = n
+                    st.res_max[p] = wp.max(st.res_max[p], rel_res)
                     if wp.static(want_net):
                         net.s0[p, r - r_begin] = s0
                 # 4. the next row's loads, gathered from each site's two ancestors
@@ -427,11 +382,11 @@ def block_kernel(plan: Plan, block_dim: int):
                 if wp.static(not periodic):
                     s0n = s0 - 1 + par
                     nn = n + 1
-                    if not last and (s0n < 0 or s0n + nn > cap):
+                    if not last and (s0n < 0 or s0n + nn > m.cap):
                         ok = 0
                         if lane == 0:
-                            err_code[p] = ERR_CAPACITY
-                            err_row[p] = r
+                            st.err_code[p] = ERR_CAPACITY
+                            st.err_row[p] = r
                 if ok == 1 and not last:
                     j = int(lane)
                     while j < nn:
@@ -444,21 +399,21 @@ def block_kernel(plan: Plan, block_dim: int):
                             ul = (ul + n) % n
                             ur = ur % n
                         if ul >= s0 and ul < s0 + n:
-                            V = V + F2[p, ul] * wp.sin(t2[p, ul])
-                            Ax = Ax + F2[p, ul] * wp.cos(t2[p, ul])
+                            V = V + st.F2[p, ul] * wp.sin(st.t2[p, ul])
+                            Ax = Ax + st.F2[p, ul] * wp.cos(st.t2[p, ul])
                         if ur >= s0 and ur < s0 + n:
-                            V = V + F1[p, ur] * wp.sin(t1[p, ur])
-                            Ax = Ax - F1[p, ur] * wp.cos(t1[p, ur])
-                        Vb[p, nxt + sn] = V
-                        Axb[p, nxt + sn] = Ax
+                            V = V + st.F1[p, ur] * wp.sin(st.t1[p, ur])
+                            Ax = Ax - st.F1[p, ur] * wp.cos(st.t1[p, ur])
+                        st.V[p, nxt + sn] = V
+                        st.Ax[p, nxt + sn] = Ax
                         j += BD
                 if lane == 0 and ok == 1:
                     if last:
-                        s0_state[p] = s0
-                        n_state[p] = n
+                        st.s0[p] = s0
+                        st.n[p] = n
                     else:
-                        s0_state[p] = s0n
-                        n_state[p] = nn
+                        st.s0[p] = s0n
+                        st.n[p] = nn
                 barrier_max(zero)
             r = r + 1
 

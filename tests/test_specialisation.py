@@ -38,6 +38,6 @@ def test_unrequested_observables_are_not_written():
     bare = generated_source(Plan(floor=False, diagnostics=False))
     # the buffers stay in the Outputs struct, but no store to them is generated (Warp writes each
     # statement it generates code for as a comment above that code)
-    for store in ("floor_fx[p, s] =", "floor_v[p, s] =", "rolled_out[p, r] =", "iters_out[p, r] ="):
+    for store in ("out.floor_fx[p, s] =", "out.floor_v[p, s] =", "out.rolled[p, r] =", "out.iters[p, r] ="):
         assert f"// {store}" in full
         assert f"// {store}" not in bare
