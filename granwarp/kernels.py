@@ -22,6 +22,7 @@ from .buffers import buffer_types
 from .field import STREAM_Q, site_key, site_uniform
 from .lattice import lattice_funcs
 from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Plan
+from .row_setup import row_setup
 from .row_solver import make_row_solver
 from .site import bond_forces, site_stress
 
@@ -67,23 +68,7 @@ def pile_kernels(plan: Plan):
 
     slot_k, _, _, draw_angles, is_inner = lattice_funcs(periodic, field_mode)
     Model, State, Outputs, Network, store_network = buffer_types(T)
-
-    @wp.func
-    def setup_site(
-        p: int, s: int, V: T, a1: wp.float64, a2: wp.float64,
-        t1: wp.array2d(dtype=T), t2: wp.array2d(dtype=T),
-        hi: wp.array2d(dtype=T), lo: wp.array2d(dtype=T),
-        R: wp.array2d(dtype=T), L: wp.array2d(dtype=T),
-    ):
-        x1 = T(a1)
-        x2 = T(a2)
-        t1[p, s] = x1
-        t2[p, s] = x2
-        if wp.static(use_rollover):
-            hi[p, s] = V * wp.cos(x2) / wp.sin(x2)
-            lo[p, s] = V * wp.cos(x1) / wp.sin(x1)
-            R[p, s] = zero
-            L[p, s] = zero
+    setup_site, outward_site, add_site = row_setup(T, periodic, field_mode, use_rollover)
 
     @wp.kernel(module="unique", enable_backward=False)
     def init_kernel(m: Model, st: State):
@@ -137,7 +122,7 @@ def pile_kernels(plan: Plan):
                     if ok == 0:
                         st.err_code[p] = ERR_FIELD
                         st.err_row[p] = r
-                    setup_site(p, s, V, a1, a2, st.t1, st.t2, st.hi, st.lo, st.R, st.L)
+                    setup_site(p, s, V, a1, a2, st)
                 vmax = wp.max(vmax, V)
             if not wp.isfinite(vmax):
                 st.err_code[p] = ERR_NONFINITE
@@ -161,34 +146,17 @@ def pile_kernels(plan: Plan):
                         status = 1
                         if wp.static(not periodic):
                             # buttresses: an end that pushes outward above tolerance gets a neighbour
-                            grow = int(0)
-                            sb = int(0)
-                            if st.R[p, s0 + n - 1] > tolv:
-                                grow = 1
-                                sb = s0 + n
-                            elif st.L[p, s0] > tolv:
-                                grow = -1
-                                sb = s0 - 1
-                            if grow != 0:
-                                if sb < 0 or sb >= m.cap:
-                                    st.err_code[p] = ERR_CAPACITY
-                                    st.err_row[p] = r
-                                    status = 2
-                                else:
-                                    a1, a2, ok = draw_angles(pid, r, slot_k(sb, par, m.cap), m.seed, m.theta_min,
-                                                             m.theta_span, m.field1, m.field2, m.field_half)
-                                    if ok == 0:
-                                        st.err_code[p] = ERR_FIELD
-                                        st.err_row[p] = r
-                                        status = 2
-                                    else:
-                                        st.V[p, cur + sb] = W
-                                        st.Ax[p, cur + sb] = zero
-                                        setup_site(p, sb, W, a1, a2, st.t1, st.t2, st.hi, st.lo, st.R, st.L)
-                                        n = n + 1
-                                        if grow < 0:
-                                            s0 = s0 - 1
-                                        status = 0
+                            code, grow, sb, a1, a2 = outward_site(p, pid, r, par, s0, n, tolv, m, st)
+                            if code != 0:
+                                st.err_code[p] = code
+                                st.err_row[p] = r
+                                status = 2
+                            elif grow != 0:
+                                add_site(p, cur, sb, W, a1, a2, st)
+                                n = n + 1
+                                if grow < 0:
+                                    s0 = s0 - 1
+                                status = 0
                     elif iters >= m.max_iter:
                         st.err_code[p] = ERR_NOT_CONVERGED
                         st.err_row[p] = r

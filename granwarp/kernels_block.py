@@ -25,6 +25,7 @@ import warp as wp
 from .buffers import buffer_types
 from .lattice import lattice_funcs
 from .kernels import dtype_of, hist_bin
+from .row_setup import row_setup
 from .row_solver import make_row_solver
 from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Plan
 from .site import bond_forces, push_residual, site_stress
@@ -53,6 +54,7 @@ def block_kernel(plan: Plan, block_dim: int):
 
     slot_k, left_of, right_of, angles, is_inner = lattice_funcs(periodic, field_mode)
     Model, State, Outputs, Network, store_network = buffer_types(T)
+    setup_site, outward_site, add_site = row_setup(T, periodic, field_mode, use_rollover)
 
     solver = make_row_solver(T, periodic)
     contact = solver.update_contact
@@ -111,13 +113,7 @@ def block_kernel(plan: Plan, block_dim: int):
                 if good == 0:
                     bad = 1
                 V = st.V[p, cur + s]
-                st.t1[p, s] = T(a1)
-                st.t2[p, s] = T(a2)
-                if wp.static(use_rollover):
-                    st.hi[p, s] = V * wp.cos(T(a2)) / wp.sin(T(a2))
-                    st.lo[p, s] = V * wp.cos(T(a1)) / wp.sin(T(a1))
-                    st.R[p, s] = zero
-                    st.L[p, s] = zero
+                setup_site(p, s, V, a1, a2, st)
                 local_max = wp.max(local_max, V)
                 j += BD
             vmax = barrier_max(local_max)
@@ -163,45 +159,21 @@ def block_kernel(plan: Plan, block_dim: int):
                         rel_res = wp.float64(res / vmax)
                         status = 1
                         if wp.static(not periodic):
-                            grow = int(0)
-                            sb = int(0)
-                            if st.R[p, s0 + n - 1] > tolv:
-                                grow = 1
-                                sb = s0 + n
-                            elif st.L[p, s0] > tolv:
-                                grow = -1
-                                sb = s0 - 1
-                            if grow != 0:
-                                if sb < 0 or sb >= m.cap:
-                                    status = 2
-                                    ok = 0
-                                    if lane == 0:
-                                        st.err_code[p] = ERR_CAPACITY
-                                        st.err_row[p] = r
-                                else:
-                                    a1, a2, good = angles(pid, r, slot_k(sb, par, m.cap), m.seed, m.theta_min,
-                                                          m.theta_span, m.field1, m.field2, m.field_half)
-                                    if good == 0:
-                                        status = 2
-                                        ok = 0
-                                        if lane == 0:
-                                            st.err_code[p] = ERR_FIELD
-                                            st.err_row[p] = r
-                                    else:
-                                        if lane == 0:
-                                            st.V[p, cur + sb] = W
-                                            st.Ax[p, cur + sb] = zero
-                                            st.t1[p, sb] = T(a1)
-                                            st.t2[p, sb] = T(a2)
-                                            st.hi[p, sb] = W * wp.cos(T(a2)) / wp.sin(T(a2))
-                                            st.lo[p, sb] = W * wp.cos(T(a1)) / wp.sin(T(a1))
-                                            st.R[p, sb] = zero
-                                            st.L[p, sb] = zero
-                                        n = n + 1
-                                        if grow < 0:
-                                            s0 = s0 - 1
-                                        status = 0
-                                        barrier_max(zero)
+                            code, grow, sb, a1, a2 = outward_site(p, pid, r, par, s0, n, tolv, m, st)
+                            if code != 0:
+                                status = 2
+                                ok = 0
+                                if lane == 0:
+                                    st.err_code[p] = code
+                                    st.err_row[p] = r
+                            elif grow != 0:
+                                if lane == 0:
+                                    add_site(p, cur, sb, W, a1, a2, st)
+                                n = n + 1
+                                if grow < 0:
+                                    s0 = s0 - 1
+                                status = 0
+                                barrier_max(zero)
                     elif iters >= m.max_iter:
                         status = 2
                         ok = 0

@@ -1,0 +1,70 @@
+"""A row's sites before the fixpoint, and the buttresses that grow at its ends (SPEC sections 2 and 4).
+
+`row_setup(T, periodic, field_mode, rollover)` returns the functions both strategies call:
+
+- setup_site: a site's bond angles and the x capacities of its bonds (hi: what its right bond can
+  take from the right, lo: its left bond from the left), pushes zeroed;
+- outward_site: after a converged fixpoint, whether an end of the row still pushes outward above
+  tolerance, and if so the slot and angles of the new end site (or the error that stops the pile);
+- add_site: writes that site, loaded by its own weight only.
+"""
+
+import functools
+
+import warp as wp
+
+from .buffers import buffer_types
+from .lattice import lattice_funcs
+from .plan import ERR_CAPACITY, ERR_FIELD
+
+
+@functools.cache
+def row_setup(T, periodic: bool, field_mode: str, rollover: bool):
+    zero = T(0.0)
+    slot_k, _, _, draw_angles, _ = lattice_funcs(periodic, field_mode)
+    Model, State, _, _, _ = buffer_types(T)
+
+    @wp.func
+    def setup_site(p: int, s: int, V: T, a1: wp.float64, a2: wp.float64, st: State):
+        x1 = T(a1)
+        x2 = T(a2)
+        st.t1[p, s] = x1
+        st.t2[p, s] = x2
+        if wp.static(rollover):
+            st.hi[p, s] = V * wp.cos(x2) / wp.sin(x2)
+            st.lo[p, s] = V * wp.cos(x1) / wp.sin(x1)
+            st.R[p, s] = zero
+            st.L[p, s] = zero
+
+    @wp.func
+    def outward_site(p: int, pid: int, r: int, par: int, s0: int, n: int, tolv: T, m: Model, st: State):
+        # returns (error code or 0, growth: +1 right / -1 left / 0 none, new slot, its angles)
+        grow = int(0)
+        sb = int(0)
+        code = int(0)
+        a1 = wp.float64(0.0)
+        a2 = wp.float64(0.0)
+        if st.R[p, s0 + n - 1] > tolv:
+            grow = 1
+            sb = s0 + n
+        elif st.L[p, s0] > tolv:
+            grow = -1
+            sb = s0 - 1
+        if grow != 0:
+            if sb < 0 or sb >= m.cap:
+                code = ERR_CAPACITY
+            else:
+                good = int(0)
+                a1, a2, good = draw_angles(pid, r, slot_k(sb, par, m.cap), m.seed, m.theta_min, m.theta_span,
+                                           m.field1, m.field2, m.field_half)
+                if good == 0:
+                    code = ERR_FIELD
+        return code, grow, sb, a1, a2
+
+    @wp.func
+    def add_site(p: int, cur: int, sb: int, W: T, a1: wp.float64, a2: wp.float64, st: State):
+        st.V[p, cur + sb] = W
+        st.Ax[p, cur + sb] = zero
+        setup_site(p, sb, W, a1, a2, st)
+
+    return setup_site, outward_site, add_site
