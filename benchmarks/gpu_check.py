@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 import granwarp as gw
+import granwarp.bench
 
 OBS = "[observables]\nstress = true\nforce_distribution = true\nchains = true\n"
 
@@ -55,6 +56,8 @@ def main() -> None:
     ap.add_argument("--skip-small", action="store_true", help="only the sweep and the paper's run")
     ap.add_argument("--out", default=None)
     ap.add_argument("--dry-run", action="store_true", help="check this script on the CPU at tiny sizes")
+    ap.add_argument("--peers", action="store_true",
+                    help="last: granwarp bench's workloads on the GPU, and on this host's CPU against the Numba peer")
     a = ap.parse_args()
     import warp as wp
 
@@ -162,6 +165,19 @@ def main() -> None:
                 f"speed-up {results[k64].wall_time / results[k32].wall_time:.2f}x")
             report[f"f32_vs_f64 {rows}x{piles}"] = dev_obs
     save()
+
+    # 3. the bench workloads (no observables) on the GPU and on this host's CPU cores, against Numba
+    if a.peers:
+        wls = ("400x64", "2000x16")
+        timings = gw.bench.run(wls, ("float64", "float32"), repeats=3, peers=False,
+                               backend="cpu" if DRY else "cuda", workers=(1,), log=log)
+        for t in timings:
+            t.impl = "gpu"
+        timings += gw.bench.run(wls, ("float64",), repeats=1, peers=True, backend="cpu", workers=(1, 0),
+                                peers_folder="benchmarks", peer_names=("numba",), log=log)
+        log(gw.bench.table(timings, dev.name))
+        report["bench"] = [t.__dict__ for t in timings]
+        save()
 
 
 if __name__ == "__main__":
