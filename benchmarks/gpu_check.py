@@ -54,6 +54,8 @@ def main() -> None:
     ap.add_argument("--block-dim", type=int, default=0, help="0: the fastest of --sweep")
     ap.add_argument("--sweep", default="32,64,128,256", help="block sizes timed on 2000 rows x 528 piles")
     ap.add_argument("--skip-small", action="store_true", help="only the sweep and the paper's run")
+    ap.add_argument("--skip-check", action="store_true", help="no comparison with the CPU strategy")
+    ap.add_argument("--paper-precisions", default="float64,float32")
     ap.add_argument("--out", default=None)
     ap.add_argument("--dry-run", action="store_true", help="check this script on the CPU at tiny sizes")
     ap.add_argument("--peers", action="store_true",
@@ -78,24 +80,25 @@ def main() -> None:
     bd = "block_dim = 128\n"
 
     # 1. correctness against the CPU strategy
-    g = gw.simulate(scene(300, 8, "cuda", extra=bd), networks=8)
-    c = gw.simulate(scene(300, 8, "cpu", extra='strategy = "thread"\n'), networks=8)
-    worst = 0.0
-    same_rows = True
-    for p in c.networks:
-        for x, y in zip(c.networks[p], g.networks[p]):
-            if not np.array_equal(x.k, y.k):
-                same_rows = False
-                continue
-            for f in ("V", "Ax", "f1", "f2", "R", "L"):
-                worst = max(worst, float(np.abs(getattr(x, f) - getattr(y, f)).max() / x.V.max()))
-    vc, vg = c.variables(), g.variables()
-    var_worst = max(float(np.nanmax(np.abs(vg[k].data - vc[k].data) / np.maximum(np.abs(vc[k].data), 1e-300)))
-                    for k in vc if not k.startswith("iterations") and not k.endswith("_se")
-                    and np.nanmax(np.abs(vc[k].data)) > 0)
-    log(f"check: same rows {same_rows}; largest force difference {worst:.2e} (relative to row max V); "
-        f"largest summary-variable difference {var_worst:.2e} (relative)")
-    report["check"] = {"same_rows": same_rows, "force_rel": worst, "variables_rel": var_worst}
+    if not a.skip_check:
+        g = gw.simulate(scene(300, 8, "cuda", extra=bd), networks=8)
+        c = gw.simulate(scene(300, 8, "cpu", extra='strategy = "thread"\n'), networks=8)
+        worst = 0.0
+        same_rows = True
+        for p in c.networks:
+            for x, y in zip(c.networks[p], g.networks[p]):
+                if not np.array_equal(x.k, y.k):
+                    same_rows = False
+                    continue
+                for f in ("V", "Ax", "f1", "f2", "R", "L"):
+                    worst = max(worst, float(np.abs(getattr(x, f) - getattr(y, f)).max() / x.V.max()))
+        vc, vg = c.variables(), g.variables()
+        var_worst = max(float(np.nanmax(np.abs(vg[k].data - vc[k].data) / np.maximum(np.abs(vc[k].data), 1e-300)))
+                        for k in vc if not k.startswith("iterations") and not k.endswith("_se")
+                        and np.nanmax(np.abs(vc[k].data)) > 0)
+        log(f"check: same rows {same_rows}; largest force difference {worst:.2e} (relative to row max V); "
+            f"largest summary-variable difference {var_worst:.2e} (relative)")
+        report["check"] = {"same_rows": same_rows, "force_rel": worst, "variables_rel": var_worst}
     save()
 
     # block size: the whole pile's cost at a load of 4 blocks per SM
@@ -122,7 +125,7 @@ def main() -> None:
     runs = [] if a.skip_small else [(400, 64, "float64"), (400, 64, "float32"), (2000, 16, "float64"),
                                     (2000, 16, "float32"), (8000, 132, "float64")]
     if a.paper:
-        runs += [(8000, 2000, "float64"), (8000, 2000, "float32")]
+        runs += [(8000, 2000, prec) for prec in a.paper_precisions.split(",")]
     results = {}
     for rows, piles, prec in runs:
         depths = "[1000, 2000, 4000, 8000]" if rows == 8000 else None
