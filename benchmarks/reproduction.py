@@ -66,7 +66,7 @@ def claims(path: str) -> list[str]:
                    f"{np.nanmean(ratio[np.abs(np.abs(x) - depth / 2) < 40]):.3f}")
         if "alpha_deg" in v:
             s2 = math.sin(math.radians(float(v["alpha_deg"]))) ** 2
-            mc, mse = v["mc_ratio"][d], v["mc_ratio_se"][d]
+            mc = v["mc_ratio"][d]
             outer = (np.abs(x) > depth / 2 + 20) & np.isfinite(mc)
             above = np.mean(mc[outer] > s2)
             cross = x[(x > 0) & np.isfinite(mc)][np.argmax(mc[(x > 0) & np.isfinite(mc)] > s2)]

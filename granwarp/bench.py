@@ -10,7 +10,6 @@ the same run.
 from __future__ import annotations
 
 import importlib.util
-import math
 import platform
 import statistics
 import time

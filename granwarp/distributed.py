@@ -26,7 +26,7 @@ from pathlib import Path
 from .errors import GranwarpError
 from .io import atomic_path
 from .scene import Scene, scene_from_dict, scene_to_dict, scene_to_toml
-from .simulate import Result, auto_batch, simulate
+from .simulate import auto_batch, simulate
 
 RAY_HINT = "--ray needs Ray: pip install 'granwarp[ray]' (or pip install 'ray[default]')"
 

@@ -125,7 +125,6 @@ def test_fpa_integral_surface_continuity_and_mc():
         np.testing.assert_allclose(comp, 0.0, atol=1e-12)
     # continuity at |x| = k z
     kz = (1 - s) / math.cos(PHI) * z
-    lo, hi = wedge_stress(np.array([kz - 1e-9, kz + 1e-9]), z, PHI)[0], None
     for comp in wedge_stress(np.array([kz - 1e-9, kz + 1e-9, -kz + 1e-9, -kz - 1e-9]), z, PHI):
         assert abs(comp[0] - comp[1]) < 1e-6 and abs(comp[2] - comp[3]) < 1e-6
     # MC = sin^2(phi) in the whole outer region; below it inside, [t|x| / ((1-s)z + t s |x|)]^2
