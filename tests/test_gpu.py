@@ -1,0 +1,46 @@
+"""On a machine with a CUDA device: the block strategy on the GPU gives the CPU strategy's piles.
+
+Skipped where Warp sees no CUDA device (CI); run on the device machine with `pytest tests/test_gpu.py`.
+Piles are compared at <= 300 rows: deeper, CUDA's and the CPU's last-bit differences in sin and cos
+are amplified by the rollover network beyond 1e-9 (README "Numerical limits").
+"""
+
+import numpy as np
+import pytest
+
+import granwarp as gw
+from granwarp.engine import init_warp
+
+init_warp()
+import warp as wp  # noqa: E402
+
+pytestmark = pytest.mark.skipif(not wp.get_cuda_devices(), reason="no CUDA device")
+
+def scene(top: str, tables: str, run: str):
+    return gw.parse_scene(f'name = "gpu"\nrows = 300\nruns = 6\nseed = 77\n{top}'
+                          "[observables]\nstress = true\nforce_distribution = true\ndepths = [150, 300]\n"
+                          f"chains = true\n{tables}[run]\n{run}")
+
+
+@pytest.mark.parametrize("top, tables, precision, tol", [
+    ("", "", "float64", 1e-9),
+    ("", "[angles]\nmin_deg = 10\nmax_deg = 80\n", "float64", 1e-9),
+    ('geometry = "layer"\n', "[layer]\nwidth = 64\n", "float64", 1e-9),
+    ("", "", "float32", 1e-4),
+])
+@pytest.mark.parametrize("block_dim", [32, 128])
+def test_cuda_block_strategy_gives_the_cpu_piles(top, tables, precision, tol, block_dim):
+    g = gw.simulate(scene(top, tables, f'backend = "cuda"\nprecision = "{precision}"\nblock_dim = {block_dim}\n'),
+                    networks=6)
+    c = gw.simulate(scene(top, tables, f'backend = "cpu"\nprecision = "{precision}"\nstrategy = "thread"\n'),
+                    networks=6)
+    assert g.scene.resolved_strategy == "block"
+    worst = 0.0
+    for pid in c.networks:
+        for x, y in zip(c.networks[pid], g.networks[pid]):
+            assert np.array_equal(x.k, y.k), f"pile {pid}: rows differ"
+            for f in ("V", "Ax", "f1", "f2", "R", "L"):
+                worst = max(worst, float(np.abs(getattr(x, f) - getattr(y, f)).max() / x.V.max()))
+    assert worst <= tol, worst
+    if g.scene.geometry == "pile":
+        assert abs(g.lambda_ - c.lambda_) <= 10 * tol * abs(c.lambda_)
