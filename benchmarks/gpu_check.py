@@ -122,10 +122,11 @@ def main() -> None:
     bd = f"block_dim = {best}\n"
 
     # 2. timings
-    runs = [] if a.skip_small else [(400, 64, "float64"), (400, 64, "float32"), (2000, 16, "float64"),
-                                    (2000, 16, "float32"), (8000, 132, "float64")]
-    if a.paper:
-        runs += [(8000, 2000, prec) for prec in a.paper_precisions.split(",")]
+    # the paper's run first: it is what the time limit of one device call must not cut off
+    runs = [(8000, 2000, prec) for prec in a.paper_precisions.split(",")] if a.paper else []
+    if not a.skip_small:
+        runs += [(400, 64, "float64"), (400, 64, "float32"), (2000, 16, "float64"), (2000, 16, "float32"),
+                 (8000, 132, "float64")]
     results = {}
     for rows, piles, prec in runs:
         depths = "[1000, 2000, 4000, 8000]" if rows == 8000 else None
