@@ -22,9 +22,10 @@ from .buffers import buffer_types
 from .field import STREAM_Q, site_key, site_uniform
 from .lattice import lattice_funcs
 from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Plan
+from .row_observables import row_observables
 from .row_setup import row_setup
 from .row_solver import make_row_solver
-from .site import bond_forces, site_stress
+from .site import bond_forces
 
 # histogram of V / v_scale at the measured depths: HIST_BINS bins of width 1 / HIST_PER_UNIT, then overflow
 HIST_PER_UNIT = 256
@@ -53,28 +54,18 @@ def pile_kernels(plan: Plan):
     periodic = plan.geometry == "layer"
     solver = make_row_solver(T, periodic)
     zero = T(0.0)
-    use_rollover = plan.rollover
-    use_weight = plan.weight
-    field_mode = plan.field
-    top_load = plan.top_load
-    want_floor = plan.floor
-    want_diag = plan.diagnostics
-    want_net = plan.network
-    want_stress = plan.stress
-    want_forces = plan.forces
-    want_chains = plan.chains
-    measure = plan.measures_depths
     q_model = plan.model == "q"
 
-    slot_k, _, _, draw_angles, is_inner = lattice_funcs(periodic, field_mode)
+    slot_k, _, _, draw_angles, is_inner = lattice_funcs(periodic, plan.field)
     Model, State, Outputs, Network, store_network = buffer_types(T)
-    setup_site, outward_site, add_site = row_setup(T, periodic, field_mode, use_rollover)
+    setup_site, outward_site, add_site = row_setup(T, periodic, plan.field, plan.rollover)
+    bond_trig, balance_error, stress_window, add_stress, strong_bonds = row_observables(T)
 
     @wp.kernel(module="unique", enable_backward=False)
     def init_kernel(m: Model, st: State):
         p = wp.tid()
         W = zero
-        if wp.static(use_weight):
+        if wp.static(plan.weight):
             W = m.weight
         st.err_code[p] = 0
         st.err_row[p] = -1
@@ -85,9 +76,9 @@ def pile_kernels(plan: Plan):
             st.n[p] = m.layer_width
             for j in range(m.layer_width):
                 V = W
-                if wp.static(top_load == "uniform"):
+                if wp.static(plan.top_load == "uniform"):
                     V = V + m.top_load
-                if wp.static(top_load == "point"):
+                if wp.static(plan.top_load == "point"):
                     if j == m.top_site:
                         V = V + m.top_load
                 st.V[p, j] = V
@@ -103,7 +94,7 @@ def pile_kernels(plan: Plan):
         p = wp.tid()
         pid = m.pile_ids[p]
         W = zero
-        if wp.static(use_weight):
+        if wp.static(plan.weight):
             W = m.weight
         r = int(r_begin)
         while r < r_end and st.err_code[p] == 0:
@@ -131,7 +122,7 @@ def pile_kernels(plan: Plan):
             iters = int(0)
             rel_res = wp.float64(0.0)
 
-            if wp.static(use_rollover):
+            if wp.static(plan.rollover):
                 status = int(0)  # 0: iterating, 1: solved, 2: failed
                 if st.err_code[p] != 0:
                     status = 2
@@ -190,7 +181,7 @@ def pile_kernels(plan: Plan):
                 check = zero
                 rolled = int(0)
                 d = int(-1)
-                if wp.static(measure):
+                if wp.static(plan.measures_depths):
                     d = m.depth_slot[r]
                 prev_inner = int(0)
                 row_bal = wp.float64(0.0)
@@ -202,7 +193,7 @@ def pile_kernels(plan: Plan):
                     gx = st.Ax[p, cur + s]
                     Rs = zero
                     Ls = zero
-                    if wp.static(use_rollover):
+                    if wp.static(plan.rollover):
                         Rs = st.R[p, s]
                         Ls = st.L[p, s]
                         gx = solver.received_x(p, j, s0, n, cur, st.Ax, st.R, st.L) - Rs + Ls
@@ -218,24 +209,16 @@ def pile_kernels(plan: Plan):
                         # the scalar q-model (SPEC section 6): a fraction q of the load goes down-left,
                         # 1 - q down-right, as vertical "bonds"; q is keyed like the angles
                         q = T(0.5)
-                        if wp.static(field_mode == "hash"):
+                        if wp.static(plan.field == "hash"):
                             q = T(site_uniform(site_key(m.seed, pid, r, slot_k(s, par, m.cap)), STREAM_Q))
                         f1 = q * V
                         f2 = V - f1
                     else:
-                        x1 = st.t1[p, s]
-                        x2 = st.t2[p, s]
-                        c1 = wp.cos(x1)
-                        s1 = wp.sin(x1)
-                        c2 = wp.cos(x2)
-                        s2 = wp.sin(x2)
+                        c1, s1, c2, s2 = bond_trig(p, s, st)
                         f1, f2 = bond_forces(V, gx, c1, s1, c2, s2)
                     check = check + f1 + f2
-                    if wp.static(want_diag):
-                        # how well the two bonds carry the site's load, in the kernel's precision
-                        bx = wp.abs(f2 * c2 - f1 * c1 - gx)
-                        by = wp.abs(f1 * s1 + f2 * s2 - V)
-                        row_bal = wp.max(row_bal, wp.float64(wp.max(bx, by) / vmax))
+                    if wp.static(plan.diagnostics):
+                        row_bal = wp.max(row_bal, balance_error(V, gx, f1, f2, c1, s1, c2, s2, vmax))
                     if not last:
                         sl = s - 1 + par
                         sr = s + par
@@ -246,23 +229,18 @@ def pile_kernels(plan: Plan):
                         st.Ax[p, nxt + sl] = st.Ax[p, nxt + sl] - f1 * c1
                         st.V[p, nxt + sr] = st.V[p, nxt + sr] + f2 * s2
                         st.Ax[p, nxt + sr] = st.Ax[p, nxt + sr] + f2 * c2
-                    if wp.static(want_floor):
+                    if wp.static(plan.floor):
                         if r == m.n_rows - 1:
                             out.floor_fx[p, s] = gx
                             out.floor_v[p, s] = V
-                    if wp.static(want_chains):
+                    if wp.static(plan.chains):
                         st.F1[p, s] = f1
                         st.F2[p, s] = f2
-                    if wp.static(want_stress):
+                    if wp.static(plan.stress):
                         if d >= 0:
-                            kk = slot_k(s, par, m.cap)
-                            w = (kk + m.window + 2 * m.window * m.w0) // (2 * m.window)
-                            sxx, syy, sxy = site_stress(f1, f2, c1, s1, c2, s2, Rs + Ls)
-                            inv = wp.float64(1.0) / wp.float64(m.window)
-                            out.stress[p, d, w, 0] = out.stress[p, d, w, 0] + wp.float64(sxx) * inv
-                            out.stress[p, d, w, 1] = out.stress[p, d, w, 1] + wp.float64(syy) * inv
-                            out.stress[p, d, w, 2] = out.stress[p, d, w, 2] + wp.float64(sxy) * inv
-                    if wp.static(want_forces):
+                            w = stress_window(slot_k(s, par, m.cap), m)
+                            add_stress(p, d, w, f1, f2, c1, s1, c2, s2, Rs + Ls, m, out)
+                    if wp.static(plan.forces):
                         if d >= 0:
                             inner = is_inner(slot_k(s, par, m.cap), r)
                             if inner == 1:
@@ -280,24 +258,20 @@ def pile_kernels(plan: Plan):
                                 wp.atomic_add(out.force_hist, d, hist_bin(vd, m.v_scale[d]), 1)
                                 prev_v = vd
                             prev_inner = inner
-                    if wp.static(want_net):
+                    if wp.static(plan.network):
                         store_network(net, p, r - r_begin, j, V, st.Ax[p, cur + s], f1, f2, Rs, Ls)
-                if wp.static(want_forces and periodic):
+                if wp.static(plan.forces and periodic):
                     # the ring closes: the last site neighbours the first
                     if d >= 0:
                         out.force_sums[p, d, 3] = out.force_sums[p, d, 3] + prev_v * first_v
                         out.force_sums[p, d, 4] = out.force_sums[p, d, 4] + wp.float64(1.0)
-                if wp.static(want_chains):
+                if wp.static(plan.chains):
                     threshold = m.chain_factor * check / T(2 * n)
                     total = int(0)
                     inside = int(0)
                     for j in range(n):
                         s = s0 + j
-                        strong = int(0)
-                        if st.F1[p, s] > threshold:
-                            strong = strong + 1
-                        if st.F2[p, s] > threshold:
-                            strong = strong + 1
+                        strong = strong_bonds(p, s, threshold, st)
                         total = total + strong
                         if is_inner(slot_k(s, par, m.cap), r) == 1:
                             inside = inside + strong
@@ -306,10 +280,10 @@ def pile_kernels(plan: Plan):
                 if not wp.isfinite(check) and st.err_code[p] == 0:
                     st.err_code[p] = ERR_NONFINITE
                     st.err_row[p] = r
-                if wp.static(want_net):
+                if wp.static(plan.network):
                     net.s0[p, r - r_begin] = s0
                 out.widths[p, r] = n
-                if wp.static(want_diag):
+                if wp.static(plan.diagnostics):
                     out.rolled[p, r] = rolled
                     out.iters[p, r] = iters
                     out.site_bal[p] = wp.max(out.site_bal[p], row_bal)

@@ -25,10 +25,11 @@ import warp as wp
 from .buffers import buffer_types
 from .lattice import lattice_funcs
 from .kernels import dtype_of, hist_bin
+from .row_observables import row_observables
 from .row_setup import row_setup
 from .row_solver import make_row_solver
 from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Plan
-from .site import bond_forces, push_residual, site_stress
+from .site import bond_forces, push_residual
 
 vec6d = wp.types.vector(length=6, dtype=wp.float64)
 
@@ -41,20 +42,11 @@ def block_kernel(plan: Plan, block_dim: int):
     BD = block_dim
     periodic = plan.geometry == "layer"
     zero = T(0.0)
-    use_rollover = plan.rollover
-    use_weight = plan.weight
-    field_mode = plan.field
-    want_floor = plan.floor
-    want_diag = plan.diagnostics
-    want_net = plan.network
-    want_stress = plan.stress
-    want_forces = plan.forces
-    want_chains = plan.chains
-    measure = plan.measures_depths
 
-    slot_k, left_of, right_of, angles, is_inner = lattice_funcs(periodic, field_mode)
+    slot_k, left_of, right_of, angles, is_inner = lattice_funcs(periodic, plan.field)
     Model, State, Outputs, Network, store_network = buffer_types(T)
-    setup_site, outward_site, add_site = row_setup(T, periodic, field_mode, use_rollover)
+    setup_site, outward_site, add_site = row_setup(T, periodic, plan.field, plan.rollover)
+    bond_trig, balance_error, stress_window, add_stress, strong_bonds = row_observables(T)
 
     solver = make_row_solver(T, periodic)
     contact = solver.update_contact
@@ -90,7 +82,7 @@ def block_kernel(plan: Plan, block_dim: int):
         p, lane = wp.tid()
         pid = m.pile_ids[p]
         W = zero
-        if wp.static(use_weight):
+        if wp.static(plan.weight):
             W = m.weight
         ok = int(1)
         if st.err_code[p] != 0:
@@ -132,7 +124,7 @@ def block_kernel(plan: Plan, block_dim: int):
             rel_res = wp.float64(0.0)
 
             # 2. the rollover fixpoint
-            if wp.static(use_rollover):
+            if wp.static(plan.rollover):
                 status = int(0)
                 if ok == 0:
                     status = 2
@@ -212,7 +204,7 @@ def block_kernel(plan: Plan, block_dim: int):
             if ok == 1:
                 # 3. bond forces and the observables of the row
                 d = int(-1)
-                if wp.static(measure):
+                if wp.static(plan.measures_depths):
                     d = m.depth_slot[r]
                 last = r + 1 >= m.n_rows
                 rolled = int(0)
@@ -231,31 +223,26 @@ def block_kernel(plan: Plan, block_dim: int):
                     gx = st.Ax[p, cur + s]
                     Rs = zero
                     Ls = zero
-                    if wp.static(use_rollover):
+                    if wp.static(plan.rollover):
                         Rs = st.R[p, s]
                         Ls = st.L[p, s]
                         gx = solver.received_x(p, j, s0, n, cur, st.Ax, st.R, st.L) - Rs + Ls
                         if Rs > tolv or Ls > tolv:
                             rolled = rolled + 1
-                    c1 = wp.cos(st.t1[p, s])
-                    s1 = wp.sin(st.t1[p, s])
-                    c2 = wp.cos(st.t2[p, s])
-                    s2 = wp.sin(st.t2[p, s])
+                    c1, s1, c2, s2 = bond_trig(p, s, st)
                     f1, f2 = bond_forces(V, gx, c1, s1, c2, s2)
                     st.F1[p, s] = f1
                     st.F2[p, s] = f2
                     fsum = fsum + f1 + f2
-                    if wp.static(want_diag):
-                        bx = wp.abs(f2 * c2 - f1 * c1 - gx)
-                        by = wp.abs(f1 * s1 + f2 * s2 - V)
-                        bal = wp.max(bal, wp.float64(wp.max(bx, by) / vmax))
-                    if wp.static(want_floor):
+                    if wp.static(plan.diagnostics):
+                        bal = wp.max(bal, balance_error(V, gx, f1, f2, c1, s1, c2, s2, vmax))
+                    if wp.static(plan.floor):
                         if last:
                             out.floor_fx[p, s] = gx
                             out.floor_v[p, s] = V
-                    if wp.static(want_net):
+                    if wp.static(plan.network):
                         store_network(net, p, r - r_begin, j, V, st.Ax[p, cur + s], f1, f2, Rs, Ls)
-                    if wp.static(want_forces):
+                    if wp.static(plan.forces):
                         if d >= 0:
                             if is_inner(slot_k(s, par, m.cap), r) == 1:
                                 vd = wp.float64(V)
@@ -278,26 +265,23 @@ def block_kernel(plan: Plan, block_dim: int):
                         st.err_code[p] = ERR_NONFINITE
                         st.err_row[p] = r
                 n_rolled = barrier_sum_i(rolled)
-                if wp.static(want_diag):
+                if wp.static(plan.diagnostics):
                     row_bal = wp.tile_max(wp.tile(bal))[0]
                     if lane == 0:
                         out.site_bal[p] = wp.max(out.site_bal[p], row_bal)
                         out.rolled[p, r] = n_rolled
                         out.iters[p, r] = iters
-                if wp.static(want_forces):
+                if wp.static(plan.forces):
                     sums = vec6d(sn_, sv_, svv_, spair_, npair_, sarch_)
                     tot = wp.tile_sum(wp.tile(sums, preserve_type=True))[0]
                     if lane == 0 and d >= 0:
                         for q in range(6):
                             out.force_sums[p, d, q] = out.force_sums[p, d, q] + tot[q]
-                if wp.static(want_stress):
+                if wp.static(plan.stress):
                     if d >= 0:
                         # one lane per window, summing its sites in order (deterministic)
-                        inv = wp.float64(1.0) / wp.float64(m.window)
-                        k_first = slot_k(s0, par, m.cap)
-                        k_last = slot_k(s0 + n - 1, par, m.cap)
-                        w_first = (k_first + m.window + 2 * m.window * m.w0) // (2 * m.window)
-                        w_last = (k_last + m.window + 2 * m.window * m.w0) // (2 * m.window)
+                        w_first = stress_window(slot_k(s0, par, m.cap), m)
+                        w_last = stress_window(slot_k(s0 + n - 1, par, m.cap), m)
                         wi = w_first + lane
                         while wi <= w_last:
                             # window wi holds at most `window` consecutive sites, starting near
@@ -307,33 +291,22 @@ def block_kernel(plan: Plan, block_dim: int):
                             j_end = wp.min(n, (mw + 1) * m.window)
                             while jj < j_end:
                                 s = s0 + jj
-                                kk = slot_k(s, par, m.cap)
-                                if (kk + m.window + 2 * m.window * m.w0) // (2 * m.window) == wi:
-                                    c1 = wp.cos(st.t1[p, s])
-                                    s1 = wp.sin(st.t1[p, s])
-                                    c2 = wp.cos(st.t2[p, s])
-                                    s2 = wp.sin(st.t2[p, s])
+                                if stress_window(slot_k(s, par, m.cap), m) == wi:
+                                    c1, s1, c2, s2 = bond_trig(p, s, st)
                                     pushes = zero
-                                    if wp.static(use_rollover):
+                                    if wp.static(plan.rollover):
                                         pushes = st.R[p, s] + st.L[p, s]
-                                    sxx, syy, sxy = site_stress(st.F1[p, s], st.F2[p, s], c1, s1, c2, s2, pushes)
-                                    out.stress[p, d, wi, 0] = out.stress[p, d, wi, 0] + wp.float64(sxx) * inv
-                                    out.stress[p, d, wi, 1] = out.stress[p, d, wi, 1] + wp.float64(syy) * inv
-                                    out.stress[p, d, wi, 2] = out.stress[p, d, wi, 2] + wp.float64(sxy) * inv
+                                    add_stress(p, d, wi, st.F1[p, s], st.F2[p, s], c1, s1, c2, s2, pushes, m, out)
                                 jj += 1
                             wi += BD
-                if wp.static(want_chains):
+                if wp.static(plan.chains):
                     threshold = m.chain_factor * total_f / T(2 * n)
                     strong_all = int(0)
                     strong_in = int(0)
                     j = int(lane)
                     while j < n:
                         s = s0 + j
-                        strong = int(0)
-                        if st.F1[p, s] > threshold:
-                            strong = strong + 1
-                        if st.F2[p, s] > threshold:
-                            strong = strong + 1
+                        strong = strong_bonds(p, s, threshold, st)
                         strong_all = strong_all + strong
                         if is_inner(slot_k(s, par, m.cap), r) == 1:
                             strong_in = strong_in + strong
@@ -346,7 +319,7 @@ def block_kernel(plan: Plan, block_dim: int):
                 if lane == 0:
                     out.widths[p, r] = n
                     st.res_max[p] = wp.max(st.res_max[p], rel_res)
-                    if wp.static(want_net):
+                    if wp.static(plan.network):
                         net.s0[p, r - r_begin] = s0
                 # 4. the next row's loads, gathered from each site's two ancestors
                 s0n = int(0)
