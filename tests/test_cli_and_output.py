@@ -116,6 +116,16 @@ def test_solver_failure_exits_2_naming_pile_and_row(runner, tmp_path):
     assert list(tmp_path.glob("*.h5")) == []
 
 
+def test_outputs_get_the_usual_file_mode(tmp_path):
+    # the temporary file of an atomic write is private (mkstemp); the finished file is not
+    old = os.umask(0o022)
+    try:
+        target = gw.write_summary(tmp_path / "s.h5", gw.simulate(gw.parse_scene(SMALL)))
+    finally:
+        os.umask(old)
+    assert (target.stat().st_mode & 0o777) == 0o644
+
+
 def test_summary_is_written_atomically(tmp_path, monkeypatch):
     res = gw.simulate(gw.parse_scene(SMALL))
     target = tmp_path / "s.h5"
