@@ -58,7 +58,7 @@ def pile_kernels(plan: Plan):
 
     slot_k, _, _, draw_angles, is_inner = lattice_funcs(periodic, plan.field)
     Model, State, Outputs, Network, store_network = buffer_types(T)
-    setup_site, outward_site, add_site = row_setup(T, periodic, plan.field, plan.rollover)
+    setup_site, outward_site, add_site, settled_loads = row_setup(T, periodic, plan.field, plan.rollover)
     bond_trig, balance_error, stress_window, add_stress, strong_bonds = row_observables(T)
 
     @wp.kernel(module="unique", enable_backward=False)
@@ -189,14 +189,8 @@ def pile_kernels(plan: Plan):
                 first_v = wp.float64(0.0)
                 for j in range(n):
                     s = s0 + j
-                    V = st.V[p, cur + s]
-                    gx = st.Ax[p, cur + s]
-                    Rs = zero
-                    Ls = zero
+                    V, gx, Rs, Ls = settled_loads(p, j, s0, n, cur, st)
                     if wp.static(plan.rollover):
-                        Rs = st.R[p, s]
-                        Ls = st.L[p, s]
-                        gx = solver.received_x(p, j, s0, n, cur, st.Ax, st.R, st.L) - Rs + Ls
                         if Rs > tolv or Ls > tolv:
                             rolled = rolled + 1
                     c1 = zero

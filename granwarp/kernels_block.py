@@ -45,7 +45,7 @@ def block_kernel(plan: Plan, block_dim: int):
 
     slot_k, left_of, right_of, angles, is_inner = lattice_funcs(periodic, plan.field)
     Model, State, Outputs, Network, store_network = buffer_types(T)
-    setup_site, outward_site, add_site = row_setup(T, periodic, plan.field, plan.rollover)
+    setup_site, outward_site, add_site, settled_loads = row_setup(T, periodic, plan.field, plan.rollover)
     bond_trig, balance_error, stress_window, add_stress, strong_bonds = row_observables(T)
 
     solver = make_row_solver(T, periodic)
@@ -219,14 +219,8 @@ def block_kernel(plan: Plan, block_dim: int):
                 j = int(lane)
                 while j < n:
                     s = s0 + j
-                    V = st.V[p, cur + s]
-                    gx = st.Ax[p, cur + s]
-                    Rs = zero
-                    Ls = zero
+                    V, gx, Rs, Ls = settled_loads(p, j, s0, n, cur, st)
                     if wp.static(plan.rollover):
-                        Rs = st.R[p, s]
-                        Ls = st.L[p, s]
-                        gx = solver.received_x(p, j, s0, n, cur, st.Ax, st.R, st.L) - Rs + Ls
                         if Rs > tolv or Ls > tolv:
                             rolled = rolled + 1
                     c1, s1, c2, s2 = bond_trig(p, s, st)

@@ -1,4 +1,4 @@
-"""A row's sites before the fixpoint, and the buttresses that grow at its ends (SPEC sections 2 and 4).
+"""A row's sites around the fixpoint: their setup, the buttresses grown at the ends, the settled loads.
 
 `row_setup(T, periodic, field_mode, rollover)` returns the functions both strategies call:
 
@@ -6,7 +6,9 @@
   take from the right, lo: its left bond from the left), pushes zeroed;
 - outward_site: after a converged fixpoint, whether an end of the row still pushes outward above
   tolerance, and if so the slot and angles of the new end site (or the error that stops the pile);
-- add_site: writes that site, loaded by its own weight only.
+- add_site: writes that site, loaded by its own weight only;
+- settled_loads: after the fixpoint, a site's V, the net horizontal load its bonds carry (what it
+  received, less the pushes it gives), and its pushes R, L.
 """
 
 import functools
@@ -16,6 +18,7 @@ import warp as wp
 from .buffers import buffer_types
 from .lattice import lattice_funcs
 from .plan import ERR_CAPACITY, ERR_FIELD
+from .row_solver import make_row_solver
 
 
 @functools.cache
@@ -23,6 +26,7 @@ def row_setup(T, periodic: bool, field_mode: str, rollover: bool):
     zero = T(0.0)
     slot_k, _, _, draw_angles, _ = lattice_funcs(periodic, field_mode)
     Model, State, _, _, _ = buffer_types(T)
+    solver = make_row_solver(T, periodic)
 
     @wp.func
     def setup_site(p: int, s: int, V: T, a1: wp.float64, a2: wp.float64, st: State):
@@ -67,4 +71,16 @@ def row_setup(T, periodic: bool, field_mode: str, rollover: bool):
         st.Ax[p, cur + sb] = zero
         setup_site(p, sb, W, a1, a2, st)
 
-    return setup_site, outward_site, add_site
+    @wp.func
+    def settled_loads(p: int, j: int, s0: int, n: int, cur: int, st: State):
+        s = s0 + j
+        gx = st.Ax[p, cur + s]
+        Rs = zero
+        Ls = zero
+        if wp.static(rollover):
+            Rs = st.R[p, s]
+            Ls = st.L[p, s]
+            gx = solver.received_x(p, j, s0, n, cur, st.Ax, st.R, st.L) - Rs + Ls
+        return st.V[p, cur + s], gx, Rs, Ls
+
+    return setup_site, outward_site, add_site, settled_loads
