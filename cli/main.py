@@ -68,6 +68,11 @@ def simulate(
                                                       "unless --ray-address)"),
     ray_address: Optional[str] = typer.Option(None, "--ray-address", help="a Ray cluster's address (implies --ray)"),
     shards: Optional[int] = typer.Option(None, "--shards", help="with --ray: number of shards (default: one per batch)"),
+    checkpoint: bool = typer.Option(False, "--checkpoint", help="save every finished shard of piles under "
+                                    "<out>/<scene>.shards/local/; the same command resumes after an interrupt, "
+                                    "and with a larger --runs adds piles to the finished ones"),
+    shard_piles: Optional[int] = typer.Option(None, "--shard-piles", min=1,
+                                              help="with --checkpoint: piles per shard (default: a batch per worker)"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
 ) -> None:
     """Run a scene and write <out>/<scene>.h5 with its ensemble statistics (and <scene>.rrd when recorded)."""
@@ -127,6 +132,12 @@ def simulate(
         if not tr.reached:
             raise typer.Exit(1)
         return
+    if checkpoint:
+        if recorder:
+            recorder.abort()
+            typer.echo("recording: not written for --checkpoint runs (run the scene alone to record it)", err=True)
+        _checkpointed(s, shard_piles, quiet, target, command_line)
+        return
     bar = None if quiet else _progress_bar(s.runs * s.rows)
     try:
         result = granwarp.simulate(s, progress=bar.update if bar else None, recorder=recorder)
@@ -163,6 +174,42 @@ def simulate(
                    f"{recorder.seconds:.2f} s of the run went to recording)")
         for line in left_out:
             typer.echo(f"  recording left out: {line}")
+
+
+def _checkpointed(s, shard_piles, quiet: bool, target: Path, command_line: str) -> None:
+    import granwarp
+    from granwarp.distributed import run_checkpointed
+    from granwarp.errors import GranwarpError
+
+    folder = Path(s.output_dir) / f"{s.name}.shards" / "local"
+    bar = None if quiet else _progress_bar(s.runs * s.rows)
+
+    def log(message: str) -> None:
+        if not quiet:
+            typer.echo(message, err=True)
+
+    try:
+        result, ck, loaded = run_checkpointed(s, folder=folder, shard_piles=shard_piles,
+                                              progress=bar.update if bar else None, log=log)
+    except GranwarpError as e:
+        if bar:
+            bar.close()
+        _fail(str(e))
+    except KeyboardInterrupt:
+        if bar:
+            bar.close()
+        typer.echo(f"interrupted: the finished shards are kept in {folder}; the same command resumes", err=True)
+        raise typer.Exit(130)
+    if bar:
+        bar.close()
+    if s.hdf5:
+        try:
+            granwarp.write_summary(target, result, command_line=command_line + " --checkpoint")
+        except OSError as e:
+            _fail(f"cannot write {target}: {e}")
+    _summary(result, target if s.hdf5 else None)
+    typer.echo(f"  checkpoints: {loaded} shards of {ck.size} piles loaded, the rest solved; kept in {folder} "
+               f"(run again with a larger --runs to add piles; remove the folder when done)")
 
 
 @app.command()

@@ -190,3 +190,113 @@ def sweep_scenes(scene: Scene) -> list[tuple[str, Scene, dict]]:
         sub = scene_from_dict(d, source=f"sweep {dict(zip(keys, values))}", text=scene.text)
         out.append((f"sweep_{n:03d}", sub, {f"sweep_{k}": v for k, v in zip(keys, values)}))
     return out
+
+
+# ---- checkpointed runs in one process -----------------------------------------------------------
+
+def _local_fingerprint(scene: Scene, size: int) -> str:
+    # what decides the piles and their statistics; not runs (a later run may add piles), nor where the
+    # output goes or how many threads run it
+    d = scene_to_dict(scene)
+    for key in ("runs", "description"):
+        d.pop(key, None)
+    d.pop("output", None)
+    d.pop("recording", None)
+    d.get("run", {}).pop("workers", None)
+    d["observables"] = {k: v for k, v in d.get("observables", {}).items() if k != "network_piles"}
+    text = json.dumps(d, sort_keys=True, default=str) + f"|shard={size}"
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+class PileCheckpoints:
+    """A plain run's checkpoints: shards of `size` consecutive piles, each saved once solved and named
+    by its pile range, under <output.dir>/<scene>.shards/local/. The fingerprint leaves out `runs`, so
+    the same scene run again with more piles reuses every finished shard."""
+
+    def __init__(self, folder: Path, scene: Scene, size: int):
+        self.folder = Path(folder)
+        self.size = size
+        self.key = _local_fingerprint(scene, size)
+        meta = self.folder / "fingerprint.json"
+        if meta.exists():
+            try:
+                have = json.loads(meta.read_text())
+                have_key, have_size = have["fingerprint"], int(have["shard_piles"])
+            except (ValueError, KeyError, TypeError):
+                raise GranwarpError(f"{meta}: not a granwarp checkpoint fingerprint (empty or damaged); "
+                                    f"remove {self.folder} to start over") from None
+            if have_key != self.key:
+                raise GranwarpError(f"{self.folder}: these checkpoints were made for a different scene "
+                                    f"(or --shard-piles {have_size}); remove the folder to start over, or "
+                                    f"run the scene that made them")
+        else:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            with atomic_path(meta) as tmp:
+                tmp.write_text(json.dumps({"fingerprint": self.key, "shard_piles": size,
+                                           "scene_toml": scene_to_toml(scene)}))
+
+    def path(self, lo: int, hi: int) -> Path:
+        return self.folder / f"piles-{lo:08d}-{hi:08d}.pkl"
+
+    def load(self, lo: int, hi: int, scene: Scene):
+        p = self.path(lo, hi)
+        if not p.exists():
+            return None
+        try:
+            with open(p, "rb") as f:
+                res = pickle.load(f)
+        except Exception:   # a damaged shard is solved again
+            return None
+        res.scene = scene
+        return res
+
+    def save(self, lo: int, hi: int, res) -> None:
+        with atomic_path(self.path(lo, hi)) as tmp:
+            with open(tmp, "wb") as f:
+                pickle.dump(res, f, protocol=pickle.HIGHEST_PROTOCOL)
+
+    def finished(self) -> list[tuple[int, int]]:
+        out = []
+        for p in sorted(self.folder.glob("piles-*-*.pkl")):
+            lo, hi = (int(x) for x in p.stem.split("-")[1:])
+            out.append((lo, hi))
+        return out
+
+
+def default_shard_piles(scene: Scene) -> int:
+    from .simulate import workers_for
+
+    workers = workers_for(scene, "cuda" if scene.backend == "cuda" else "cpu", None)
+    return max(1, auto_batch(scene, workers) * workers)
+
+
+def run_checkpointed(scene: Scene, *, folder: Path | None = None, shard_piles: int | None = None,
+                     progress=None, log=print):
+    """Run a scene in one process, shard by shard, saving each finished shard (PileCheckpoints); an
+    interrupted run started again resumes from the finished shards. Returns (Result, checkpoints,
+    number of shards that were loaded rather than solved). The merged result is the same as a run
+    over the same shards without checkpoints."""
+    size = shard_piles or default_shard_piles(scene)
+    if size < 1:
+        raise GranwarpError(f"--shard-piles: must be >= 1, got {size}")
+    folder = folder or Path(scene.output_dir) / f"{scene.name}.shards" / "local"
+    ck = PileCheckpoints(folder, scene, size)
+    ranges = [(a, min(a + size, scene.runs)) for a in range(0, scene.runs, size)]
+    keep = list(range(min(scene.network_piles, scene.runs)))
+    total, loaded, t0 = None, 0, time.perf_counter()
+    for i, (lo, hi) in enumerate(ranges):
+        res = ck.load(lo, hi, scene)
+        if res is not None:
+            loaded += 1
+        else:
+            tick = None
+            if progress is not None:
+                tick = lambda done, _n, lo=lo: progress(lo * scene.rows + done, scene.runs * scene.rows)  # noqa: E731
+            res = simulate(scene, piles=range(lo, hi), networks=[p for p in keep if lo <= p < hi],
+                           progress=tick)
+            ck.save(lo, hi, res)
+            log(f"shard {i + 1}/{len(ranges)} (piles {lo}..{hi - 1}) saved, {time.perf_counter() - t0:.0f} s")
+        if progress is not None:
+            progress(hi * scene.rows, scene.runs * scene.rows)
+        total = res if total is None else total.merge(res)
+    return total, ck, loaded

@@ -17,7 +17,7 @@ import warp as wp
 
 from .errors import SolverError
 from .buffers import buffer_types
-from .kernels import FORCE_SUMS, HIST_BINS, dtype_of, pile_kernels
+from .kernels import FORCE_SUMS, HIST_SLOTS, dtype_of, pile_kernels
 from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Params, Plan
 
 _initialised = False
@@ -42,7 +42,8 @@ def init_warp() -> None:
     _initialised = True
 
 
-def prepare(plan: Plan, device: str = "cpu", strategy: str = "thread", block_dim: int = 128) -> float:
+def prepare(plan: Plan, device: str = "cpu", strategy: str = "thread", block_dim: int = 128,
+            max_registers: int = 0) -> float:
     """Build (or load from Warp's kernel cache) the kernels of a plan; returns the seconds it took,
     so that run times can be quoted without compilation."""
     init_warp()
@@ -55,7 +56,7 @@ def prepare(plan: Plan, device: str = "cpu", strategy: str = "thread", block_dim
         from .kernels_block import block_kernel
 
         _enable_cpu_blocks(dev)
-        block_kernel(plan, block_dim).module.load(dev, block_dim)
+        block_kernel(plan, block_dim, max_registers).module.load(dev, block_dim)
     else:
         kernels[1].module.load(dev, 1 if dev.is_cpu else 256)
     return time.perf_counter() - t0
@@ -95,7 +96,7 @@ class BatchOutput:
     v_scale: np.ndarray | None = None         # (D,) scale of the V histogram at each depth
     stress: np.ndarray | None = None          # (P, D, windows, 3): sigma_xx, sigma_yy, sigma_xy per window
     force_sums: np.ndarray | None = None      # (P, D, 6): see kernels.FORCE_SUMS
-    force_hist: np.ndarray | None = None      # (D, HIST_BINS + 1) counts of V / v_scale, last = overflow
+    force_hist: np.ndarray | None = None      # (D, HIST_SLOTS) counts of log2(V / v_scale), kernels.hist_bin
     chains: np.ndarray | None = None          # (P, M, 2): chain bonds per row, and those in the inner region
 
     def slot_k(self, slots: np.ndarray, row: int) -> np.ndarray:
@@ -146,6 +147,7 @@ def run_batch(
     device: str = "cpu",
     strategy: str = "thread",
     block_dim: int = 128,
+    max_registers: int = 0,
     capacity: int | None = None,
     field: tuple[np.ndarray, np.ndarray] | None = None,
     chunk_rows: int | None = None,
@@ -164,7 +166,7 @@ def run_batch(
     while True:
         try:
             return _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, on_network_rows,
-                              strategy, block_dim)
+                              strategy, block_dim, max_registers)
         except SolverError as e:
             if not (auto and e.reason.startswith("the row grew wider")) or cap > 64 * params.rows + 64:
                 raise
@@ -172,7 +174,7 @@ def run_batch(
 
 
 def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, on_network_rows,
-               strategy="thread", block_dim=128) -> BatchOutput:
+               strategy="thread", block_dim=128, max_registers=0) -> BatchOutput:
     T = dtype_of(plan)
     if plan.geometry == "pile":
         cap += cap % 2
@@ -217,7 +219,7 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, 
     out_b.floor_v = empty((P, cap), T, plan.floor)
     out_b.stress = empty((P, D, NW, 3), wp.float64, plan.stress)
     out_b.force_sums = empty((P, D, FORCE_SUMS), wp.float64, plan.forces)
-    out_b.force_hist = empty((D, HIST_BINS + 1), wp.int32, plan.forces)
+    out_b.force_hist = empty((D, HIST_SLOTS), wp.int32, plan.forces)
     out_b.chains = empty((P, M, 2), wp.int32, plan.chains)
 
     step = chunk_rows or M
@@ -254,7 +256,7 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, 
             from .kernels_block import block_kernel
 
             _enable_cpu_blocks(wp.get_device(device))
-            wp.launch_tiled(block_kernel(plan, block_dim), dim=[P], block_dim=block_dim, device=device,
+            wp.launch_tiled(block_kernel(plan, block_dim, max_registers), dim=[P], block_dim=block_dim, device=device,
                             inputs=[r0, r1, m, st, out_b, net])
         else:
             wp.launch(sweep_k, dim=P, device=device, inputs=[r0, r1, m, st, out_b, net])

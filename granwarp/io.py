@@ -25,7 +25,8 @@ _COORDS = {
     "window": ("centre x of a window of sites", "grain diameter"),
     "f_linear": ("centre of a linear bin of f = V / <V>", "1"),
     "f_log": ("geometric centre of a logarithmic bin of f = V / <V>", "1"),
-    "v_bin": ("centre of a fine bin of V / v_scale (the last bin counts overflow)", "1"),
+    "v_bin": ("lower edge of a fine bin of V / v_scale (log2 bins, 256 per octave; the last bin counts overflow)", "1"),
+    "bnd": ("the two ends of a bin (CF bounds)", "1"),
     "site": ("site of a stored pile network (flattened rows)", "1"),
     "q_x": ("horizontal position x = k / 2 of a bottom-row site of the q-model pile", "grain diameter"),
 }
@@ -45,7 +46,10 @@ def result_coords(result) -> dict[str, np.ndarray]:
         lin, log = f.LINEAR_EDGES, f.LOG_EDGES
         coords["f_linear"] = 0.5 * (lin[1:] + lin[:-1])
         coords["f_log"] = np.sqrt(log[1:] * log[:-1])
-        coords["v_bin"] = (np.arange(f.hist.shape[1]) + 0.5) / f.per_unit
+        from .kernels import hist_edges
+
+        coords["v_bin"] = hist_edges()
+        coords["bnd"] = np.arange(2)
     return coords
 
 
@@ -160,6 +164,8 @@ def _summary_into(group, result, command_line=None, extra=None, extra_coords=Non
         ds.make_scale(name)
         long_name, units = _COORDS.get(name, (name, "1"))
         ds.attrs.update(_attrs(units, long_name))
+        if f"{name}_bounds" in variables:
+            ds.attrs["bounds"] = f"{name}_bounds"
     for name, var in variables.items():
         ds = group.create_dataset(name, data=np.asarray(var.data))
         for i, d in enumerate(var.dims):

@@ -16,6 +16,8 @@ optional full network).
 
 import functools
 
+import numpy as np
+
 import warp as wp
 
 from .buffers import buffer_types
@@ -27,19 +29,46 @@ from .row_setup import row_setup
 from .row_solver import make_row_solver
 from .site import bond_forces
 
-# histogram of V / v_scale at the measured depths: HIST_BINS bins of width 1 / HIST_PER_UNIT, then overflow
-HIST_PER_UNIT = 256
-HIST_BINS = 12 * HIST_PER_UNIT
+# histogram of the inner-site loads at the measured depths, in fine bins of log2(V / v_scale):
+# HIST_PER_OCTAVE bins per octave from 2^HIST_LOG2_MIN to 2^HIST_LOG2_MAX (bins 1 .. HIST_BINS), bin 0
+# below, bin HIST_BINS + 1 above. Bins narrow in log f nest finely in both the log and the linear output
+# bins of f = V / <V> (<V> is known only at the end), so apportioning a fine bin by overlap is exact to
+# well under 1% (ForceStats.density). Sites that carry only their own weight (V - W <= tol, the arching
+# point mass) are counted apart (force_sums[..., 5]) and not histogrammed: a point mass must land in one
+# output bin, not be spread over a fine bin's width.
+HIST_PER_OCTAVE = 2048
+HIST_LOG2_MIN = -10
+HIST_LOG2_MAX = 6
+HIST_BINS = (HIST_LOG2_MAX - HIST_LOG2_MIN) * HIST_PER_OCTAVE
+HIST_SLOTS = HIST_BINS + 2
+HIST_XMIN = 2.0 ** HIST_LOG2_MIN
 FORCE_SUMS = 6  # per pile and depth: inner sites, sum V, sum V^2, sum V_i V_i+1, neighbour pairs, V == W
 
 
 @wp.func
 def hist_bin(v: wp.float64, scale: wp.float64) -> int:
-    """Bin of a load in the histogram of V / v_scale (the last bin counts overflow)."""
-    b = int(v / scale * wp.float64(HIST_PER_UNIT))
-    if b > HIST_BINS:
-        b = HIST_BINS
-    return b
+    """Fine bin of a load in the histogram of log2(V / v_scale) (see HIST_PER_OCTAVE)."""
+    x = v / scale
+    if x < wp.float64(HIST_XMIN):
+        return 0
+    b = int(wp.floor((wp.log2(x) - wp.float64(HIST_LOG2_MIN)) * wp.float64(HIST_PER_OCTAVE))) + 1
+    return wp.min(b, HIST_BINS + 1)
+
+
+def hist_bins_numpy(v: np.ndarray, scale: float) -> np.ndarray:
+    """hist_bin on the host, for checks and synthetic data (same arithmetic as the kernel)."""
+    x = np.asarray(v, dtype=np.float64) / scale
+    with np.errstate(divide="ignore"):
+        b = np.floor((np.log2(x) - HIST_LOG2_MIN) * HIST_PER_OCTAVE).astype(np.int64) + 1
+    b = np.where(x < 2.0 ** HIST_LOG2_MIN, 0, b)
+    return np.minimum(b, HIST_BINS + 1)
+
+
+def hist_edges() -> np.ndarray:
+    """Lower edges of the slots (0 for the underflow slot), then the top edge, in units of v_scale."""
+    inner = 2.0 ** (HIST_LOG2_MIN + np.arange(HIST_BINS + 1) / HIST_PER_OCTAVE)
+    return np.concatenate([[0.0], inner])
+
 
 _DTYPES = {"float64": wp.float64, "float32": wp.float32}
 
@@ -249,7 +278,8 @@ def pile_kernels(plan: Plan):
                                     first_v = vd
                                 if V - W <= tolv:
                                     out.force_sums[p, d, 5] = out.force_sums[p, d, 5] + wp.float64(1.0)
-                                wp.atomic_add(out.force_hist, d, hist_bin(vd, m.v_scale[d]), 1)
+                                else:
+                                    wp.atomic_add(out.force_hist, d, hist_bin(vd, m.v_scale[d]), 1)
                                 prev_v = vd
                             prev_inner = inner
                     if wp.static(plan.network):

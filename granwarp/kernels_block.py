@@ -35,7 +35,7 @@ vec6d = wp.types.vector(length=6, dtype=wp.float64)
 
 
 @functools.cache
-def block_kernel(plan: Plan, block_dim: int):
+def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
     if plan.model != "vector":
         raise ValueError("the block strategy runs the vector model")
     T = dtype_of(plan)
@@ -77,7 +77,10 @@ def block_kernel(plan: Plan, block_dim: int):
     def barrier_sum(x: T) -> T:
         return wp.tile_sum(wp.tile(x))[0]
 
-    @wp.kernel(module="unique", enable_backward=False)
+    # max_registers caps registers per thread on CUDA (occupancy against spills); 0: nvcc's choice
+    opts = {"cuda_max_registers": max_registers} if max_registers else {}
+
+    @wp.kernel(module="unique", enable_backward=False, **opts)
     def block_sweep(r_begin: int, r_end: int, m: Model, st: State, out: Outputs, net: Network):
         p, lane = wp.tid()
         pid = m.pile_ids[p]
@@ -250,7 +253,8 @@ def block_kernel(plan: Plan, block_dim: int):
                                         npair_ = npair_ + wp.float64(1.0)
                                 if V - W <= tolv:
                                     sarch_ = sarch_ + wp.float64(1.0)
-                                wp.atomic_add(out.force_hist, d, hist_bin(vd, m.v_scale[d]), 1)
+                                else:
+                                    wp.atomic_add(out.force_hist, d, hist_bin(vd, m.v_scale[d]), 1)
                     j += BD
                 total_f = barrier_sum(fsum)
                 if not wp.isfinite(total_f):

@@ -444,33 +444,40 @@ class ForceStats:
     """P(f) of f = V / <V> over the inner sites (|x| <= r/2) of each measured row, the arching weight
     P(V = W), the exponential tail slope, and the adjacent-load correlation.
 
-    The kernels histogram V / v_scale(r) in fine bins (width 1/256), so batches merge by adding counts
-    and <V>, known only at the end, rescales the bins. Standard errors: <V>, the correlation and the
-    arching weight by the delta method over piles (sites of one pile are correlated); P(f) bins by Poisson
-    counts; the tail slope by maximum likelihood, s = 1 / mean(f - f0) over f > f0, error s / sqrt(n).
+    The kernels histogram log2(V / v_scale(r)) in fine bins (256 per octave, kernels.hist_bin), so
+    batches merge by adding counts and <V>, known only at the end, rescales the bins; the sites that
+    carry only their weight are counted apart and put back as a point mass at f = W / <V>. An output bin
+    takes each fine bin by overlap (uniform density within a fine bin, 0.27% wide in f): within 0.1% of
+    the exact density wherever a bin holds enough sites to tell (tests/test_pf_exact.py). Standard
+    errors: <V>, the correlation and the arching weight by the delta method over piles (sites of one pile
+    are correlated); P(f) bins by Poisson counts; the tail slope by maximum likelihood,
+    s = 1 / mean(f - f0) over f > f0, error s / sqrt(n).
     """
 
     name = "forces"
     LINEAR_EDGES = np.round(np.arange(0.0, 6.0 + 1e-9, 0.1), 10)
     LOG_EDGES = np.geomspace(0.02, 10.0, 31)
 
-    def __init__(self, depths, v_scale, tail_from: float = 1.5):
-        from .kernels import FORCE_SUMS, HIST_BINS, HIST_PER_UNIT
+    def __init__(self, depths, v_scale, tail_from: float = 1.5, weight: float = 0.0):
+        from .kernels import FORCE_SUMS, HIST_SLOTS
 
         self.depths = tuple(depths)
         self.v_scale = np.asarray(v_scale, dtype=np.float64)
-        self.per_unit = HIST_PER_UNIT
         self.tail_from = tail_from
-        self.hist = np.zeros((len(self.depths), HIST_BINS + 1), dtype=np.int64)
+        self.weight = float(weight)
+        self.hist = np.zeros((len(self.depths), HIST_SLOTS), dtype=np.int64)
+        self.arch = np.zeros(len(self.depths), dtype=np.int64)   # sites with V == W, not in hist
         self.sums = VectorMoments.zeros((len(self.depths),), FORCE_SUMS)
 
     def add(self, out) -> None:
         self.hist += out.force_hist
+        self.arch += np.rint(out.force_sums[..., 5].sum(axis=0)).astype(np.int64)
         self.sums.add(out.force_sums)
 
     def merge(self, other: "ForceStats") -> "ForceStats":
-        m = ForceStats(self.depths, self.v_scale, self.tail_from)
+        m = ForceStats(self.depths, self.v_scale, self.tail_from, self.weight)
         m.hist = self.hist + other.hist
+        m.arch = self.arch + other.arch
         m.sums = self.sums.merged(other.sums)
         return m
 
@@ -501,33 +508,56 @@ class ForceStats:
     def arching(self):
         return self._est(self._arching)
 
-    def fine_f(self) -> np.ndarray:
-        """f at the centre of each fine bin (depth, bins), the overflow bin excluded."""
-        nb = self.hist.shape[1] - 1
-        v = (np.arange(nb) + 0.5) / self.per_unit
-        return v[None, :] * (self.v_scale / self.mean_v()[0])[:, None]
+    def fine_edges_f(self) -> np.ndarray:
+        """(depth, slots + 1): the fine slots' edges in f = V / <V> (the overflow slot's top at inf)."""
+        from .kernels import hist_edges
+
+        e = np.concatenate([hist_edges(), [np.inf]])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return e[None, :] * (self.v_scale / self.mean_v()[0])[:, None]
+
+    def arch_f(self) -> np.ndarray:
+        """Where the arching point mass sits, f = W / <V>, per depth."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return self.weight / self.mean_v()[0]
+
+    def total(self) -> np.ndarray:
+        return self.hist.sum(axis=1) + self.arch
+
+    def counts_below(self, f: np.ndarray) -> np.ndarray:
+        """(depth, len(f)): sites with V / <V> < f, each fine slot taken by overlap, the point mass whole."""
+        f = np.asarray(f, dtype=np.float64)
+        e = self.fine_edges_f()
+        out = np.zeros((len(self.depths), len(f)))
+        fa = self.arch_f()
+        for d in range(len(self.depths)):
+            cum = np.concatenate([[0.0], np.cumsum(self.hist[d])])
+            finite = np.isfinite(e[d])
+            out[d] = np.interp(f, e[d][finite], cum[finite]) + np.where(f > fa[d], self.arch[d], 0)
+        return out
 
     def density(self, edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """P(f) and its Poisson error on the given f bin edges, for every depth."""
-        f = self.fine_f()
-        counts = self.hist[:, :-1]
-        total = self.hist.sum(axis=1)
-        P = np.zeros((len(self.depths), len(edges) - 1))
-        for d in range(len(self.depths)):
-            idx = np.digitize(f[d], edges) - 1
-            ok = (idx >= 0) & (idx < len(edges) - 1)
-            P[d] = np.bincount(idx[ok], weights=counts[d][ok], minlength=len(edges) - 1)
-        width = np.diff(edges)[None, :]
-        norm = np.maximum(total, 1)[:, None] * width
-        return P / norm, np.sqrt(P) / norm
+        P = np.diff(self.counts_below(edges), axis=1)
+        norm = np.maximum(self.total(), 1)[:, None] * np.diff(edges)[None, :]
+        return P / norm, np.sqrt(np.maximum(P, 0)) / norm
 
     def tail_slope(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(slope, standard error, samples in the tail) of P(f) ~ exp(-slope f) for f > tail_from."""
-        f = self.fine_f()
-        counts = self.hist[:, :-1].astype(np.float64)
-        tail = f > self.tail_from
-        n = np.where(tail, counts, 0.0).sum(axis=1)
-        excess = np.where(tail, counts * (f - self.tail_from), 0.0).sum(axis=1)
+        f0 = self.tail_from
+        e = self.fine_edges_f()
+        n = np.zeros(len(self.depths))
+        excess = np.zeros(len(self.depths))
+        fa = self.arch_f()
+        for d in range(len(self.depths)):
+            lo, hi, c = e[d][1:-2], e[d][2:-1], self.hist[d][1:-1].astype(np.float64)
+            a = np.clip(lo, f0, None)
+            part = np.where(hi > f0, c * (hi - a) / (hi - lo), 0.0)   # the part of each slot above f0
+            n[d] = part.sum() + self.hist[d][-1]
+            excess[d] = (part * (0.5 * (a + hi) - f0)).sum()
+            if fa[d] > f0:
+                n[d] += self.arch[d]
+                excess[d] += self.arch[d] * (fa[d] - f0)
         with np.errstate(divide="ignore", invalid="ignore"):
             slope = np.where(n > 0, n / excess, np.nan)
             se = np.where(n > 0, slope / np.sqrt(n), np.nan)
@@ -541,6 +571,7 @@ class ForceStats:
         plog, plog_se = self.density(self.LOG_EDGES)
         slope, slope_se, n_tail = self.tail_slope()
         D = ("depth",)
+        bounds = lambda e: np.stack([e[:-1], e[1:]], axis=1)  # noqa: E731
         return {
             "v_mean": Var(D, mean, _attrs("W", "mean vertical load <V> of the inner sites")),
             "v_mean_se": Var(D, mean_se, _attrs("W", "standard error of v_mean, delta method over piles")),
@@ -549,16 +580,23 @@ class ForceStats:
             "adjacent_correlation_se": Var(D, corr_se, _attrs("1", "standard error, delta method over piles")),
             "arching_weight": Var(D, arch, _attrs("1", "P(V = W): fraction of inner sites that carry only their own weight")),
             "arching_weight_se": Var(D, arch_se, _attrs("1", "standard error, delta method over piles")),
-            "pf_linear": Var(("depth", "f_linear"), plin, _attrs("1", "P(f) of f = V / <V>, linear bins")),
+            "pf_linear": Var(("depth", "f_linear"), plin, _attrs(
+                "1", "P(f) of f = V / <V>: the fraction of inner sites in the bin over its width, linear bins")),
             "pf_linear_se": Var(("depth", "f_linear"), plin_se, _attrs("1", "Poisson error of pf_linear")),
-            "pf_log": Var(("depth", "f_log"), plog, _attrs("1", "P(f) of f = V / <V>, logarithmic bins")),
+            "f_linear_bounds": Var(("f_linear", "bnd"), bounds(self.LINEAR_EDGES), _attrs(
+                "1", "edges of the linear bins of f")),
+            "pf_log": Var(("depth", "f_log"), plog, _attrs(
+                "1", "P(f) of f = V / <V>: the fraction of inner sites in the bin over its width, logarithmic bins")),
             "pf_log_se": Var(("depth", "f_log"), plog_se, _attrs("1", "Poisson error of pf_log")),
+            "f_log_bounds": Var(("f_log", "bnd"), bounds(self.LOG_EDGES), _attrs(
+                "1", "edges of the logarithmic bins of f")),
             "tail_slope": Var(D, slope, _attrs(
                 "1", f"slope s of P(f) ~ exp(-s f) for f > {self.tail_from}, maximum likelihood")),
             "tail_slope_se": Var(D, slope_se, _attrs("1", "standard error of tail_slope, s / sqrt(n)")),
             "tail_samples": Var(D, n_tail, _attrs("1", f"inner sites with f > {self.tail_from}")),
             "v_histogram": Var(("depth", "v_bin"), self.hist, _attrs(
-                "1", "counts of inner-site V / v_scale in bins of 1/256 (last bin: overflow)")),
+                "1", "counts of inner-site V / v_scale in fine bins of log2 (256 per octave; the sites with "
+                     "V = W are not here but in arching_weight); first slot: below 2^-20, last: above 2^6")),
             "v_scale": Var(D, self.v_scale, _attrs("W", "load scale of the V histogram at each depth")),
         }
 

@@ -55,6 +55,7 @@ Schema (defaults in brackets):
     strategy = "auto"                 # "thread" (a thread per pile), "block" (a block of threads per pile,
                                       # parallel within rows), "auto": thread on cpu, block on cuda
     block_dim = 128                   # threads per pile for the block strategy
+    max_registers = 0                 # block strategy on CUDA: registers per thread cap; 0: the compiler's choice
 
     [output]
     dir = "recordings"                # where <name>.h5 (and <name>.rrd) go
@@ -89,7 +90,7 @@ _SECTIONS = {
     "observables": {"widths", "floor", "diagnostics", "stress", "window", "force_distribution", "depths",
                     "tail_from", "chains", "chain_factor", "network_piles"},
     "solver": {"tolerance", "max_iterations"},
-    "run": {"backend", "precision", "batch", "capacity", "workers", "strategy", "block_dim"},
+    "run": {"backend", "precision", "batch", "capacity", "workers", "strategy", "block_dim", "max_registers"},
     "output": {"dir", "hdf5"},
     "recording": {"enabled", "piles", "max_sites"},
     "sweep": None,    # any scene key (dotted, e.g. "angles.max_deg") -> a list of values
@@ -138,6 +139,7 @@ class Scene:
     workers: int = 0
     strategy: str = "auto"
     block_dim: int = 128
+    max_registers: int = 0
     output_dir: str = "recordings"
     hdf5: bool = True
     recording: bool = False
@@ -206,7 +208,7 @@ class Scene:
         """A copy with run-time overrides (rows, runs, seed, backend, precision, ...), validated again."""
         data = scene_to_dict(self)
         where = {"rows": None, "runs": None, "seed": None, "model": None, "name": None, "backend": "run", "precision": "run",
-                 "batch": "run", "workers": "run", "strategy": "run", "block_dim": "run", "output_dir": ("output", "dir"), "recording": ("recording", "enabled")}
+                 "batch": "run", "workers": "run", "strategy": "run", "block_dim": "run", "max_registers": "run", "output_dir": ("output", "dir"), "recording": ("recording", "enabled")}
         for key, value in overrides.items():
             if value is None:
                 continue
@@ -233,7 +235,8 @@ def scene_to_dict(s: Scene) -> dict:
                         "chains": s.chains, "chain_factor": s.chain_factor, "network_piles": s.network_piles},
         "solver": {"max_iterations": s.max_iterations},
         "run": {"backend": s.backend, "precision": s.precision, "batch": s.batch, "capacity": s.capacity,
-                "workers": s.workers, "strategy": s.strategy, "block_dim": s.block_dim},
+                "workers": s.workers, "strategy": s.strategy, "block_dim": s.block_dim,
+                "max_registers": s.max_registers},
         "output": {"dir": s.output_dir, "hdf5": s.hdf5},
         "recording": {"enabled": s.recording, "piles": s.recording_piles, "max_sites": s.recording_max_sites},
     }
@@ -387,6 +390,8 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
                      "'auto', 'thread' or 'block'")
     block_dim = c.get("run.block_dim", 128, int, lambda v: 1 <= v <= 1024 and v & (v - 1) == 0,
                       "a power of two in 1 .. 1024")
+    max_registers = c.get("run.max_registers", 0, int, lambda v: v == 0 or 16 <= v <= 255,
+                          "0 (the compiler's choice) or an integer in 16 .. 255")
     if strategy == "block" and model == "q":
         problems.append("run.strategy: 'block' runs the vector model only (use 'thread' for model = 'q')")
     tolerance = c.get("solver.tolerance", None, float, lambda v: math.isfinite(v) and 0 < v < 1,
@@ -418,7 +423,7 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
         depths=tuple(sorted(set(depths))), tail_from=tail_from, chains=chains, chain_factor=chain_factor,
         network_piles=network_piles,
         tolerance=tolerance, max_iterations=max_iterations, backend=backend, precision=precision,
-        batch=batch, capacity=capacity, workers=workers, strategy=strategy, block_dim=block_dim, output_dir=output_dir, hdf5=hdf5, recording=recording,
+        batch=batch, capacity=capacity, workers=workers, strategy=strategy, block_dim=block_dim, max_registers=max_registers, output_dir=output_dir, hdf5=hdf5, recording=recording,
         recording_piles=recording_piles, recording_max_sites=recording_max_sites, sweep=tuple(sweep), text=text,
     )
 

@@ -102,7 +102,7 @@ def _accumulators(scene: Scene) -> dict:
         acc["stress"] = StressStats(scene.measured_depths, scene.window)
     if scene.force_distribution:
         acc["forces"] = ForceStats(scene.measured_depths, [v_scale_for(plan, params, r) for r in params.depths],
-                                   scene.tail_from)
+                                   scene.tail_from, scene.weight if scene.weight_effect else 0.0)
     if scene.chains:
         acc["chains"] = ChainStats(scene.rows, scene.chain_factor, scene.geometry)
     return acc
@@ -195,9 +195,10 @@ def simulate(
     sites = 0
     net_piles = keep | recorded
     strategy = scene.resolved_strategy
-    build_time = prepare(plan, device, strategy, scene.block_dim)
+    build_time = prepare(plan, device, strategy, scene.block_dim, scene.max_registers)
     if net_piles:
-        build_time += prepare(type(plan)(**{**plan.__dict__, "network": True}), device, strategy, scene.block_dim)
+        build_time += prepare(type(plan)(**{**plan.__dict__, "network": True}), device, strategy, scene.block_dim,
+                              scene.max_registers)
     t0 = time.perf_counter()
     net_group = np.array([p for p in ids.tolist() if p in net_piles], dtype=np.int64)
     groups = [net_group] if len(net_group) else []
@@ -230,7 +231,7 @@ def simulate(
                 tick(r, n)
 
         return run_batch(
-            gplan, params, group, device=device, strategy=strategy, block_dim=scene.block_dim,
+            gplan, params, group, device=device, strategy=strategy, block_dim=scene.block_dim, max_registers=scene.max_registers,
             capacity=scene.capacity or None, chunk_rows=gchunk,
             on_rows=on_rows if progress else None, on_network_rows=stream if want_net else None,
         )

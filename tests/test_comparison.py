@@ -24,12 +24,11 @@ depths = [30, 100, 300, 1000]
 
 
 def ks_to_mean_field(forces, d):
-    """Kolmogorov-Smirnov distance of the histogram of v = w/<w> at depth index d to 4 v exp(-2 v)."""
-    f = forces.fine_f()[d]
-    c = forces.hist[d][:-1]
-    edge = f + 0.5 * (f[1] - f[0])
-    cdf = np.cumsum(c) / c.sum()
-    return np.abs(cdf - (1 - (1 + 2 * edge) * np.exp(-2 * edge))).max(), int(c.sum())
+    """Kolmogorov-Smirnov distance of the histogram of v = w/<w> at depth index d to 4 v exp(-2 v),
+    on the fine bins' edges."""
+    edge = forces.fine_edges_f()[d][1:-1]
+    cdf = forces.counts_below(edge)[d] / forces.total()[d]
+    return np.abs(cdf - (1 - (1 + 2 * edge) * np.exp(-2 * edge))).max(), int(forces.total()[d])
 
 
 @pytest.fixture(scope="module")

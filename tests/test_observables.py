@@ -9,6 +9,7 @@ import pytest
 import granwarp as gw
 from granwarp.field import pile_field
 from granwarp.observables import ForceStats, VectorMoments, delta_method, mohr_coulomb, stress_ratio
+from granwarp.kernels import HIST_SLOTS, hist_bins_numpy
 
 SCENE = """name = "obs"
 rows = 120
@@ -71,8 +72,11 @@ def test_force_sums_and_chains_match_numpy_on_the_same_pile(single):
         expect = [len(V), V.sum(), (V * V).sum(), (V[1:] * V[:-1]).sum(), len(V) - 1,
                   np.count_nonzero(V - 1.0 <= 1e-12 * row.V.max())]
         np.testing.assert_allclose(m[d], expect, rtol=1e-12)
-        hist = res.forces.hist[d]
-        assert hist.sum() == len(V)
+        # the histogram holds the other sites, bin for bin as the host mirror of the kernel's bins
+        carried = V[V - 1.0 > 1e-12 * row.V.max()]
+        want = np.bincount(hist_bins_numpy(carried, res.forces.v_scale[d]), minlength=HIST_SLOTS)
+        np.testing.assert_array_equal(res.forces.hist[d], want)
+        assert res.forces.arch[d] == len(V) - len(carried)
     chains = res.chains.m.mean()
     for r, row in enumerate(rows):
         f = np.concatenate([row.f1, row.f2])
@@ -136,15 +140,14 @@ def test_vector_moments_merge_like_one_batch(rng):
     np.testing.assert_allclose(m.cov_of_mean(), c.cov_of_mean(), rtol=1e-10, atol=1e-15)
 
 
-def synthetic_forces(samples, v_scale=10.0, tail_from=1.5):
+def synthetic_forces(samples, v_scale=10.0, tail_from=1.5, weight=0.0):
     """A ForceStats filled as the kernels would from inner-site loads `samples` (one pile)."""
-    from granwarp.kernels import HIST_BINS, HIST_PER_UNIT
-
-    fs = ForceStats([1], [v_scale], tail_from)
-    b = np.minimum((samples / v_scale * HIST_PER_UNIT).astype(int), HIST_BINS)
-    fs.hist[0] = np.bincount(b, minlength=HIST_BINS + 1)
+    fs = ForceStats([1], [v_scale], tail_from, weight)
+    arch = samples - weight <= 0.0
+    fs.hist[0] = np.bincount(hist_bins_numpy(samples[~arch], v_scale), minlength=HIST_SLOTS)
+    fs.arch[0] = np.count_nonzero(arch)
     s = np.array([[len(samples), samples.sum(), (samples ** 2).sum(), (samples[1:] * samples[:-1]).sum(),
-                   len(samples) - 1, 0.0]])
+                   len(samples) - 1, float(fs.arch[0])]])
     fs.sums.add(s[None])
     return fs
 

@@ -1,0 +1,123 @@
+"""Tune the block strategy on one GPU: register caps and block sizes, each checked against the CPU.
+
+    python benchmarks/gpu_tune.py --configs 128:0,128:128,128:96,128:64 [--paper] [--out DIR]
+
+A config is BLOCK_DIM:MAX_REGISTERS (0: nvcc's choice). For each config:
+1. the compiled kernel's registers per thread and local (spill) memory, from
+   wp.get_cuda_kernel_properties, and the occupancy they allow;
+2. a 300-row, 8-pile ensemble with every observable against the CPU thread strategy: the same rows,
+   the largest force difference relative to the row's largest load;
+3. 2000 rows x 2000 piles with the reproduction observables (stress, P(f), chains), the median of
+   --repeats runs (kernel build excluded).
+With --paper, the best config then runs the paper's scene (paper-fig5-6, 8000 x 2000) in the
+precisions of --paper-precisions, and writes its summaries under --out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+
+import numpy as np
+
+import granwarp as gw
+
+OBS = "[observables]\nstress = true\nforce_distribution = true\nchains = true\n"
+
+
+def scene(rows, runs, backend, precision="float64", extra=""):
+    return gw.parse_scene(f'name = "gpu"\nrows = {rows}\nruns = {runs}\nseed = 20261213\n{OBS}'
+                          f'[run]\nbackend = "{backend}"\nprecision = "{precision}"\n{extra}')
+
+
+def log(*a):
+    print(*a, flush=True)
+
+
+def force_difference(c, g):
+    worst, same = 0.0, True
+    for p in c.networks:
+        for x, y in zip(c.networks[p], g.networks[p]):
+            if not np.array_equal(x.k, y.k):
+                same = False
+                continue
+            for f in ("V", "Ax", "f1", "f2", "R", "L"):
+                worst = max(worst, float(np.abs(getattr(x, f) - getattr(y, f)).max() / x.V.max()))
+    return same, worst
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--configs", default="128:0,128:128,128:96,128:64")
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--size", default="2000x2000", help="ROWSxPILES timed per config")
+    ap.add_argument("--paper", action="store_true")
+    ap.add_argument("--paper-precisions", default="float64,float32")
+    ap.add_argument("--out", default=".")
+    a = ap.parse_args()
+    import warp as wp
+
+    gw.engine.init_warp()
+    from granwarp.kernels_block import block_kernel
+
+    dev = wp.get_device("cuda:0")
+    sm = dev.sm_count if hasattr(dev, "sm_count") else None
+    report = {"device": dev.name, "warp": wp.config.version, "sm_count": sm, "configs": {}}
+
+    def save():
+        with open(f"{a.out}/gpu_tune.json", "w") as f:
+            json.dump(report, f, indent=1, default=float)
+
+    ref = gw.simulate(scene(300, 8, "cpu", extra='strategy = "thread"\n'), networks=8)
+    rows, piles = (int(x) for x in a.size.split("x"))
+    for cfg in a.configs.split(","):
+        bd, regs = (int(x) for x in cfg.split(":"))
+        extra = f"block_dim = {bd}\nmax_registers = {regs}\n"
+        s = scene(rows, piles, "cuda", extra=extra)
+        t0 = time.perf_counter()
+        gw.engine.prepare(s.plan(), "cuda:0", "block", bd, regs)
+        build = time.perf_counter() - t0
+        props = wp.get_cuda_kernel_properties(block_kernel(s.plan(), bd, regs), dev, bd)
+        g = gw.simulate(scene(300, 8, "cuda", extra=extra), networks=8)
+        same, worst = force_difference(ref, g)
+        times = []
+        for _ in range(a.repeats):
+            res = gw.simulate(s)
+            times.append(res.wall_time)
+        med = statistics.median(times)
+        row = {"block_dim": bd, "max_registers": regs, "build_s": build, **props, "check_same_rows": same,
+               "check_force_rel": worst, "times_s": times, "median_s": med,
+               "gsites_per_s": res.sites / med / 1e9, "lambda": res.lambda_}
+        report["configs"][cfg] = row
+        log(f"{cfg}: regs {props['register_count']}, local {props['local_memory_size']} B, build {build:.0f} s, "
+            f"check same rows {same} force {worst:.1e}, {rows}x{piles} median {med:.3f} s "
+            f"({', '.join(f'{t:.3f}' for t in times)}), {res.sites / med / 1e9:.2f} G sites/s")
+        save()
+    best = min(report["configs"].values(), key=lambda r: r["median_s"] if r["check_same_rows"] else 1e9)
+    log(f"best: block_dim {best['block_dim']}, max_registers {best['max_registers']}")
+    report["best"] = [best["block_dim"], best["max_registers"]]
+    save()
+    if a.paper:
+        for prec in a.paper_precisions.split(","):
+            s = gw.load_scene("paper-fig5-6").with_overrides(precision=prec, block_dim=best["block_dim"],
+                                                               max_registers=best["max_registers"])
+            gw.engine.prepare(s.plan(), "cuda:0", "block", best["block_dim"], best["max_registers"])
+            t0 = time.perf_counter()
+            res = gw.simulate(s)
+            wall = time.perf_counter() - t0
+            mem = wp.get_mempool_used_mem_high(dev)
+            report[f"paper {prec}"] = {"wall_s": res.wall_time, "with_host_s": wall, "sites": res.sites,
+                                       "gsites_per_s": res.sites / res.wall_time / 1e9, "lambda": res.lambda_,
+                                       "device_mem_high_gib": mem / 2**30}
+            log(f"paper-fig5-6 {prec}: {res.wall_time:.2f} s ({wall:.2f} s with host), {res.sites:.3e} sites, "
+                f"{res.sites / res.wall_time / 1e9:.2f} G sites/s, lambda {res.lambda_:.5f}, mempool {mem / 2**30:.2f} GiB")
+            gw.write_summary(f"{a.out}/paper-fig5-6-{prec}.h5", res,
+                             command_line=f"python benchmarks/gpu_tune.py --paper ({best})")
+            save()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
