@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -42,6 +42,30 @@ def init_warp() -> None:
     _initialised = True
 
 
+def row_plans(plan: Plan) -> tuple[Plan, Plan]:
+    """The sweep's two builds: (rows where nothing is measured, measured rows). The observables of the
+    measured depths and the floor touch a handful of rows; built into every row's code they cost
+    registers everywhere (on CUDA: fewer blocks per SM for the whole run). So the other rows run a
+    kernel without them and each measured row (and the bottom row) a launch of the full plan.
+    A network plan (small piles; its rows are stored per launch) keeps one build."""
+    if plan.network or not (plan.measures_depths or plan.floor):
+        return plan, plan
+    return replace(plan, stress=False, forces=False, floor=False), plan
+
+
+def row_segments(r0: int, r1: int, special: set[int]) -> list[tuple[int, int, bool]]:
+    """[r0, r1) cut into (begin, end, is_special) runs, each special row alone."""
+    out, a = [], r0
+    for r in sorted(x for x in special if r0 <= x < r1):
+        if a < r:
+            out.append((a, r, False))
+        out.append((r, r + 1, True))
+        a = r + 1
+    if a < r1:
+        out.append((a, r1, False))
+    return out
+
+
 def prepare(plan: Plan, device: str = "cpu", strategy: str = "thread", block_dim: int = 128,
             max_registers: int = 0) -> float:
     """Build (or load from Warp's kernel cache) the kernels of a plan; returns the seconds it took,
@@ -49,16 +73,15 @@ def prepare(plan: Plan, device: str = "cpu", strategy: str = "thread", block_dim
     init_warp()
     t0 = time.perf_counter()
     dev = wp.get_device(device)
-    kernels = list(pile_kernels(plan))
-    init_k = kernels[0]
-    init_k.module.load(dev, 1 if dev.is_cpu else 256)  # the block size wp.launch resolves by default
-    if strategy == "block":
-        from .kernels_block import block_kernel
+    pile_kernels(plan)[0].module.load(dev, 1 if dev.is_cpu else 256)  # the block size wp.launch resolves by default
+    for p in dict.fromkeys(row_plans(plan)):
+        if strategy == "block":
+            from .kernels_block import block_kernel
 
-        _enable_cpu_blocks(dev)
-        block_kernel(plan, block_dim, max_registers).module.load(dev, block_dim)
-    else:
-        kernels[1].module.load(dev, 1 if dev.is_cpu else 256)
+            _enable_cpu_blocks(dev)
+            block_kernel(p, block_dim, max_registers).module.load(dev, block_dim)
+        else:
+            pile_kernels(p)[1].module.load(dev, 1 if dev.is_cpu else 256)
     return time.perf_counter() - t0
 
 
@@ -249,17 +272,28 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, 
 
     wp.launch(init_k, dim=P, device=device, inputs=[m, st])
 
+    plain, full = row_plans(plan)
+    special = set(params.depths) if plan.measures_depths else set()
+    if plan.floor:
+        special.add(M - 1)
+    if plain == full:
+        special = set()
+    if strategy == "block":
+        from .kernels_block import block_kernel
+
+        _enable_cpu_blocks(wp.get_device(device))
+        kernels = {k: block_kernel(p, block_dim, max_registers) for k, p in ((False, plain), (True, full))}
+    else:
+        kernels = {False: pile_kernels(plain)[1], True: sweep_k}
     net_parts = []
     for r0 in range(0, M, step):
         r1 = min(M, r0 + step)
-        if strategy == "block":
-            from .kernels_block import block_kernel
-
-            _enable_cpu_blocks(wp.get_device(device))
-            wp.launch_tiled(block_kernel(plan, block_dim, max_registers), dim=[P], block_dim=block_dim, device=device,
-                            inputs=[r0, r1, m, st, out_b, net])
-        else:
-            wp.launch(sweep_k, dim=P, device=device, inputs=[r0, r1, m, st, out_b, net])
+        for a, b, measured in row_segments(r0, r1, special):
+            if strategy == "block":
+                wp.launch_tiled(kernels[measured], dim=[P], block_dim=block_dim, device=device,
+                                inputs=[a, b, m, st, out_b, net])
+            else:
+                wp.launch(kernels[measured], dim=P, device=device, inputs=[a, b, m, st, out_b, net])
         if on_rows is not None:
             wp.synchronize_device(device)
             on_rows(r1 - r0)
