@@ -23,6 +23,8 @@ import numpy as np
 import granwarp as gw
 import granwarp.bench
 
+sys.path.insert(0, __import__('os').path.dirname(__file__))
+
 OBS = "[observables]\nstress = true\nforce_distribution = true\nchains = true\n"
 
 
@@ -92,13 +94,17 @@ def main() -> None:
                     continue
                 for f in ("V", "Ax", "f1", "f2", "R", "L"):
                     worst = max(worst, float(np.abs(getattr(x, f) - getattr(y, f)).max() / x.V.max()))
-        vc, vg = c.variables(), g.variables()
-        var_worst = max(float(np.nanmax(np.abs(vg[k].data - vc[k].data) / np.maximum(np.abs(vc[k].data), 1e-300)))
-                        for k in vc if not k.startswith("iterations") and not k.endswith("_se")
-                        and np.nanmax(np.abs(vc[k].data)) > 0)
+        from compare_summaries import compare
+
+        phys, counters, moved = compare(c.variables(), g.variables())
+        var_worst = max(r for _, r in phys if np.isfinite(r))
+        worst_name = max((t for t in phys if np.isfinite(t[1])), key=lambda t: t[1])[0]
         log(f"check: same rows {same_rows}; largest force difference {worst:.2e} (relative to row max V); "
-            f"largest summary-variable difference {var_worst:.2e} (relative)")
-        report["check"] = {"same_rows": same_rows, "force_rel": worst, "variables_rel": var_worst}
+            f"largest physics-variable difference {var_worst:.2e} ({worst_name}, relative to its scale); "
+            f"{moved} sites changed fine P(f) bin; counters (CPU / GPU, not compared): "
+            + ", ".join(f"{k} {a:.3g} / {b:.3g}" for k, (a, b) in counters.items()))
+        report["check"] = {"same_rows": same_rows, "force_rel": worst, "variables_rel": var_worst,
+                           "hist_sites_moved": moved, "counters": counters}
     save()
 
     # block size: the whole pile's cost at a load of 4 blocks per SM

@@ -56,6 +56,9 @@ def main() -> None:
     ap.add_argument("--size", default="2000x2000", help="ROWSxPILES timed per config")
     ap.add_argument("--paper", action="store_true")
     ap.add_argument("--paper-precisions", default="float64,float32")
+    ap.add_argument("--paper-f64-at-f32-tolerance", action="store_true",
+                    help="also the paper's run in float64 at float32's solver tolerance (1e-5): is float32's "
+                         "bias in lambda the tolerance or the arithmetic?")
     ap.add_argument("--out", default=".")
     a = ap.parse_args()
     import warp as wp
@@ -101,9 +104,19 @@ def main() -> None:
     report["best"] = [best["block_dim"], best["max_registers"]]
     save()
     if a.paper:
-        for prec in a.paper_precisions.split(","):
+        cases = [(prec, None) for prec in a.paper_precisions.split(",")]
+        if a.paper_f64_at_f32_tolerance:
+            cases.append(("float64", 1e-5))
+        for prec, tol in cases:
             s = gw.load_scene("paper-fig5-6").with_overrides(precision=prec, block_dim=best["block_dim"],
                                                                max_registers=best["max_registers"])
+            if tol is not None:
+                from granwarp.scene import scene_from_dict, scene_to_dict
+
+                d = scene_to_dict(s)
+                d.setdefault("solver", {})["tolerance"] = tol
+                s = scene_from_dict(d, source="paper-fig5-6 at float32's tolerance")
+                prec = f"{prec}-tol{tol:g}"
             gw.engine.prepare(s.plan(), "cuda:0", "block", best["block_dim"], best["max_registers"])
             t0 = time.perf_counter()
             res = gw.simulate(s)

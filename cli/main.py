@@ -244,7 +244,10 @@ def compare(
     _summary(vec, target)
     v = {k: float(np.asarray(e.data)) for k, e in extra.items() if np.ndim(e.data) == 0}
     qv = q.variables()
-    typer.echo(f"  q-model: tail slope {float(qv['tail_slope'].data[-1]):.3f} (mean field 2), "
+    from granwarp.observables import mean_field_tail_slope
+
+    typer.echo(f"  q-model: tail slope {float(qv['tail_slope'].data[-1]):.3f} (its mean field 4f e^(-2f): "
+               f"{mean_field_tail_slope(s.tail_from):.2f}), "
                f"P(V = W) = {float(qv['arching_weight'].data[-1]):.4f}, "
                f"adjacent correlation {float(qv['adjacent_correlation'].data[-1]):+.3f}")
     if "bcc_c0_squared" in v:

@@ -440,6 +440,12 @@ class StressStats:
         return out
 
 
+def mean_field_tail_slope(f0: float) -> float:
+    """The maximum-likelihood slope s = 1 / <f - f0 | f > f0> of the q-model's mean-field P(f) = 4 f e^{-2f}
+    over f > f0: (1 + 2 f0) / (1 + f0), 1.6 at f0 = 1.5 (not 2: the density's prefactor f tilts it)."""
+    return (1 + 2 * f0) / (1 + f0)
+
+
 class ForceStats:
     """P(f) of f = V / <V> over the inner sites (|x| <= r/2) of each measured row, the arching weight
     P(V = W), the exponential tail slope, and the adjacent-load correlation.
@@ -564,6 +570,8 @@ class ForceStats:
         return slope, se, n
 
     def variables(self) -> dict[str, Var]:
+        from .kernels import HIST_PER_OCTAVE
+
         mean, mean_se = self.mean_v()
         corr, corr_se = self.correlation()
         arch, arch_se = self.arching()
@@ -595,7 +603,7 @@ class ForceStats:
             "tail_slope_se": Var(D, slope_se, _attrs("1", "standard error of tail_slope, s / sqrt(n)")),
             "tail_samples": Var(D, n_tail, _attrs("1", f"inner sites with f > {self.tail_from}")),
             "v_histogram": Var(("depth", "v_bin"), self.hist, _attrs(
-                "1", "counts of inner-site V / v_scale in fine bins of log2 (256 per octave; the sites with "
+                "1", f"counts of inner-site V / v_scale in fine bins of log2 ({HIST_PER_OCTAVE} per octave; the sites with "
                      "V = W are not here but in arching_weight); first slot: below 2^-20, last: above 2^6")),
             "v_scale": Var(D, self.v_scale, _attrs("W", "load scale of the V histogram at each depth")),
         }

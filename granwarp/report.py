@@ -187,6 +187,7 @@ def fig_lambda(plt, v, attrs, out: Path):
     if "rolling_fraction" in v:
         ax.plot(r, v["rolling_fraction"], label="fraction of sites that roll")
     ax.set_xlabel("row r")
+    ax.set_ylabel(r"$\lambda(r)$; fraction of sites")
     ax.set_ylim(0, 1.05)
     ax.set_title(f"lambda = {float(v['lambda']):.4f} +- {float(v['lambda_se']):.4f}, alpha = "
                  f"{float(v['alpha_deg']):.2f} deg\n{_title(attrs)}")
@@ -299,7 +300,10 @@ def fig_compare_pf(plt, v, attrs, out: Path):
         ax.legend(fontsize=8)
     b.set_xscale("log")
     a.set_title(f"(a) the tail, depth {int(v['depth'][d])}")
-    b.set_title("(b) near f = 0: arching (vector) against P(0) = 0 (q-model)")
+    small = "arching (vector model)" + (
+        "; the q-model follows 4f e^{-2f} -> 0" if 'geometry = "layer"' in str(attrs.get("scene_toml", "")) else
+        "; the q-model's pile mixes loads of different means (triangular profile), so its P(f -> 0) is not 0")
+    b.set_title(f"(b) small f: {small}", fontsize=9)
     fig.suptitle(_title(attrs))
     return _save(fig, out / "compare_pf.png")
 

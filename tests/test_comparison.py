@@ -84,6 +84,12 @@ def test_q_model_has_no_arching_peak_and_vector_model_has():
     pv = vec.variables()["pf_log"].data[0][:4]
     assert np.all(np.abs(pq - mf) < 4 * pq_se + 0.1 * mf)
     assert pv.sum() > 1.3 * mf.sum()
+    # P(f < 0.1): the vector model's arching plateau above the q-model's on the same lattice, by many errors
+    vq = q.variables()
+    vv = vec.variables()
+    p_v, p_v_se = vv["pf_linear"].data[0][0], vv["pf_linear_se"].data[0][0]
+    p_q, p_q_se = vq["pf_linear"].data[0][0], vq["pf_linear_se"].data[0][0]
+    assert p_v - p_q > 5 * np.hypot(p_v_se, p_q_se)
 
 
 def test_q_model_rejects_stress():

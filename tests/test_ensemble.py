@@ -32,7 +32,8 @@ def test_reference_pile_lambda():
     res = gw.simulate("pile-300")
     lam, se = res.widths.lambda_
     assert abs(lam - 0.57) < max(4 * se, 0.01)
-    assert abs(res.alpha_deg - 29.7) < 1.0
+    # the SPEC quotes alpha to 0.1 deg: within 4 standard errors plus that rounding
+    assert abs(res.alpha_deg - 29.7) < 4 * res.widths.alpha_deg[1] + 0.05
     assert 0 < se < 0.01
 
 

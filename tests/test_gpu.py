@@ -1,8 +1,11 @@
 """On a machine with a CUDA device: the block strategy on the GPU gives the CPU strategy's piles.
 
 Skipped where Warp sees no CUDA device (CI); run on the device machine with `pytest tests/test_gpu.py`.
-Piles are compared at <= 300 rows: deeper, CUDA's and the CPU's last-bit differences in sin and cos
-are amplified by the rollover network beyond 1e-9 (README "Numerical limits").
+Piles are compared where the rollover network does not amplify last-bit differences (CUDA's and the
+CPU's sin and cos differ in the last bit) beyond 1e-9. How far that is was measured on the CPU as the
+response of the same piles to W -> W (1 + 2^-52) (tests/test_hard_cases.py): for the default angles and the
+layer 3e-14 at 300 rows; for [10, 80] deg 3e-11 at 150 rows, 2e-9 at 200, 5e-5 at 300 (the 2.3e-5
+CPU-GPU difference once seen at 300 rows is that amplification). So the wide-angle case runs 150 rows.
 """
 
 import numpy as np
@@ -17,8 +20,9 @@ import warp as wp  # noqa: E402
 pytestmark = pytest.mark.skipif(not wp.get_cuda_devices(), reason="no CUDA device")
 
 def scene(top: str, tables: str, run: str):
-    return gw.parse_scene(f'name = "gpu"\nrows = 300\nruns = 6\nseed = 77\n{top}'
-                          "[observables]\nstress = true\nforce_distribution = true\ndepths = [150, 300]\n"
+    rows = 150 if "min_deg = 10" in tables else 300
+    return gw.parse_scene(f'name = "gpu"\nrows = {rows}\nruns = 6\nseed = 77\n{top}'
+                          f"[observables]\nstress = true\nforce_distribution = true\ndepths = [{rows // 2}, {rows}]\n"
                           f"chains = true\n{tables}[run]\n{run}")
 
 

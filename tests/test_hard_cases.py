@@ -179,3 +179,39 @@ def test_overflowing_weight_stops_instead_of_writing_inf(rng, tmp_path):
     t1, t2 = random_angles(rng, 10, 30)
     with pytest.raises(SolverError, match="NaN or infinite"):
         gw.solve_pile(t1, t2, weight=1e308)
+
+
+def test_paper_depth_pile_keeps_its_balances():
+    """Two piles at the paper's depth (8000 rows, float64): the floor carries N W and every site balances
+    to round-off, as at 100 rows (test_deep_pile_balance_does_not_grow)."""
+    res = gw.simulate(gw.parse_scene('name = "deep"\nrows = 8000\nruns = 2\nseed = 3\n'))
+    assert res.floor.balance_max < 1e-14
+    assert res.diagnostics.site_balance_max < 1e-13
+    assert res.diagnostics.residual_max <= 1e-12
+
+
+def _ulp_response(tables: str, rows: int) -> np.ndarray:
+    """Largest change of any force, relative to its row's largest load, when W = 1 becomes 1 + 2^-52
+    (forces rescaled by the same factor), by row, over 3 piles."""
+    ulp = 1.0 + 2.0 ** -52
+    runs = [gw.simulate(gw.parse_scene(f'name = "u"\nrows = {rows}\nruns = 3\nseed = 77\nweight = {w!r}\n{tables}'),
+                        networks=3) for w in (1.0, ulp)]
+    out = np.zeros(rows)
+    for p in runs[0].networks:
+        for r, (x, y) in enumerate(zip(runs[0].networks[p], runs[1].networks[p])):
+            assert np.array_equal(x.k, y.k)
+            for f in ("V", "Ax", "f1", "f2", "R", "L"):
+                out[r] = max(out[r], np.abs(getattr(x, f) - getattr(y, f) / ulp).max() / x.V.max())
+    return np.maximum.accumulate(out)
+
+
+def test_wide_angles_amplify_round_off_with_depth_and_default_angles_do_not():
+    """The limit behind tests/test_gpu.py's depths: a one-ulp change of W stays at round-off through 300
+    rows of the default angles, but [10, 80] deg amplifies it by orders of magnitude per 50 rows (measured
+    3e-11 at 150 rows, 5e-5 at 300), so two codes whose sin and cos differ in the last bit agree there
+    only in distribution below ~150 rows."""
+    default = _ulp_response("", 300)
+    assert default[-1] < 1e-13
+    wide = _ulp_response("[angles]\nmin_deg = 10\nmax_deg = 80\n", 300)
+    assert wide[149] < 1e-9
+    assert wide[-1] > 1e-8 and wide[-1] > 1e4 * wide[149]

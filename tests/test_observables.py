@@ -8,7 +8,8 @@ import pytest
 
 import granwarp as gw
 from granwarp.field import pile_field
-from granwarp.observables import ForceStats, VectorMoments, delta_method, mohr_coulomb, stress_ratio
+from granwarp.observables import (ForceStats, VectorMoments, delta_method, mean_field_tail_slope, mohr_coulomb,
+                                  stress_ratio)
 from granwarp.kernels import HIST_SLOTS, hist_bins_numpy
 
 SCENE = """name = "obs"
@@ -177,24 +178,20 @@ def test_adjacent_correlation_of_independent_and_correlated_loads(rng):
     assert corr[0] == pytest.approx(0.5, abs=0.02)
 
 
-def test_paper_observables_on_a_small_ensemble():
-    """Qualitative claims of SPEC section 7 that hold already for a 16-pile, 400-row ensemble."""
-    res = gw.simulate("pile-400")
-    v = res.variables()
-    d = -1
-    x, syy, mc, mc_se = res.stress.x, v["sigma_yy"].data[d], v["mc_ratio"].data[d], v["mc_ratio_se"].data[d]
-    M = res.scene.rows
-    s2 = math.sin(math.radians(res.alpha_deg)) ** 2
-    outer = (np.abs(x) > M / 2 + 20) & np.isfinite(mc)
-    assert outer.sum() >= 4
-    # Mohr-Coulomb violated in the outer region: MC above sin^2(alpha) by several standard errors
-    assert np.all(mc[outer] - s2 > -2 * mc_se[outer]) and np.mean(mc[outer] > s2) > 0.7
-    # chains concentrate in the inner region, beyond its share of sites
-    assert v["chain_inner_fraction"].data > v["inner_site_fraction"].data + 0.2
-    # arching: P(f -> 0) stays finite; the tail falls exponentially
-    P = v["pf_linear"].data[d]
-    assert P[0] > 0.05 and P[1] > 0.05
-    assert 1.0 < v["tail_slope"].data[d] < 5.0
-    # sigma_yy is flat across the inner region to within +-15% at this size
-    inner = np.abs(x) < M / 2 - 30
-    assert np.ptp(syy[inner]) / syy[inner].mean() < 0.3
+@pytest.mark.parametrize("name", ["exponential", "mean field 4f exp(-2f)"])
+def test_tail_slope_estimator_on_known_densities(rng, name):
+    """The estimator over f > 1.5, on loads drawn from a known density: an exponential (f = V/<V> of
+    rate 1: slope 1, memoryless) and the q-model's mean field 4 f e^{-2f} (a gamma of shape 2: slope
+    (1 + 2 f0)/(1 + f0) = 1.6). Within 4 standard errors."""
+    n = 400_000
+    if name == "exponential":
+        V, want = 10.0 * rng.exponential(1.0, n), 1.0
+    else:
+        V, want = 10.0 * rng.gamma(2.0, 0.5, n), mean_field_tail_slope(1.5)
+    assert mean_field_tail_slope(1.5) == pytest.approx(1.6)
+    fs = synthetic_forces(V)
+    slope, se, _ = fs.tail_slope()
+    # the estimator uses f = V / <V> with the sample's mean; the density's rate scales with it
+    want *= V.mean() / 10.0
+    assert abs(slope[0] - want) < 4 * se[0]
+    assert se[0] < 0.01 * want

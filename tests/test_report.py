@@ -70,3 +70,49 @@ def test_report_without_matplotlib_says_how_to_install(summary, monkeypatch):
     monkeypatch.setattr(builtins, "__import__", no_mpl)
     with pytest.raises(GranwarpError, match=r"pip install 'granwarp\[plot\]'"):
         report(summary)
+
+
+def test_figures_show_the_summary_variables(summary, tmp_path, monkeypatch):
+    """What each figure draws is the summary's data: the plotted arrays equal its variables, and every
+    axis is labelled."""
+    import numpy as np
+
+    import granwarp.report as rep
+
+    figs = {}
+    real_save = rep._save
+
+    def keep(fig, path):
+        figs[path.name] = fig
+        return real_save(fig, path)
+
+    monkeypatch.setattr(rep, "_save", keep)
+    monkeypatch.setattr(rep._pyplot(), "close", lambda *a: None)
+    rep.report(summary, tmp_path)
+    v = rep.load_summary(summary)["vars"]
+
+    def lines(ax):
+        return [(np.asarray(l.get_xdata(), float), np.asarray(l.get_ydata(), float)) for l in ax.get_lines()]
+
+    def has(ax, x, y):
+        return any(len(lx) == len(x) and np.allclose(lx, x, equal_nan=True) and np.allclose(ly, y, equal_nan=True)
+                   for lx, ly in lines(ax))
+
+    for name, fig in figs.items():
+        for ax in fig.axes:
+            if ax.get_label() == "<colorbar>":
+                assert ax.get_ylabel() or ax.get_xlabel(), f"{name}: unlabelled colour bar"
+            else:
+                assert ax.get_xlabel() and ax.get_ylabel(), f"{name}: unlabelled axis"
+    d = len(v["depth"]) - 1
+    floor = figs["floor_forces.png"].axes[0]
+    assert has(floor, v["x"], v["floor_fy"]) and has(floor, v["x"], v["floor_fx"])
+    a, b = figs["fig5_stress.png"].axes[:2]
+    assert has(a, v["window"], v["sigma_yy"][d]) and has(b, v["window"], v["stress_ratio"][d])
+    assert has(figs["fig6_mohr_coulomb.png"].axes[0], v["window"], v["mc_ratio"][d])
+    a, b = figs["fig4_pf.png"].axes[:2]
+    for dd in range(len(v["depth"])):
+        P, Pl = v["pf_linear"][dd], v["pf_log"][dd]
+        assert has(a, v["f_linear"][P > 0], P[P > 0])
+        assert has(b, v["f_log"][Pl > 0], Pl[Pl > 0])
+    assert has(figs["lambda.png"].axes[0], v["row"], v["lambda_row"])
