@@ -27,6 +27,8 @@ def coarse(x, y, n=20):
 def claims(path: str) -> list[str]:
     s = load_summary(path)
     v, a = s["vars"], s["attrs"]
+    if s["attrs"].get("pf_recomputed"):
+        print(f"{path}: {s['attrs']['pf_recomputed']}")
     M, P = int(a["rows"]), int(a["piles"])
     tag = f"{a['scene_name']} ({P} piles x {M} rows)"
     out = []

@@ -43,7 +43,34 @@ def load_summary(path) -> dict:
         raise GranwarpError(f"{path}: not a granwarp HDF5 summary ({e})") from None
     if "scene_name" not in attrs:
         raise GranwarpError(f"{path}: not a granwarp HDF5 summary (no scene_name attribute)")
+    if "v_histogram" in data and legacy_pf(data):
+        attrs["pf_recomputed"] = ("P(f) recomputed from the raw histogram by overlap (a summary made before "
+                                  "the exact P(f), whose pf_log aliased in narrow bins)")
     return {"vars": data, "attrs": attrs}
+
+
+def legacy_pf(v: dict) -> bool:
+    """Summaries made before the exact P(f) (granwarp commit 49f11a7 and earlier) histogram V / v_scale in linear
+    bins of 1/256 and assigned them to the output bins by bin centre, which aliases in narrow bins. Their
+    raw histogram is kept: recompute pf_linear and pf_log from it by overlap (uniform density within a
+    fine bin), as granwarp does now. Returns whether it did."""
+    vb = np.asarray(v.get("v_bin", []))
+    if len(vb) < 2 or not np.isclose(vb[0], 0.5 / 256):
+        return False
+    from granwarp.observables import ForceStats
+
+    hist = np.asarray(v["v_histogram"], dtype=np.float64)
+    nb = hist.shape[1] - 1
+    for name, edges in (("pf_linear", ForceStats.LINEAR_EDGES), ("pf_log", ForceStats.LOG_EDGES)):
+        P = np.zeros((hist.shape[0], len(edges) - 1))
+        for d in range(hist.shape[0]):
+            e = np.arange(nb + 1) / 256 * v["v_scale"][d] / v["v_mean"][d]
+            cum = np.concatenate([[0.0], np.cumsum(hist[d, :nb])])
+            P[d] = np.diff(np.interp(edges, e, cum)) / (hist[d].sum() * np.diff(edges))
+        v[name] = P
+    return True
+
+
 
 
 def _band(ax, x, y, se, label, color=None, **kw):
@@ -160,10 +187,12 @@ def fig_pf(plt, v, attrs, out: Path):
         ok = P > 0
         lab = f"depth {depth}"
         if "tail_slope" in v:
-            lab += f", tail slope {v['tail_slope'][d]:.2f} +- {v['tail_slope_se'][d]:.2f}"
+            lab += f", tail slope {v['tail_slope'][d]:.3f} +- {v['tail_slope_se'][d]:.3f}"
         a.errorbar(f[ok], P[ok], yerr=se[ok], fmt="o-", ms=3, capsize=2, label=lab)
         fl, Pl = v["f_log"], v["pf_log"][d]
-        b.plot(fl[Pl > 0], Pl[Pl > 0], "o-", ms=3, label=f"depth {depth}")
+        Pl_se = v["pf_log_se"][d] if "pf_log_se" in v else None
+        b.errorbar(fl[Pl > 0], Pl[Pl > 0], yerr=None if Pl_se is None else Pl_se[Pl > 0], fmt="o-", ms=3, capsize=2,
+                   label=f"depth {depth}")
     fexp = np.linspace(0, f.max(), 200)
     a.plot(fexp, 4 * fexp * np.exp(-2 * fexp), "k:", label=r"$4 f e^{-2f}$ (q-model mean field)")
     a.set_yscale("log")
