@@ -73,6 +73,8 @@ def simulate(
                                     "and with a larger --runs adds piles to the finished ones"),
     shard_piles: Optional[int] = typer.Option(None, "--shard-piles", min=1,
                                               help="with --checkpoint: piles per shard (default: a batch per worker)"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace <out>/<scene>.h5 even when it holds "
+                                   "the result of a different scene (other options or scene file)"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
 ) -> None:
     """Run a scene and write <out>/<scene>.h5 with its ensemble statistics (and <scene>.rrd when recorded)."""
@@ -94,6 +96,8 @@ def simulate(
     target = Path(s.output_dir) / f"{s.name}.h5"
     if s.hdf5 and target.exists() and target.is_dir():
         _fail(f"--out: {target} is a folder, not a file path")
+    if s.hdf5 and not overwrite:
+        _refuse_other_result(target, s)
 
     recorder = None
     if s.recording:
@@ -174,6 +178,33 @@ def simulate(
                    f"{recorder.seconds:.2f} s of the run went to recording)")
         for line in left_out:
             typer.echo(f"  recording left out: {line}")
+
+
+def _refuse_other_result(target: Path, s) -> None:
+    """A summary of another scene (or of the same scene with other overrides) is not replaced silently;
+    the same run again may replace its own file."""
+    if not target.is_file():
+        return
+    from granwarp.errors import GranwarpError
+    from granwarp.scene import parse_scene, result_key
+
+    try:
+        import h5py
+
+        with h5py.File(target, "r") as f:
+            have = f.attrs.get("scene_toml")
+    except (OSError, ImportError):
+        return
+    if have is None:
+        return
+    have = have.decode() if isinstance(have, bytes) else str(have)
+    try:
+        same = result_key(parse_scene(have)) == result_key(s)
+    except GranwarpError:
+        same = False
+    if not same:
+        _fail(f"{target} holds the result of a different run of scene {s.name!r} (other options or scene file); "
+              f"pass --overwrite to replace it, or --out DIR to write elsewhere")
 
 
 def _checkpointed(s, shard_piles, quiet: bool, target: Path, command_line: str) -> None:

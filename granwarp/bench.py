@@ -116,7 +116,7 @@ def run(workloads=("400x64", "2000x16"), precisions=("float64", "float32"), repe
                 if name not in peer_names:
                     continue
                 if name == "numba" and importlib.util.find_spec("numba") is None:
-                    log("numba peer: numba not installed (pip install numba); skipped")
+                    log("numba peer: numba not installed (pip install 'granwarp[bench]'); skipped")
                     continue
                 err = check_peer(name, fn, scene)
                 log(f"{wl} {name} peer agrees with granwarp to {err:.1e}")

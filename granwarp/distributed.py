@@ -25,7 +25,7 @@ from pathlib import Path
 
 from .errors import GranwarpError
 from .io import atomic_path
-from .scene import Scene, scene_from_dict, scene_to_dict, scene_to_toml
+from .scene import Scene, result_key, scene_from_dict, scene_to_dict, scene_to_toml
 from .simulate import auto_batch, simulate
 
 RAY_HINT = "--ray needs Ray: pip install 'granwarp[ray]' (or pip install 'ray[default]')"
@@ -195,17 +195,8 @@ def sweep_scenes(scene: Scene) -> list[tuple[str, Scene, dict]]:
 # ---- checkpointed runs in one process -----------------------------------------------------------
 
 def _local_fingerprint(scene: Scene, size: int) -> str:
-    # what decides the piles and their statistics; not runs (a later run may add piles), nor where the
-    # output goes or how many threads run it
-    d = scene_to_dict(scene)
-    for key in ("runs", "description"):
-        d.pop(key, None)
-    d.pop("output", None)
-    d.pop("recording", None)
-    d.get("run", {}).pop("workers", None)
-    d["observables"] = {k: v for k, v in d.get("observables", {}).items() if k != "network_piles"}
-    text = json.dumps(d, sort_keys=True, default=str) + f"|shard={size}"
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    # not runs: a later run may add piles
+    return hashlib.sha256((result_key(scene, runs=False) + f"|shard={size}").encode()).hexdigest()[:16]
 
 
 class PileCheckpoints:

@@ -224,6 +224,20 @@ class Scene:
         return scene_from_dict(data, source="scene with overrides", text=self.text)
 
 
+def result_key(s: "Scene", runs: bool = True) -> str:
+    """What decides a run's result, as text: the scene less where its outputs go, its recording, its
+    description and the threads that run it (and, with runs=False, the number of piles)."""
+    import json
+
+    d = scene_to_dict(s)
+    for key in ("description", "output", "recording") + (() if runs else ("runs",)):
+        d.pop(key, None)
+    d.get("run", {}).pop("workers", None)
+    if not runs:
+        d["observables"] = {k: v for k, v in d.get("observables", {}).items() if k != "network_piles"}
+    return json.dumps(d, sort_keys=True, default=str)
+
+
 def scene_to_dict(s: Scene) -> dict:
     d = {
         "name": s.name, "description": s.description, "model": s.model, "geometry": s.geometry, "rows": s.rows,

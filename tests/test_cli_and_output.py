@@ -145,3 +145,26 @@ def test_summary_is_written_atomically(tmp_path, monkeypatch):
         gw.write_summary(target, res)
     assert target.read_bytes() == before
     assert os.listdir(tmp_path) == ["s.h5"]
+
+
+def test_a_different_run_does_not_replace_a_result_without_overwrite(tmp_path):
+    from typer.testing import CliRunner
+
+    from granwarp.cli.main import app
+
+    out = str(tmp_path)
+    base = ["simulate", "pile-300", "--runs", "2", "--rows", "20", "--no-record", "-q", "--out", out]
+    r = CliRunner().invoke(app, base)
+    assert r.exit_code == 0
+    before = (tmp_path / "pile-300.h5").read_bytes()
+    # the same run again (another spelling of --out, recording off or on) may replace its own file
+    r = CliRunner().invoke(app, base[:-1] + [out + "/."])
+    assert r.exit_code == 0
+    # other rows: refused before any pile runs, the old file intact
+    r = CliRunner().invoke(app, ["simulate", "pile-300", "--runs", "2", "--rows", "30", "--no-record", "-q", "--out", out])
+    assert r.exit_code == 2 and "--overwrite" in r.stderr and "pile-300.h5" in r.stderr
+    assert "Traceback" not in r.output
+    assert len((tmp_path / "pile-300.h5").read_bytes()) == len(before)
+    r = CliRunner().invoke(app, ["simulate", "pile-300", "--runs", "2", "--rows", "30", "--no-record", "-q",
+                                 "--out", out, "--overwrite"])
+    assert r.exit_code == 0

@@ -13,7 +13,9 @@ def test_wheel_has_no_top_level_cli(tmp_path):
     src = tmp_path / "src"
     shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(".git", "build", "*.egg-info", "__pycache__",
                                                              "recordings", ".devstage", ".hypothesis"))
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+    # with build isolation, as `pip install .` builds it: the build backend comes from pyproject.toml's
+    # [build-system], not from whatever setuptools the test environment has
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q",
                     "-w", str(tmp_path / "dist"), str(src)], check=True)
     wheel = next((tmp_path / "dist").glob("granwarp-*.whl"))
     names = zipfile.ZipFile(wheel).namelist()

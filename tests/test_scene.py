@@ -100,3 +100,18 @@ def test_scene_toml_round_trip():
     for n in gw.builtin_scene_names():
         s = gw.load_scene(n)
         assert gw.parse_scene(scene_to_toml(s)) == s
+
+
+def test_builtin_scene_descriptions_state_their_own_sizes():
+    """Every number of piles, layers and rows a built-in scene's description states is the scene's own."""
+    import re
+
+    for name in gw.builtin_scene_names():
+        s = gw.load_scene(name)
+        text = s.description
+        for n, what in re.findall(r"(\d+) (piles|layers)\b", text):
+            assert int(n) == s.runs, f"{name}: description says {n} {what}, the scene runs {s.runs}"
+        for n in re.findall(r"(\d+)[- ]rows?\b", text) + re.findall(r"(\d+) rows deep", text):
+            assert int(n) == s.rows, f"{name}: description says {n} rows, the scene has {s.rows}"
+        for n in re.findall(r"piles of (\d+) rows", text):
+            assert int(n) == s.rows, name
