@@ -35,9 +35,16 @@ from .errors import GranwarpError
 _RAMP = np.array([[68, 1, 84], [65, 68, 135], [42, 120, 142], [34, 168, 132], [122, 209, 81], [253, 231, 37]], float)
 INNER_COLOR = (214, 178, 112, 255)
 OUTER_COLOR = (96, 140, 196, 255)
-ROLLED_COLOR = (220, 40, 40, 255)
+ROLLED_COLOR = (250, 250, 250, 255)     # a small white dot on the grain: its region colour stays a ring
 PUSH_COLOR = (255, 140, 0, 255)
 CHAIN_COLOR = (230, 20, 20, 255)
+OUTLINE_COLOR = (235, 235, 235, 255)
+INNER_EDGE_COLOR = (150, 150, 150, 255)
+FLOOR_COLOR = (0, 210, 255, 255)
+# what is drawn over what (rerun's draw_order: higher on top): the chains over everything they cross
+DRAW_ORDER = {"grains": 10.0, "bonds": 20.0, "pushes": 25.0, "rolled": 30.0, "outline": 35.0, "chains": 40.0,
+              "floor": 45.0}
+CHAIN_UI_POINTS = 1.5       # chains keep a visible width at any zoom (rerun: negative radius = UI points)
 
 
 def force_colors(rel: np.ndarray, top: float) -> np.ndarray:
@@ -75,26 +82,33 @@ def _rerun():
     return rr, rrb
 
 
-def blueprint(piles: list[int]):
+def blueprint(piles: list[int], scene=None):
+    """The recording's layout: only views whose data the recording will hold."""
     _, rrb = _rerun()
     grow = [rrb.VisibleTimeRange("row", start=rrb.TimeRangeBoundary.infinite(),
                                  end=rrb.TimeRangeBoundary.cursor_relative())]
-    pile_views = [rrb.Spatial2DView(name=f"pile {p}", origin=f"piles/{p}", time_ranges=grow) for p in piles]
+    pile_views = [rrb.Spatial2DView(name=f"pile {p} (apex up; red: force chains)", origin=f"piles/{p}",
+                                    time_ranges=grow) for p in piles]
+    series = ["ensemble/lambda"] + (["ensemble/rolling_fraction"] if scene is None or scene.diagnostics else [])
+    profiles = []
+    if scene is None or scene.floor:
+        profiles.append(rrb.Spatial2DView(name="floor forces f_y, f_x vs x (up = positive)", origin="ensemble/floor"))
+    if scene is None or scene.stress:
+        profiles.append(rrb.Spatial2DView(name="stress vs x (up = positive)", origin="ensemble/stress"))
+    if scene is None or scene.force_distribution:
+        profiles.append(rrb.Spatial2DView(name="log10 P(f) vs 10 f", origin="ensemble/pf"))
+    right = [rrb.TimeSeriesView(name="lambda(r) and rolling fraction", origin="ensemble", contents=series)]
+    shares = [2]
+    if profiles:
+        right.append(rrb.Tabs(*profiles) if len(profiles) > 1 else profiles[0])
+        shares.append(3)
+    right.append(rrb.Tabs(rrb.TextDocumentView(name="notes", origin="notes"),
+                          rrb.TextDocumentView(name="scene", origin="scene")))
+    shares.append(2)
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Tabs(*pile_views) if len(pile_views) > 1 else pile_views[0],
-            rrb.Vertical(
-                rrb.TimeSeriesView(name="lambda(r) and rolling fraction", origin="ensemble",
-                                   contents=["ensemble/lambda", "ensemble/rolling_fraction"]),
-                rrb.Tabs(
-                    rrb.Spatial2DView(name="floor forces f_x, f_y vs x", origin="ensemble/floor"),
-                    rrb.Spatial2DView(name="stress vs x", origin="ensemble/stress"),
-                    rrb.Spatial2DView(name="log10 P(f) vs f", origin="ensemble/pf"),
-                ),
-                rrb.Tabs(rrb.TextDocumentView(name="notes", origin="notes"),
-                         rrb.TextDocumentView(name="scene", origin="scene")),
-                row_shares=[2, 3, 2],
-            ),
+            rrb.Vertical(*right, row_shares=shares),
             column_shares=[3, 2],
         ),
         rrb.TimePanel(state="expanded"),
@@ -130,7 +144,13 @@ class Recorder:
         sinks = [rr.FileSink(str(self.tmp))]
         if live:
             sinks.append(rr.GrpcSink(live))
-        self.rec.set_sinks(*sinks, default_blueprint=blueprint(self.piles))
+        self.rec.set_sinks(*sinks, default_blueprint=blueprint(self.piles, scene))
+        self.edges = {}                          # pile -> (x_min, x_max) of the last row logged
+        for p in self.piles:
+            for entity, order in DRAW_ORDER.items():
+                archetype = rr.Points2D if entity in ("grains", "rolled") else (
+                    rr.Arrows2D if entity == "floor" else rr.LineStrips2D)
+                self.rec.log(f"piles/{p}/{entity}", archetype.from_fields(draw_order=order), static=True)
         from .scene import scene_to_toml
 
         self.rec.log("scene", rr.TextDocument(f"```toml\n{scene_to_toml(scene)}```",
@@ -170,7 +190,8 @@ class Recorder:
 
         k = np.concatenate([row.k for row in rows])
         rr_site = np.repeat(r_idx, n)
-        x, y = k / 2.0, -rr_site * self.h
+        # rerun's 2D views draw y downwards: y = r h puts the apex (row 0) at the top, the floor below
+        x, y = k / 2.0, rr_site * self.h
         V = np.concatenate([row.V for row in rows])
         f1 = np.concatenate([row.f1 for row in rows])
         f2 = np.concatenate([row.f2 for row in rows])
@@ -199,13 +220,13 @@ class Recorder:
             per_row = np.bincount(np.repeat(np.arange(len(rows)), n)[rolled], minlength=len(rows))
             send("rolled", per_row, full & (per_row > 0), rr.Points2D.columns(
                 positions=pos[rolled], colors=np.tile(np.array(ROLLED_COLOR, np.uint8), (rolled.sum(), 1)),
-                radii=np.full(rolled.sum(), 0.4, np.float32)))
+                radii=np.full(rolled.sum(), 0.1, np.float32)))
             # bonds: two per site, to (x -/+ 1/2, y - h)
             a = np.repeat(pos[sel], 2, axis=0)
             b = a.copy()
             b[0::2, 0] -= 0.5
             b[1::2, 0] += 0.5
-            b[:, 1] -= self.h
+            b[:, 1] += self.h
             rel = (np.stack([f1[sel], f2[sel]], 1) / mean[sel, None]).ravel()
             send("bonds", 2 * n, full, rr.LineStrips2D.columns(
                 strips=_segments(rr, a, b), colors=force_colors(rel, self.c), radii=bond_radius(rel, self.c)))
@@ -229,7 +250,7 @@ class Recorder:
             ends = starts.copy()
             ends[: strong1.sum(), 0] -= 0.5
             ends[strong1.sum():, 0] += 0.5
-            ends[:, 1] -= self.h
+            ends[:, 1] += self.h
             rows_of = np.concatenate([row_of_site[strong1], row_of_site[strong2]])
             order = np.argsort(rows_of, kind="stable")
             per_row = np.bincount(rows_of, minlength=len(rows))
@@ -237,8 +258,32 @@ class Recorder:
             send("chains", per_row, per_row > 0, rr.LineStrips2D.columns(
                 strips=_segments(rr, starts[order], ends[order]),
                 colors=np.tile(np.array(CHAIN_COLOR, np.uint8), (len(order), 1)),
-                radii=(0.08 + 0.04 * np.clip(rel / self.c - 1, 0, 2)).astype(np.float32)))
+                radii=-(CHAIN_UI_POINTS + 0.5 * np.clip(rel / self.c - 1, 0, 2)).astype(np.float32)))
+        self._outline(rr, pile, rows, r_idx, send)
         del V
+
+    def _outline(self, rr, pile, rows, r_idx, send) -> None:
+        """The pile's two flanks and the inner region's boundaries |x| = r/2, as segments row to row:
+        what reads at the overview, where single grains are smaller than a pixel."""
+        ext = np.array([[row.k.min() / 2.0, row.k.max() / 2.0] for row in rows])
+        prev = self.edges.get(pile)
+        prev_ext = np.vstack([[ext[0]] if prev is None else [prev], ext[:-1]])
+        y1 = r_idx * self.h
+        y0 = np.maximum(r_idx - 1, 0) * self.h
+        half = r_idx / 2.0
+        half0 = np.maximum(r_idx - 1, 0) / 2.0
+        a = np.concatenate([np.stack([prev_ext[:, 0], y0], -1), np.stack([prev_ext[:, 1], y0], -1),
+                            np.stack([-half0, y0], -1), np.stack([half0, y0], -1)], axis=0)
+        b = np.concatenate([np.stack([ext[:, 0], y1], -1), np.stack([ext[:, 1], y1], -1),
+                            np.stack([-half, y1], -1), np.stack([half, y1], -1)], axis=0)
+        n = len(rows)
+        order = np.argsort(np.tile(np.arange(n), 4), kind="stable")   # group the four segments by row
+        colors = np.concatenate([np.tile(np.array(OUTLINE_COLOR, np.uint8), (2 * n, 1)),
+                                 np.tile(np.array(INNER_EDGE_COLOR, np.uint8), (2 * n, 1))])[order]
+        send("outline", np.full(n, 4), np.ones(n, bool), rr.LineStrips2D.columns(
+            strips=_segments(rr, a[order].astype(np.float32), b[order].astype(np.float32)), colors=colors,
+            radii=np.full(4 * n, -1.0, np.float32)))
+        self.edges[pile] = tuple(ext[-1])
 
     # -- the end of the run --------------------------------------------------------------------------
     def finish(self, result) -> list[str]:
@@ -252,11 +297,13 @@ class Recorder:
             Rl = np.concatenate([[0.0], row.R[:-1]])
             Lr = np.concatenate([row.L[1:], [0.0]])
             gx = row.Ax + Rl - Lr - row.R + row.L
-            scale = 3 * self.h / max(row.V.max(), 1e-300)
-            origins = np.stack([row.k / 2, np.full(len(row.k), -r * self.h - self.h)], -1)
+            # the largest floor force drawn 8% of the base long, pointing down into the floor (y down)
+            width = max(row.k.max() - row.k.min(), 2) / 2.0
+            scale = 0.08 * width / max(np.hypot(gx, row.V).max(), 1e-300)
+            origins = np.stack([row.k / 2, np.full(len(row.k), (r + 1) * self.h)], -1)
             self.rec.set_time("row", sequence=int(r))
-            self.rec.log(f"piles/{p}/floor", rr.Arrows2D(origins=origins, vectors=np.stack([gx, -row.V], -1) * scale,
-                                                         colors=[(40, 40, 40, 255)], radii=0.08))
+            self.rec.log(f"piles/{p}/floor", rr.Arrows2D(origins=origins, vectors=np.stack([gx, row.V], -1) * scale,
+                                                         colors=[FLOOR_COLOR], radii=-1.0))
             if self.full_rows[p] < self.rows_seen[p]:
                 left_out.append(f"pile {p}: rows {self.full_rows[p]}..{self.rows_seen[p] - 1} keep only their force chains "
                                 f"(grains, other bonds and pushes past {self.max_sites:,} sites are left out)")
@@ -265,11 +312,16 @@ class Recorder:
         notes = ["# granwarp recording", "",
                  f"Scene `{self.scene.name}`: {result.n_piles} piles x {self.scene.rows} rows; recorded piles "
                  f"{', '.join(map(str, self.piles))}.", "",
-                 "Scrub the `row` timeline: the pile builds top-down. Grains: sand = inner region (|x| <= r/2), "
-                 "blue = buttresses, red rings = grains that rolled. Bonds: colour and width by force over "
-                 f"the row's mean bond force (ramp clipped at {self.c:g}); orange = pushes of rolled grains on "
-                 f"their neighbours; red = force chains (bonds above {self.c:g} x the row's mean). Arrows: "
-                 "floor forces of the bottom row.", ""]
+                 "The pile is drawn apex up, floor down (as the paper's Fig. 2). Scrub the `row` timeline: the "
+                 "pile builds top-down. At the overview: white lines = the pile's flanks, grey lines = the inner "
+                 f"region's boundaries |x| = r/2, red = force chains (bonds above {self.c:g} x their row's mean "
+                 "force, drawn over everything at a fixed screen width). Zoom in for the grains: sand = inner "
+                 "region, blue = buttresses, a white dot = a grain that rolled; bonds: colour (viridis) and "
+                 f"width by force over the row's mean bond force (ramp clipped at {self.c:g}); orange = pushes "
+                 "of rolled grains on their neighbours. Cyan arrows under the bottom row: its floor forces "
+                 "(the largest 8% of the base long).", "",
+                 "Profiles (floor forces, stress, log10 P(f)): plotted with up = positive; the grey line is "
+                 "zero, x in grain diameters (P(f): the horizontal axis is 10 f).", ""]
         notes += ["Left out: " + "; ".join(left_out) + "."] if left_out else ["Nothing was left out."]
         self.rec.log("notes", rr.TextDocument("\n".join(notes), media_type=rr.MediaType.MARKDOWN), static=True)
         self.rec.flush()
@@ -284,15 +336,22 @@ class Recorder:
         if "lambda_row" in v:
             self.rec.send_columns("ensemble/lambda", indexes=[rr.TimeColumn("row", sequence=rows)],
                                   columns=rr.Scalars.columns(scalars=v["lambda_row"].data))
+            self.rec.log("ensemble/lambda", rr.SeriesLines(colors=[(31, 119, 180)], names=["lambda(r)"]), static=True)
         if "rolling_fraction" in v:
             self.rec.send_columns("ensemble/rolling_fraction", indexes=[rr.TimeColumn("row", sequence=rows)],
                                   columns=rr.Scalars.columns(scalars=v["rolling_fraction"].data))
+            self.rec.log("ensemble/rolling_fraction", rr.SeriesLines(colors=[(230, 90, 20)],
+                                                                     names=["fraction of sites that roll"]), static=True)
 
         def curve(path, x, y, color):
+            # rerun's 2D views draw y downwards: plot -y so that up is positive, with a zero line
             ok = np.isfinite(y)
             if ok.sum() > 1:
-                self.rec.log(path, rr.LineStrips2D([np.stack([x[ok], y[ok]], -1)], colors=[color], radii=0.5),
-                             static=True)
+                self.rec.log(path, rr.LineStrips2D([np.stack([x[ok], -y[ok]], -1)], colors=[color], radii=-1.5,
+                                                   labels=[path.rsplit("/", 1)[-1]], show_labels=True), static=True)
+                parent = path.rsplit("/", 1)[0]
+                self.rec.log(f"{parent}/zero", rr.LineStrips2D([[[float(x[ok].min()), 0.0], [float(x[ok].max()), 0.0]]],
+                                                              colors=[(150, 150, 150)], radii=-0.75), static=True)
 
         if result.floor is not None:
             x = result.floor.x

@@ -39,7 +39,13 @@ def read(path):
     reader = RrdReader(path)
     chunks = {}
     for ch in reader.stream():
-        chunks.setdefault(ch.entity_path, []).append(ch.to_record_batch())
+        rb = ch.to_record_batch()
+        comps = [n for n in rb.schema.names if not n.startswith("rerun.")]
+        if comps and all(n.endswith(":draw_order") for n in comps):
+            # the static draw order of an entity, apart from its data
+            chunks.setdefault("#draw_order", {})[ch.entity_path] = rb.column(comps[0]).to_pylist()[0][0]
+            continue
+        chunks.setdefault(ch.entity_path, []).append(rb)
     return reader, chunks
 
 
@@ -96,7 +102,7 @@ def test_grains_and_bonds_per_row_follow_the_pile(recorded):
         pos = np.array(grains[r])
         assert len(pos) == len(row.k)
         np.testing.assert_allclose(pos[:, 0], row.k / 2, atol=1e-6)
-        np.testing.assert_allclose(pos[:, 1], -r * h, atol=1e-5)
+        np.testing.assert_allclose(pos[:, 1], r * h, atol=1e-5)   # rerun's y points down: apex on top
         assert len(bonds[r]) == 2 * len(row.k)
         assert len(rolled.get(r, [])) == np.count_nonzero((row.R > 0) | (row.L > 0))
         # bond colours are the ramp of force / row mean, f1 then f2 at each site
@@ -128,8 +134,12 @@ def test_floor_arrows_are_the_bottom_row_forces(recorded):
     bottom = res.networks[0][-1]
     assert rb.column("row").to_pylist() == [scene.rows - 1]
     assert len(vec) == len(bottom.k)
-    # arrows point down, scaled in proportion to V
-    np.testing.assert_allclose(vec[:, 1] / vec[:, 1].min(), bottom.V / bottom.V.max(), rtol=1e-5)
+    # arrows point down into the floor (+y in rerun's 2D view), scaled in proportion to V
+    assert np.all(vec[:, 1] > 0)
+    np.testing.assert_allclose(vec[:, 1] / vec[:, 1].max(), bottom.V / bottom.V.max(), rtol=1e-5)
+    # and they are visible: the largest is 8% of the base long
+    width = (bottom.k.max() - bottom.k.min()) / 2
+    assert np.hypot(vec[:, 0], vec[:, 1]).max() == pytest.approx(0.08 * width, rel=1e-4)
 
 
 def test_large_pile_keeps_chains_only_past_the_budget_and_says_so(tmp_path):
@@ -161,3 +171,88 @@ def test_cli_writes_recording_for_the_default_scene_and_none_on_failure(tmp_path
     assert not out.exists() or list(out.iterdir()) == []
     r = CliRunner().invoke(app, ["simulate", str(scene), "--out", str(out), "--no-record", "--live"])
     assert r.exit_code == 2 and "--live: this run writes no recording" in r.stderr
+
+
+def test_the_view_reads_like_the_papers_figure(recorded):
+    """What a reader sees: the apex above the floor in rerun's 2D convention (y down), the chains drawn
+    over the bonds and at a fixed screen width, rolled grains and chains in colours no other entity uses,
+    and the pile's flanks and inner-region boundaries for the overview."""
+    from granwarp.recording import CHAIN_COLOR, ROLLED_COLOR
+
+    scene, res, path, _ = recorded
+    _, chunks = read(path)
+    grains = by_row(chunks["/piles/0/grains"], "Points2D:positions")
+    top, bottom = np.array(grains[0]), np.array(grains[scene.rows - 1])
+    assert top[:, 1].max() < bottom[:, 1].min()          # y grows downwards in the view: apex on top
+    floor = chunks["/piles/0/floor"][0]
+    origin_y = np.array(floor.column("Arrows2D:origins").to_pylist()[0])[:, 1]
+    assert origin_y.min() > bottom[:, 1].max()           # the floor is under the bottom row
+    order = chunks["#draw_order"]
+    assert order["/piles/0/chains"] > max(order["/piles/0/bonds"], order["/piles/0/grains"],
+                                          order["/piles/0/pushes"], order["/piles/0/rolled"])
+    radii = [x for v in by_row(chunks["/piles/0/chains"], "LineStrips2D:radii").values() for x in v]
+    assert radii and all(r < 0 for r in radii)            # UI points: visible at the overview
+
+    def packed(c):
+        return (c[0] << 24) | (c[1] << 16) | (c[2] << 8) | c[3]
+
+    colors = {}
+    for entity in ("grains", "rolled", "bonds", "pushes", "chains", "outline"):
+        colors[entity] = {c for v in by_row(chunks[f"/piles/0/{entity}"], f"{'Points2D' if entity in ('grains', 'rolled') else 'LineStrips2D'}:colors").values() for c in v}
+    assert colors["rolled"] == {packed(ROLLED_COLOR)} and colors["chains"] == {packed(CHAIN_COLOR)}
+    for entity, cs in colors.items():
+        if entity != "rolled":
+            assert packed(ROLLED_COLOR) not in cs, entity
+        if entity != "chains":
+            assert packed(CHAIN_COLOR) not in cs, entity
+    # the outline: four segments per row (two flanks, two inner-region boundaries at |x| = r/2)
+    outline = by_row(chunks["/piles/0/outline"], "LineStrips2D:strips")
+    r = scene.rows - 1
+    segs = np.array(outline[r])
+    assert len(segs) == 4
+    row = res.networks[0][r]
+    ends = sorted(np.round(segs[:, 1, 0], 6))
+    assert ends == sorted(np.round([row.k.min() / 2, row.k.max() / 2, -r / 2, r / 2], 6))
+
+
+def test_blueprint_names_only_views_with_data(tmp_path):
+    """A scene without stress or P(f) gets no stress or P(f) tab; every view's origin holds data."""
+    from rerun.chunk import RrdReader
+
+    for text, want, unwanted in ((SCENE, ("stress vs x", "log10 P(f)"), ()),
+                                 ('name = "bare"\nrows = 20\nruns = 2\n[recording]\nenabled = true\n', (),
+                                  ("stress vs x", "log10 P(f)"))):
+        scene = gw.parse_scene(text)
+        rec = Recorder(scene, tmp_path / f"{scene.name}.rrd", piles=[0])
+        res = gw.simulate(scene, recorder=rec)
+        rec.finish(res)
+        assert len(RrdReader(tmp_path / f"{scene.name}.rrd").blueprints()) == 1
+        # the layout the recorder sent: view names and origins
+        from granwarp.recording import blueprint
+
+        views = _views(blueprint([0], scene))
+        assert len(views) >= 4
+        names = [n for n, _ in views]
+        origins = [o for _, o in views]
+        for w in want:
+            assert any(w in n for n in names), (w, names)
+        for u in unwanted:
+            assert not any(u in n for n in names), (u, names)
+        _, chunks = read(tmp_path / f"{scene.name}.rrd")
+        have = {e.lstrip("/") for e in chunks if e != "#draw_order"}
+        for o in origins:
+            assert any(e == o or e.startswith(o + "/") for e in have), f"view origin {o} holds no data"
+
+
+def _views(bp):
+    """(name, origin) of every view in a blueprint, depth first."""
+    out = []
+
+    def walk(node):
+        for child in getattr(node, "contents", None) or []:
+            walk(child)
+        if hasattr(node, "origin") and getattr(node, "name", None) is not None:
+            out.append((node.name, str(node.origin)))
+
+    walk(bp.root_container)
+    return out
