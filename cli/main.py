@@ -97,7 +97,8 @@ def simulate(
     if s.hdf5 and target.exists() and target.is_dir():
         _fail(f"--out: {target} is a folder, not a file path")
     if s.hdf5 and not overwrite:
-        _refuse_other_result(target, s)
+        # a --target-error run decides its number of piles itself: its own earlier result may differ in runs
+        _refuse_other_result(target, s, runs=target_error is None)
 
     recorder = None
     if s.recording:
@@ -180,7 +181,7 @@ def simulate(
             typer.echo(f"  recording left out: {line}")
 
 
-def _refuse_other_result(target: Path, s) -> None:
+def _refuse_other_result(target: Path, s, runs: bool = True) -> None:
     """A summary of another scene (or of the same scene with other overrides) is not replaced silently;
     the same run again may replace its own file."""
     if not target.is_file():
@@ -199,7 +200,7 @@ def _refuse_other_result(target: Path, s) -> None:
         return
     have = have.decode() if isinstance(have, bytes) else str(have)
     try:
-        same = result_key(parse_scene(have)) == result_key(s)
+        same = result_key(parse_scene(have), runs=runs) == result_key(s, runs=runs)
     except GranwarpError:
         same = False
     if not same:

@@ -226,13 +226,16 @@ class Scene:
 
 def result_key(s: "Scene", runs: bool = True) -> str:
     """What decides a run's result, as text: the scene less where its outputs go, its recording, its
-    description and the threads that run it (and, with runs=False, the number of piles)."""
+    description and how the work is mapped to threads and launches (workers, batch, capacity, strategy,
+    block size, register cap: the same piles, sums rounded alike or to round-off), and with runs=False
+    the number of piles."""
     import json
 
     d = scene_to_dict(s)
     for key in ("description", "output", "recording") + (() if runs else ("runs",)):
         d.pop(key, None)
-    d.get("run", {}).pop("workers", None)
+    for key in ("workers", "batch", "capacity", "strategy", "block_dim", "max_registers"):
+        d.get("run", {}).pop(key, None)
     if not runs:
         d["observables"] = {k: v for k, v in d.get("observables", {}).items() if k != "network_piles"}
     return json.dumps(d, sort_keys=True, default=str)

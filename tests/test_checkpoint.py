@@ -1,0 +1,60 @@
+"""A plain run with --checkpoint: shards saved as they finish, resumed after an interrupt, extended
+with more piles, and refused (with the folder named) when the checkpoints are another scene's."""
+
+import numpy as np
+import pytest
+
+import granwarp as gw
+import granwarp.distributed as dist
+from granwarp.errors import GranwarpError
+
+SCENE = 'name = "ck"\nrows = 40\nruns = 6\nseed = 3\n[observables]\nforce_distribution = true\ndepths = [20, 40]\n'
+
+
+def test_checkpointed_run_equals_the_plain_run_and_resumes(tmp_path, monkeypatch):
+    s = gw.parse_scene(SCENE)
+    folder = tmp_path / "ck"
+    plain = gw.simulate(s)
+    res, ck, loaded = dist.run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)
+    assert loaded == 0 and len(ck.finished()) == 3
+    a, b = res.variables(), plain.variables()
+    for name in b:
+        # standard errors of ratios use a numerical gradient: equal to its round-off (test_ensemble)
+        rtol = 1e-7 if name.endswith("_se") else 1e-12
+        np.testing.assert_allclose(a[name].data, b[name].data, rtol=rtol, atol=1e-12, err_msg=name)
+
+    # an interrupt after the first new shard: the same call resumes from what was saved
+    s10 = s.with_overrides(runs=10)
+    real = dist.simulate
+    calls = []
+
+    def flaky(*args, **kw):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args, **kw)
+
+    monkeypatch.setattr(dist, "simulate", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        dist.run_checkpointed(s10, folder=folder, shard_piles=2, log=lambda m: None)
+    monkeypatch.setattr(dist, "simulate", real)
+    assert len(ck.finished()) == 4                      # 3 old shards + 1 new one
+    res10, _, loaded = dist.run_checkpointed(s10, folder=folder, shard_piles=2, log=lambda m: None)
+    assert loaded == 4 and res10.n_piles == 10
+    want = gw.simulate(s10).variables()
+    for name in want:
+        np.testing.assert_allclose(res10.variables()[name].data, want[name].data, atol=1e-12, err_msg=name,
+                                   rtol=1e-7 if name.endswith("_se") else 1e-12)
+
+
+def test_checkpoints_of_another_scene_or_damaged_are_refused(tmp_path):
+    s = gw.parse_scene(SCENE)
+    folder = tmp_path / "ck"
+    dist.run_checkpointed(s.with_overrides(runs=2), folder=folder, shard_piles=2, log=lambda m: None)
+    with pytest.raises(GranwarpError, match="different scene"):
+        dist.run_checkpointed(s.with_overrides(seed=4), folder=folder, shard_piles=2, log=lambda m: None)
+    with pytest.raises(GranwarpError, match="different scene"):
+        dist.run_checkpointed(s, folder=folder, shard_piles=3, log=lambda m: None)
+    (folder / "fingerprint.json").write_text("")
+    with pytest.raises(GranwarpError, match="damaged"):
+        dist.run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)
