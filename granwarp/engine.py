@@ -186,9 +186,23 @@ def run_batch(
     init_warp()
     auto = capacity is None
     cap = capacity or default_capacity(plan, params)
+    # a rerun (the buffers grew) repeats rows: report only rows beyond the furthest reached, so that
+    # progress never counts a row twice (nor passes 100%)
+    reached = 0
+    attempt = 0
+
+    def rows_done(n: int) -> None:
+        nonlocal reached, attempt
+        attempt += n
+        if attempt > reached:
+            on_rows(attempt - reached)
+            reached = attempt
+
     while True:
+        attempt = 0
         try:
-            return _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, on_network_rows,
+            return _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows,
+                              rows_done if on_rows is not None else None, on_network_rows,
                               strategy, block_dim, max_registers)
         except SolverError as e:
             if not (auto and e.reason.startswith("the row grew wider")) or cap > 64 * params.rows + 64:

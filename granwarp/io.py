@@ -25,7 +25,7 @@ _COORDS = {
     "window": ("centre x of a window of sites", "grain diameter"),
     "f_linear": ("centre of a linear bin of f = V / <V>", "1"),
     "f_log": ("geometric centre of a logarithmic bin of f = V / <V>", "1"),
-    "v_bin": ("lower edge of a fine bin of V / v_scale (log2 bins, 256 per octave; the last bin counts overflow)", "1"),
+    "v_bin": ("lower edge of a fine bin of V / v_scale (log2 bins, 2048 per octave; the last bin counts overflow)", "1"),
     "bnd": ("the two ends of a bin (CF bounds)", "1"),
     "site": ("site of a stored pile network (flattened rows)", "1"),
     "q_x": ("horizontal position x = k / 2 of a bottom-row site of the q-model pile", "grain diameter"),
@@ -72,6 +72,14 @@ def network_variables(result) -> dict[str, Var]:
         "R": ("W", "push on the right neighbour"), "L": ("W", "push on the left neighbour"),
     }
     return {f"net_{n}": Var(("site",), np.concatenate(v), _attrs(*meaning[n])) for n, v in parts.items()}
+
+
+def _create(group, name, data):
+    """A dataset; large ones gzip-compressed with byte shuffling (h5py, h5netcdf and netCDF-4 read it)."""
+    data = np.asarray(data)
+    if data.size >= 4096 and data.dtype.kind in "fiub":
+        return group.create_dataset(name, data=data, compression="gzip", compression_opts=4, shuffle=True)
+    return group.create_dataset(name, data=data)
 
 
 def _umask() -> int:
@@ -160,14 +168,14 @@ def _summary_into(group, result, command_line=None, extra=None, extra_coords=Non
         if np.asarray(var.data).dtype.kind == "f" and not np.all(np.isfinite(var.data) | np.isnan(var.data)):
             raise RuntimeError(f"variable {name} holds an infinite value")
     for name, values in coords.items():
-        ds = group.create_dataset(name, data=values)
+        ds = _create(group, name, values)
         ds.make_scale(name)
         long_name, units = _COORDS.get(name, (name, "1"))
         ds.attrs.update(_attrs(units, long_name))
         if f"{name}_bounds" in variables:
             ds.attrs["bounds"] = f"{name}_bounds"
     for name, var in variables.items():
-        ds = group.create_dataset(name, data=np.asarray(var.data))
+        ds = _create(group, name, var.data)
         for i, d in enumerate(var.dims):
             ds.dims[i].attach_scale(group[d])
         ds.attrs.update(var.attrs)
@@ -213,11 +221,11 @@ def write_datasets(path: str | os.PathLike, coords: dict[str, tuple[np.ndarray, 
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as f:
             for name, (values, units, long_name) in coords.items():
-                ds = f.create_dataset(name, data=np.asarray(values))
+                ds = _create(f, name, values)
                 ds.make_scale(name)
                 ds.attrs.update(_attrs(units, long_name))
             for name, var in variables.items():
-                ds = f.create_dataset(name, data=np.asarray(var.data))
+                ds = _create(f, name, var.data)
                 for i, d in enumerate(var.dims):
                     ds.dims[i].attach_scale(f[d])
                 ds.attrs.update(var.attrs)

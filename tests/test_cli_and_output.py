@@ -34,9 +34,14 @@ def test_simulate_writes_summary_that_xarray_opens(runner, tmp_path):
     ds = xr.open_dataset(out / "tiny.h5", engine="h5netcdf")
     assert set(ds.dims) == {"row", "x"}
     assert ds["width_mean"].dims == ("row",) and ds["floor_fy"].dims == ("x",)
-    for name in ds.data_vars:
-        assert "units" in ds[name].attrs and "long_name" in ds[name].attrs, name
-    assert ds["x"].attrs["units"] == "grain diameter"
+    # CF units: UDUNITS-valid ("1", "s", "degree"); granwarp's own scales (W, grain diameters) in
+    # granwarp_unit and the long name, so that no tool reads "W" as watts
+    for name in list(ds.data_vars) + list(ds.coords):
+        attrs = ds[name].attrs
+        assert "units" in attrs and "long_name" in attrs, name
+        assert attrs["units"] in ("1", "s", "degree", "rad"), (name, attrs["units"])
+    assert ds["x"].attrs["units"] == "1" and ds["x"].attrs["granwarp_unit"] == "grain diameter"
+    assert ds["floor_fy"].attrs["granwarp_unit"] == "W" and "[in units of W]" in ds["floor_fy"].attrs["long_name"]
     assert float(ds["lambda"]) == pytest.approx(30 / float(ds["width_mean"][-1]))
     assert "alpha_deg" in ds
     a = ds.attrs
@@ -168,3 +173,24 @@ def test_a_different_run_does_not_replace_a_result_without_overwrite(tmp_path):
     r = CliRunner().invoke(app, ["simulate", "pile-300", "--runs", "2", "--rows", "30", "--no-record", "-q",
                                  "--out", out, "--overwrite"])
     assert r.exit_code == 0
+
+
+def test_progress_counts_each_row_once_when_buffers_grow():
+    """A wide-angle pile outgrows its row buffers and its batch is rerun: progress still ends at
+    exactly 100% and never goes back or past it."""
+    s = gw.parse_scene('name = "w"\nrows = 120\nruns = 3\nseed = 2\n[angles]\nmin_deg = 1\nmax_deg = 89\n[run]\ncapacity = 0\n')
+    seen = []
+    res = gw.simulate(s, progress=lambda done, total: seen.append((done, total)))
+    assert res.n_piles == 3
+    done = [d for d, _ in seen]
+    assert done == sorted(done) and done[-1] == seen[-1][1] == 3 * 120
+
+
+def test_large_datasets_are_compressed(tmp_path):
+    import h5py
+
+    s = gw.parse_scene('name = "z"\nrows = 80\nruns = 2\n[observables]\nnetwork_piles = 1\n')
+    path = gw.write_summary(tmp_path / "z.h5", gw.simulate(s))
+    with h5py.File(path) as f:
+        assert f["net_V"].compression == "gzip"
+        assert f["lambda"].compression is None        # small ones stay plain
