@@ -33,6 +33,7 @@ class Timing:
     workers: int
     seconds: float
     sites: int
+    spread: float = 0.0          # (slowest - fastest) / median of the repeats
 
     @property
     def rate(self) -> float:
@@ -107,7 +108,8 @@ def run(workloads=("400x64", "2000x16"), precisions=("float64", "float32"), repe
                     ts.append(res.wall_time)
                     sites = res.sites
                 nw = w if w > 0 else _cores()
-                timings.append(Timing(wl, "granwarp", prec, nw, statistics.median(ts), sites))
+                med = statistics.median(ts)
+                timings.append(Timing(wl, "granwarp", prec, nw, med, sites, (max(ts) - min(ts)) / med))
                 log(f"{wl} granwarp {prec} {nw} worker(s): {statistics.median(ts):.3f} s")
         if peer_mod is not None and backend == "cpu":
             scene = bench_scene(rows, runs)
@@ -138,19 +140,48 @@ def _cores() -> int:
     return os.cpu_count() or 1
 
 
+def _machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{cpu} ({platform.machine()}), {_cores()} cores"
+
+
+def _busy() -> str | None:
+    import os
+
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        return None
+    return (f"# warning: load average {load:.1f} on {_cores()} cores while timing: other work shares the CPU, "
+            f"so ratios between workers are not to be trusted") if load > 0.75 * _cores() else None
+
+
 def table(timings: list[Timing], device: str) -> str:
-    lines = [f"# machine: {platform.machine()} {platform.processor() or ''} with {_cores()} cores; device: {device}",
-             f"{'workload':>10s} {'impl':>9s} {'precision':>9s} {'workers':>7s} {'median s':>9s} {'M sites/s':>10s} "
-             f"{'vs numba/core':>13s} {'vs numpy':>9s}"]
+    lines = [f"# machine: {_machine()}; device: {device}",
+             f"{'workload':>10s} {'impl':>9s} {'precision':>9s} {'workers':>7s} {'median s':>9s} {'spread':>7s} "
+             f"{'M sites/s':>10s} {'vs numba/core':>13s} {'vs numpy':>9s}"]
     for t in timings:
         ref = {x.impl: x for x in timings if x.workload == t.workload and x.impl in ("numba", "numpy")}
         per_core = t.rate / t.workers
         vs_nb = f"{per_core / ref['numba'].rate:.2f}x" if "numba" in ref else "-"
         vs_np = f"{t.rate / ref['numpy'].rate:.2f}x" if "numpy" in ref else "-"
         lines.append(f"{t.workload:>10s} {t.impl:>9s} {t.precision:>9s} {t.workers:7d} {t.seconds:9.3f} "
-                     f"{t.rate / 1e6:10.2f} {vs_nb:>13s} {vs_np:>9s}")
+                     f"{100 * t.spread:6.0f}% {t.rate / 1e6:10.2f} {vs_nb:>13s} {vs_np:>9s}")
     by = {(t.workload, t.precision, t.workers): t for t in timings if t.impl == "granwarp"}
     for (wl, prec, w), t in by.items():
         if w > 1 and (wl, prec, 1) in by:
-            lines.append(f"# {wl} {prec}: {w} workers are {by[(wl, prec, 1)].seconds / t.seconds:.2f}x faster than 1")
+            ratio = by[(wl, prec, 1)].seconds / t.seconds
+            word = f"{ratio:.2f}x faster than" if ratio >= 1 else f"{1 / ratio:.2f}x slower than"
+            lines.append(f"# {wl} {prec}: {w} workers are {word} 1 (repeats spread {100 * t.spread:.0f}% and "
+                         f"{100 * by[(wl, prec, 1)].spread:.0f}%)")
+    busy = _busy()
+    if busy:
+        lines.append(busy)
     return "\n".join(lines)

@@ -297,13 +297,13 @@ class Recorder:
             Rl = np.concatenate([[0.0], row.R[:-1]])
             Lr = np.concatenate([row.L[1:], [0.0]])
             gx = row.Ax + Rl - Lr - row.R + row.L
-            # the largest floor force drawn 8% of the base long, pointing down into the floor (y down)
+            # the largest floor force drawn 5% of the base long, pointing down into the floor (y down)
             width = max(row.k.max() - row.k.min(), 2) / 2.0
-            scale = 0.08 * width / max(np.hypot(gx, row.V).max(), 1e-300)
+            scale = 0.05 * width / max(np.hypot(gx, row.V).max(), 1e-300)
             origins = np.stack([row.k / 2, np.full(len(row.k), (r + 1) * self.h)], -1)
             self.rec.set_time("row", sequence=int(r))
             self.rec.log(f"piles/{p}/floor", rr.Arrows2D(origins=origins, vectors=np.stack([gx, row.V], -1) * scale,
-                                                         colors=[FLOOR_COLOR], radii=-1.0))
+                                                         colors=[FLOOR_COLOR], radii=-0.5))
             if self.full_rows[p] < self.rows_seen[p]:
                 left_out.append(f"pile {p}: rows {self.full_rows[p]}..{self.rows_seen[p] - 1} keep only their force chains "
                                 f"(grains, other bonds and pushes past {self.max_sites:,} sites are left out)")
@@ -319,7 +319,7 @@ class Recorder:
                  "region, blue = buttresses, a white dot = a grain that rolled; bonds: colour (viridis) and "
                  f"width by force over the row's mean bond force (ramp clipped at {self.c:g}); orange = pushes "
                  "of rolled grains on their neighbours. Cyan arrows under the bottom row: its floor forces "
-                 "(the largest 8% of the base long).", "",
+                 "(the largest 5% of the base long).", "",
                  "Profiles (floor forces, stress, log10 P(f)): plotted with up = positive; the grey line is "
                  "zero, x in grain diameters (P(f): the horizontal axis is 10 f).", ""]
         notes += ["Left out: " + "; ".join(left_out) + "."] if left_out else ["Nothing was left out."]

@@ -137,9 +137,9 @@ def test_floor_arrows_are_the_bottom_row_forces(recorded):
     # arrows point down into the floor (+y in rerun's 2D view), scaled in proportion to V
     assert np.all(vec[:, 1] > 0)
     np.testing.assert_allclose(vec[:, 1] / vec[:, 1].max(), bottom.V / bottom.V.max(), rtol=1e-5)
-    # and they are visible: the largest is 8% of the base long
+    # and they are visible: the largest is 5% of the base long
     width = (bottom.k.max() - bottom.k.min()) / 2
-    assert np.hypot(vec[:, 0], vec[:, 1]).max() == pytest.approx(0.08 * width, rel=1e-4)
+    assert np.hypot(vec[:, 0], vec[:, 1]).max() == pytest.approx(0.05 * width, rel=1e-4)
 
 
 def test_large_pile_keeps_chains_only_past_the_budget_and_says_so(tmp_path):

@@ -36,3 +36,15 @@ def test_numpy_peer_gives_granwarp_forces():
     peers = load_peers()
     s = gw.parse_scene('name = "p"\nrows = 30\nruns = 2\nseed = 9\n')
     assert check_peer("numpy", peers.numpy_piles, s) < 1e-9
+
+
+def test_bench_table_says_slower_when_slower_and_shows_the_spread():
+    from granwarp.bench import Timing, table
+
+    t = [Timing("400x64", "granwarp", "float64", 1, 1.0, 10**6, 0.02),
+         Timing("400x64", "granwarp", "float64", 2, 2.0, 10**6, 0.10)]
+    text = table(t, "cpu")
+    assert "2 workers are 2.00x slower than 1" in text and "faster" not in text
+    assert "10%" in text and "cores" in text.splitlines()[0] and "  with " not in text.splitlines()[0]
+    t[1].seconds = 0.5
+    assert "2 workers are 2.00x faster than 1" in table(t, "cpu")
