@@ -109,6 +109,11 @@ def simulate(
                                 max_sites=s.recording_max_sites, live=viewer_url if live else None)
         except GranwarpError as e:
             _fail(str(e))
+    if shards is not None and not (use_ray or ray_address):
+        _fail("--shards: only with --ray (shards are Ray tasks; for a checkpointed run in one process use "
+              "--checkpoint --shard-piles N)")
+    if shard_piles is not None and not checkpoint:
+        _fail("--shard-piles: only with --checkpoint")
     if use_ray or ray_address or s.sweep:
         if recorder:
             recorder.abort()

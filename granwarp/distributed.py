@@ -56,7 +56,9 @@ def fingerprint(scene: Scene, ranges) -> str:
 
 
 def _run_shard(scene: Scene, lo: int, hi: int):
-    res = simulate(scene, piles=range(lo, hi), workers=1)   # Ray runs the shards in parallel
+    # the scene's network_piles are its first piles, not each shard's first: a shard keeps those it holds
+    keep = [p for p in range(min(scene.network_piles, scene.runs)) if lo <= p < hi]
+    res = simulate(scene, piles=range(lo, hi), networks=keep, workers=1)   # Ray runs the shards in parallel
     return res, {"host": socket.gethostname(), "pid": os.getpid(), "piles": [lo, hi]}
 
 

@@ -86,6 +86,10 @@ def target_run(scene: Scene, target: float, observable: str, *, max_piles: int =
         raise GranwarpError(f"--target-error: must be between 0 and 1 (a relative error), got {target!r}")
     if observable not in OBSERVABLES:
         raise GranwarpError(f"--observable: {observable!r} is not one of {', '.join(OBSERVABLES)}")
+    if not (isinstance(max_piles, int) and max_piles >= 1):
+        raise GranwarpError(f"--max-piles: must be an integer >= 1, got {max_piles!r}")
+    if not (max_seconds > 0):   # also refuses nan
+        raise GranwarpError(f"--max-seconds: must be a number of seconds > 0 (or inf), got {max_seconds!r}")
     b = batch or auto_batch(scene)
     scene = replace(scene, batch=b)
     total = None

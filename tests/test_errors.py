@@ -68,3 +68,20 @@ def test_row_buffer_grows_for_wide_piles_and_fixed_capacity_is_an_error():
     assert res.floor.balance_max < 1e-12
     with pytest.raises(SolverError, match="wider than the row buffer .* raise run.capacity"):
         gw.simulate(gw.parse_scene(text + "[run]\ncapacity = 100\n"))
+
+
+def test_option_misuse_names_the_option(tmp_path):
+    from typer.testing import CliRunner
+
+    from granwarp.cli.main import app
+
+    runner = CliRunner()
+    base = ["simulate", "pile-300", "--runs", "2", "--rows", "10", "--no-record", "-q", "--out", str(tmp_path)]
+    for extra, want in ((["--target-error", "0.1", "--max-piles", "0"], "--max-piles: must be an integer >= 1"),
+                        (["--target-error", "0.1", "--max-seconds", "nan"], "--max-seconds: must be"),
+                        (["--shards", "4"], "--shards: only with --ray"),
+                        (["--shard-piles", "4"], "--shard-piles: only with --checkpoint")):
+        r = runner.invoke(app, base + extra)
+        assert r.exit_code == 2 and want in r.stderr, (extra, r.output)
+        assert "Traceback" not in r.output
+    assert not list(tmp_path.iterdir())

@@ -107,3 +107,16 @@ def test_without_ray_the_cli_says_how_to_install(tmp_path, monkeypatch):
     r = CliRunner().invoke(app, ["simulate", str(scene), "--out", str(tmp_path), "--ray", "-q"])
     assert r.exit_code == 2 and "pip install 'granwarp[ray]'" in r.stderr
     assert not (tmp_path / "rayrun.h5").exists()
+
+
+def test_ray_shards_keep_only_the_scenes_network_piles(tmp_path):
+    """network_piles = 1 means pile 0's network, once: not the first pile of every shard."""
+    scene = gw.parse_scene(SCENE + "\n[observables]\nnetwork_piles = 1\n" if "[observables]" not in SCENE
+                           else SCENE.replace("[observables]", "[observables]\nnetwork_piles = 1", 1))
+    [(label, res, prov, ck)] = run_on_ray([("run", scene)], shards=3, checkpoint_root=tmp_path)
+    assert sorted(res.networks) == [0]
+    single = gw.simulate(scene)
+    assert sorted(single.networks) == [0]
+    for a, b in zip(res.networks[0], single.networks[0]):
+        np.testing.assert_array_equal(a.V, b.V)
+    ck.remove()
