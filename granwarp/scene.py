@@ -82,7 +82,9 @@ from .plan import Params, Plan
 
 DEFAULT_SCENE = "pile-400"
 
-_NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
+# a file-name stem: no hidden files (leading dot), no trailing newline (\Z, not $), short enough for the
+# longest file granwarp derives from it (<name>-compare-report/, .<name>.rrd.<pid>.tmp) within 255 bytes
+_NAME_RE = re.compile(r"\A[A-Za-z0-9_-][A-Za-z0-9_.-]{0,99}\Z")
 _SECTIONS = {
     "angles": {"min_deg", "max_deg"},
     "layer": {"width", "load", "load_value", "load_site"},
@@ -331,7 +333,7 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
     c = _Checker(data)
     pos_int = lambda v: v >= 1  # noqa: E731
     name = c.get("name", None, str, lambda v: bool(_NAME_RE.match(v)),
-                 "a name of letters, digits, '-', '_' and '.'")
+                 "a name of letters, digits, '-', '_' and '.', not starting with '.', at most 100 characters")
     if "name" not in data:
         problems.append("name: missing (a name of letters, digits, '-', '_' and '.')")
     rows = c.get("rows", None, int, pos_int, "an integer >= 1")

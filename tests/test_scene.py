@@ -115,3 +115,9 @@ def test_builtin_scene_descriptions_state_their_own_sizes():
             assert int(n) == s.rows, f"{name}: description says {n} rows, the scene has {s.rows}"
         for n in re.findall(r"piles of (\d+) rows", text):
             assert int(n) == s.rows, name
+
+
+@pytest.mark.parametrize("name", ["pile\\n", ".hidden", "a" * 101, "with space", "sl/ash"])
+def test_scene_names_that_would_make_bad_file_names_are_refused(name):
+    with pytest.raises(gw.SceneError, match="name: .*not starting with '.', at most 100 characters"):
+        gw.parse_scene(f'name = "{name}"\nrows = 10\n')
