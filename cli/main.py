@@ -7,6 +7,7 @@ anything is written; nothing is left at the output path when a run fails or is i
 from __future__ import annotations
 
 import shlex
+import shutil
 import sys
 from pathlib import Path
 from typing import Optional
@@ -96,6 +97,9 @@ def simulate(
     target = Path(s.output_dir) / f"{s.name}.h5"
     if s.hdf5 and target.exists() and target.is_dir():
         _fail(f"--out: {target} is a folder, not a file path")
+    from granwarp.io import remove_stale_temps
+
+    remove_stale_temps(target)
     if s.hdf5 and not overwrite:
         # a --target-error run decides its number of piles itself: its own earlier result may differ in runs
         _refuse_other_result(target, s, runs=target_error is None)
@@ -137,7 +141,10 @@ def simulate(
         typer.echo(f"target: {tr.reason}; {observable} = {tr.value:.6g} +- {tr.stderr:.3g} "
                    f"({result.n_piles} piles, {result.wall_time:.2f} s)")
         if s.hdf5:
-            granwarp.write_summary(target, result, command_line=command_line)
+            try:
+                granwarp.write_summary(target, result, command_line=command_line)
+            except (OSError, RuntimeError) as e:
+                _write_failed(target, e)
         _summary(result, target if s.hdf5 else None)
         if not tr.reached:
             raise typer.Exit(1)
@@ -171,19 +178,57 @@ def simulate(
         import time
 
         t0 = time.perf_counter()
-        left_out = recorder.finish(result)
-        recorder.seconds += time.perf_counter() - t0
-    if s.hdf5:
+        recorder.commit_on_finish = False
         try:
-            granwarp.write_summary(target, result, command_line=command_line)
-        except OSError as e:
-            _fail(f"cannot write {target}: {e}")
+            left_out = recorder.finish(result)
+        except KeyboardInterrupt:
+            recorder.abort()
+            typer.echo("interrupted: nothing written", err=True)
+            raise typer.Exit(130)
+        except (OSError, RuntimeError) as e:
+            try:
+                recorder.abort()
+            except Exception:   # the sink may already be gone; the temporary file is what matters
+                if recorder.tmp.exists():
+                    recorder.tmp.unlink()
+            free = shutil.disk_usage(recorder.path.parent).free
+            _write_failed(recorder.path, e if free > 1 << 20 else OSError(28, "No space left on device"))
+        recorder.seconds += time.perf_counter() - t0
+    # the run's two files land together: the summary, then at once the recording; an error or an
+    # interrupt before that leaves neither (the old pair, if any, stays as it was)
+    try:
+        if s.hdf5:
+            try:
+                granwarp.write_summary(target, result, command_line=command_line)
+            except (OSError, RuntimeError) as e:
+                if recorder:
+                    recorder.abort()
+                _write_failed(target, e)
+        if recorder:
+            recorder.commit()
+    except KeyboardInterrupt:
+        if recorder:
+            recorder.abort()
+        typer.echo("interrupted while writing: the recording was not written"
+                   + (f"; {target} may already hold this run's summary" if s.hdf5 and target.exists() else ""),
+                   err=True)
+        raise typer.Exit(130)
     _summary(result, target if s.hdf5 else None)
     if recorder:
         typer.echo(f"  wrote {recorder.path} (piles {', '.join(map(str, recorder.piles))}; "
                    f"{recorder.seconds:.2f} s of the run went to recording)")
         for line in left_out:
             typer.echo(f"  recording left out: {line}")
+
+
+def _write_failed(target: Path, e: BaseException) -> None:
+    """One line for a summary that could not be written (the old file, if any, is left as it was)."""
+    import errno
+
+    if getattr(e, "errno", None) == errno.ENOSPC or "No space left" in str(e):
+        _fail(f"cannot write {target}: no space left on {target.parent.resolve()} (the previous file, if any, "
+              f"is unchanged)")
+    _fail(f"cannot write {target}: {getattr(e, 'strerror', None) or e}")
 
 
 def _refuse_other_result(target: Path, s, runs: bool = True) -> None:
@@ -242,8 +287,8 @@ def _checkpointed(s, shard_piles, quiet: bool, target: Path, command_line: str) 
     if s.hdf5:
         try:
             granwarp.write_summary(target, result, command_line=command_line + " --checkpoint")
-        except OSError as e:
-            _fail(f"cannot write {target}: {e}")
+        except (OSError, RuntimeError) as e:
+            _write_failed(target, e)
     _summary(result, target if s.hdf5 else None)
     typer.echo(f"  checkpoints: {loaded} shards of {ck.size} piles loaded, the rest solved; kept in {folder} "
                f"(run again with a larger --runs to add piles; remove the folder when done)")
@@ -276,8 +321,11 @@ def compare(
     except GranwarpError as e:
         _fail(str(e))
     target = Path(s.output_dir) / f"{s.name}-compare.h5"
-    granwarp.write_summary(target, vec, command_line=shlex.join(["granwarp", "compare", *sys.argv[2:]]),
-                           extra=extra, extra_coords=coords, extra_attrs=attrs)
+    try:
+        granwarp.write_summary(target, vec, command_line=shlex.join(["granwarp", "compare", *sys.argv[2:]]),
+                               extra=extra, extra_coords=coords, extra_attrs=attrs)
+    except (OSError, RuntimeError) as e:
+        _write_failed(target, e)
     _summary(vec, target)
     v = {k: float(np.asarray(e.data)) for k, e in extra.items() if np.ndim(e.data) == 0}
     qv = q.variables()
@@ -438,7 +486,10 @@ def _distributed(s, use_ray: bool, address, shards, target: Path, command_line: 
         typer.echo(f"  wrote {target} (one group per sub-run: {', '.join(label for label, *_ in done)})")
     else:
         label, res, prov, _ = done[0]
-        granwarp.write_summary(target, res, command_line=command_line, extra_attrs=prov)
+        try:
+            granwarp.write_summary(target, res, command_line=command_line, extra_attrs=prov)
+        except (OSError, RuntimeError) as e:
+            _write_failed(target, e)
         _summary(res, target)
         if prov:
             typer.echo(f"  ray: {len(__import__('json').loads(prov['ray_shards']))} shards on {prov['ray_workers']}")

@@ -74,6 +74,24 @@ def network_variables(result) -> dict[str, Var]:
     return {f"net_{n}": Var(("site",), np.concatenate(v), _attrs(*meaning[n])) for n, v in parts.items()}
 
 
+@contextmanager
+def _h5_in_memory(path: Path):
+    """An HDF5 file built in memory, then written to `path` atomically in one plain write. HDF5 writing
+    straight to a full disk fails inside h5py's object teardown (a segfault); a plain write fails
+    with OSError (ENOSPC), which the CLI reports, and leaves no file behind."""
+    import io
+
+    import h5py
+
+    buf = io.BytesIO()
+    with h5py.File(buf, "w") as f:
+        yield f
+    data = buf.getbuffer()
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as out:
+            out.write(data)
+
+
 def _create(group, name, data):
     """A dataset; large ones gzip-compressed with byte shuffling (h5py, h5netcdf and netCDF-4 read it)."""
     data = np.asarray(data)
@@ -94,7 +112,7 @@ def atomic_path(path: str | os.PathLike):
     error (or Ctrl-C) it is removed, so `path` never holds a half-written file."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:
         yield Path(tmp)
@@ -108,6 +126,31 @@ def atomic_path(path: str | os.PathLike):
         except FileNotFoundError:
             pass
         raise
+
+
+def remove_stale_temps(path: str | os.PathLike) -> list[Path]:
+    """Temporary files `.<name>.<pid>.*tmp` beside `path` whose process is gone (a run killed with
+    SIGKILL, a crash): removed; those of a live process are left alone. Returns what was removed."""
+    path = Path(path)
+    gone = []
+    for p in path.parent.glob(f".{path.name}.*.tmp"):
+        try:
+            pid = int(p.name[len(path.name) + 2:].split(".")[0])
+        except ValueError:
+            continue
+        try:
+            os.kill(pid, 0)
+            continue                       # alive (or not ours to signal): leave it
+        except ProcessLookupError:
+            pass
+        except PermissionError:
+            continue
+        try:
+            p.unlink()
+            gone.append(p)
+        except OSError:
+            pass
+    return gone
 
 
 def provenance(result, command_line: str | None = None) -> dict:
@@ -188,46 +231,37 @@ def write_summary(path: str | os.PathLike, result, command_line: str | None = No
                   extra_attrs: dict | None = None) -> Path:
     """Write the run's summary to `path` (atomically) and return the path. `extra` variables (with their
     `extra_coords`) are written beside the run's own, as `granwarp compare` does for the q-model and FPA."""
-    import h5py
-
     path = Path(path)
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as f:
-            _summary_into(f, result, command_line, extra, extra_coords, extra_attrs)
+    with _h5_in_memory(path) as f:
+        _summary_into(f, result, command_line, extra, extra_coords, extra_attrs)
     return path
 
 
 def write_sweep(path: str | os.PathLike, runs: list[tuple[str, object, dict]], command_line: str | None = None) -> Path:
     """A parameter sweep: one group per sub-run (name, result, attributes of its parameter values),
     each a full summary (`xarray.open_dataset(path, engine="h5netcdf", group=name)`)."""
-    import h5py
-
     path = Path(path)
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as f:
-            for name, result, attrs in runs:
-                _summary_into(f.create_group(name), result, command_line, extra_attrs=attrs)
-            f.attrs["sweep_groups"] = ", ".join(name for name, _, _ in runs)
-            f.attrs["scene_name"] = runs[0][1].scene.name if runs else ""
+    with _h5_in_memory(path) as f:
+        for name, result, attrs in runs:
+            _summary_into(f.create_group(name), result, command_line, extra_attrs=attrs)
+        f.attrs["sweep_groups"] = ", ".join(name for name, _, _ in runs)
+        f.attrs["scene_name"] = runs[0][1].scene.name if runs else ""
     return path
 
 
 def write_datasets(path: str | os.PathLike, coords: dict[str, tuple[np.ndarray, str, str]],
                    variables: dict[str, Var], attrs: dict) -> Path:
     """A small netCDF-4 compatible file: coords name -> (values, units, long_name), atomically."""
-    import h5py
-
     path = Path(path)
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as f:
-            for name, (values, units, long_name) in coords.items():
-                ds = _create(f, name, values)
-                ds.make_scale(name)
-                ds.attrs.update(_attrs(units, long_name))
-            for name, var in variables.items():
-                ds = _create(f, name, var.data)
-                for i, d in enumerate(var.dims):
-                    ds.dims[i].attach_scale(f[d])
-                ds.attrs.update(var.attrs)
-            f.attrs.update(attrs)
+    with _h5_in_memory(path) as f:
+        for name, (values, units, long_name) in coords.items():
+            ds = _create(f, name, values)
+            ds.make_scale(name)
+            ds.attrs.update(_attrs(units, long_name))
+        for name, var in variables.items():
+            ds = _create(f, name, var.data)
+            for i, d in enumerate(var.dims):
+                ds.dims[i].attach_scale(f[d])
+            ds.attrs.update(var.attrs)
+        f.attrs.update(attrs)
     return path

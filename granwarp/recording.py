@@ -132,6 +132,11 @@ class Recorder:
         self.tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
         self.piles = list(piles)
         self.max_sites = int(max_sites)
+        self.finished = False
+        self.commit_on_finish = True    # False: finish() leaves the file at self.tmp until commit()
+        from .io import remove_stale_temps
+
+        remove_stale_temps(self.path)
         self.h = math.tan(scene.theta_mean) / 2
         self.c = scene.chain_factor
         self.sites = {p: 0 for p in self.piles}
@@ -324,10 +329,17 @@ class Recorder:
                  "zero, x in grain diameters (P(f): the horizontal axis is 10 f).", ""]
         notes += ["Left out: " + "; ".join(left_out) + "."] if left_out else ["Nothing was left out."]
         self.rec.log("notes", rr.TextDocument("\n".join(notes), media_type=rr.MediaType.MARKDOWN), static=True)
-        self.rec.flush()
+        self.rec.flush(timeout_sec=30.0)
         self.rec.disconnect()
-        os.replace(self.tmp, self.path)
+        self.finished = True
+        if self.commit_on_finish:
+            self.commit()
         return left_out
+
+    def commit(self) -> None:
+        """Put the finished recording in place (the CLI calls this right after the summary is written,
+        so that the two files of one run land together)."""
+        os.replace(self.tmp, self.path)
 
     def _ensemble(self, rr, result) -> None:
         v = result.variables()

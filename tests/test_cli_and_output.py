@@ -194,3 +194,53 @@ def test_large_datasets_are_compressed(tmp_path):
     with h5py.File(path) as f:
         assert f["net_V"].compression == "gzip"
         assert f["lambda"].compression is None        # small ones stay plain
+
+
+def test_full_disk_is_one_line_and_leaves_the_old_file(tmp_path, monkeypatch):
+    """A summary that cannot be written for lack of space: exit 2, "no space left on <dir>", the old
+    file intact, no temporary file (the writer is patched to fail as a full disk does)."""
+    import errno
+
+    from typer.testing import CliRunner
+
+    import granwarp.io as gio
+    from granwarp.cli.main import app
+
+    (tmp_path / "pile-300.h5").write_text("old")
+
+    class Full:
+        def __init__(self, *a, **k):
+            pass
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *a):
+            return False
+
+        def write(self, data):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(gio, "open", Full, raising=False)
+    r = CliRunner().invoke(app, ["simulate", "pile-300", "--runs", "2", "--rows", "20", "--no-record", "-q",
+                                 "--out", str(tmp_path), "--overwrite"])
+    assert r.exit_code == 2, r.output
+    assert "no space left on" in r.stderr and "Traceback" not in r.output
+    assert (tmp_path / "pile-300.h5").read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pile-300.h5"]
+
+
+def test_temporary_files_of_dead_runs_are_removed(tmp_path):
+    import os
+
+    from granwarp.io import remove_stale_temps
+
+    target = tmp_path / "pile-300.h5"
+    dead = tmp_path / ".pile-300.h5.999999999.abc.tmp"     # no such process
+    alive = tmp_path / f".pile-300.h5.{os.getpid()}.abc.tmp"
+    rrd_dead = tmp_path / ".pile-300.rrd.999999999.tmp"
+    for p in (dead, alive, rrd_dead):
+        p.write_text("x")
+    assert remove_stale_temps(target) == [dead]
+    assert remove_stale_temps(tmp_path / "pile-300.rrd") == [rrd_dead]
+    assert alive.exists()
