@@ -226,6 +226,36 @@ class Scene:
         return scene_from_dict(data, source="scene with overrides", text=self.text)
 
 
+def _sweep_problems(data: dict, sweep) -> list[str]:
+    """Every combination of a [sweep] validated up front, so that a bad value stops the run before its
+    first pile, not when the sweep reaches it."""
+    import copy
+    import itertools
+
+    keys = [k for k, _ in sweep]
+    problems = []
+    seen = set()
+    for values in itertools.product(*[v for _, v in sweep]):
+        d = copy.deepcopy({k: v for k, v in data.items() if k != "sweep"})
+        for key, value in zip(keys, values):
+            section, _, name = key.rpartition(".")
+            target = d.setdefault(section, {}) if section else d
+            if not isinstance(target, dict):
+                break
+            target[name] = value
+        try:
+            scene_from_dict(d, source="sweep")
+        except SceneError as e:
+            for p in e.problems:
+                msg = f"sweep {dict(zip(keys, values))}: {p}"
+                if p not in seen:
+                    seen.add(p)
+                    problems.append(msg)
+        if len(problems) >= 10:
+            break
+    return problems
+
+
 def result_key(s: "Scene", runs: bool = True) -> str:
     """What decides a run's result, as text: the scene less where its outputs go, its recording, its
     description and how the work is mapped to threads and launches (workers, batch, capacity, strategy,
@@ -336,13 +366,14 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
                  "a name of letters, digits, '-', '_' and '.', not starting with '.', at most 100 characters")
     if "name" not in data:
         problems.append("name: missing (a name of letters, digits, '-', '_' and '.')")
-    rows = c.get("rows", None, int, pos_int, "an integer >= 1")
+    # the kernels index rows and slots in 32 bits: a row buffer of 2 rows + 32 slots must fit
+    rows = c.get("rows", None, int, lambda v: 1 <= v <= 2**28, "an integer in 1 .. 2**28")
     if "rows" not in data:
         problems.append("rows: missing (an integer >= 1)")
     description = c.get("description", "", str, None, "a string")
     geometry = c.get("geometry", "pile", str, lambda v: v in ("pile", "layer"), "'pile' or 'layer'")
     model = c.get("model", "vector", str, lambda v: v in ("vector", "q"), "'vector' or 'q'")
-    runs = c.get("runs", 16, int, pos_int, "an integer >= 1")
+    runs = c.get("runs", 16, int, lambda v: 1 <= v <= 2**31 - 1, "an integer in 1 .. 2**31 - 1 (pile indices)")
     seed = c.get("seed", 0, int, lambda v: 0 <= v < 2**32, "an integer in 0 .. 4294967295")
     weight = c.get("weight", 1.0, float, lambda v: math.isfinite(v) and v > 0, "a finite number > 0")
     in_range = lambda v: math.isfinite(v) and 0 < v < 90  # noqa: E731
@@ -354,7 +385,7 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
     is_layer = geometry == "layer"
     if not is_layer and "layer" in data:
         problems.append("layer: only allowed with geometry = 'layer'")
-    width = c.get("layer.width", 0, int, lambda v: v >= 3, "an integer >= 3")
+    width = c.get("layer.width", 0, int, lambda v: 3 <= v <= 2**28, "an integer in 3 .. 2**28")
     if is_layer and "width" not in data.get("layer", {}):
         problems.append("layer.width: missing (sites per row of the layer, an integer >= 3)")
     load = c.get("layer.load", "none", str, lambda v: v in ("none", "uniform", "point"),
@@ -415,7 +446,8 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
         problems.append("run.strategy: 'block' runs the vector model only (use 'thread' for model = 'q')")
     tolerance = c.get("solver.tolerance", None, float, lambda v: math.isfinite(v) and 0 < v < 1,
                       "a number between 0 and 1 (exclusive)")
-    max_iterations = c.get("solver.max_iterations", 10_000, int, pos_int, "an integer >= 1")
+    max_iterations = c.get("solver.max_iterations", 10_000, int, lambda v: 1 <= v <= 2**31 - 1,
+                           "an integer in 1 .. 2**31 - 1 (the kernels count in 32 bits)")
     output_dir = c.get("output.dir", "recordings", str, lambda v: v.strip() != "", "a non-empty path")
     hdf5 = c.get("output.hdf5", True, bool, None, "true or false")
     recording = c.get("recording.enabled", False, bool, None, "true or false")
@@ -431,6 +463,8 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
             sweep.append((key, tuple(values)))
 
     problems += c.problems
+    if not problems and sweep:
+        problems += _sweep_problems(data, sweep)
     if problems:
         raise SceneError(problems, source)
     return Scene(

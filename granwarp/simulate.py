@@ -7,7 +7,7 @@ import os
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -122,6 +122,51 @@ def auto_batch(scene: Scene, workers: int = 1) -> int:
     return int(max(1, min(share, (256 << 20) // per_pile, 8)))
 
 
+def memory_needed(scene: Scene, n_workers: int) -> int:
+    """Bytes a run holds at once, roughly: the row buffers of the batches in flight (auto_batch's
+    per-pile estimate), their per-row outputs, and the accumulators (per row and per floor slot)."""
+    width = scene.layer_width if scene.geometry == "layer" else 2 * scene.rows + 32
+    per_pile = width * 8 * (4 + 6) + scene.rows * 12
+    if scene.backend == "cuda":
+        per_pile += width * 8 * 2 + scene.rows * 8
+    batch = auto_batch(scene, n_workers)
+    in_flight = batch * (n_workers if scene.backend == "cpu" else 1)
+    outputs = in_flight * scene.rows * (4 * 3 + 8 * 2)
+    accumulators = scene.rows * 8 * 12 + width * 8 * 12
+    pile_lists = scene.runs * 8 * 3          # the pile indices and their batches, as int64 arrays
+    return int(in_flight * per_pile + outputs + accumulators + pile_lists)
+
+
+def memory_available(device: str) -> int | None:
+    """Bytes free for a run: the host's MemAvailable, or the CUDA device's free memory."""
+    if device != "cpu":
+        import warp as wp
+
+        try:
+            return int(wp.get_device(device).free_memory)
+        except Exception:
+            return None
+    try:
+        for line in open("/proc/meminfo"):
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
+def check_memory(scene: Scene, device: str, n_workers: int) -> None:
+    need, have = memory_needed(scene, n_workers), memory_available(device)
+    if have is not None and need > 0.8 * have:
+        where = "on the GPU" if device != "cpu" else "on this machine"
+        raise GranwarpError(
+            f"this run needs about {need / 2**30:.1f} GiB of memory ({scene.rows} rows, rows up to "
+            f"{(scene.layer_width if scene.geometry == 'layer' else 2 * scene.rows + 32):,} slots wide, "
+            f"{auto_batch(scene, n_workers)} piles per batch x {n_workers} worker(s), {scene.runs:,} piles); "
+            f"{have / 2**30:.1f} GiB are "
+            f"available {where}. Use fewer rows or piles, or a smaller run.batch")
+
+
 def workers_for(scene: Scene, device: str, workers: int | None) -> int:
     # Warp's cooperative CPU blocks (the block strategy on the CPU) are not safe to launch from two
     # threads at once: that strategy runs on one worker here (it is for checking the CUDA kernel)
@@ -168,6 +213,9 @@ def simulate(
         scene = load_scene(scene)
     if overrides:
         scene = scene.with_overrides(**overrides)
+    if piles is None:
+        # before the pile list exists: 10**9 piles are 8 GB of indices alone
+        check_memory(scene, device_for(scene.backend), workers_for(scene, device_for(scene.backend), workers))
     ids = np.arange(scene.runs) if piles is None else np.asarray(list(piles), dtype=np.int64)
     if ids.ndim != 1 or len(ids) == 0 or ids.min() < 0 or ids.max() >= 2**31:
         raise GranwarpError("piles must be a non-empty list of pile indices in 0 .. 2**31 - 1")
@@ -181,6 +229,8 @@ def simulate(
     plan, params = scene.plan(), scene.params()
     acc = _accumulators(scene)
     n_workers = workers_for(scene, device, workers)
+    if piles is not None:
+        check_memory(replace(scene, runs=len(ids)), device, n_workers)
     batch = auto_batch(scene, n_workers)
     total = len(ids) * scene.rows
     done = 0

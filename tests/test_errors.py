@@ -85,3 +85,37 @@ def test_option_misuse_names_the_option(tmp_path):
         assert r.exit_code == 2 and want in r.stderr, (extra, r.output)
         assert "Traceback" not in r.output
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("sweep, want", [
+    ('rows = ["x"]', "sweep {'rows': 'x'}: rows: must be an integer"),
+    ("rows = [-1]", "sweep {'rows': -1}: rows: must be an integer"),
+    ("weight = [nan]", "sweep {'weight': nan}: weight: must be a finite number"),
+    ('"angles.min_deg" = [70.0]', "min_deg (70.0) must not exceed max_deg"),
+    ("rows = [30]", "observables.depths: every depth must be in 1 .. 30"),
+])
+def test_every_sweep_value_is_validated_before_the_run(sweep, want):
+    text = f'name = "s"\nrows = 100\n[observables]\nstress = true\ndepths = [50]\n[sweep]\n{sweep}\n'
+    with pytest.raises(gw.SceneError) as e:
+        gw.parse_scene(text)
+    assert want in str(e.value)
+
+
+@pytest.mark.parametrize("text, want", [
+    ("rows = 1000000000\n", "rows: must be an integer in 1 .. 2**28"),
+    ("rows = 10\nruns = 4294967296\n", "runs: must be an integer in 1 .. 2**31 - 1"),
+    ("rows = 10\n[solver]\nmax_iterations = 2147483648\n", "solver.max_iterations: must be an integer in 1 .. 2**31 - 1"),
+    ('rows = 10\ngeometry = "layer"\n[layer]\nwidth = 2000000000\n', "layer.width: must be an integer in 3 .. 2**28"),
+])
+def test_sizes_beyond_what_the_kernels_index_are_refused(text, want):
+    with pytest.raises(gw.SceneError, match=want.replace("*", r"\*").replace(".", r"\.")):
+        gw.parse_scene('name = "big"\n' + text)
+
+
+def test_a_run_that_cannot_fit_in_memory_is_refused_before_it_starts():
+    from granwarp.simulate import check_memory
+
+    s = gw.parse_scene('name = "big"\nrows = 100000000\nruns = 1\n')
+    with pytest.raises(gw.GranwarpError, match=r"needs about \d+\.\d GiB of memory .* GiB are available"):
+        gw.simulate(s)
+    check_memory(gw.parse_scene('name = "small"\nrows = 100\n'), "cpu", 2)   # fits: no error
