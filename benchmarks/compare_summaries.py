@@ -17,6 +17,20 @@ import numpy as np
 COUNTERS = ("iterations_mean", "iterations_max", "residual_max", "site_balance_max", "floor_balance_max")
 
 
+def force_difference(ref, other) -> tuple[bool, float]:
+    """(same rows?, largest force difference relative to its row's largest load) between the stored
+    networks of two runs of the same piles."""
+    worst, same = 0.0, True
+    for p in ref.networks:
+        for x, y in zip(ref.networks[p], other.networks[p]):
+            if not np.array_equal(x.k, y.k):
+                same = False
+                continue
+            for f in ("V", "Ax", "f1", "f2", "R", "L"):
+                worst = max(worst, float(np.abs(getattr(x, f) - getattr(y, f)).max() / x.V.max()))
+    return same, worst
+
+
 def compare(va: dict, vb: dict) -> tuple[list[tuple[str, float]], dict, int]:
     """(physics [(name, relative difference)] worst first, counters {name: (a, b)}, sites moved in the histogram)."""
     phys, counters, moved = [], {}, 0

@@ -85,15 +85,9 @@ def main() -> None:
     if not a.skip_check:
         g = gw.simulate(scene(300, 8, "cuda", extra=bd), networks=8)
         c = gw.simulate(scene(300, 8, "cpu", extra='strategy = "thread"\n'), networks=8)
-        worst = 0.0
-        same_rows = True
-        for p in c.networks:
-            for x, y in zip(c.networks[p], g.networks[p]):
-                if not np.array_equal(x.k, y.k):
-                    same_rows = False
-                    continue
-                for f in ("V", "Ax", "f1", "f2", "R", "L"):
-                    worst = max(worst, float(np.abs(getattr(x, f) - getattr(y, f)).max() / x.V.max()))
+        from compare_summaries import force_difference
+
+        same_rows, worst = force_difference(c, g)
         from compare_summaries import compare
 
         phys, counters, moved = compare(c.variables(), g.variables())

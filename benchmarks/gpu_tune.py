@@ -25,6 +25,9 @@ import numpy as np
 
 import granwarp as gw
 
+sys.path.insert(0, __import__("os").path.dirname(__file__))
+from compare_summaries import force_difference  # noqa: E402
+
 OBS = "[observables]\nstress = true\nforce_distribution = true\nchains = true\n"
 
 
@@ -35,18 +38,6 @@ def scene(rows, runs, backend, precision="float64", extra=""):
 
 def log(*a):
     print(*a, flush=True)
-
-
-def force_difference(c, g):
-    worst, same = 0.0, True
-    for p in c.networks:
-        for x, y in zip(c.networks[p], g.networks[p]):
-            if not np.array_equal(x.k, y.k):
-                same = False
-                continue
-            for f in ("V", "Ax", "f1", "f2", "R", "L"):
-                worst = max(worst, float(np.abs(getattr(x, f) - getattr(y, f)).max() / x.V.max()))
-    return same, worst
 
 
 def main() -> None:

@@ -62,22 +62,31 @@ def _run_shard(scene: Scene, lo: int, hi: int):
     return res, {"host": socket.gethostname(), "pid": os.getpid(), "piles": [lo, hi]}
 
 
+def _claim_folder(folder: Path, key: str, payload: dict, mismatch: str) -> None:
+    """A checkpoint folder belongs to one fingerprint: refuse another's, or a damaged fingerprint, with
+    the folder named; claim a new folder."""
+    meta = folder / "fingerprint.json"
+    if meta.exists():
+        try:
+            have = json.loads(meta.read_text())["fingerprint"]
+        except (ValueError, KeyError, TypeError):
+            raise GranwarpError(f"{meta}: not a granwarp checkpoint fingerprint (empty or damaged); "
+                                f"remove {folder} to start over") from None
+        if have != key:
+            raise GranwarpError(f"{folder}: {mismatch} (fingerprint {have}, this run {key}); remove the folder "
+                                f"to start over, or run the scene that made them")
+    else:
+        folder.mkdir(parents=True, exist_ok=True)
+        with atomic_path(meta) as tmp:
+            tmp.write_text(json.dumps({"fingerprint": key, **payload}))
+
+
 class Checkpoints:
     def __init__(self, folder: Path, scene: Scene, ranges):
         self.folder = Path(folder)
         self.key = fingerprint(scene, ranges)
-        meta = self.folder / "fingerprint.json"
-        if meta.exists():
-            have = json.loads(meta.read_text()).get("fingerprint")
-            if have != self.key:
-                raise GranwarpError(f"{self.folder}: these checkpoints were made for a different scene or shard "
-                                    f"layout (fingerprint {have}, this run {self.key}); remove the folder to start "
-                                    f"over, or run the scene that made them")
-        else:
-            self.folder.mkdir(parents=True, exist_ok=True)
-            with atomic_path(meta) as tmp:
-                tmp.write_text(json.dumps({"fingerprint": self.key, "scene_toml": scene_to_toml(scene),
-                                           "shards": ranges}))
+        _claim_folder(self.folder, self.key, {"scene_toml": scene_to_toml(scene), "shards": ranges},
+                      "these checkpoints were made for a different scene or shard layout")
 
     def path(self, i: int) -> Path:
         return self.folder / f"shard-{i:05d}.pkl"
@@ -210,23 +219,8 @@ class PileCheckpoints:
         self.folder = Path(folder)
         self.size = size
         self.key = _local_fingerprint(scene, size)
-        meta = self.folder / "fingerprint.json"
-        if meta.exists():
-            try:
-                have = json.loads(meta.read_text())
-                have_key, have_size = have["fingerprint"], int(have["shard_piles"])
-            except (ValueError, KeyError, TypeError):
-                raise GranwarpError(f"{meta}: not a granwarp checkpoint fingerprint (empty or damaged); "
-                                    f"remove {self.folder} to start over") from None
-            if have_key != self.key:
-                raise GranwarpError(f"{self.folder}: these checkpoints were made for a different scene "
-                                    f"(or --shard-piles {have_size}); remove the folder to start over, or "
-                                    f"run the scene that made them")
-        else:
-            self.folder.mkdir(parents=True, exist_ok=True)
-            with atomic_path(meta) as tmp:
-                tmp.write_text(json.dumps({"fingerprint": self.key, "shard_piles": size,
-                                           "scene_toml": scene_to_toml(scene)}))
+        _claim_folder(self.folder, self.key, {"shard_piles": size, "scene_toml": scene_to_toml(scene)},
+                      "these checkpoints were made for a different scene (or another --shard-piles)")
 
     def path(self, lo: int, hi: int) -> Path:
         return self.folder / f"piles-{lo:08d}-{hi:08d}.pkl"
