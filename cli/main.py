@@ -95,6 +95,7 @@ def simulate(
     if live and not s.recording:
         _fail("--live: this run writes no recording (add --record, or set [recording] enabled = true)")
     target = Path(s.output_dir) / f"{s.name}.h5"
+    _check_out_dir(Path(s.output_dir))
     if s.hdf5 and target.exists() and target.is_dir():
         _fail(f"--out: {target} is a folder, not a file path")
     from granwarp.io import remove_stale_temps
@@ -221,6 +222,21 @@ def simulate(
             typer.echo(f"  recording left out: {line}")
 
 
+def _check_out_dir(folder: Path) -> None:
+    """Before the first pile: the output folder can be made and written (nothing is created here)."""
+    import os
+
+    p = folder
+    while not p.exists():
+        if p.parent == p:
+            break
+        p = p.parent
+    if p.exists() and not p.is_dir():
+        _fail(f"--out: {p} is a file, not a folder (output would go to {folder})")
+    if p.exists() and not os.access(p, os.W_OK | os.X_OK):
+        _fail(f"--out: {p} is not writable (output would go to {folder})")
+
+
 def _write_failed(target: Path, e: BaseException) -> None:
     """One line for a summary that could not be written (the old file, if any, is left as it was)."""
     import errno
@@ -316,6 +332,7 @@ def compare(
         _fail(str(e))
     if not quiet:
         typer.echo(f"comparing on {s.runs} piles x {s.rows} rows: vector model, then q-model", err=True)
+    _check_out_dir(Path(s.output_dir))
     try:
         vec, q, extra, coords, attrs = run_compare(s)
     except GranwarpError as e:

@@ -244,3 +244,17 @@ def test_temporary_files_of_dead_runs_are_removed(tmp_path):
     assert remove_stale_temps(target) == [dead]
     assert remove_stale_temps(tmp_path / "pile-300.rrd") == [rrd_dead]
     assert alive.exists()
+
+
+def test_an_output_folder_under_a_file_is_refused_before_the_run(tmp_path):
+    from typer.testing import CliRunner
+
+    from granwarp.cli.main import app
+
+    f = tmp_path / "a-file"
+    f.write_text("x")
+    for cmd in (["simulate", "pile-300", "--rows", "10", "--runs", "1"], ["compare", "--rows", "10", "--runs", "1"]):
+        r = CliRunner().invoke(app, cmd + ["--out", str(f / "sub"), "-q"])
+        assert r.exit_code == 2 and "is a file, not a folder" in r.stderr, r.output
+        assert "Traceback" not in r.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]
