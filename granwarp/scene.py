@@ -367,13 +367,13 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
     if "name" not in data:
         problems.append("name: missing (a name of letters, digits, '-', '_' and '.')")
     # the kernels index rows and slots in 32 bits: a row buffer of 2 rows + 32 slots must fit
-    rows = c.get("rows", None, int, lambda v: 1 <= v <= 2**28, "an integer in 1 .. 2**28")
+    rows = c.get("rows", None, int, lambda v: 1 <= v <= 2**28, "an integer >= 1 and at most 2**28")
     if "rows" not in data:
         problems.append("rows: missing (an integer >= 1)")
     description = c.get("description", "", str, None, "a string")
     geometry = c.get("geometry", "pile", str, lambda v: v in ("pile", "layer"), "'pile' or 'layer'")
     model = c.get("model", "vector", str, lambda v: v in ("vector", "q"), "'vector' or 'q'")
-    runs = c.get("runs", 16, int, lambda v: 1 <= v <= 2**31 - 1, "an integer in 1 .. 2**31 - 1 (pile indices)")
+    runs = c.get("runs", 16, int, lambda v: 1 <= v <= 2**31 - 1, "an integer >= 1 and at most 2**31 - 1 (pile indices)")
     seed = c.get("seed", 0, int, lambda v: 0 <= v < 2**32, "an integer in 0 .. 4294967295")
     weight = c.get("weight", 1.0, float, lambda v: math.isfinite(v) and v > 0, "a finite number > 0")
     in_range = lambda v: math.isfinite(v) and 0 < v < 90  # noqa: E731
@@ -385,7 +385,7 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
     is_layer = geometry == "layer"
     if not is_layer and "layer" in data:
         problems.append("layer: only allowed with geometry = 'layer'")
-    width = c.get("layer.width", 0, int, lambda v: 3 <= v <= 2**28, "an integer in 3 .. 2**28")
+    width = c.get("layer.width", 0, int, lambda v: 3 <= v <= 2**28, "an integer >= 3 and at most 2**28")
     if is_layer and "width" not in data.get("layer", {}):
         problems.append("layer.width: missing (sites per row of the layer, an integer >= 3)")
     load = c.get("layer.load", "none", str, lambda v: v in ("none", "uniform", "point"),
@@ -447,7 +447,7 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
     tolerance = c.get("solver.tolerance", None, float, lambda v: math.isfinite(v) and 0 < v < 1,
                       "a number between 0 and 1 (exclusive)")
     max_iterations = c.get("solver.max_iterations", 10_000, int, lambda v: 1 <= v <= 2**31 - 1,
-                           "an integer in 1 .. 2**31 - 1 (the kernels count in 32 bits)")
+                           "an integer >= 1 and at most 2**31 - 1 (the kernels count in 32 bits)")
     output_dir = c.get("output.dir", "recordings", str, lambda v: v.strip() != "", "a non-empty path")
     hdf5 = c.get("output.hdf5", True, bool, None, "true or false")
     recording = c.get("recording.enabled", False, bool, None, "true or false")

@@ -76,8 +76,8 @@ def test_scenes_lists_builtins(runner):
 
 
 @pytest.mark.parametrize("args,message", [
-    (["--runs", "0"], "runs: must be an integer >= 1, got 0"),
-    (["--rows", "-3"], "rows: must be an integer >= 1, got -3"),
+    (["--runs", "0"], "runs: must be an integer >= 1 and at most 2**31 - 1 (pile indices), got 0"),
+    (["--rows", "-3"], "rows: must be an integer >= 1 and at most 2**28, got -3"),
     (["--precision", "float16"], "run.precision: must be 'float64' or 'float32'"),
     (["--backend", "gpu"], "run.backend: must be 'cpu' or 'cuda'"),
     (["--seed", "-1"], "seed: must be an integer in 0 .. 4294967295"),

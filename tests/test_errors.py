@@ -89,7 +89,7 @@ def test_option_misuse_names_the_option(tmp_path):
 
 @pytest.mark.parametrize("sweep, want", [
     ('rows = ["x"]', "sweep {'rows': 'x'}: rows: must be an integer"),
-    ("rows = [-1]", "sweep {'rows': -1}: rows: must be an integer"),
+    ("rows = [-1]", "sweep {'rows': -1}: rows: must be an integer >= 1"),
     ("weight = [nan]", "sweep {'weight': nan}: weight: must be a finite number"),
     ('"angles.min_deg" = [70.0]', "min_deg (70.0) must not exceed max_deg"),
     ("rows = [30]", "observables.depths: every depth must be in 1 .. 30"),
@@ -102,10 +102,10 @@ def test_every_sweep_value_is_validated_before_the_run(sweep, want):
 
 
 @pytest.mark.parametrize("text, want", [
-    ("rows = 1000000000\n", "rows: must be an integer in 1 .. 2**28"),
-    ("rows = 10\nruns = 4294967296\n", "runs: must be an integer in 1 .. 2**31 - 1"),
-    ("rows = 10\n[solver]\nmax_iterations = 2147483648\n", "solver.max_iterations: must be an integer in 1 .. 2**31 - 1"),
-    ('rows = 10\ngeometry = "layer"\n[layer]\nwidth = 2000000000\n', "layer.width: must be an integer in 3 .. 2**28"),
+    ("rows = 1000000000\n", "rows: must be an integer >= 1 and at most 2**28"),
+    ("rows = 10\nruns = 4294967296\n", "runs: must be an integer >= 1 and at most 2**31 - 1"),
+    ("rows = 10\n[solver]\nmax_iterations = 2147483648\n", "solver.max_iterations: must be an integer >= 1 and at most 2**31 - 1"),
+    ('rows = 10\ngeometry = "layer"\n[layer]\nwidth = 2000000000\n', "layer.width: must be an integer >= 3 and at most 2**28"),
 ])
 def test_sizes_beyond_what_the_kernels_index_are_refused(text, want):
     with pytest.raises(gw.SceneError, match=want.replace("*", r"\*").replace(".", r"\.")):
