@@ -258,3 +258,17 @@ def test_an_output_folder_under_a_file_is_refused_before_the_run(tmp_path):
         assert r.exit_code == 2 and "is a file, not a folder" in r.stderr, r.output
         assert "Traceback" not in r.output
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]
+
+
+def test_help_lists_the_choices_of_choice_options():
+    import os
+
+    from typer.testing import CliRunner
+
+    from granwarp.cli.main import app
+
+    r = CliRunner().invoke(app, ["simulate", "--help"], env={**os.environ, "COLUMNS": "200"})
+    for choices in ("[cpu|cuda]", "[float64|float32]", "[lambda|sigma_yy|mc_outer|tail_slope|v_mean]"):
+        assert choices in r.output
+    r = CliRunner().invoke(app, ["bench", "--help"], env={**os.environ, "COLUMNS": "200"})
+    assert "[numba|numpy]" in r.output and "[float64|float32]" in r.output
