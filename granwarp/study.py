@@ -316,6 +316,10 @@ def write_study(st: Study, out_dir) -> tuple[list, list[str]]:
         rel = np.array([abs(r[n][1] / r[n][0]) for r in st.sizes])
         line = ax[0, 0].loglog(secs, rel, "o", label=n)[0]
         ax[0, 0].loglog(secs, st.fit[n]["relative_A"] / np.sqrt(N), "-", color=line.get_color(), lw=0.8)
+    from matplotlib.ticker import NullFormatter
+
+    # a log axis over less than a decade labels its minor ticks too, and they overlap
+    ax[0, 0].xaxis.set_minor_formatter(NullFormatter())
     ax[0, 0].set_xlabel("wall time (s)")
     ax[0, 0].set_ylabel("relative standard error")
     ax[0, 0].set_title("(a) ensemble size: error ~ 1/sqrt(N), time ~ N")
@@ -325,17 +329,27 @@ def write_study(st: Study, out_dir) -> tuple[list, list[str]]:
     xs = np.arange(len(names))
     ax[0, 1].bar(xs - 0.2, dev, 0.4, label="float32 - float64 (relative)")
     ax[0, 1].bar(xs + 0.2, err, 0.4, label="float64 standard error (relative)")
-    ax[0, 1].set_xticks(xs, names, fontsize=8)
+    ax[0, 1].set_xticks(xs, names, fontsize=8, rotation=20)
+    ax[0, 1].set_ylabel("relative size")
     ax[0, 1].set_yscale("log")
     ax[0, 1].set_title(f"(b) precision: float32 is {st.precision['speedup']:.2f}x faster")
     ax[0, 1].legend(fontsize=8)
     tsec = np.array([r["seconds"] for r in st.tolerance])
+    tols = np.array([r["tolerance"] for r in st.tolerance])
+    zero_at = set()
     for n in names:
-        d = np.array([max(r[n], 1e-17) for r in st.tolerance])
-        ax[1, 0].loglog([r["tolerance"] for r in st.tolerance], d, "o-", label=n)
+        # an exact zero (the same result as the tightest tolerance) has no place on a log axis: it is
+        # left out of the curve and said in the title, not drawn at an invented 1e-17
+        d = np.array([r[n] for r in st.tolerance], dtype=float)
+        ok = d > 0
+        zero_at.update(tols[~ok].tolist())
+        if ok.any():
+            ax[1, 0].loglog(tols[ok], d[ok], "o-", label=n)
     ax[1, 0].set_xlabel("fixpoint tolerance")
     ax[1, 0].set_ylabel("relative change against the tightest")
-    ax[1, 0].set_title(f"(c) tolerance: {tsec.min():.2f} to {tsec.max():.2f} s")
+    zeros = ", ".join(f"{t:g}" for t in sorted(zero_at))
+    ax[1, 0].set_title(f"(c) tolerance: {tsec.min():.2f} to {tsec.max():.2f} s"
+                       + (f"\n(no change at all at {zeros}: not drawn)" if zeros else ""), fontsize=10)
     ax[1, 0].legend(fontsize=8)
     rows = np.array([r["rows"] for r in st.depth])
     for k in ("lambda", "tail_slope", "mc_excess"):
@@ -345,9 +359,11 @@ def write_study(st: Study, out_dir) -> tuple[list, list[str]]:
     t2.plot(rows, [r["seconds_per_pile"] for r in st.depth], "k:", label="s per pile")
     t2.set_ylabel("seconds per pile (dotted)")
     ax[1, 1].set_xlabel("rows")
+    ax[1, 1].set_ylabel("value (lambda, tail slope, MC excess)")
     ax[1, 1].set_title("(d) depth: finite-size trends and cost")
     ax[1, 1].legend(fontsize=8)
     fig.suptitle(f"what accuracy costs: scene {st.scene.name}")
+    fig.tight_layout()
     written.append(_save(fig, out / f"{st.scene.name}-accuracy.png"))
     plt.close("all")
     return written, skipped
