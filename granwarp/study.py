@@ -350,7 +350,8 @@ def write_study(st: Study, out_dir) -> tuple[list, list[str]]:
     zeros = ", ".join(f"{t:g}" for t in sorted(zero_at))
     ax[1, 0].set_title(f"(c) tolerance: {tsec.min():.2f} to {tsec.max():.2f} s"
                        + (f"\n(no change at all at {zeros}: not drawn)" if zeros else ""), fontsize=10)
-    ax[1, 0].legend(fontsize=8)
+    if ax[1, 0].get_legend_handles_labels()[0]:
+        ax[1, 0].legend(fontsize=8)
     rows = np.array([r["rows"] for r in st.depth])
     for k in ("lambda", "tail_slope", "mc_excess"):
         if all(k in r for r in st.depth):
