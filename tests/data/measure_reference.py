@@ -1,7 +1,12 @@
 """Measures the reference values of tests/test_paper_claims.py on piles 16..271 of pile-400 (the tests run
 piles 0..15, so the two are independent samples). Run from the repository root; writes
 tests/data/pile400_reference.json."""
-import granwarp as gw, numpy as np, math, json
+import json
+
+import numpy as np
+
+import granwarp as gw
+
 s = gw.load_scene("pile-400").with_overrides(runs=272)
 res = gw.simulate(s, piles=range(16, 272), networks=[])
 v = res.variables()
