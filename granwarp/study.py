@@ -279,7 +279,8 @@ def write_study(st: Study, out_dir) -> tuple[list, list[str]]:
     coords = {
         "piles": (np.array([r["piles"] for r in st.sizes]), "1", "ensemble size"),
         "tolerance": (np.array([r["tolerance"] for r in st.tolerance]), "1", "fixpoint tolerance (of a row's max V)"),
-        "rows": (np.array([r["rows"] for r in st.depth]), "rows", "pile depth"),
+        # the same name and meaning as the summaries' depth: rows from the top
+        "depth": (np.array([r["rows"] for r in st.depth]), "rows", "pile depth: rows from the top"),
     }
     v = {"seconds": Var(("piles",), np.array([r["seconds"] for r in st.sizes]), _attrs("s", "wall time for the piles"))}
     for n in names:
@@ -293,11 +294,11 @@ def write_study(st: Study, out_dir) -> tuple[list, list[str]]:
     v["tolerance_seconds"] = Var(("tolerance",), np.array([r["seconds"] for r in st.tolerance]), _attrs("s", "wall time"))
     v["tolerance_sweeps"] = Var(("tolerance",), np.array([r["iterations_mean"] for r in st.tolerance]), _attrs(
         "1", "mean fixpoint sweep pairs per row"))
-    v["depth_seconds_per_pile"] = Var(("rows",), np.array([r["seconds_per_pile"] for r in st.depth]), _attrs("s", "cost per pile"))
+    v["depth_seconds_per_pile"] = Var(("depth",), np.array([r["seconds_per_pile"] for r in st.depth]), _attrs("s", "cost per pile"))
     for k in ("lambda", "tail_slope", "mc_excess"):
         if all(k in r for r in st.depth):
-            v[f"depth_{k}"] = Var(("rows",), np.array([r[k][0] for r in st.depth]), _attrs("1", f"{k} against depth"))
-            v[f"depth_{k}_stderr"] = Var(("rows",), np.array([r[k][1] for r in st.depth]), _attrs("1", "its standard error"))
+            v[f"depth_{k}"] = Var(("depth",), np.array([r[k][0] for r in st.depth]), _attrs("1", f"{k} against depth"))
+            v[f"depth_{k}_stderr"] = Var(("depth",), np.array([r[k][1] for r in st.depth]), _attrs("1", "its standard error"))
     attrs = {"scene_toml": scene_to_toml(st.scene), "float32_speedup": np.float64(st.precision["speedup"]),
              "float32_bond_force_deviation": np.float64(st.precision["bond_force_deviation"]),
              "seconds_per_pile": np.float64(st.fit["seconds_per_pile"]), "table": study_table(st)}
