@@ -31,9 +31,10 @@ from .site import bond_forces
 
 # histogram of the inner-site loads at the measured depths, in fine bins of log2(V / v_scale):
 # HIST_PER_OCTAVE bins per octave from 2^HIST_LOG2_MIN to 2^HIST_LOG2_MAX (bins 1 .. HIST_BINS), bin 0
-# below, bin HIST_BINS + 1 above. Bins narrow in log f nest finely in both the log and the linear output
-# bins of f = V / <V> (<V> is known only at the end), so apportioning a fine bin by overlap is exact to
-# well under 1% (ForceStats.density). Sites that carry only their own weight (V - W <= tol, the arching
+# below, bin HIST_BINS + 1 above. Fine bins 0.034% wide in f lie many to an output bin of f = V / <V>
+# (log or linear; <V> is known only at the end), so apportioning each fine bin by overlap
+# (ForceStats.density) is within 1% of the exact count in every bin of 100 sites or more (measured up
+# to 0.9%, tests/test_pf_exact.py): what is left is one straddled fine bin at each edge. Sites that carry only their own weight (V - W <= tol, the arching
 # point mass) are counted apart (force_sums[..., 5]) and not histogrammed: a point mass must land in one
 # output bin, not be spread over a fine bin's width.
 HIST_PER_OCTAVE = 2048

@@ -458,11 +458,12 @@ class ForceStats:
     """P(f) of f = V / <V> over the inner sites (|x| <= r/2) of each measured row, the arching weight
     P(V = W), the exponential tail slope, and the adjacent-load correlation.
 
-    The kernels histogram log2(V / v_scale(r)) in fine bins (256 per octave, kernels.hist_bin), so
+    The kernels histogram log2(V / v_scale(r)) in fine bins (2048 per octave, kernels.hist_bin), so
     batches merge by adding counts and <V>, known only at the end, rescales the bins; the sites that
     carry only their weight are counted apart and put back as a point mass at f = W / <V>. An output bin
-    takes each fine bin by overlap (uniform density within a fine bin, 0.27% wide in f): within 0.1% of
-    the exact density wherever a bin holds enough sites to tell (tests/test_pf_exact.py). Standard
+    takes each fine bin by overlap (uniform density within a fine bin, 0.034% wide in f): within 1% of
+    the density counted site by site in every bin of 100 sites or more (measured up to 0.9%,
+    tests/test_pf_exact.py). Standard
     errors: <V>, the correlation and the arching weight by the delta method over piles (sites of one pile
     are correlated); P(f) bins by Poisson counts; the tail slope by maximum likelihood,
     s = 1 / mean(f - f0) over f > f0, error s / sqrt(n).

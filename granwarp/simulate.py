@@ -213,9 +213,10 @@ def simulate(
         scene = load_scene(scene)
     if overrides:
         scene = scene.with_overrides(**overrides)
-    if piles is None:
-        # before the pile list exists: 10**9 piles are 8 GB of indices alone
-        check_memory(scene, device_for(scene.backend), workers_for(scene, device_for(scene.backend), workers))
+    device = device_for(scene.backend)
+    n_workers = workers_for(scene, device, workers)
+    # before the pile list exists: 10**9 piles are 8 GB of indices alone
+    check_memory(scene if piles is None else replace(scene, runs=max(1, len(piles))), device, n_workers)
     ids = np.arange(scene.runs) if piles is None else np.asarray(list(piles), dtype=np.int64)
     if ids.ndim != 1 or len(ids) == 0 or ids.min() < 0 or ids.max() >= 2**31:
         raise GranwarpError("piles must be a non-empty list of pile indices in 0 .. 2**31 - 1")
@@ -225,12 +226,8 @@ def simulate(
     recorded = set(recorder.piles) if recorder is not None else set()
     if recorded - set(ids.tolist()):
         raise GranwarpError(f"recorded piles {sorted(recorded - set(ids.tolist()))} are not in this run")
-    device = device_for(scene.backend)
     plan, params = scene.plan(), scene.params()
     acc = _accumulators(scene)
-    n_workers = workers_for(scene, device, workers)
-    if piles is not None:
-        check_memory(replace(scene, runs=len(ids)), device, n_workers)
     batch = auto_batch(scene, n_workers)
     total = len(ids) * scene.rows
     done = 0

@@ -3,7 +3,7 @@
 The summary's pf_linear and pf_log (from the kernels' fine log2 histogram, merged over batches) are
 compared with the density counted directly from the full networks of the same piles (network_piles
 covers every pile), at two depths, for the vector model and the q-model. Tolerance: 1% in every bin
-that holds 100 sites or more (the fine bins are 0.068% wide in f; what is left is one straddled fine
+that holds 100 sites or more (the fine bins are 0.034% wide in f; what is left is one straddled fine
 bin at each edge of an output bin).
 """
 
