@@ -50,8 +50,12 @@ def shard_ranges(scene: Scene, shards: int | None = None) -> list[tuple[int, int
     return [(a, min(a + size, n)) for a in range(0, n, size)]
 
 
+# the format of the pickled accumulators: checkpoints of another format are refused, not half-read
+ACCUMULATOR_FORMAT = 2      # 2: exact sums (exact.ExactSum)
+
+
 def fingerprint(scene: Scene, ranges) -> str:
-    text = scene_to_toml(scene) + json.dumps(ranges)
+    text = scene_to_toml(scene) + json.dumps(ranges) + f"|format={ACCUMULATOR_FORMAT}"
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -86,7 +90,7 @@ class Checkpoints:
         self.folder = Path(folder)
         self.key = fingerprint(scene, ranges)
         _claim_folder(self.folder, self.key, {"scene_toml": scene_to_toml(scene), "shards": ranges},
-                      "these checkpoints were made for a different scene or shard layout")
+                      "these checkpoints were made for a different scene or shard layout, or by an older granwarp")
 
     def path(self, i: int) -> Path:
         return self.folder / f"shard-{i:05d}.pkl"
@@ -207,7 +211,8 @@ def sweep_scenes(scene: Scene) -> list[tuple[str, Scene, dict]]:
 
 def _local_fingerprint(scene: Scene, size: int) -> str:
     # not runs: a later run may add piles
-    return hashlib.sha256((result_key(scene, runs=False) + f"|shard={size}").encode()).hexdigest()[:16]
+    text = result_key(scene, runs=False) + f"|shard={size}|format={ACCUMULATOR_FORMAT}"
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 class PileCheckpoints:
@@ -220,7 +225,7 @@ class PileCheckpoints:
         self.size = size
         self.key = _local_fingerprint(scene, size)
         _claim_folder(self.folder, self.key, {"shard_piles": size, "scene_toml": scene_to_toml(scene)},
-                      "these checkpoints were made for a different scene (or another --shard-piles)")
+                      "these checkpoints were made for a different scene (or another --shard-piles, or by an older granwarp)")
 
     def path(self, lo: int, hi: int) -> Path:
         return self.folder / f"piles-{lo:08d}-{hi:08d}.pkl"

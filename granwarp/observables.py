@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .exact import ExactSum, cov_of_means, exact_mean
+
 
 @dataclass
 class Var:
@@ -37,35 +39,61 @@ def _attrs(units: str, long_name: str, **more) -> dict:
 
 @dataclass
 class Moments:
-    """Count, sum and sum of squares of a per-pile quantity (any shape), over piles."""
+    """Count, sum and sum of squares of a per-pile quantity (any shape), over piles, summed exactly
+    (exact.ExactSum): the same bits whatever the batches, workers or shards, and variances without
+    cancellation."""
 
     n: int
-    s1: np.ndarray
-    s2: np.ndarray
+    S1: ExactSum
+    S2: ExactSum
 
     @classmethod
     def zeros(cls, shape) -> "Moments":
-        return cls(0, np.zeros(shape), np.zeros(shape))
+        return cls(0, ExactSum(shape), ExactSum(shape))
 
     def add(self, samples: np.ndarray) -> None:
         """samples: (piles, *shape)."""
-        x = np.asarray(samples, dtype=np.float64)
+        x = np.asarray(samples)
+        if not (np.issubdtype(x.dtype, np.integer) or x.dtype == np.bool_):
+            x = x.astype(np.float64, copy=False)
+        else:
+            x = x.astype(np.int64, copy=False)
         self.n += x.shape[0]
-        self.s1 = self.s1 + x.sum(axis=0)
-        self.s2 = self.s2 + (x * x).sum(axis=0)
+        self.S1.add(x)
+        self.S2.add_products(x[..., None], [0], [0])
 
     def merged(self, other: "Moments") -> "Moments":
-        return Moments(self.n + other.n, self.s1 + other.s1, self.s2 + other.s2)
+        return Moments(self.n + other.n, self.S1.merged(other.S1), self.S2.merged(other.S2))
+
+    def pad(self, axis: int, before: int, after: int) -> None:
+        self.S1.pad(axis, before, after)
+        self.S2.pad(axis, before, after)
+
+    @property
+    def shape(self) -> tuple:
+        return self.S1.shape
+
+    @property
+    def s1(self) -> np.ndarray:
+        return self.S1.value()
 
     def mean(self) -> np.ndarray:
-        return self.s1 / max(self.n, 1)
+        return exact_mean(self.S1, self.n)
 
     def stderr(self) -> np.ndarray:
-        if self.n < 2:
-            return np.full(np.shape(self.s1), np.nan)
-        m = self.mean()
-        var = np.maximum(self.s2 / self.n - m * m, 0.0)
-        return np.sqrt(var / (self.n - 1))
+        """sqrt(var / (n - 1)), var the population variance (NaN with fewer than 2 piles)."""
+        A, sa = self.S1.exact()
+        C, sc = self.S2.exact()
+        v = cov_of_means(A, sa, A, sa, C, sc, self.n)
+        bad = (self.S1.special != 0) | (self.S2.special != 0)
+        return np.where(bad, np.nan, np.sqrt(np.maximum(v, 0.0)))
+
+
+def _row_sums(x: np.ndarray) -> np.ndarray:
+    """Sum along each row (a pile), exactly rounded: the same whatever the zeros around it."""
+    s = ExactSum(x.shape[0])
+    s.add(x.T)
+    return s.value()
 
 
 def _pad(a: np.ndarray, before: int, after: int) -> np.ndarray:
@@ -85,12 +113,12 @@ class WidthStats:
         self.w.add(out.widths)
 
     def merge(self, other: "WidthStats") -> "WidthStats":
-        m = WidthStats(len(self.w.s1), self.theta_mean)
+        m = WidthStats(self.w.shape[0], self.theta_mean)
         m.w = self.w.merged(other.w)
         return m
 
     def lambda_row(self) -> tuple[np.ndarray, np.ndarray]:
-        r1 = np.arange(1, len(self.w.s1) + 1)
+        r1 = np.arange(1, self.w.shape[0] + 1)
         mean, se = self.w.mean(), self.w.stderr()
         lam = r1 / mean
         return lam, lam * se / mean
@@ -141,26 +169,26 @@ class FloorStats:
         self.n_piles = 0
         self.fx = Moments.zeros(0)
         self.fy = Moments.zeros(0)
-        self.v_count = np.zeros(0)
-        self.v_sum = np.zeros(0)
-        self.v_sq = np.zeros(0)
+        self.v_count = np.zeros(0, dtype=np.int64)
+        self.v = Moments.zeros(0)          # V of the grains present (its n is not the count: v_count is)
         self.balance_max = 0.0             # largest |floor force sum - (0, -N W)| / (N W) over piles
 
+    @property
+    def nbins(self) -> int:
+        return len(self.v_count)
+
     def _grow(self, k_lo: int, k_hi: int) -> None:
-        nbins = len(self.v_sum)
-        if nbins == 0:
+        if self.nbins == 0:
             self.k_lo = k_lo
             before, after = 0, (k_hi - k_lo) // 2 + 1
         else:
-            cur_hi = self.k_lo + 2 * (nbins - 1)
+            cur_hi = self.k_lo + 2 * (self.nbins - 1)
             before = max(0, (self.k_lo - k_lo) // 2)
             after = max(0, (k_hi - cur_hi) // 2)
             self.k_lo -= 2 * before
-        for name in ("v_count", "v_sum", "v_sq"):
-            setattr(self, name, _pad(getattr(self, name), before, after))
-        for mom in (self.fx, self.fy):
-            mom.s1 = _pad(mom.s1, before, after)
-            mom.s2 = _pad(mom.s2, before, after)
+        self.v_count = _pad(self.v_count, before, after)
+        for mom in (self.fx, self.fy, self.v):
+            mom.pad(0, before, after)
 
     def add(self, out) -> None:
         P, cap = out.floor_v.shape
@@ -173,51 +201,51 @@ class FloorStats:
         self._grow(k_lo, k_hi)
         sel = slice(int(np.flatnonzero(used)[0]), int(np.flatnonzero(used)[-1]) + 1)
         i0 = (k_lo - self.k_lo) // 2
-        idx = slice(i0, i0 + sel.stop - sel.start)
+        idx = (slice(i0, i0 + sel.stop - sel.start),)
         fx = np.where(present, out.floor_fx, 0.0)[:, sel]
         v = np.where(present, out.floor_v, 0.0)[:, sel]
         self.n_piles += P
-        for mom, x in ((self.fx, fx), (self.fy, v)):
+        for mom, x in ((self.fx, fx), (self.fy, v), (self.v, v)):
+            part = Moments.zeros(x.shape[1])
+            part.add(x)
             mom.n += P
-            mom.s1[idx] += x.sum(axis=0)
-            mom.s2[idx] += (x * x).sum(axis=0)
+            mom.S1.iadd(part.S1, idx)
+            mom.S2.iadd(part.S2, idx)
         self.v_count[idx] += present[:, sel].sum(axis=0)
-        self.v_sum[idx] += v.sum(axis=0)
-        self.v_sq[idx] += (v * v).sum(axis=0)
         # whole-pile balance: the floor carries the weight of every grain, and no net x force
         total = out.widths.sum(axis=1) * self.weight + self.top_load
-        err = np.hypot(fx.sum(axis=1), v.sum(axis=1) - total) / total
+        # each pile's sums exact, so that the bits do not depend on the batch's slot range
+        err = np.hypot(_row_sums(fx), _row_sums(v) - total) / total
         self.balance_max = max(self.balance_max, float(err.max()))
 
     def merge(self, other: "FloorStats") -> "FloorStats":
         m = FloorStats(1 + self.parity, self.weight, self.top_load)
         for src in (self, other):
-            if len(src.v_sum) == 0:
+            if src.nbins == 0:
                 continue
-            m._grow(src.k_lo, src.k_lo + 2 * (len(src.v_sum) - 1))
+            m._grow(src.k_lo, src.k_lo + 2 * (src.nbins - 1))
             i0 = (src.k_lo - m.k_lo) // 2
-            idx = slice(i0, i0 + len(src.v_sum))
-            for mine, theirs in ((m.fx, src.fx), (m.fy, src.fy)):
-                mine.s1[idx] += theirs.s1
-                mine.s2[idx] += theirs.s2
+            idx = (slice(i0, i0 + src.nbins),)
+            for mine, theirs in ((m.fx, src.fx), (m.fy, src.fy), (m.v, src.v)):
+                mine.S1.iadd(theirs.S1, idx)
+                mine.S2.iadd(theirs.S2, idx)
             m.v_count[idx] += src.v_count
-            m.v_sum[idx] += src.v_sum
-            m.v_sq[idx] += src.v_sq
         m.n_piles = self.n_piles + other.n_piles
-        m.fx.n = m.fy.n = m.n_piles
+        m.fx.n = m.fy.n = m.v.n = m.n_piles
         m.balance_max = max(self.balance_max, other.balance_max)
         return m
 
     @property
     def x(self) -> np.ndarray:
-        return (self.k_lo + 2 * np.arange(len(self.v_sum))) / 2.0
+        return (self.k_lo + 2 * np.arange(self.nbins)) / 2.0
 
     def v_mean(self) -> tuple[np.ndarray, np.ndarray]:
-        c = np.maximum(self.v_count, 1)
-        mean = self.v_sum / c
-        var = np.maximum(self.v_sq / c - mean * mean, 0.0)
-        se = np.where(self.v_count >= 2, np.sqrt(var / np.maximum(self.v_count - 1, 1)), np.nan)
-        return np.where(self.v_count > 0, mean, np.nan), se
+        """Mean V of the grains present at x and its standard error, over the grains present."""
+        A, sa = self.v.S1.exact()
+        C, sc = self.v.S2.exact()
+        mean = exact_mean(self.v.S1, self.v_count)
+        se = np.sqrt(np.maximum(cov_of_means(A, sa, A, sa, C, sc, self.v_count), 0.0))
+        return mean, se
 
     def variables(self) -> dict[str, Var]:
         v, v_se = self.v_mean()
@@ -284,42 +312,64 @@ class DiagnosticStats:
 
 # ---- vector moments and the delta method ---------------------------------------------------------
 
-@dataclass
 class VectorMoments:
-    """Per-pile vector samples at many positions: count, sums (..., d) and sums of outer products (..., d, d).
+    """Per-pile vector samples at many positions: count, sums (..., d) and sums of the products of
+    components (i <= j), summed exactly (exact.ExactSum).
 
     Enough for the mean of each component, their covariance, and so the standard error of any smooth
     function of the means by the delta method.
     """
 
-    n: int
-    s1: np.ndarray
-    s2: np.ndarray
+    def __init__(self, n: int, S1: ExactSum, S2: ExactSum, d: int):
+        self.n, self.S1, self.S2, self.d = n, S1, S2, d
 
     @classmethod
     def zeros(cls, shape, d) -> "VectorMoments":
-        return cls(0, np.zeros((*shape, d)), np.zeros((*shape, d, d)))
+        shape = tuple(np.atleast_1d(np.asarray(shape, dtype=np.int64)).tolist())
+        return cls(0, ExactSum((*shape, d)), ExactSum((*shape, d * (d + 1) // 2)), d)
+
+    @property
+    def shape(self) -> tuple:
+        return self.S1.shape[:-1]
+
+    def _pairs(self):
+        return np.triu_indices(self.d)
 
     def add(self, samples: np.ndarray) -> None:
         """samples: (piles, *shape, d)."""
         x = np.asarray(samples, dtype=np.float64)
+        i, j = self._pairs()
         self.n += x.shape[0]
-        self.s1 = self.s1 + x.sum(axis=0)
-        self.s2 = self.s2 + np.einsum("p...i,p...j->...ij", x, x)
+        self.S1.add(x)
+        self.S2.add_products(x, i, j)
 
     def merged(self, other: "VectorMoments") -> "VectorMoments":
-        return VectorMoments(self.n + other.n, self.s1 + other.s1, self.s2 + other.s2)
+        return VectorMoments(self.n + other.n, self.S1.merged(other.S1), self.S2.merged(other.S2), self.d)
+
+    def iadd(self, other: "VectorMoments", index: tuple = ()) -> None:
+        """Add another's sums into these, or into self[index] (slices of the leading axes); n is the caller's."""
+        self.S1.iadd(other.S1, index)
+        self.S2.iadd(other.S2, index)
+
+    def pad(self, axis: int, before: int, after: int) -> None:
+        self.S1.pad(axis, before, after)
+        self.S2.pad(axis, before, after)
 
     def mean(self) -> np.ndarray:
-        return self.s1 / max(self.n, 1)
+        return exact_mean(self.S1, self.n)
 
     def cov_of_mean(self) -> np.ndarray:
         """Covariance matrix of the mean vector, (..., d, d); NaN with fewer than 2 piles."""
-        m = self.mean()
+        A, sa = self.S1.exact()
+        C, sc = self.S2.exact()
+        cov = np.full((*self.shape, self.d, self.d), np.nan)
         if self.n < 2:
-            return np.full(self.s2.shape, np.nan)
-        cov = self.s2 / self.n - np.einsum("...i,...j->...ij", m, m)
-        return cov / (self.n - 1)
+            return cov
+        bad = np.any(self.S1.special != 0, axis=-1) | np.any(self.S2.special != 0, axis=-1)
+        for q, (i, j) in enumerate(zip(*self._pairs())):
+            c = cov_of_means(A[..., i], sa, A[..., j], sa, C[..., q], sc, self.n)
+            cov[..., i, j] = cov[..., j, i] = np.where(bad, np.nan, c)
+        return cov
 
 
 def delta_method(g, mean: np.ndarray, cov: np.ndarray, eps: float = 1e-7) -> tuple[np.ndarray, np.ndarray]:
@@ -351,14 +401,6 @@ def mohr_coulomb(m: np.ndarray) -> np.ndarray:
     return ((a - b) ** 2 + 4 * c * c) / (a + b) ** 2
 
 
-def _grow_axis(a: np.ndarray, axis: int, before: int, after: int) -> np.ndarray:
-    if not (before or after):
-        return a
-    pad = [(0, 0)] * a.ndim
-    pad[axis] = (before, after)
-    return np.pad(a, pad)
-
-
 class StressStats:
     """Coarse-grained stress over windows of n sites at each measured depth (SPEC section 5).
 
@@ -376,22 +418,21 @@ class StressStats:
         self.m = VectorMoments.zeros((len(self.depths), 0), 3)
 
     def _grow(self, lo: int, hi: int) -> None:
-        nw = self.m.s1.shape[1]
+        nw = self.m.shape[1]
         if nw == 0:
             self.w_lo, before, after = lo, 0, hi - lo + 1
         else:
             before = max(0, self.w_lo - lo)
             after = max(0, hi - (self.w_lo + nw - 1))
             self.w_lo -= before
-        self.m.s1 = _grow_axis(self.m.s1, 1, before, after)
-        self.m.s2 = _grow_axis(self.m.s2, 1, before, after)
+        self.m.pad(1, before, after)
 
-    def _add_block(self, w_first: int, n: int, s1: np.ndarray, s2: np.ndarray) -> None:
-        self._grow(w_first, w_first + s1.shape[1] - 1)
+    def _add_block(self, w_first: int, part: VectorMoments) -> None:
+        nw = part.shape[1]
+        self._grow(w_first, w_first + nw - 1)
         i0 = w_first - self.w_lo
-        self.m.s1[:, i0:i0 + s1.shape[1]] += s1
-        self.m.s2[:, i0:i0 + s1.shape[1]] += s2
-        self.m.n += n
+        self.m.iadd(part, (slice(None), slice(i0, i0 + nw)))
+        self.m.n += part.n
 
     def add(self, out) -> None:
         x = out.stress
@@ -400,20 +441,18 @@ class StressStats:
         first = (int(used[0]) if len(used) else 0) - out.w0
         vm = VectorMoments.zeros(sel.shape[1:3], 3)
         vm.add(sel)
-        self._add_block(first, vm.n, vm.s1, vm.s2)
+        self._add_block(first, vm)
 
     def merge(self, other: "StressStats") -> "StressStats":
         m = StressStats(self.depths, self.window)
         for src in (self, other):
-            if src.m.s1.shape[1]:
-                n_before = m.m.n
-                m._add_block(src.w_lo, src.m.n, src.m.s1, src.m.s2)
-                m.m.n = n_before + src.m.n
+            if src.m.shape[1]:
+                m._add_block(src.w_lo, src.m)
         return m
 
     @property
     def x(self) -> np.ndarray:
-        return (self.w_lo + np.arange(self.m.s1.shape[1])) * float(self.window)
+        return (self.w_lo + np.arange(self.m.shape[1])) * float(self.window)
 
     def ratio(self) -> tuple[np.ndarray, np.ndarray]:
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -638,7 +677,7 @@ class ChainStats:
         self.inner_sites += float(inner.sum())
 
     def merge(self, other: "ChainStats") -> "ChainStats":
-        c = ChainStats(self.m.s1.shape[0], self.factor, self.geometry)
+        c = ChainStats(self.m.shape[0], self.factor, self.geometry)
         c.m = self.m.merged(other.m)
         c.sites = self.sites + other.sites
         c.inner_sites = self.inner_sites + other.inner_sites

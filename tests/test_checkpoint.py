@@ -1,10 +1,10 @@
 """A plain run with --checkpoint: shards saved as they finish, resumed after an interrupt, extended
 with more piles, and refused (with the folder named) when the checkpoints are another scene's."""
 
-import numpy as np
 import pytest
 
 import granwarp as gw
+from conftest import assert_same_summary
 import granwarp.distributed as dist
 from granwarp.errors import GranwarpError
 
@@ -17,11 +17,7 @@ def test_checkpointed_run_equals_the_plain_run_and_resumes(tmp_path, monkeypatch
     plain = gw.simulate(s)
     res, ck, loaded = dist.run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)
     assert loaded == 0 and len(ck.finished()) == 3
-    a, b = res.variables(), plain.variables()
-    for name in b:
-        # standard errors of ratios use a numerical gradient: equal to its round-off (test_ensemble)
-        rtol = 1e-7 if name.endswith("_se") else 1e-12
-        np.testing.assert_allclose(a[name].data, b[name].data, rtol=rtol, atol=1e-12, err_msg=name)
+    assert_same_summary(res, plain)
 
     # an interrupt after the first new shard: the same call resumes from what was saved
     s10 = s.with_overrides(runs=10)
@@ -41,10 +37,7 @@ def test_checkpointed_run_equals_the_plain_run_and_resumes(tmp_path, monkeypatch
     assert len(ck.finished()) == 4                      # 3 old shards + 1 new one
     res10, _, loaded = dist.run_checkpointed(s10, folder=folder, shard_piles=2, log=lambda m: None)
     assert loaded == 4 and res10.n_piles == 10
-    want = gw.simulate(s10).variables()
-    for name in want:
-        np.testing.assert_allclose(res10.variables()[name].data, want[name].data, atol=1e-12, err_msg=name,
-                                   rtol=1e-7 if name.endswith("_se") else 1e-12)
+    assert_same_summary(res10, gw.simulate(s10))
 
 
 def test_checkpoints_of_another_scene_or_damaged_are_refused(tmp_path):
@@ -57,4 +50,14 @@ def test_checkpoints_of_another_scene_or_damaged_are_refused(tmp_path):
         dist.run_checkpointed(s, folder=folder, shard_piles=3, log=lambda m: None)
     (folder / "fingerprint.json").write_text("")
     with pytest.raises(GranwarpError, match="damaged"):
+        dist.run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)
+
+
+def test_checkpoints_of_an_older_accumulator_format_are_refused(tmp_path, monkeypatch):
+    s = gw.parse_scene(SCENE)
+    folder = tmp_path / "old"
+    monkeypatch.setattr(dist, "ACCUMULATOR_FORMAT", dist.ACCUMULATOR_FORMAT - 1)
+    dist.run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)
+    monkeypatch.undo()
+    with pytest.raises(GranwarpError, match="older granwarp"):
         dist.run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)

@@ -5,6 +5,7 @@ import math
 import numpy as np
 
 import granwarp as gw
+from conftest import assert_same_summary
 
 
 def scene(text):
@@ -18,13 +19,7 @@ def test_batches_merge_to_the_joint_run():
     a = gw.simulate(s, piles=range(0, 4))
     b = gw.simulate(s, piles=range(4, 10))
     merged = a.merge(b)
-    assert merged.n_piles == 10 and merged.sites == joint.sites
-    va, vb = merged.variables(), joint.variables()
-    assert va.keys() == vb.keys()
-    for name in va:
-        # standard errors of derived quantities use a numerical gradient: equal to its round-off
-        rtol = 1e-7 if name.endswith("_se") else 1e-12
-        np.testing.assert_allclose(va[name].data, vb[name].data, rtol=rtol, atol=1e-12, err_msg=name)
+    assert_same_summary(merged, joint)
 
 
 def test_reference_pile_lambda():

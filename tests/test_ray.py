@@ -7,6 +7,7 @@ import pytest
 from typer.testing import CliRunner
 
 import granwarp as gw
+from conftest import assert_same_summary
 from granwarp.distributed import run_on_ray, shard_ranges
 from granwarp.errors import GranwarpError
 
@@ -32,12 +33,7 @@ def local_ray():
     ray.shutdown()
 
 
-def assert_same(a, b):
-    va, vb = a.variables(), b.variables()
-    assert va.keys() == vb.keys() and a.n_piles == b.n_piles and a.sites == b.sites
-    for name in va:
-        rtol = 1e-7 if name.endswith("_se") else 1e-12
-        np.testing.assert_allclose(va[name].data, vb[name].data, rtol=rtol, atol=1e-12, err_msg=name)
+assert_same = assert_same_summary
 
 
 def test_shards_merge_to_the_single_process_result(tmp_path):

@@ -8,6 +8,7 @@ import xarray as xr
 from typer.testing import CliRunner
 
 import granwarp as gw
+from conftest import assert_same_summary
 from granwarp.cli.main import app
 from granwarp.study import OBSERVABLES, scalar, target_run
 
@@ -36,10 +37,7 @@ def test_target_run_stops_at_the_first_batch_below_the_target():
         assert tr2.reached and tr2.result.n_piles == 8
     # and the adaptive result is the fixed-size run of the same piles
     fixed = gw.simulate(s, runs=12, batch=4, workers=1)
-    va, vb = tr.result.variables(), fixed.variables()
-    for name in va:
-        rtol = 1e-7 if name.endswith("_se") else 1e-12
-        np.testing.assert_allclose(va[name].data, vb[name].data, rtol=rtol, atol=1e-12, err_msg=name)
+    assert_same_summary(tr.result, fixed)
 
 
 def test_every_scalar_observable_has_a_value_and_error():
