@@ -272,3 +272,26 @@ def test_help_lists_the_choices_of_choice_options():
         assert choices in r.output
     r = CliRunner().invoke(app, ["bench", "--help"], env={**os.environ, "COLUMNS": "200"})
     assert "[numba|numpy]" in r.output and "[float64|float32]" in r.output
+
+
+def test_summary_passes_cf_xarray_units_and_bounds(runner, tmp_path):
+    """A CF check that installs with pip: every units attribute parses in cf_xarray's UDUNITS registry
+    (pint) as a number, a time or an angle (never watts), and the P(f) bins' bounds resolve."""
+    cfx = pytest.importorskip("cf_xarray")
+    from cf_xarray.units import units as ureg
+
+    scene = write(tmp_path, SMALL + "[observables]\nstress = true\nwindow = 5\nforce_distribution = true\n"
+                  "depths = [15, 30]\nchains = true\n")
+    r = runner.invoke(app, ["simulate", str(scene), "--out", str(tmp_path), "--runs", "4", "-q"])
+    assert r.exit_code == 0, r.output
+    ds = xr.open_dataset(tmp_path / "tiny.h5", engine="h5netcdf")
+    assert cfx and ds.attrs["Conventions"].startswith("CF-")
+    allowed = {"dimensionless", "[time]"}
+    for name in list(ds.data_vars) + list(ds.coords):
+        u = ureg.Unit(ds[name].attrs["units"])
+        assert str(u.dimensionality) in allowed, (name, ds[name].attrs["units"], u.dimensionality)
+    for coord in ("f_linear", "f_log"):
+        b = ds.cf.get_bounds(coord)
+        assert b.shape == (ds.sizes[coord], 2)
+        np.testing.assert_array_less(b[:, 0].values, b[:, 1].values)
+    ds.close()
