@@ -94,6 +94,24 @@ def simulate(
         _fail(str(e))
     if live and not s.recording:
         _fail("--live: this run writes no recording (add --record, or set [recording] enabled = true)")
+    if shards is not None and not (use_ray or ray_address):
+        _fail("--shards: only with --ray (shards are Ray tasks; for a checkpointed run in one process use "
+              "--checkpoint --shard-piles N)")
+    if shard_piles is not None and not checkpoint:
+        _fail("--shard-piles: only with --checkpoint")
+    # runs that write no recording: said before anything is made
+    no_recording = ("--ray runs and sweeps" if use_ray or ray_address or s.sweep else
+                    "--target-error runs" if target_error is not None else
+                    "--checkpoint runs" if checkpoint else None)
+    if live and no_recording:
+        _fail(f"--live: {no_recording} write no recording (run the scene alone to stream it)")
+    if live:
+        from granwarp.recording import viewer_address
+
+        try:
+            viewer_address(viewer_url)
+        except GranwarpError as e:
+            _fail(str(e))
     target = Path(s.output_dir) / f"{s.name}.h5"
     _check_out_dir(Path(s.output_dir))
     if s.hdf5 and target.exists() and target.is_dir():
@@ -106,7 +124,9 @@ def simulate(
         _refuse_other_result(target, s, runs=target_error is None)
 
     recorder = None
-    if s.recording:
+    if s.recording and no_recording:
+        typer.echo(f"recording: not written for {no_recording} (run the scene alone to record it)", err=True)
+    elif s.recording:
         from granwarp.recording import Recorder
 
         try:
@@ -114,22 +134,12 @@ def simulate(
                                 max_sites=s.recording_max_sites, live=viewer_url if live else None)
         except GranwarpError as e:
             _fail(str(e))
-    if shards is not None and not (use_ray or ray_address):
-        _fail("--shards: only with --ray (shards are Ray tasks; for a checkpointed run in one process use "
-              "--checkpoint --shard-piles N)")
-    if shard_piles is not None and not checkpoint:
-        _fail("--shard-piles: only with --checkpoint")
+        for note in recorder.notes:
+            typer.echo(note, err=True)
     if use_ray or ray_address or s.sweep:
-        if recorder:
-            recorder.abort()
-            typer.echo("recording: not written for --ray runs and sweeps (run the scene alone to record it)",
-                       err=True)
         _distributed(s, use_ray or bool(ray_address), ray_address, shards, target, command_line)
         return
     if target_error is not None:
-        if recorder:
-            recorder.abort()
-            recorder = None
         from granwarp.study import target_run
 
         try:
@@ -151,9 +161,6 @@ def simulate(
             raise typer.Exit(1)
         return
     if checkpoint:
-        if recorder:
-            recorder.abort()
-            typer.echo("recording: not written for --checkpoint runs (run the scene alone to record it)", err=True)
         _checkpointed(s, shard_piles, quiet, target, command_line)
         return
     bar = None if quiet else _progress_bar(s.runs * s.rows)
@@ -180,8 +187,11 @@ def simulate(
 
         t0 = time.perf_counter()
         recorder.commit_on_finish = False
+        said = len(recorder.notes)
         try:
             left_out = recorder.finish(result)
+            for note in recorder.notes[said:]:
+                typer.echo(note, err=True)
         except KeyboardInterrupt:
             recorder.abort()
             typer.echo("interrupted: nothing written", err=True)

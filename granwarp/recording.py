@@ -82,6 +82,34 @@ def _rerun():
     return rr, rrb
 
 
+def viewer_address(url: str) -> tuple[str, int]:
+    """(host, port) of a rerun viewer's gRPC address, such as rerun+http://127.0.0.1:9876/proxy."""
+    from urllib.parse import urlsplit
+
+    bad = GranwarpError(f"--viewer-url: {url!r} is not a rerun viewer address (allowed: "
+                        f"rerun+http://HOST:PORT/proxy, rerun+https://... or rerun://...)")
+    try:
+        u = urlsplit(url)
+        port = u.port
+    except ValueError:
+        raise bad from None
+    if u.scheme not in ("rerun", "rerun+http", "rerun+https") or not u.hostname or port is None:
+        raise bad
+    return u.hostname, port
+
+
+def viewer_answers(url: str, timeout: float = 2.0) -> bool:
+    """Whether something listens at the viewer's address (a bounded wait, not rerun's reconnect loop)."""
+    import socket
+
+    host, port = viewer_address(url)
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            return True
+    except OSError:
+        return False
+
+
 def blueprint(piles: list[int], scene=None):
     """The recording's layout: only views whose data the recording will hold."""
     _, rrb = _rerun()
@@ -126,6 +154,12 @@ class Recorder:
     def __init__(self, scene, path: str | os.PathLike, *, piles: list[int], max_sites: int = 1_000_000,
                  live: str | None = None):
         rr, _ = _rerun()
+        self.notes: list[str] = []      # what a user should hear about the live stream
+        if live and not viewer_answers(live):
+            self.notes.append(f"--live: no viewer answers at {live}; recording to the file only (start a "
+                              f"viewer first: `rerun`)")
+            live = None
+        self.live = live
         self.scene = scene
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -329,7 +363,13 @@ class Recorder:
                  "zero, x in grain diameters (P(f): the horizontal axis is 10 f).", ""]
         notes += ["Left out: " + "; ".join(left_out) + "."] if left_out else ["Nothing was left out."]
         self.rec.log("notes", rr.TextDocument("\n".join(notes), media_type=rr.MediaType.MARKDOWN), static=True)
-        self.rec.flush(timeout_sec=30.0)
+        try:
+            self.rec.flush(timeout_sec=30.0)
+        except RuntimeError as e:
+            if not self.live:
+                raise
+            self.notes.append(f"--live: the viewer at {self.live} stopped answering ({e}); the file recording "
+                              f"is complete")
         self.rec.disconnect()
         self.finished = True
         if self.commit_on_finish:

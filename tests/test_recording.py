@@ -256,3 +256,53 @@ def _views(bp):
 
     walk(bp.root_container)
     return out
+
+
+def free_port():
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_live_with_no_viewer_waits_briefly_and_keeps_the_file(tmp_path):
+    import time
+
+    out = tmp_path / "live"
+    url = f"rerun+http://127.0.0.1:{free_port()}/proxy"
+    t0 = time.perf_counter()
+    r = CliRunner().invoke(app, ["simulate", "perfect-pile", "--rows", "20", "--record", "--live", "--viewer-url", url,
+                                 "--out", str(out), "-q"])
+    took = time.perf_counter() - t0
+    assert r.exit_code == 0, r.output
+    assert f"--live: no viewer answers at {url}; recording to the file only" in r.stderr
+    assert (out / "perfect-pile.rrd").stat().st_size > 0 and (out / "perfect-pile.h5").exists()
+    assert not list(out.glob(".*.tmp"))
+    assert took < 30
+
+
+@pytest.mark.parametrize("url", ["not a url", "http://127.0.0.1:9876/proxy", "rerun+http://127.0.0.1/proxy",
+                                 "rerun+http://127.0.0.1:99999/proxy"])
+def test_bad_viewer_url_is_refused_before_anything_is_made(tmp_path, url):
+    out = tmp_path / "o"
+    r = CliRunner().invoke(app, ["simulate", "perfect-pile", "--record", "--live", "--viewer-url", url,
+                                 "--out", str(out), "-q"])
+    assert r.exit_code == 2 and f"--viewer-url: {url!r} is not a rerun viewer address" in r.stderr, r.output
+    assert "Traceback" not in r.output and not out.exists()
+
+
+@pytest.mark.parametrize("extra,reason", [
+    (["--target-error", "0.5", "--max-piles", "4"], "--target-error runs"),
+    (["--checkpoint"], "--checkpoint runs"),
+])
+def test_runs_without_a_recording_make_no_recording_files(tmp_path, extra, reason):
+    out = tmp_path / "o"
+    r = CliRunner().invoke(app, ["simulate", "pile-300", "--rows", "12", "--runs", "4", "--record",
+                                 "--out", str(out), "-q", *extra])
+    assert f"recording: not written for {reason}" in r.stderr, r.output
+    assert not list(out.rglob("*.rrd")) and not list(out.rglob(".*.tmp"))
+    r = CliRunner().invoke(app, ["simulate", "pile-300", "--rows", "12", "--runs", "4", "--record", "--live",
+                                 "--out", str(tmp_path / "p"), "-q", *extra])
+    assert r.exit_code == 2 and f"--live: {reason} write no recording" in r.stderr
+    assert not (tmp_path / "p").exists()
