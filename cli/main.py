@@ -377,6 +377,74 @@ def compare(
         typer.echo(f"  figures skipped: {e}")
 
 
+@app.command()
+def response(
+    scene: Optional[str] = typer.Argument(None, help="a scene file or built-in name with a [response] section "
+                                                     "(default: response-vector)"),
+    out: Optional[Path] = typer.Option(None, "--out", help="output folder (default: the scene's output.dir)"),
+    runs: Optional[int] = typer.Option(None, "--runs", help="number of piles"),
+    rows: Optional[int] = typer.Option(None, "--rows", help="rows per pile"),
+    seed: Optional[int] = typer.Option(None, "--seed", help="seed of the random field"),
+    backend: Optional[str] = typer.Option(None, "--backend", metavar="[cpu|cuda]", help="cpu or cuda"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
+) -> None:
+    """The response to an extra force on one site: every pile solved with and without it (the same random
+    field); write <out>/<scene>-response.h5 and <out>/<scene>-response/response.png."""
+    import granwarp
+    from granwarp.errors import GranwarpError
+    from granwarp.response import DEFAULT_RESPONSE_SCENE, response_figure, simulate_response, write_response
+
+    try:
+        s = granwarp.load_scene(scene or DEFAULT_RESPONSE_SCENE).with_overrides(
+            runs=runs, rows=rows, seed=seed, backend=backend, output_dir=str(out) if out is not None else None)
+    except GranwarpError as e:
+        _fail(str(e))
+    if not s.response_forces:
+        _fail(f"scene {s.name!r} has no [response] section (response.forces, angle_deg, depth, x; "
+              f"see `granwarp scenes --show {DEFAULT_RESPONSE_SCENE}`)")
+    _check_out_dir(Path(s.output_dir))
+    target = Path(s.output_dir) / f"{s.name}-response.h5"
+    if target.exists() and target.is_dir():
+        _fail(f"--out: {target} is a folder, not a file path")
+    J = len(s.response_forces)
+    if not quiet:
+        typer.echo(f"response: {s.runs} piles x {s.rows} rows, each solved {J + 1} times (dF = 0, "
+                   f"{', '.join(f'{f:g}' for f in s.response_forces)})", err=True)
+    bar = None if quiet else _progress_bar(s.runs * s.rows)
+    try:
+        res = simulate_response(s, progress=bar.update if bar else None)
+    except GranwarpError as e:
+        if bar:
+            bar.close()
+        _fail(str(e))
+    except KeyboardInterrupt:
+        if bar:
+            bar.close()
+        typer.echo("interrupted: nothing written", err=True)
+        raise typer.Exit(130)
+    if bar:
+        bar.close()
+    try:
+        write_response(target, res, command_line=shlex.join(["granwarp", "response", *sys.argv[2:]]))
+    except (OSError, RuntimeError) as e:
+        _write_failed(target, e)
+    v = res.variables()
+    typer.echo(f"wrote {target} ({res.n_piles} piles, {res.wall_time:.2f} s, {res.sites / max(res.wall_time, 1e-9) / 1e6:.1f} M sites/s)")
+    for j, F in enumerate(s.response_forces):
+        a, a_se = float(v["response_width_exponent"].data[j]), float(v["response_width_exponent_se"].data[j])
+        sep = v["response_peak_separation"].data[j, -1]
+        typer.echo(f"  dF = {F:g}: width ~ depth^{a:.3f} +- {a_se:.3f}; at depth {s.measured_depths[-1]}: width "
+                   f"{float(v['response_width'].data[j, -1]):.3g}, peaks {float(sep):.3g} apart, "
+                   f"{100 * float(v['response_changed_fraction'].data[j, -1]):.0f}% of piles changed rolling, "
+                   f"nonlinearity {float(v['response_nonlinearity'].data[j, -1]):.2g}")
+    typer.echo(f"  row totals = applied force to {float(v['response_balance_max'].data):.1e} of dF")
+    try:
+        png = response_figure(target, Path(s.output_dir) / f"{s.name}-response" / "response.png")
+        typer.echo(f"  wrote {png}")
+    except GranwarpError as e:
+        typer.echo(f"  figure skipped: {e}")
+
+
 study_app = typer.Typer(help="Studies of what accuracy costs.", no_args_is_help=True)
 app.add_typer(study_app, name="study")
 

@@ -53,6 +53,11 @@ def buffer_types(T) -> BufferTypes:
         window: int
         w0: int
         chain_factor: T
+        force_row: int                            # response: the extra force's row, site, direction
+        force_k: int
+        force_ux: T
+        force_uy: T
+        force_scale: wp.array(dtype=wp.float64)   # per pile entry: the extra force's magnitude (0: none)
 
     @wp.struct
     class State:
@@ -85,6 +90,8 @@ def buffer_types(T) -> BufferTypes:
         force_sums: wp.array3d(dtype=wp.float64)
         force_hist: wp.array2d(dtype=wp.int32)
         chains: wp.array3d(dtype=wp.int32)
+        depth_V: wp.array3d(dtype=wp.float64)     # response: (P, depth, slot) the loads V and Ax at the depths
+        depth_Ax: wp.array3d(dtype=wp.float64)
 
     @wp.struct
     class Network:

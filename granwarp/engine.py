@@ -18,7 +18,7 @@ import warp as wp
 from .errors import SolverError
 from .buffers import buffer_types
 from .kernels import FORCE_SUMS, HIST_SLOTS, dtype_of, pile_kernels
-from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Params, Plan
+from .plan import ERR_CAPACITY, ERR_FIELD, ERR_FORCE_SITE, ERR_NONFINITE, ERR_NOT_CONVERGED, Params, Plan
 
 _initialised = False
 
@@ -50,7 +50,7 @@ def row_plans(plan: Plan) -> tuple[Plan, Plan]:
     A network plan (small piles; its rows are stored per launch) keeps one build."""
     if plan.network or not (plan.measures_depths or plan.floor):
         return plan, plan
-    return replace(plan, stress=False, forces=False, floor=False), plan
+    return replace(plan, stress=False, forces=False, floor=False, response=False), plan
 
 
 def row_segments(r0: int, r1: int, special: set[int]) -> list[tuple[int, int, bool]]:
@@ -121,6 +121,8 @@ class BatchOutput:
     force_sums: np.ndarray | None = None      # (P, D, 6): see kernels.FORCE_SUMS
     force_hist: np.ndarray | None = None      # (D, HIST_SLOTS) counts of log2(V / v_scale), kernels.hist_bin
     chains: np.ndarray | None = None          # (P, M, 2): chain bonds per row, and those in the inner region
+    depth_V: np.ndarray | None = None         # (P, D, capacity): response: V of each slot at the measured depths
+    depth_Ax: np.ndarray | None = None        # (P, D, capacity): and the x load Ax it receives from above
 
     def slot_k(self, slots: np.ndarray, row: int) -> np.ndarray:
         par = row % 2
@@ -136,6 +138,7 @@ _REASONS = {
     ERR_CAPACITY: "the row grew wider than the row buffer ({cap} slots; raise run.capacity, or set it to 0 "
                   "to let it grow)",
     ERR_FIELD: "the pile, with its buttresses, grows outside the columns of the given angle arrays",
+    ERR_FORCE_SITE: "the response force's site (response.x) is not a site of its row (response.row)",
 }
 
 
@@ -176,6 +179,7 @@ def run_batch(
     chunk_rows: int | None = None,
     on_rows: Callable[[int], None] | None = None,
     on_network_rows: Callable[[int, int, "BatchOutput"], None] | None = None,
+    force_scale: np.ndarray | None = None,
 ) -> BatchOutput:
     """Run piles `pile_ids` through every row. With capacity None, a row buffer that overflows is
     doubled and the batch rerun (a pile is a pure function of its index, so nothing changes).
@@ -203,7 +207,7 @@ def run_batch(
         try:
             return _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows,
                               rows_done if on_rows is not None else None, on_network_rows,
-                              strategy, block_dim, max_registers)
+                              strategy, block_dim, max_registers, force_scale)
         except SolverError as e:
             if not (auto and e.reason.startswith("the row grew wider")) or cap > 64 * params.rows + 64:
                 raise
@@ -211,7 +215,7 @@ def run_batch(
 
 
 def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, on_network_rows,
-               strategy="thread", block_dim=128, max_registers=0) -> BatchOutput:
+               strategy="thread", block_dim=128, max_registers=0, force_scale=None) -> BatchOutput:
     T = dtype_of(plan)
     if plan.geometry == "pile":
         cap += cap % 2
@@ -258,6 +262,8 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, 
     out_b.force_sums = empty((P, D, FORCE_SUMS), wp.float64, plan.forces)
     out_b.force_hist = empty((D, HIST_SLOTS), wp.int32, plan.forces)
     out_b.chains = empty((P, M, 2), wp.int32, plan.chains)
+    out_b.depth_V = empty((P, D, cap), wp.float64, plan.response)
+    out_b.depth_Ax = empty((P, D, cap), wp.float64, plan.response)
 
     step = chunk_rows or M
     # rows of the network are written per launch (row r at r - r_begin) and copied out after it
@@ -283,6 +289,14 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, 
     m.depth_slot = wp.array(depth_slot, dtype=wp.int32, device=device)
     m.v_scale = wp.array(v_scale, dtype=wp.float64, device=device)
     m.window, m.w0, m.chain_factor = n_win, w0, T(params.chain_factor)
+    m.force_row, m.force_k = params.force_row, params.force_k
+    m.force_ux, m.force_uy = T(params.force_ux), T(params.force_uy)
+    if plan.response:
+        if force_scale is None or len(force_scale) != P:
+            raise ValueError("a response plan needs force_scale, one per pile entry")
+        m.force_scale = wp.array(np.asarray(force_scale, dtype=np.float64), dtype=wp.float64, device=device)
+    else:
+        m.force_scale = empty(1, wp.float64)
 
     wp.launch(init_k, dim=P, device=device, inputs=[m, st])
 
@@ -290,6 +304,8 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, 
     special = set(params.depths) if plan.measures_depths else set()
     if plan.floor:
         special.add(M - 1)
+    if plan.response:
+        special.add(params.force_row)
     if plain == full:
         special = set()
     if strategy == "block":
@@ -344,6 +360,9 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, 
         out.force_hist = out_b.force_hist.numpy()
     if plan.chains:
         out.chains = out_b.chains.numpy()
+    if plan.response:
+        out.depth_V = out_b.depth_V.numpy()
+        out.depth_Ax = out_b.depth_Ax.numpy()
     if net_parts:
         out.network = {name: np.concatenate([p[name] for p in net_parts], axis=1) for name in net_parts[0]}
     return out

@@ -26,6 +26,7 @@ from .lattice import lattice_funcs
 from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Plan
 from .row_observables import row_observables
 from .row_setup import row_setup
+from .response_funcs import response_funcs
 from .row_solver import make_row_solver
 from .site import bond_forces
 
@@ -90,6 +91,7 @@ def pile_kernels(plan: Plan):
     Model, State, Outputs, Network, store_network = buffer_types(T)
     setup_site, outward_site, add_site, settled_loads = row_setup(T, periodic, plan.field, plan.rollover)
     bond_trig, balance_error, stress_window, add_stress, strong_bonds = row_observables(T)
+    resp = response_funcs(T, periodic)
 
     @wp.kernel(module="unique", enable_backward=False)
     def init_kernel(m: Model, st: State):
@@ -133,6 +135,12 @@ def pile_kernels(plan: Plan):
             nxt = (1 - par) * m.cap
             s0 = int(st.s0[p])
             n = int(st.n[p])
+            if wp.static(plan.response):
+                if r == m.force_row:
+                    code = resp.add_point_force(p, par, cur, s0, n, m, st)
+                    if code != 0:
+                        st.err_code[p] = code
+                        st.err_row[p] = r
             vmax = zero
             for j in range(n):
                 s = s0 + j
@@ -283,6 +291,9 @@ def pile_kernels(plan: Plan):
                                     wp.atomic_add(out.force_hist, d, hist_bin(vd, m.v_scale[d]), 1)
                                 prev_v = vd
                             prev_inner = inner
+                    if wp.static(plan.response):
+                        if d >= 0:
+                            resp.keep_loads(p, d, s, V, st.Ax[p, cur + s], out)
                     if wp.static(plan.network):
                         store_network(net, p, r - r_begin, j, V, st.Ax[p, cur + s], f1, f2, Rs, Ls)
                 if wp.static(plan.forces and periodic):

@@ -27,6 +27,7 @@ from .lattice import lattice_funcs
 from .kernels import dtype_of, hist_bin
 from .row_observables import row_observables
 from .row_setup import row_setup
+from .response_funcs import response_funcs
 from .row_solver import make_row_solver
 from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Plan
 from .site import bond_forces, push_residual
@@ -48,6 +49,7 @@ def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
     setup_site, outward_site, add_site, settled_loads = row_setup(T, periodic, plan.field, plan.rollover)
     bond_trig, balance_error, stress_window, add_stress, strong_bonds = row_observables(T)
 
+    resp = response_funcs(T, periodic)
     solver = make_row_solver(T, periodic)
     contact = solver.update_contact
     r_left = solver.push_left_of
@@ -97,6 +99,16 @@ def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
             nxt = (1 - par) * m.cap
             s0 = int(st.s0[p])
             n = int(st.n[p])
+            if wp.static(plan.response):
+                if r == m.force_row:
+                    if lane == 0:
+                        code = resp.add_point_force(p, par, cur, s0, n, m, st)
+                        if code != 0:
+                            st.err_code[p] = code
+                            st.err_row[p] = r
+                    barrier_max(zero)
+                    if st.err_code[p] != 0:
+                        ok = 0
             # 1. set up the row's sites
             local_max = zero
             bad = int(0)
@@ -239,6 +251,9 @@ def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
                             out.floor_v[p, s] = V
                     if wp.static(plan.network):
                         store_network(net, p, r - r_begin, j, V, st.Ax[p, cur + s], f1, f2, Rs, Ls)
+                    if wp.static(plan.response):
+                        if d >= 0:
+                            resp.keep_loads(p, d, s, V, st.Ax[p, cur + s], out)
                     if wp.static(plan.forces):
                         if d >= 0:
                             if is_inner(slot_k(s, par, m.cap), r) == 1:

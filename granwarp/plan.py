@@ -14,6 +14,7 @@ ERR_NOT_CONVERGED = 1
 ERR_NONFINITE = 2
 ERR_CAPACITY = 3
 ERR_FIELD = 4
+ERR_FORCE_SITE = 5
 
 
 @dataclass(frozen=True)
@@ -32,10 +33,11 @@ class Plan:
     stress: bool = False            # coarse-grained stress in windows, at the measured depths
     forces: bool = False            # P(f) histogram, arching and adjacent-load sums, at the measured depths
     chains: bool = False            # force chains per row (bonds above c x their row's mean)
+    response: bool = False          # an extra force on one site (scaled per pile entry); loads kept at the depths
 
     @property
     def measures_depths(self) -> bool:
-        return self.stress or self.forces
+        return self.stress or self.forces or self.response
 
     def __post_init__(self):
         checks = {
@@ -71,3 +73,7 @@ class Params:
     depths: tuple[int, ...] = ()             # row indices where stress and P(f) are measured
     window: int = 20                         # sites per stress window
     chain_factor: float = 4.0                # chains: bonds above chain_factor x their row's mean
+    force_row: int = -1                      # response: the row of the site that gets the extra force
+    force_k: int = 0                         # its k (x = k / 2)
+    force_ux: float = 0.0                    # the force's direction: (sin phi, cos phi), phi from the vertical
+    force_uy: float = 1.0

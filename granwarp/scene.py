@@ -61,6 +61,13 @@ Schema (defaults in brackets):
     dir = "recordings"                # where <name>.h5 (and <name>.rrd) go
     hdf5 = true                       # write the HDF5 summary
 
+    [response]                        # `granwarp response`: the response to an extra force on one site
+    forces = [0.1, 1.0]               # magnitudes dF (in W), each solved beside the unperturbed pile
+    angle_deg = 0.0                   # the force's angle from the vertical, + towards +x (q-model: 0)
+    depth = 1                         # the row it acts on, counted 1 .. rows like depths (1: the top)
+    x = 0.0                           # its site, x = k / 2 (pile: |x| <= (depth - 1) / 2; layer: 0 .. width)
+                                      # measured at observables.depths, which must lie below `depth`
+
     [recording]                       # a rerun recording <name>.rrd of the first piles
     enabled = false                   # [false; true in the default scene]
     piles = 1                         # how many piles to record [1]
@@ -95,6 +102,7 @@ _SECTIONS = {
     "run": {"backend", "precision", "batch", "capacity", "workers", "strategy", "block_dim", "max_registers"},
     "output": {"dir", "hdf5"},
     "recording": {"enabled", "piles", "max_sites"},
+    "response": {"forces", "angle_deg", "depth", "x"},
     "sweep": None,    # any scene key (dotted, e.g. "angles.max_deg") -> a list of values
 }
 _SWEEPABLE = {"rows", "runs", "seed", "weight", "angles.min_deg", "angles.max_deg", "layer.width",
@@ -147,6 +155,10 @@ class Scene:
     recording: bool = False
     recording_piles: int = 1
     recording_max_sites: int = 1_000_000
+    response_forces: tuple[float, ...] = ()        # () : no [response] section
+    response_angle_deg: float = 0.0
+    response_depth: int = 1
+    response_x: float = 0.0
     sweep: tuple = ()                              # ((key, (values...)), ...)
     text: str = field(default="", compare=False)   # the TOML it came from, for provenance
 
@@ -289,6 +301,9 @@ def scene_to_dict(s: Scene) -> dict:
         "output": {"dir": s.output_dir, "hdf5": s.hdf5},
         "recording": {"enabled": s.recording, "piles": s.recording_piles, "max_sites": s.recording_max_sites},
     }
+    if s.response_forces:
+        d["response"] = {"forces": list(s.response_forces), "angle_deg": s.response_angle_deg,
+                         "depth": s.response_depth, "x": s.response_x}
     if s.sweep:
         d["sweep"] = {k: list(v) for k, v in s.sweep}
     if s.depths:
@@ -453,6 +468,35 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
     recording = c.get("recording.enabled", False, bool, None, "true or false")
     recording_piles = c.get("recording.piles", 1, int, pos_int, "an integer >= 1")
     recording_max_sites = c.get("recording.max_sites", 1_000_000, int, pos_int, "an integer >= 1")
+    r_forces = c.get("response.forces", [], list, lambda v: 1 <= len(v) <= 8 and all(
+        isinstance(f, (int, float)) and not isinstance(f, bool) and math.isfinite(f) and f > 0 for f in v),
+        "a list of 1 to 8 finite numbers > 0 (force magnitudes in units of W)")
+    if "response" in data and "forces" not in (data.get("response") or {}):
+        problems.append("response.forces: missing (a list of force magnitudes > 0, in units of W)")
+    r_angle = c.get("response.angle_deg", 0.0, float, lambda v: math.isfinite(v) and -90 < v < 90,
+                    "a number of degrees strictly between -90 and 90 (from the vertical)")
+    if model == "q" and r_angle != 0.0:
+        problems.append("response.angle_deg: the q-model is scalar: only a vertical force (0)")
+    r_depth = c.get("response.depth", 1, int, lambda v: v >= 1, "an integer >= 1 (rows from the top)")
+    r_x = c.get("response.x", 0.0, float, lambda v: math.isfinite(v) and (2 * v) == int(2 * v),
+                "a multiple of 0.5 (a site's x = k / 2)")
+    if r_forces and rows is not None:
+        r = r_depth - 1
+        k = int(2 * r_x)
+        measured = depths or [rows]
+        if r_depth >= rows:
+            problems.append(f"response.depth: must be above the bottom row, in 1 .. {rows - 1}, got {r_depth}")
+        elif any(d <= r_depth for d in measured):
+            problems.append(f"observables.depths: the response is measured below its force: every depth must "
+                            f"exceed response.depth ({r_depth}), got {measured!r}")
+        if (k - r) % 2:
+            problems.append(f"response.x: row {r_depth} has sites at x = {'integers' if r % 2 == 0 else 'half-integers'}"
+                            f" (k = 2 x has the parity of depth - 1), got {r_x!r}")
+        elif is_layer and width >= 3 and not 0 <= k < 2 * width:
+            problems.append(f"response.x: must be in 0 .. {width - 0.5} (the layer's width), got {r_x!r}")
+        elif not is_layer and abs(k) > r:
+            problems.append(f"response.x: row {r_depth} of a pile has sites at |x| <= {r / 2:g} (its inner region, "
+                            f"which every pile has), got {r_x!r}")
     sweep = []
     for key, values in (data.get("sweep") or {}).items() if isinstance(data.get("sweep"), dict) else []:
         if key not in _SWEEPABLE:
@@ -477,7 +521,9 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
         network_piles=network_piles,
         tolerance=tolerance, max_iterations=max_iterations, backend=backend, precision=precision,
         batch=batch, capacity=capacity, workers=workers, strategy=strategy, block_dim=block_dim, max_registers=max_registers, output_dir=output_dir, hdf5=hdf5, recording=recording,
-        recording_piles=recording_piles, recording_max_sites=recording_max_sites, sweep=tuple(sweep), text=text,
+        recording_piles=recording_piles, recording_max_sites=recording_max_sites,
+        response_forces=tuple(float(f) for f in r_forces), response_angle_deg=r_angle, response_depth=r_depth,
+        response_x=r_x, sweep=tuple(sweep), text=text,
     )
 
 

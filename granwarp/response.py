@@ -1,0 +1,428 @@
+"""The response to a point force: how an extra force on one site spreads with depth (beyond the paper).
+
+Each pile is solved once unperturbed and once per force magnitude dF of the scene's [response]
+section, all as entries of the same batch: the random field is keyed by the pile index, so every
+solution of a pile sees the same angles (and q's), and the difference of the loads is the response,
+not noise. At each measured depth the response is, site by site, dV = V(dF) - V(0) and
+dAx = Ax(dF) - Ax(0), the vertical and horizontal loads a site receives (absent sites carry 0).
+
+Reported, per force and depth: the mean response profiles and their standard errors, their pile-to-pile
+spread, the total (which equals the applied force's components: vertical and horizontal force
+balance), the centre and the width (second moment) of dV, the two largest peaks of the mean dV on
+either side of its centre, the fraction of piles whose rolling pattern changed above the depth, and
+how far dV / dF departs from that of the smallest force (the linear regime). Across depths: the
+width's power law, width ~ (depth below the force)^a (diffusive a = 1/2, propagative a = 1).
+
+The device side (the extra force, the loads kept at the depths) is response_funcs.py; both strategies
+call it. The statistics sum exactly (exact.py), so a result does not depend on batches or workers.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .engine import prepare, run_batch
+from .errors import GranwarpError
+from .observables import Moments, Var, VectorMoments, _attrs, delta_method
+from .scene import Scene, load_scene
+
+DEFAULT_RESPONSE_SCENE = "response-vector"
+
+
+def _centre(m):
+    return m[..., 1] / m[..., 0]
+
+
+def _width(m):
+    c = m[..., 1] / m[..., 0]
+    return np.sqrt(np.maximum(m[..., 2] / m[..., 0] - c * c, 0.0))
+
+
+class ResponseStats:
+    """Mergeable statistics of the response (exact sums: the same for any split of the piles)."""
+
+    name = "response"
+
+    def __init__(self, forces, depths, force_depth: int, x0: float, angle_deg: float, k_lo: int, nk: int):
+        self.forces = np.asarray(forces, dtype=np.float64)
+        self.depths = tuple(depths)                 # 1-based, like observables.depths
+        self.force_depth = force_depth
+        self.x0 = x0
+        self.angle_deg = angle_deg
+        J, D = len(self.forces), len(self.depths)
+        self.k_lo = k_lo                            # k of grid column 0 (the grid steps by 1 in k)
+        self.fy = Moments.zeros((J, D, nk))
+        self.fx = Moments.zeros((J, D, nk))
+        self.totals = Moments.zeros((J, D, 2))
+        self.shape_m = VectorMoments.zeros((J, D), 3)   # per pile: sum dV, sum (x - x0) dV, sum (x - x0)^2 dV
+        self.changed = np.zeros((J, D), dtype=np.int64)
+        self.balance_max = 0.0
+        self.n_piles = 0
+
+    @property
+    def x(self) -> np.ndarray:
+        return (self.k_lo + np.arange(self.fy.shape[2])) / 2.0
+
+    def _fit_grid(self, k_lo: int, nk: int) -> None:
+        have = self.fy.shape[2]
+        before = max(0, self.k_lo - k_lo)
+        after = max(0, (k_lo + nk) - (self.k_lo + have))
+        if before or after:
+            for m in (self.fy, self.fx):
+                m.pad(2, before, after)
+            self.k_lo -= before
+
+    def add(self, out, J: int) -> None:
+        """out: a batch of (J + 1) x P entries, the unperturbed piles first, then each force's."""
+        P = len(out.pile_ids) // (J + 1)
+        cap = out.capacity
+        D = len(self.depths)
+        slots = np.arange(cap)
+        k = np.stack([out.slot_k(slots, d - 1) for d in self.depths])          # (D, cap)
+        k_lo = int(k.min())
+        nk = int(k.max()) - k_lo + 1
+        self._fit_grid(k_lo, nk)
+        i0 = k_lo - self.k_lo
+        cols = k - k_lo                                                         # (D, cap) grid columns
+        V = out.depth_V.reshape(J + 1, P, D, cap)
+        A = out.depth_Ax.reshape(J + 1, P, D, cap)
+        dV = V[1:] - V[:1]                                                      # (J, P, D, cap)
+        dA = A[1:] - A[:1]
+        grid_v = np.zeros((P, J, D, nk))
+        grid_a = np.zeros((P, J, D, nk))
+        for d in range(D):
+            grid_v[:, :, d, cols[d]] = np.moveaxis(dV[:, :, d], 0, 1)
+            grid_a[:, :, d, cols[d]] = np.moveaxis(dA[:, :, d], 0, 1)
+        sl = (slice(None), slice(None), slice(i0, i0 + nk))
+        for mom, g in ((self.fy, grid_v), (self.fx, grid_a)):
+            part = Moments.zeros(g.shape[1:])
+            part.add(g)
+            mom.S1.iadd(part.S1, sl)
+            mom.S2.iadd(part.S2, sl)
+            mom.n += P
+        # per pile: totals and the profile's moments, each summed exactly (exact.ExactSum, row by row)
+        from .observables import _row_sums
+
+        xr = (k / 2.0 - self.x0)[None, None]                                    # (1, 1, D, cap)
+        flat = lambda a: a.reshape(-1, cap)  # noqa: E731
+        tv = _row_sums(flat(dV)).reshape(J, P, D)
+        ta = _row_sums(flat(dA)).reshape(J, P, D)
+        m1 = _row_sums(flat(dV * xr)).reshape(J, P, D)
+        m2 = _row_sums(flat(dV * xr * xr)).reshape(J, P, D)
+        self.totals.add(np.moveaxis(np.stack([tv, ta], -1), 1, 0))
+        self.shape_m.add(np.moveaxis(np.stack([tv, m1, m2], -1), 1, 0))
+        phi = math.radians(self.angle_deg)
+        F = self.forces[:, None, None]
+        err = np.maximum(np.abs(tv - F * math.cos(phi)), np.abs(ta - F * math.sin(phi))) / F
+        self.balance_max = max(self.balance_max, float(err.max()))
+        # a changed rolling pattern: a row above the depth (below the force) with another count of
+        # rolling sites or another width than the unperturbed pile's
+        rolled = out.rolled.reshape(J + 1, P, -1)
+        widths = out.widths.reshape(J + 1, P, -1)
+        diff = (rolled[1:] != rolled[:1]) | (widths[1:] != widths[:1])          # (J, P, rows)
+        for d, depth in enumerate(self.depths):
+            self.changed[:, d] += diff[:, :, :depth].any(axis=2).sum(axis=1)
+        self.n_piles += P
+
+    def merge(self, other: "ResponseStats") -> "ResponseStats":
+        m = ResponseStats(self.forces, self.depths, self.force_depth, self.x0, self.angle_deg, self.k_lo,
+                          self.fy.shape[2])
+        for src in (self, other):
+            nk = src.fy.shape[2]
+            m._fit_grid(src.k_lo, nk)
+            i0 = src.k_lo - m.k_lo
+            sl = (slice(None), slice(None), slice(i0, i0 + nk))
+            for mine, theirs in ((m.fy, src.fy), (m.fx, src.fx)):
+                mine.S1.iadd(theirs.S1, sl)
+                mine.S2.iadd(theirs.S2, sl)
+        m.fy.n = m.fx.n = self.fy.n + other.fy.n
+        m.totals = self.totals.merged(other.totals)
+        m.shape_m = self.shape_m.merged(other.shape_m)
+        m.changed = self.changed + other.changed
+        m.balance_max = max(self.balance_max, other.balance_max)
+        m.n_piles = self.n_piles + other.n_piles
+        return m
+
+    # ---- derived quantities ----------------------------------------------------------------------
+
+    def centre_width(self):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            mean, cov = self.shape_m.mean(), self.shape_m.cov_of_mean()
+            return delta_method(_centre, mean, cov), delta_method(_width, mean, cov)
+
+    def peaks(self) -> np.ndarray:
+        """(force, depth, 2): x of the largest mean dV left and right of the profile's centre."""
+        (c, _), _ = self.centre_width()
+        prof = self.fy.mean()
+        x = self.x
+        out = np.full((*prof.shape[:2], 2), np.nan)
+        for j in range(prof.shape[0]):
+            for d in range(prof.shape[1]):
+                xc = self.x0 + c[j, d]
+                for side, sel in enumerate((x < xc, x > xc)):
+                    if sel.any() and np.nanmax(prof[j, d, sel]) > 0:
+                        out[j, d, side] = x[sel][np.nanargmax(prof[j, d, sel])]
+        return out
+
+    def nonlinearity(self) -> np.ndarray:
+        """(force, depth): sum |<dV>_j / dF_j - <dV>_0 / dF_0| / sum |<dV>_0 / dF_0| (0 for the smallest force)."""
+        g = self.fy.mean() / self.forces[:, None, None]
+        i0 = int(np.argmin(self.forces))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.abs(g - g[i0]).sum(axis=2) / np.abs(g[i0]).sum(axis=1)
+
+    def exponent(self, y: np.ndarray, se: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per force: the slope a of log y = a log(depth - force depth) + b, weighted by y's errors,
+        and its standard error (NaN with fewer than two usable depths)."""
+        t = np.log(np.asarray(self.depths, dtype=np.float64) - self.force_depth)
+        a = np.full(len(self.forces), np.nan)
+        a_se = np.full(len(self.forces), np.nan)
+        for j in range(len(self.forces)):
+            ok = np.isfinite(y[j]) & (y[j] > 0)
+            if ok.sum() < 2:
+                continue
+            ly, tt = np.log(y[j][ok]), t[ok]
+            e = se[j][ok]
+            if np.all(np.isfinite(e) & (e > 0)):
+                w = (y[j][ok] / e) ** 2                              # var(log y) = (se / y)^2
+            else:                                                    # no spread (a perfect lattice): unweighted
+                w = np.ones_like(ly)
+            W, Wt, Wtt = w.sum(), (w * tt).sum(), (w * tt * tt).sum()
+            det = W * Wtt - Wt * Wt
+            if det <= 0:
+                continue
+            a[j] = (W * (w * tt * ly).sum() - Wt * (w * ly).sum()) / det
+            if np.all(np.isfinite(e) & (e > 0)):
+                a_se[j] = math.sqrt(W / det)
+            elif len(ly) > 2:                                        # from the scatter about the line
+                b = ((w * ly).sum() - a[j] * Wt) / W
+                s2 = ((ly - a[j] * tt - b) ** 2).sum() / (len(ly) - 2)
+                a_se[j] = math.sqrt(s2 * W / det)
+        return a, a_se
+
+    def variables(self) -> dict[str, Var]:
+        fy, fy_se = self.fy.mean(), self.fy.stderr()
+        fx, fx_se = self.fx.mean(), self.fx.stderr()
+        n = max(self.fy.n, 1)
+        spread = lambda se: se * math.sqrt(max(n - 1, 0))  # noqa: E731  (the population sd over piles)
+        tot, tot_se = self.totals.mean(), self.totals.stderr()
+        (c, c_se), (w, w_se) = self.centre_width()
+        pk = self.peaks()
+        a, a_se = self.exponent(w, w_se)
+        sep = pk[..., 1] - pk[..., 0]
+        FDX, FD = ("force", "depth", "x"), ("force", "depth")
+        out = {
+            "response_fy": Var(FDX, fy, _attrs("W", "mean vertical response dV = V(dF) - V(0) of the site at x")),
+            "response_fy_se": Var(FDX, fy_se, _attrs("W", "standard error of response_fy")),
+            "response_fx": Var(FDX, fx, _attrs("W", "mean horizontal response dAx = Ax(dF) - Ax(0) of the site at x")),
+            "response_fx_se": Var(FDX, fx_se, _attrs("W", "standard error of response_fx")),
+            "response_fy_spread": Var(FDX, spread(fy_se), _attrs("W", "pile-to-pile standard deviation of dV")),
+            "response_fx_spread": Var(FDX, spread(fx_se), _attrs("W", "pile-to-pile standard deviation of dAx")),
+            "response_total_fy": Var(FD, tot[..., 0], _attrs("W", "sum over the row of dV (= dF cos(angle))")),
+            "response_total_fy_se": Var(FD, tot_se[..., 0], _attrs("W", "standard error of response_total_fy")),
+            "response_total_fx": Var(FD, tot[..., 1], _attrs("W", "sum over the row of dAx (= dF sin(angle))")),
+            "response_total_fx_se": Var(FD, tot_se[..., 1], _attrs("W", "standard error of response_total_fx")),
+            "response_balance_max": Var((), np.float64(self.balance_max), _attrs(
+                "1", "largest |row total of the response - applied force component| / dF over piles and depths")),
+            "response_centre": Var(FD, c, _attrs("grain diameter", "centre of dV relative to the force's x")),
+            "response_centre_se": Var(FD, c_se, _attrs("grain diameter", "standard error, delta method over piles")),
+            "response_width": Var(FD, w, _attrs("grain diameter", "width of dV: sqrt of its second moment about the centre")),
+            "response_width_se": Var(FD, w_se, _attrs("grain diameter", "standard error, delta method over piles")),
+            "response_peak_left": Var(FD, pk[..., 0], _attrs("grain diameter", "x of the largest mean dV left of the centre")),
+            "response_peak_right": Var(FD, pk[..., 1], _attrs("grain diameter", "x of the largest mean dV right of the centre")),
+            "response_peak_separation": Var(FD, sep, _attrs("grain diameter", "response_peak_right - response_peak_left")),
+            "response_changed_fraction": Var(FD, self.changed / max(self.n_piles, 1), _attrs(
+                "1", "fraction of piles with another rolling-site count or width in some row above the depth "
+                     "(a lower bound on those whose rolling pattern changed)")),
+            "response_nonlinearity": Var(FD, self.nonlinearity(), _attrs(
+                "1", "sum |<dV>/dF - the smallest force's <dV>/dF| / sum |the smallest force's <dV>/dF|")),
+            "response_width_exponent": Var(("force",), a, _attrs(
+                "1", "a of response_width ~ (depth - response depth)^a, weighted least squares in log-log")),
+            "response_width_exponent_se": Var(("force",), a_se, _attrs("1", "standard error of response_width_exponent")),
+        }
+        return out
+
+
+@dataclass
+class ResponseResult:
+    scene: Scene
+    stats: ResponseStats
+    n_piles: int
+    sites: int
+    wall_time: float
+    device: str
+    build_time: float = 0.0
+
+    def variables(self) -> dict[str, Var]:
+        return self.stats.variables()
+
+    def coords(self) -> dict[str, tuple]:
+        s = self.stats
+        return {
+            "force": (s.forces, _attrs("W", "magnitude dF of the extra force")),
+            "depth": (np.asarray(s.depths), _attrs("1", "measured row, counted 1 .. rows from the top")),
+            "x": (s.x, _attrs("grain diameter", "horizontal position x = k / 2")),
+        }
+
+
+def response_plan(scene: Scene):
+    plan = replace(scene.plan(), response=True, diagnostics=True, floor=False, stress=False, forces=False,
+                   chains=False)
+    params = replace(scene.params(), depths=tuple(d - 1 for d in scene.measured_depths),
+                     force_row=scene.response_depth - 1, force_k=int(round(2 * scene.response_x)),
+                     force_ux=math.sin(math.radians(scene.response_angle_deg)),
+                     force_uy=math.cos(math.radians(scene.response_angle_deg)))
+    return plan, params
+
+
+def simulate_response(scene: Scene | str | None = None, *, progress=None, workers: int | None = None,
+                      **overrides) -> ResponseResult:
+    """Run a scene's [response]: every pile unperturbed and with each force, the response at its depths.
+
+    progress(done, total) in pile-rows of the unperturbed piles; overrides as simulate's."""
+    from .simulate import auto_batch, check_memory, device_for, workers_for
+
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene or DEFAULT_RESPONSE_SCENE)
+    if overrides:
+        scene = scene.with_overrides(**overrides)
+    if not scene.response_forces:
+        raise GranwarpError(f"scene {scene.name!r} has no [response] section (response.forces, angle_deg, depth, x)")
+    J = len(scene.response_forces)
+    device = device_for(scene.backend)
+    n_workers = workers_for(scene, device, workers)
+    check_memory(replace(scene, runs=scene.runs * (J + 1)), device, n_workers)
+    plan, params = response_plan(scene)
+    strategy = scene.resolved_strategy
+    build = prepare(plan, device, strategy, scene.block_dim, scene.max_registers)
+    batch = max(1, auto_batch(scene, n_workers) // (J + 1)) if not scene.batch else scene.batch
+    ids = np.arange(scene.runs)
+    groups = [ids[i:i + batch] for i in range(0, len(ids), batch)]
+    scale = np.concatenate([[0.0], scene.response_forces])
+    cap0 = 2 * scene.rows + 32 if scene.geometry == "pile" else scene.layer_width
+    stats = ResponseStats(scene.response_forces, scene.measured_depths, scene.response_depth, scene.response_x,
+                          scene.response_angle_deg, -cap0 if scene.geometry == "pile" else 0, 1)
+    done = 0
+
+    def run_group(g):
+        entries = np.tile(g, J + 1)
+        return run_batch(plan, params, entries, device=device, strategy=strategy, block_dim=scene.block_dim,
+                         max_registers=scene.max_registers, capacity=scene.capacity or None,
+                         force_scale=np.repeat(scale, len(g)))
+
+    t0 = time.perf_counter()
+    sites = 0
+
+    def collect(out):
+        nonlocal done, sites
+        stats.add(out, J)
+        sites += int(out.widths.sum())
+        done += len(out.pile_ids) // (J + 1)
+        if progress:
+            progress(done * scene.rows, scene.runs * scene.rows)
+
+    if n_workers <= 1 or len(groups) <= 1:
+        for g in groups:
+            collect(run_group(g))
+    else:
+        with ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="granwarp-response") as pool:
+            for out in pool.map(run_group, groups):
+                collect(out)
+    return ResponseResult(scene, stats, scene.runs, sites, time.perf_counter() - t0, device, build)
+
+
+def write_response(path, result: ResponseResult, command_line: str | None = None):
+    """<name>-response.h5: the response variables on (force, depth, x), netCDF-4 compatible, atomically."""
+    from .io import provenance, write_datasets
+
+    coords = {name: (values, a.get("granwarp_unit", a["units"]), a["long_name"].split(" [in units")[0])
+              for name, (values, a) in result.coords().items()}
+    attrs = provenance(result, command_line)
+    attrs["title"] = f"granwarp response of scene {result.scene.name}"
+    attrs.update({"response_forces": np.asarray(result.scene.response_forces),
+                  "response_angle_deg": np.float64(result.scene.response_angle_deg),
+                  "response_depth": np.int64(result.scene.response_depth),
+                  "response_x": np.float64(result.scene.response_x)})
+    return write_datasets(path, coords, result.variables(), attrs)
+
+
+def response_figure(path, out_path):
+    """response.png from a response file: (a) the mean response dV / dF against x - x0 at each depth
+    (smallest force), (b) its width against depth below the force, log-log, with the fitted exponent and
+    the diffusive (1/2) and propagative (1) slopes, (c) the two peaks' positions against depth, (d) dV / dF
+    at the deepest depth for every force (where the linear regime ends)."""
+    from .report import _pyplot, _save, load_summary
+
+    plt = _pyplot()
+    loaded = load_summary(path)
+    v, attrs = loaded["vars"], loaded["attrs"]
+    forces, depths, x = v["force"], v["depth"], v["x"]
+    x0 = float(attrs.get("response_x", 0.0))
+    d0 = int(attrs.get("response_depth", 1))
+    j0 = int(np.argmin(forces))
+    fig, axs = plt.subplots(2, 2, figsize=(11, 8.5))
+    ax = axs[0, 0]
+    cmap = plt.get_cmap("viridis")
+    for d, depth in enumerate(depths):
+        y = v["response_fy"][j0, d] / forces[j0]
+        se = v["response_fy_se"][j0, d] / forces[j0]
+        ok = np.abs(y) + se > 0
+        col = cmap(d / max(len(depths) - 1, 1))
+        ax.plot(x[ok] - x0, y[ok], color=col, lw=1.2, label=f"depth {depth}")
+        ax.fill_between(x[ok] - x0, (y - se)[ok], (y + se)[ok], color=col, alpha=0.25, lw=0)
+    ax.axhline(0, color="0.6", lw=0.6)
+    ax.set_xlabel("x - x0 (grain diameters)")
+    ax.set_ylabel("mean response dV / dF")
+    ax.set_title(f"(a) vertical response, dF = {forces[j0]:g} W")
+    ax.legend(fontsize=8)
+    ax = axs[0, 1]
+    t = depths - d0
+    for j, F in enumerate(forces):
+        w, se = v["response_width"][j], v["response_width_se"][j]
+        a, a_se = v["response_width_exponent"][j], v["response_width_exponent_se"][j]
+        ax.errorbar(t, w, yerr=se, fmt="o-", ms=4, capsize=2,
+                    label=f"dF = {F:g}: width ~ depth^{a:.3f} +- {a_se:.3f}" if np.isfinite(a) else f"dF = {F:g}")
+    ref = np.array([t.min(), t.max()], dtype=float)
+    wmid = np.nanmax(v["response_width"][j0]) if np.any(np.isfinite(v["response_width"][j0])) else 1.0
+    for slope, ls in ((0.5, ":"), (1.0, "--")):
+        ax.plot(ref, wmid * (ref / ref[-1]) ** slope, color="0.4", ls=ls, lw=0.9, label=f"slope {slope:g}")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("depth below the force (rows)")
+    ax.set_ylabel("width of dV (grain diameters)")
+    ax.set_title("(b) width of the response")
+    ax.legend(fontsize=7)
+    ax = axs[1, 0]
+    for j, F in enumerate(forces):
+        for side, mk in (("left", "<"), ("right", ">")):
+            ax.plot(t, v[f"response_peak_{side}"][j] - x0, marker=mk, ls="-", lw=0.8,
+                    label=f"dF = {F:g}, {side} peak")
+    ax.plot(t, t / 2, color="0.5", ls="--", lw=0.8, label="x - x0 = +-depth / 2 (the lattice's diagonals)")
+    ax.plot(t, -t / 2, color="0.5", ls="--", lw=0.8)
+    ax.set_xlabel("depth below the force (rows)")
+    ax.set_ylabel("peak position x - x0 (grain diameters)")
+    ax.set_title("(c) peaks of the mean response")
+    ax.legend(fontsize=7)
+    ax = axs[1, 1]
+    for j, F in enumerate(forces):
+        y = v["response_fy"][j, -1] / F
+        ok = np.abs(y) > 0
+        ax.plot(x[ok] - x0, y[ok], lw=1.0, label=f"dF = {F:g} (nonlinearity {v['response_nonlinearity'][j, -1]:.2g})")
+    ax.axhline(0, color="0.6", lw=0.6)
+    ax.set_xlabel("x - x0 (grain diameters)")
+    ax.set_ylabel("dV / dF")
+    ax.set_title(f"(d) linearity at depth {depths[-1]}")
+    ax.legend(fontsize=7)
+    s = attrs.get("scene_name", "")
+    fig.suptitle(f"response to a point force: scene {s}, {attrs.get('piles', '?')} piles, "
+                 f"force at depth {d0}, x0 = {x0:g}, angle {float(attrs.get('response_angle_deg', 0)):g} deg",
+                 fontsize=10)
+    fig.tight_layout()
+    out = _save(fig, out_path)
+    plt.close(fig)
+    return out
