@@ -43,6 +43,17 @@ def _width(m):
     return np.sqrt(np.maximum(m[..., 2] / m[..., 0] - c * c, 0.0))
 
 
+def _half_distance(m):
+    # m: (L0, L1, L2, R0, R1, R2), moments of dV about x0 over x < x0 and x > x0: how far each half's
+    # centroid lies from x0, averaged over the two halves
+    return 0.5 * (m[..., 4] / m[..., 3] - m[..., 1] / m[..., 0])
+
+
+def _half_width(m):
+    # the width of each half about its own centroid, averaged: a propagating peak's own broadening
+    return 0.5 * (_width(m[..., 0:3]) + _width(m[..., 3:6]))
+
+
 class ResponseStats:
     """Mergeable statistics of the response (exact sums: the same for any split of the piles)."""
 
@@ -60,6 +71,7 @@ class ResponseStats:
         self.fx = Moments.zeros((J, D, nk))
         self.totals = Moments.zeros((J, D, 2))
         self.shape_m = VectorMoments.zeros((J, D), 3)   # per pile: sum dV, sum (x - x0) dV, sum (x - x0)^2 dV
+        self.half_m = VectorMoments.zeros((J, D), 6)    # the same over x < x0, then over x > x0
         self.changed = np.zeros((J, D), dtype=np.int64)
         self.balance_max = 0.0
         self.n_piles = 0
@@ -116,6 +128,11 @@ class ResponseStats:
         m2 = _row_sums(flat(dV * xr * xr)).reshape(J, P, D)
         self.totals.add(np.moveaxis(np.stack([tv, ta], -1), 1, 0))
         self.shape_m.add(np.moveaxis(np.stack([tv, m1, m2], -1), 1, 0))
+        halves = []
+        for side in (xr < 0, xr > 0):
+            part = np.where(side, dV, 0.0)
+            halves += [_row_sums(flat(part * xr ** i)).reshape(J, P, D) for i in range(3)]
+        self.half_m.add(np.moveaxis(np.stack(halves, -1), 1, 0))
         phi = math.radians(self.angle_deg)
         F = self.forces[:, None, None]
         err = np.maximum(np.abs(tv - F * math.cos(phi)), np.abs(ta - F * math.sin(phi))) / F
@@ -143,6 +160,7 @@ class ResponseStats:
         m.fy.n = m.fx.n = self.fy.n + other.fy.n
         m.totals = self.totals.merged(other.totals)
         m.shape_m = self.shape_m.merged(other.shape_m)
+        m.half_m = self.half_m.merged(other.half_m)
         m.changed = self.changed + other.changed
         m.balance_max = max(self.balance_max, other.balance_max)
         m.n_piles = self.n_piles + other.n_piles
@@ -154,6 +172,13 @@ class ResponseStats:
         with np.errstate(divide="ignore", invalid="ignore"):
             mean, cov = self.shape_m.mean(), self.shape_m.cov_of_mean()
             return delta_method(_centre, mean, cov), delta_method(_width, mean, cov)
+
+    def halves(self):
+        """((distance, se), (width, se)) per (force, depth): each half's (x < x0, x > x0) centroid distance
+        from x0 and its width about that centroid, averaged over the two halves, by the delta method."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            mean, cov = self.half_m.mean(), self.half_m.cov_of_mean()
+            return delta_method(_half_distance, mean, cov), delta_method(_half_width, mean, cov)
 
     def peaks(self) -> np.ndarray:
         """(force, depth, 2): x of the largest mean dV left and right of the profile's centre."""
@@ -214,6 +239,9 @@ class ResponseStats:
         (c, c_se), (w, w_se) = self.centre_width()
         pk = self.peaks()
         a, a_se = self.exponent(w, w_se)
+        (hd, hd_se), (hw, hw_se) = self.halves()
+        hd_a, hd_a_se = self.exponent(hd, hd_se)
+        hw_a, hw_a_se = self.exponent(hw, hw_se)
         sep = pk[..., 1] - pk[..., 0]
         FDX, FD = ("force", "depth", "x"), ("force", "depth")
         out = {
@@ -244,6 +272,18 @@ class ResponseStats:
             "response_width_exponent": Var(("force",), a, _attrs(
                 "1", "a of response_width ~ (depth - response depth)^a, weighted least squares in log-log")),
             "response_width_exponent_se": Var(("force",), a_se, _attrs("1", "standard error of response_width_exponent")),
+            "response_half_distance": Var(FD, hd, _attrs(
+                "grain diameter", "distance from x0 of the centroid of dV over each half (x < x0, x > x0), averaged")),
+            "response_half_distance_se": Var(FD, hd_se, _attrs("grain diameter", "standard error, delta method over piles")),
+            "response_half_width": Var(FD, hw, _attrs(
+                "grain diameter", "width of dV over each half about its own centroid, averaged: a peak's own broadening")),
+            "response_half_width_se": Var(FD, hw_se, _attrs("grain diameter", "standard error, delta method over piles")),
+            "response_half_distance_exponent": Var(("force",), hd_a, _attrs(
+                "1", "a of response_half_distance ~ (depth - response depth)^a (1: propagating peaks)")),
+            "response_half_distance_exponent_se": Var(("force",), hd_a_se, _attrs("1", "standard error")),
+            "response_half_width_exponent": Var(("force",), hw_a, _attrs(
+                "1", "a of response_half_width ~ (depth - response depth)^a (1/2: diffusive broadening)")),
+            "response_half_width_exponent_se": Var(("force",), hw_a_se, _attrs("1", "standard error")),
         }
         return out
 
@@ -369,34 +409,40 @@ def response_figure(path, out_path):
     ax = axs[0, 0]
     cmap = plt.get_cmap("viridis")
     for d, depth in enumerate(depths):
-        y = v["response_fy"][j0, d] / forces[j0]
-        se = v["response_fy_se"][j0, d] / forces[j0]
+        # scaled by the depth t below the force: propagation along the diagonals puts peaks at +-1/2
+        t_d = depth - d0
+        y = v["response_fy"][j0, d] / forces[j0] * t_d
+        se = v["response_fy_se"][j0, d] / forces[j0] * t_d
         ok = np.abs(y) + se > 0
         col = cmap(d / max(len(depths) - 1, 1))
-        ax.plot(x[ok] - x0, y[ok], color=col, lw=1.2, label=f"depth {depth}")
-        ax.fill_between(x[ok] - x0, (y - se)[ok], (y + se)[ok], color=col, alpha=0.25, lw=0)
+        ax.plot((x[ok] - x0) / t_d, y[ok], color=col, lw=1.0, label=f"depth {depth}")
+        ax.fill_between((x[ok] - x0) / t_d, (y - se)[ok], (y + se)[ok], color=col, alpha=0.25, lw=0)
     ax.axhline(0, color="0.6", lw=0.6)
-    ax.set_xlabel("x - x0 (grain diameters)")
-    ax.set_ylabel("mean response dV / dF")
+    ax.set_xlabel("(x - x0) / t, t = depth below the force")
+    ax.set_ylabel("t x mean response dV / dF")
     ax.set_title(f"(a) vertical response, dF = {forces[j0]:g} W")
     ax.legend(fontsize=8)
     ax = axs[0, 1]
     t = depths - d0
     for j, F in enumerate(forces):
-        w, se = v["response_width"][j], v["response_width_se"][j]
-        a, a_se = v["response_width_exponent"][j], v["response_width_exponent_se"][j]
-        ax.errorbar(t, w, yerr=se, fmt="o-", ms=4, capsize=2,
-                    label=f"dF = {F:g}: width ~ depth^{a:.3f} +- {a_se:.3f}" if np.isfinite(a) else f"dF = {F:g}")
+        for name, mk, what in (("width", "o", "width"), ("half_distance", "s", "peak distance"),
+                               ("half_width", "^", "peak width")):
+            y, se = v[f"response_{name}"][j], v[f"response_{name}_se"][j]
+            a, a_se = v[f"response_{name}_exponent"][j], v[f"response_{name}_exponent_se"][j]
+            if j != j0 and name != "half_width":
+                continue
+            lab = f"{what}, dF = {F:g}: ~ t^{a:.3f} +- {a_se:.3f}" if np.isfinite(a) else f"{what}, dF = {F:g}"
+            ax.errorbar(t, y, yerr=se, marker=mk, ms=4, capsize=2, lw=1.0, label=lab)
     ref = np.array([t.min(), t.max()], dtype=float)
     wmid = np.nanmax(v["response_width"][j0]) if np.any(np.isfinite(v["response_width"][j0])) else 1.0
     for slope, ls in ((0.5, ":"), (1.0, "--")):
         ax.plot(ref, wmid * (ref / ref[-1]) ** slope, color="0.4", ls=ls, lw=0.9, label=f"slope {slope:g}")
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("depth below the force (rows)")
-    ax.set_ylabel("width of dV (grain diameters)")
-    ax.set_title("(b) width of the response")
-    ax.legend(fontsize=7)
+    ax.set_xlabel("t = depth below the force (rows)")
+    ax.set_ylabel("grain diameters")
+    ax.set_title("(b) width of dV, its halves' distance from x0 and own width")
+    ax.legend(fontsize=6.5)
     ax = axs[1, 0]
     for j, F in enumerate(forces):
         for side, mk in (("left", "<"), ("right", ">")):

@@ -44,6 +44,8 @@ def test_perfect_lattice_carries_the_force_along_its_two_diagonals(theta):
             np.testing.assert_allclose(v["response_fx"].data[j, d], want_a, atol=1e-12 * F * depth)
             assert v["response_peak_separation"].data[j, d] == t
             assert v["response_width"].data[j, d] == pytest.approx(t / 2, rel=1e-12)
+            assert v["response_half_distance"].data[j, d] == pytest.approx(t / 2, rel=1e-12)
+            assert v["response_half_width"].data[j, d] == pytest.approx(0.0, abs=1e-5)   # sqrt of round-off
     assert v["response_width_exponent"].data == pytest.approx([1.0, 1.0], abs=1e-9)
     assert np.all(v["response_changed_fraction"].data == 0)
 
