@@ -48,3 +48,17 @@ def test_cuda_block_strategy_gives_the_cpu_piles(top, tables, precision, tol, bl
     assert worst <= tol, worst
     if g.scene.geometry == "pile":
         assert abs(g.lambda_ - c.lambda_) <= 10 * tol * abs(c.lambda_)
+
+
+def test_cuda_response_gives_the_cpu_response():
+    """The response (the extra force and the depth loads, response_funcs.py) on the GPU's block strategy:
+    the CPU thread strategy's mean profiles to round-off, on a shallow layer (no amplification)."""
+    from granwarp.response import simulate_response
+
+    text = ('name = "gr"\ngeometry = "layer"\nrows = 40\nruns = 8\nseed = 5\n[layer]\nwidth = 96\n'
+            '[observables]\ndepths = [10, 40]\n[response]\nforces = [0.5, 5.0]\nangle_deg = 20.0\nx = 48.0\n')
+    c = simulate_response(gw.parse_scene(text + '[run]\nbackend = "cpu"\nstrategy = "thread"\n')).variables()
+    g = simulate_response(gw.parse_scene(text + '[run]\nbackend = "cuda"\n')).variables()
+    for name in ("response_fy", "response_fx", "response_total_fy", "response_total_fx", "response_width"):
+        np.testing.assert_allclose(g[name].data, c[name].data, rtol=1e-9, atol=1e-10, err_msg=name)
+    np.testing.assert_array_equal(g["response_changed_fraction"].data, c["response_changed_fraction"].data)
