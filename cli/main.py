@@ -433,10 +433,11 @@ def response(
     for j, F in enumerate(s.response_forces):
         a, a_se = float(v["response_width_exponent"].data[j]), float(v["response_width_exponent_se"].data[j])
         sep = v["response_peak_separation"].data[j, -1]
-        hd, hw = (float(v[f"response_half_{q}_exponent"].data[j]) for q in ("distance", "width"))
-        hd_se, hw_se = (float(v[f"response_half_{q}_exponent_se"].data[j]) for q in ("distance", "width"))
-        typer.echo(f"  dF = {F:g}: width ~ depth^{a:.3f} +- {a_se:.3f}, halves' distance ~ depth^{hd:.3f} +- {hd_se:.3f}, "
-                   f"their own width ~ depth^{hw:.3f} +- {hw_se:.3f}")
+        hd, hw = (float(v[f"response_{q}_exponent"].data[j]) for q in ("half_distance", "peak_height"))
+        hd_se, hw_se = (float(v[f"response_{q}_exponent_se"].data[j]) for q in ("half_distance", "peak_height"))
+        ew = float(v["response_edge_weight"].data[j, -1])
+        typer.echo(f"  dF = {F:g}: width ~ t^{a:.3f} +- {a_se:.3f}, halves' distance ~ t^{hd:.3f} +- {hd_se:.3f}, "
+                   f"peak height ~ t^{hw:.3f} +- {hw_se:.3f} (t = depth below the force); outer band carries {ew:.3f} of dF")
         typer.echo(f"    at depth {s.measured_depths[-1]}: width "
                    f"{float(v['response_width'].data[j, -1]):.3g}, peaks {float(sep):.3g} apart, "
                    f"{100 * float(v['response_changed_fraction'].data[j, -1]):.0f}% of piles changed rolling, "

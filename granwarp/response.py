@@ -32,6 +32,7 @@ from .observables import Moments, Var, VectorMoments, _attrs, delta_method
 from .scene import Scene, load_scene
 
 DEFAULT_RESPONSE_SCENE = "response-vector"
+EDGE_BAND = 0.4      # the outer band of the light cone |x - x0| <= t / 2 where the propagating peaks run
 
 
 def _centre(m):
@@ -47,11 +48,6 @@ def _half_distance(m):
     # m: (L0, L1, L2, R0, R1, R2), moments of dV about x0 over x < x0 and x > x0: how far each half's
     # centroid lies from x0, averaged over the two halves
     return 0.5 * (m[..., 4] / m[..., 3] - m[..., 1] / m[..., 0])
-
-
-def _half_width(m):
-    # the width of each half about its own centroid, averaged: a propagating peak's own broadening
-    return 0.5 * (_width(m[..., 0:3]) + _width(m[..., 3:6]))
 
 
 class ResponseStats:
@@ -72,6 +68,7 @@ class ResponseStats:
         self.totals = Moments.zeros((J, D, 2))
         self.shape_m = VectorMoments.zeros((J, D), 3)   # per pile: sum dV, sum (x - x0) dV, sum (x - x0)^2 dV
         self.half_m = VectorMoments.zeros((J, D), 6)    # the same over x < x0, then over x > x0
+        self.edge = Moments.zeros((J, D))               # per pile: sum of dV / dF over |x - x0| >= EDGE_BAND t
         self.changed = np.zeros((J, D), dtype=np.int64)
         self.balance_max = 0.0
         self.n_piles = 0
@@ -133,6 +130,10 @@ class ResponseStats:
             part = np.where(side, dV, 0.0)
             halves += [_row_sums(flat(part * xr ** i)).reshape(J, P, D) for i in range(3)]
         self.half_m.add(np.moveaxis(np.stack(halves, -1), 1, 0))
+        # the share of the vertical force in the outer band of the light cone, |x - x0| >= 0.4 t
+        t = (np.asarray(self.depths) - self.force_depth).astype(np.float64)[None, None, :, None]
+        edge = np.where(np.abs(xr) >= EDGE_BAND * t, dV, 0.0)
+        self.edge.add(np.moveaxis(_row_sums(flat(edge)).reshape(J, P, D), 1, 0) / self.forces[None, :, None])
         phi = math.radians(self.angle_deg)
         F = self.forces[:, None, None]
         err = np.maximum(np.abs(tv - F * math.cos(phi)), np.abs(ta - F * math.sin(phi))) / F
@@ -161,6 +162,7 @@ class ResponseStats:
         m.totals = self.totals.merged(other.totals)
         m.shape_m = self.shape_m.merged(other.shape_m)
         m.half_m = self.half_m.merged(other.half_m)
+        m.edge = self.edge.merged(other.edge)
         m.changed = self.changed + other.changed
         m.balance_max = max(self.balance_max, other.balance_max)
         m.n_piles = self.n_piles + other.n_piles
@@ -173,12 +175,27 @@ class ResponseStats:
             mean, cov = self.shape_m.mean(), self.shape_m.cov_of_mean()
             return delta_method(_centre, mean, cov), delta_method(_width, mean, cov)
 
-    def halves(self):
-        """((distance, se), (width, se)) per (force, depth): each half's (x < x0, x > x0) centroid distance
-        from x0 and its width about that centroid, averaged over the two halves, by the delta method."""
+    def half_distance(self):
+        """(distance, se) per (force, depth): each half's (x < x0, x > x0) centroid distance from x0,
+        averaged over the two halves, by the delta method."""
         with np.errstate(divide="ignore", invalid="ignore"):
-            mean, cov = self.half_m.mean(), self.half_m.cov_of_mean()
-            return delta_method(_half_distance, mean, cov), delta_method(_half_width, mean, cov)
+            return delta_method(_half_distance, self.half_m.mean(), self.half_m.cov_of_mean())
+
+    def peak_height(self) -> tuple[np.ndarray, np.ndarray]:
+        """(height, se) per (force, depth): the two peaks' mean dV / dF, averaged (a peak that keeps its
+        weight and broadens as t^b falls as t^-b)."""
+        pk = self.peaks()
+        prof, se = self.fy.mean(), self.fy.stderr()
+        x = self.x
+        h = np.full(pk.shape[:2], np.nan)
+        h_se = np.full(pk.shape[:2], np.nan)
+        for j in range(pk.shape[0]):
+            for d in range(pk.shape[1]):
+                if np.all(np.isfinite(pk[j, d])):
+                    i = [int(np.flatnonzero(x == p)[0]) for p in pk[j, d]]
+                    h[j, d] = 0.5 * (prof[j, d, i[0]] + prof[j, d, i[1]]) / self.forces[j]
+                    h_se[j, d] = 0.5 * math.hypot(se[j, d, i[0]], se[j, d, i[1]]) / self.forces[j]
+        return h, h_se
 
     def peaks(self) -> np.ndarray:
         """(force, depth, 2): x of the largest mean dV left and right of the profile's centre."""
@@ -239,9 +256,11 @@ class ResponseStats:
         (c, c_se), (w, w_se) = self.centre_width()
         pk = self.peaks()
         a, a_se = self.exponent(w, w_se)
-        (hd, hd_se), (hw, hw_se) = self.halves()
+        hd, hd_se = self.half_distance()
         hd_a, hd_a_se = self.exponent(hd, hd_se)
-        hw_a, hw_a_se = self.exponent(hw, hw_se)
+        ph, ph_se = self.peak_height()
+        ph_a, ph_a_se = self.exponent(ph, ph_se)
+        ew, ew_se = self.edge.mean(), self.edge.stderr()
         sep = pk[..., 1] - pk[..., 0]
         FDX, FD = ("force", "depth", "x"), ("force", "depth")
         out = {
@@ -275,15 +294,19 @@ class ResponseStats:
             "response_half_distance": Var(FD, hd, _attrs(
                 "grain diameter", "distance from x0 of the centroid of dV over each half (x < x0, x > x0), averaged")),
             "response_half_distance_se": Var(FD, hd_se, _attrs("grain diameter", "standard error, delta method over piles")),
-            "response_half_width": Var(FD, hw, _attrs(
-                "grain diameter", "width of dV over each half about its own centroid, averaged: a peak's own broadening")),
-            "response_half_width_se": Var(FD, hw_se, _attrs("grain diameter", "standard error, delta method over piles")),
+            "response_peak_height": Var(FD, ph, _attrs(
+                "1", "the two peaks' mean dV / dF, averaged (the fraction of dF on the peak sites)")),
+            "response_peak_height_se": Var(FD, ph_se, _attrs("1", "standard error of response_peak_height")),
+            "response_edge_weight": Var(FD, ew, _attrs(
+                "1", f"fraction of dF carried by the outer band |x - x0| >= {EDGE_BAND} t of the light cone "
+                     "(t = depth below the force)")),
+            "response_edge_weight_se": Var(FD, ew_se, _attrs("1", "standard error of response_edge_weight")),
             "response_half_distance_exponent": Var(("force",), hd_a, _attrs(
                 "1", "a of response_half_distance ~ (depth - response depth)^a (1: propagating peaks)")),
             "response_half_distance_exponent_se": Var(("force",), hd_a_se, _attrs("1", "standard error")),
-            "response_half_width_exponent": Var(("force",), hw_a, _attrs(
-                "1", "a of response_half_width ~ (depth - response depth)^a (1/2: diffusive broadening)")),
-            "response_half_width_exponent_se": Var(("force",), hw_a_se, _attrs("1", "standard error")),
+            "response_peak_height_exponent": Var(("force",), ph_a, _attrs(
+                "1", "b of response_peak_height ~ (depth - response depth)^b (-1/2: a peak that broadens diffusively)")),
+            "response_peak_height_exponent_se": Var(("force",), ph_a_se, _attrs("1", "standard error")),
         }
         return out
 
@@ -425,11 +448,13 @@ def response_figure(path, out_path):
     ax = axs[0, 1]
     t = depths - d0
     for j, F in enumerate(forces):
-        for name, mk, what in (("width", "o", "width"), ("half_distance", "s", "peak distance"),
-                               ("half_width", "^", "peak width")):
+        for name, mk, what in (("width", "o", "width"), ("half_distance", "s", "halves' distance"),
+                               ("peak_height", "^", "peak height x 100")):
             y, se = v[f"response_{name}"][j], v[f"response_{name}_se"][j]
+            if name == "peak_height":
+                y, se = 100 * y, 100 * se
             a, a_se = v[f"response_{name}_exponent"][j], v[f"response_{name}_exponent_se"][j]
-            if j != j0 and name != "half_width":
+            if j != j0 and name != "peak_height":
                 continue
             lab = f"{what}, dF = {F:g}: ~ t^{a:.3f} +- {a_se:.3f}" if np.isfinite(a) else f"{what}, dF = {F:g}"
             ax.errorbar(t, y, yerr=se, marker=mk, ms=4, capsize=2, lw=1.0, label=lab)
@@ -441,7 +466,7 @@ def response_figure(path, out_path):
     ax.set_yscale("log")
     ax.set_xlabel("t = depth below the force (rows)")
     ax.set_ylabel("grain diameters")
-    ax.set_title("(b) width of dV, its halves' distance from x0 and own width")
+    ax.set_title("(b) width of dV, its halves' distance from x0, the peaks' height")
     ax.legend(fontsize=6.5)
     ax = axs[1, 0]
     for j, F in enumerate(forces):

@@ -45,7 +45,8 @@ def test_perfect_lattice_carries_the_force_along_its_two_diagonals(theta):
             assert v["response_peak_separation"].data[j, d] == t
             assert v["response_width"].data[j, d] == pytest.approx(t / 2, rel=1e-12)
             assert v["response_half_distance"].data[j, d] == pytest.approx(t / 2, rel=1e-12)
-            assert v["response_half_width"].data[j, d] == pytest.approx(0.0, abs=1e-5)   # sqrt of round-off
+            assert v["response_peak_height"].data[j, d] == pytest.approx(0.5, rel=1e-12)
+            assert v["response_edge_weight"].data[j, d] == pytest.approx(1.0, rel=1e-12)
     assert v["response_width_exponent"].data == pytest.approx([1.0, 1.0], abs=1e-9)
     assert np.all(v["response_changed_fraction"].data == 0)
 
@@ -142,7 +143,7 @@ def test_response_command_writes_the_file_and_the_figure(tmp_path):
     pytest.importorskip("matplotlib")
     r = CliRunner().invoke(app, ["response", "response-q", "--runs", "8", "--out", str(tmp_path), "-q"])
     assert r.exit_code == 0, r.output
-    assert "width ~ depth^" in r.output
+    assert "width ~ t^" in r.output and "outer band carries" in r.output
     ds = xr.open_dataset(tmp_path / "response-q-response.h5", engine="h5netcdf")
     assert ds["response_fy"].dims == ("force", "depth", "x") and ds.sizes["force"] == 3
     assert {"response_width", "response_width_exponent", "response_changed_fraction",
