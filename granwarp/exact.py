@@ -17,9 +17,28 @@ from __future__ import annotations
 
 import numpy as np
 
+import contextlib
+import threading
+
 _B = 32                          # bits per limb
 _MASK = np.uint64(0xFFFFFFFF)
 _CALL = 1 << 20                  # piles per launch: pieces are below 2^32, so a limb stays below 2^52 + 2^32
+
+
+_where = threading.local()
+
+
+@contextlib.contextmanager
+def exact_device(device: str):
+    """Run the cutting kernels of this thread's ExactSum additions on `device` ("cpu", or "cuda:0" for a
+    GPU run, whose outputs are large: a GPU adds them in milliseconds; integer atomics commute, so the
+    sums are the same bits on either)."""
+    old = getattr(_where, "device", "cpu")
+    _where.device = device
+    try:
+        yield
+    finally:
+        _where.device = old
 
 
 class ExactSum:
@@ -90,11 +109,12 @@ class ExactSum:
         from .engine import init_warp
 
         init_warp()
-        cpu = "cpu"
+        cpu = getattr(_where, "device", "cpu")
         n_el = int(np.prod(self.shape, dtype=np.int64))
         if flat.size == 0 or n_el == 0:
             return
-        xa = wp.array(flat, dtype=wp.float64, device=cpu, copy=False)
+        xa = wp.array(flat, dtype=wp.float64, device=cpu, copy=False) if cpu == "cpu" else \
+            wp.array(flat, dtype=wp.float64, device=cpu)
         kr = wp.array(np.array([2**30, -2**30], dtype=np.int32), dtype=wp.int32, device=cpu)
         if ii is None:
             wp.launch(K.limb_range, dim=flat.shape, inputs=[xa, kr], device=cpu)
@@ -109,12 +129,23 @@ class ExactSum:
         nl = self.limbs.shape[-1]
         limbs = np.ascontiguousarray(self.limbs.reshape(n_el, nl))
         special = np.ascontiguousarray(self.special.reshape(n_el))
-        la = wp.array(limbs, dtype=wp.int64, device=cpu, copy=False) if nl else wp.zeros((n_el, 1), dtype=wp.int64, device=cpu)
-        sa = wp.array(special, dtype=wp.float64, device=cpu, copy=False)
-        if ii is None:
-            wp.launch(K.add_limbs, dim=flat.shape, inputs=[xa, _half_scales(), self.base, la, sa], device=cpu)
+        on_cpu = cpu == "cpu"
+        if nl:
+            la = wp.array(limbs, dtype=wp.int64, device=cpu, copy=False) if on_cpu else \
+                wp.array(limbs, dtype=wp.int64, device=cpu)
         else:
-            wp.launch(K.add_products, dim=dims, inputs=[xa, ia, ja, _half_scales(), self.base, la, sa], device=cpu)
+            la = wp.zeros((n_el, 1), dtype=wp.int64, device=cpu)
+        sa = wp.array(special, dtype=wp.float64, device=cpu, copy=False) if on_cpu else \
+            wp.array(special, dtype=wp.float64, device=cpu)
+        half = _half_scales(cpu)
+        if ii is None:
+            wp.launch(K.add_limbs, dim=flat.shape, inputs=[xa, half, self.base, la, sa], device=cpu)
+        else:
+            wp.launch(K.add_products, dim=dims, inputs=[xa, ia, ja, half, self.base, la, sa], device=cpu)
+        if not on_cpu:
+            if nl:
+                limbs = la.numpy()
+            special = sa.numpy()
         if nl:
             self.limbs = limbs.reshape(self.limbs.shape)
             self._normalise()
@@ -240,15 +271,14 @@ def cov_of_means(A: np.ndarray, sa: int, B: np.ndarray, sb: int, C: np.ndarray, 
     return np.where(n >= 2, out, np.nan) if np.any(n < 2) else out
 
 
-_HALF = None
+_HALF: dict = {}
 
 
-def _half_scales():
-    global _HALF
-    if _HALF is None:
+def _half_scales(device: str = "cpu"):
+    if device not in _HALF:
         import warp as wp
 
         from .exact_kernels import HALF_SCALES
 
-        _HALF = wp.array(np.array(HALF_SCALES), dtype=wp.float64, device="cpu")
-    return _HALF
+        _HALF[device] = wp.array(np.array(HALF_SCALES), dtype=wp.float64, device=device)
+    return _HALF[device]

@@ -8,8 +8,9 @@ A product a b is added exactly as hi + lo, hi = fl(a b) and lo its rounding erro
 TwoProduct), so sums of squares and cross products are exact too.
 
 The pieces are below 2^32, so a launch of up to 2^20 piles cannot overflow an int64 limb before the
-host carries (exact.py). Integer additions commute, so the result is the same in any order; the
-kernels run on the CPU, where the atomics are plain adds. Threads are (pile, element) in row-major
+host carries (exact.py). Integer additions commute, so the result is the same in any order and on any
+device: the kernels run on the CPU (where the atomics are plain adds), or, for a GPU run's large
+outputs, on its GPU (exact.exact_device). Threads are (pile, element) in row-major
 order, so the CPU reads the values once, in order.
 """
 

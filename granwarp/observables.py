@@ -169,8 +169,7 @@ class FloorStats:
         self.n_piles = 0
         self.fx = Moments.zeros(0)
         self.fy = Moments.zeros(0)
-        self.v_count = np.zeros(0, dtype=np.int64)
-        self.v = Moments.zeros(0)          # V of the grains present (its n is not the count: v_count is)
+        self.v_count = np.zeros(0, dtype=np.int64)   # grains present at x; fy's sums are those of their V
         self.balance_max = 0.0             # largest |floor force sum - (0, -N W)| / (N W) over piles
 
     @property
@@ -187,7 +186,7 @@ class FloorStats:
             after = max(0, (k_hi - cur_hi) // 2)
             self.k_lo -= 2 * before
         self.v_count = _pad(self.v_count, before, after)
-        for mom in (self.fx, self.fy, self.v):
+        for mom in (self.fx, self.fy):
             mom.pad(0, before, after)
 
     def add(self, out) -> None:
@@ -205,7 +204,7 @@ class FloorStats:
         fx = np.where(present, out.floor_fx, 0.0)[:, sel]
         v = np.where(present, out.floor_v, 0.0)[:, sel]
         self.n_piles += P
-        for mom, x in ((self.fx, fx), (self.fy, v), (self.v, v)):
+        for mom, x in ((self.fx, fx), (self.fy, v)):
             part = Moments.zeros(x.shape[1])
             part.add(x)
             mom.n += P
@@ -214,8 +213,9 @@ class FloorStats:
         self.v_count[idx] += present[:, sel].sum(axis=0)
         # whole-pile balance: the floor carries the weight of every grain, and no net x force
         total = out.widths.sum(axis=1) * self.weight + self.top_load
-        # each pile's sums exact, so that the bits do not depend on the batch's slot range
-        err = np.hypot(_row_sums(fx), _row_sums(v) - total) / total
+        # each pile's sums in slot order (cumsum is sequential): the zeros around a pile, which depend on
+        # the batch's slot range, do not change them
+        err = np.hypot(np.cumsum(fx, axis=1)[:, -1], np.cumsum(v, axis=1)[:, -1] - total) / total
         self.balance_max = max(self.balance_max, float(err.max()))
 
     def merge(self, other: "FloorStats") -> "FloorStats":
@@ -226,12 +226,12 @@ class FloorStats:
             m._grow(src.k_lo, src.k_lo + 2 * (src.nbins - 1))
             i0 = (src.k_lo - m.k_lo) // 2
             idx = (slice(i0, i0 + src.nbins),)
-            for mine, theirs in ((m.fx, src.fx), (m.fy, src.fy), (m.v, src.v)):
+            for mine, theirs in ((m.fx, src.fx), (m.fy, src.fy)):
                 mine.S1.iadd(theirs.S1, idx)
                 mine.S2.iadd(theirs.S2, idx)
             m.v_count[idx] += src.v_count
         m.n_piles = self.n_piles + other.n_piles
-        m.fx.n = m.fy.n = m.v.n = m.n_piles
+        m.fx.n = m.fy.n = m.n_piles
         m.balance_max = max(self.balance_max, other.balance_max)
         return m
 
@@ -241,9 +241,10 @@ class FloorStats:
 
     def v_mean(self) -> tuple[np.ndarray, np.ndarray]:
         """Mean V of the grains present at x and its standard error, over the grains present."""
-        A, sa = self.v.S1.exact()
-        C, sc = self.v.S2.exact()
-        mean = exact_mean(self.v.S1, self.v_count)
+        # absent grains count as zero in fy, so fy's sums are the sums over the grains present
+        A, sa = self.fy.S1.exact()
+        C, sc = self.fy.S2.exact()
+        mean = exact_mean(self.fy.S1, self.v_count)
         se = np.sqrt(np.maximum(cov_of_means(A, sa, A, sa, C, sc, self.v_count), 0.0))
         return mean, se
 

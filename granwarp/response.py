@@ -389,13 +389,16 @@ def simulate_response(scene: Scene | str | None = None, *, progress=None, worker
         if progress:
             progress(done * scene.rows, scene.runs * scene.rows)
 
-    if n_workers <= 1 or len(groups) <= 1:
-        for g in groups:
-            collect(run_group(g))
-    else:
-        with ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="granwarp-response") as pool:
-            for out in pool.map(run_group, groups):
-                collect(out)
+    from .exact import exact_device
+
+    with exact_device(device if device.startswith("cuda") else "cpu"):
+        if n_workers <= 1 or len(groups) <= 1:
+            for g in groups:
+                collect(run_group(g))
+        else:
+            with ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="granwarp-response") as pool:
+                for out in pool.map(run_group, groups):
+                    collect(out)
     return ResponseResult(scene, stats, scene.runs, sites, time.perf_counter() - t0, device, build)
 
 

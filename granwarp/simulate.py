@@ -12,6 +12,7 @@ from typing import Callable
 
 import numpy as np
 
+from .exact import exact_device
 from .engine import BatchOutput, init_warp, prepare, run_batch
 from .errors import GranwarpError
 from .engine import v_scale_for
@@ -289,6 +290,13 @@ def simulate(
         for a in acc.values():
             a.add(out)
 
+    with exact_device(device if device.startswith("cuda") else "cpu"):
+        _run_groups(groups, run_group, collect, n_workers)
+    wall = time.perf_counter() - t0
+    return Result(scene, len(ids), sites, wall, device, acc, nets, build_time)
+
+
+def _run_groups(groups, run_group, collect, n_workers) -> None:
     if n_workers <= 1 or len(groups) <= 1:
         for gi, group in enumerate(groups):
             collect(run_group(gi, group))
@@ -304,5 +312,3 @@ def simulate(
                 for f in futures:
                     f.cancel()
                 raise
-    wall = time.perf_counter() - t0
-    return Result(scene, len(ids), sites, wall, device, acc, nets, build_time)

@@ -62,3 +62,19 @@ def test_cuda_response_gives_the_cpu_response():
     for name in ("response_fy", "response_fx", "response_total_fy", "response_total_fx", "response_width"):
         np.testing.assert_allclose(g[name].data, c[name].data, rtol=1e-9, atol=1e-10, err_msg=name)
     np.testing.assert_array_equal(g["response_changed_fraction"].data, c["response_changed_fraction"].data)
+
+
+def test_exact_sums_on_the_gpu_are_the_cpu_bits(rng):
+    """A GPU run's accumulators cut their values on the GPU (exact.exact_device): the same integers."""
+    from granwarp.exact import ExactSum, exact_device
+
+    x = rng.normal(size=(300, 50, 3)) * 10.0 ** rng.integers(-30, 30, size=(300, 50, 3))
+    a, b = ExactSum((50, 3)), ExactSum((50, 6))
+    a.add(x)
+    b.add_products(x, *np.triu_indices(3))
+    with exact_device("cuda:0"):
+        c, d = ExactSum((50, 3)), ExactSum((50, 6))
+        c.add(x)
+        d.add_products(x, *np.triu_indices(3))
+    np.testing.assert_array_equal(c.value(), a.value())
+    np.testing.assert_array_equal(d.value(), b.value())
