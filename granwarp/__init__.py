@@ -5,6 +5,7 @@ Public API:
     simulate, Result                    -- run an ensemble, get merged observables back
     solve_pile, RowForces               -- one pile from chosen angles (the seam for independent checks)
     write_summary                       -- the HDF5 summary of a Result
+    simulate_response, write_response   -- the response to a point force (RESPONSE.md)
     angles_numpy, pile_field            -- the random field, on the host, bit for bit as the kernels draw it
     SceneError, SolverError, GranwarpError
 """
@@ -15,11 +16,12 @@ from .errors import GranwarpError, SceneError, SolverError
 from .field import angles_numpy, pile_field
 from .io import write_summary
 from .scene import DEFAULT_SCENE, Scene, builtin_scene_names, load_scene, parse_scene
+from .response import simulate_response, write_response
 from .simulate import Result, simulate
 from .solve import RowForces, solve_pile
 
 __all__ = [
     "DEFAULT_SCENE", "GranwarpError", "Result", "RowForces", "Scene", "SceneError", "SolverError",
     "angles_numpy", "builtin_scene_names", "load_scene", "parse_scene", "pile_field", "simulate",
-    "solve_pile", "write_summary", "__version__",
+    "simulate_response", "solve_pile", "write_response", "write_summary", "__version__",
 ]

@@ -215,3 +215,15 @@ def test_wide_angles_amplify_round_off_with_depth_and_default_angles_do_not():
     wide = _ulp_response("[angles]\nmin_deg = 10\nmax_deg = 80\n", 300)
     assert wide[149] < 1e-9
     assert wide[-1] > 1e-8 and wide[-1] > 1e4 * wide[149]
+
+
+def test_extreme_angle_range_is_solved_where_readme_says():
+    """README "Numerical limits": [0.01, 89.99] deg is solved at 300 rows (rows grow far beyond a pile's
+    usual width, the row buffers double and the batch reruns), with balances to round-off."""
+    s = gw.parse_scene('name = "x"\nrows = 300\nruns = 2\nseed = 1\n[angles]\nmin_deg = 0.01\nmax_deg = 89.99\n'
+                       '[run]\nworkers = 1\n')
+    res = gw.simulate(s)
+    v = res.variables()
+    assert 0.03 < res.lambda_ < 0.08                       # rows ~ 10x wider than default angles' (0.57)
+    assert float(v["floor_balance_max"].data) < 1e-12
+    assert float(v["site_balance_max"].data) < 1e-9
