@@ -55,7 +55,8 @@ ACCUMULATOR_FORMAT = 2      # 2: exact sums (exact.ExactSum)
 
 
 def fingerprint(scene: Scene, ranges) -> str:
-    text = scene_to_toml(scene) + json.dumps(ranges) + f"|format={ACCUMULATOR_FORMAT}"
+    # what decides the result (not where it is written, nor how output.dir is spelled), and the layout
+    text = result_key(scene) + json.dumps(ranges) + f"|format={ACCUMULATOR_FORMAT}"
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -99,8 +100,11 @@ class Checkpoints:
         p = self.path(i)
         if not p.exists():
             return None
-        with open(p, "rb") as f:
-            return pickle.load(f)
+        try:
+            with open(p, "rb") as f:
+                return pickle.load(f)
+        except Exception:   # a damaged (truncated) shard is solved again
+            return None
 
     def save(self, i: int, payload) -> None:
         with atomic_path(self.path(i)) as tmp:
@@ -123,6 +127,12 @@ def run_on_ray(scenes: list[tuple[str, Scene]], *, address: str | None = None, s
     stop_after: stop (as if killed) once this many new shards have been saved (for tests of resume).
     """
     ray = _ray()
+    # the checkpoint folders are claimed first: another run's checkpoints are refused before Ray starts
+    claimed = []
+    for label, scene in scenes:
+        ranges = shard_ranges(scene, shards)
+        folder = (checkpoint_root or Path(scene.output_dir)) / f"{scene.name}.shards" / label
+        claimed.append((label, scene, ranges, Checkpoints(folder, scene, ranges)))
     started_here = False
     if not ray.is_initialized():
         kw = {"include_dashboard": False, "log_to_driver": False, "ignore_reinit_error": True}
@@ -132,20 +142,17 @@ def run_on_ray(scenes: list[tuple[str, Scene]], *, address: str | None = None, s
             ray.init(num_cpus=num_cpus, **kw)
         started_here = True
     try:
-        return _run(ray, scenes, shards, checkpoint_root, log, stop_after, address)
+        return _run(ray, claimed, log, stop_after, address)
     finally:
         if started_here:
             ray.shutdown()
 
 
-def _run(ray, scenes, shards, checkpoint_root, log, stop_after, address):
+def _run(ray, claimed, log, stop_after, address):
     task = ray.remote(_run_shard)
     plans = []
     pending = {}
-    for label, scene in scenes:
-        ranges = shard_ranges(scene, shards)
-        folder = (checkpoint_root or Path(scene.output_dir)) / f"{scene.name}.shards" / label
-        ck = Checkpoints(folder, scene, ranges)
+    for label, scene, ranges, ck in claimed:
         done = {i: ck.load(i) for i in range(len(ranges))}
         done = {i: v for i, v in done.items() if v is not None}
         if done:

@@ -64,6 +64,29 @@ def test_kill_and_resume_gives_the_uninterrupted_result(tmp_path):
         run_on_ray([("run", changed)], checkpoint_root=tmp_path)
 
 
+def test_stale_checkpoints_are_refused_before_ray_starts_and_damaged_shards_resolved(tmp_path, monkeypatch):
+    import granwarp.distributed as dist
+
+    scene = gw.parse_scene(SCENE)
+    [(_, first, _, ck)] = run_on_ray([("run", scene)], shards=3, checkpoint_root=tmp_path)
+    # the same scene with output.dir spelled otherwise has the same fingerprint
+    other_dir = scene.with_overrides(output_dir="./" + scene.output_dir)
+    assert dist.fingerprint(other_dir, shard_ranges(other_dir, 3)) == ck.key
+    # a truncated shard is solved again, not a traceback
+    shard = sorted(ck.folder.glob("shard-*.pkl"))[0]
+    shard.write_bytes(shard.read_bytes()[:20])
+    [(_, again, _, _)] = run_on_ray([("run", scene)], shards=3, checkpoint_root=tmp_path)
+    assert_same(again, first)
+    # another scene's checkpoints: refused before Ray is started
+    ray.shutdown()
+    monkeypatch.setattr(ray, "init", lambda *a, **k: (_ for _ in ()).throw(AssertionError("Ray started")))
+    changed = gw.parse_scene(SCENE.replace("seed = 21", "seed = 22"))
+    with pytest.raises(GranwarpError, match="made for a different scene"):
+        run_on_ray([("run", changed)], shards=3, checkpoint_root=tmp_path)
+    monkeypatch.undo()
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
+
+
 def test_sweep_on_ray_writes_one_group_per_combination(tmp_path):
     import xarray as xr
 
