@@ -575,7 +575,11 @@ def _distributed(s, use_ray: bool, address, shards, target: Path, command_line: 
     except GranwarpError as e:
         _fail(str(e))
     except KeyboardInterrupt:
-        typer.echo("interrupted: finished shards are kept; run the same command again to resume", err=True)
+        if use_ray:
+            typer.echo("interrupted: finished shards are kept; run the same command again to resume", err=True)
+        else:
+            typer.echo("interrupted: nothing written (a sweep without --ray keeps no finished sub-runs; "
+                       "add --ray to checkpoint them)", err=True)
         raise typer.Exit(130)
     params = {label: p for label, _, p in subs}
     if s.sweep:

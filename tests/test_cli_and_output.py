@@ -295,3 +295,20 @@ def test_summary_passes_cf_xarray_units_and_bounds(runner, tmp_path):
         assert b.shape == (ds.sizes[coord], 2)
         np.testing.assert_array_less(b[:, 0].values, b[:, 1].values)
     ds.close()
+
+
+def test_interrupted_sweep_without_ray_says_nothing_is_kept(runner, tmp_path, monkeypatch):
+    import granwarp
+
+    scene = write(tmp_path, SMALL + '[sweep]\nrows = [10, 20]\n')
+    calls = []
+
+    def interrupted(*a, **k):
+        calls.append(1)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(granwarp, "simulate", interrupted)
+    r = runner.invoke(app, ["simulate", str(scene), "--out", str(tmp_path / "o"), "-q"])
+    assert calls and r.exit_code == 130
+    assert "interrupted: nothing written (a sweep without --ray keeps no finished sub-runs" in r.stderr
+    assert "resume" not in r.stderr and not (tmp_path / "o" / "tiny.h5").exists()
