@@ -2,6 +2,11 @@
 
 - `numba_piles`: one pile per call of an @njit function: the SPEC's site-by-site Gauss-Seidel in
   alternating directions, buttresses, the same random field (the hash ported to Numba).
+- `numba_gw_piles`: granwarp's own algorithm ported to Numba (the fair peer): Gauss-Seidel over
+  contacts, each contact solved exactly (site.contact_pushes), sweep pairs in alternating directions,
+  convergence judged on the SPEC's residual (row_solver.py), the same formulas and order as the thread
+  strategy, so that a timing against it says how much of granwarp's lead is Warp's code and how much
+  the algorithm.
 - `numpy_piles`: vectorised across piles, row by row; each half-sweep of the fixpoint is the max-plus
   recurrence R_i = max(0, e_i + R_{i-1}) done as a prefix scan (R = S - min(0, cummin S)).
 
@@ -20,22 +25,22 @@ from granwarp.field import K_OFFSET, _GOLD, _M, angles_numpy
 
 # ---- Numba -------------------------------------------------------------------------------------
 
-def _numba_kernel():
-    import numba as nb
+def _numba_angles(nb):
+    """The random field's hash in Numba (field.py), bit for bit: angles(seed, pile, r, k, tmin, span)."""
 
-    @nb.njit(cache=True, inline="always")
+    @nb.njit(inline="always")
     def mix(h):
         h = np.uint32(((h >> np.uint32(16)) ^ h) * np.uint32(_M))
         h = np.uint32(((h >> np.uint32(16)) ^ h) * np.uint32(_M))
         return np.uint32((h >> np.uint32(16)) ^ h)
 
-    @nb.njit(cache=True, inline="always")
+    @nb.njit(inline="always")
     def uniform(key, stream):
         a = mix(np.uint32(key + np.uint32(2 * stream + 1) * np.uint32(_GOLD)))
         b = mix(np.uint32(key + np.uint32(2 * stream + 2) * np.uint32(_GOLD)))
         return (float(a >> np.uint32(5)) * 67108864.0 + float(b >> np.uint32(6))) * 1.1102230246251565e-16
 
-    @nb.njit(cache=True)
+    @nb.njit
     def angles(seed, pile, r, k, tmin, span):
         h = mix(np.uint32(seed) ^ np.uint32(_GOLD))
         h = mix(h ^ np.uint32(pile))
@@ -43,7 +48,15 @@ def _numba_kernel():
         h = mix(h ^ np.uint32(k + K_OFFSET))
         return tmin + span * uniform(h, 0), tmin + span * uniform(h, 1)
 
-    @nb.njit(cache=True)
+    return angles
+
+
+def _numba_kernel():
+    import numba as nb
+
+    angles = _numba_angles(nb)
+
+    @nb.njit
     def pile(seed, p, M, tmin, tmax, W, tol, cap):
         span = tmax - tmin
         V = np.zeros(cap)
@@ -134,6 +147,142 @@ def numba_piles(seed, piles, rows, tmin, tmax, weight=1.0, tol=1e-12):
     cap = 4 * rows + 64
     cap += cap % 4
     return [_NUMBA(np.uint32(seed), p, rows, tmin, tmax, weight, tol, cap) for p in piles]
+
+
+def _numba_gw_kernel():
+    import numba as nb
+
+    angles = _numba_angles(nb)
+
+    @nb.njit
+    def residual(Ax, R, L, hi, lo, s0, n):
+        res = 0.0
+        for j in range(n):
+            i = s0 + j
+            g = Ax[i] + (R[i - 1] if j > 0 else 0.0) - (L[i + 1] if j < n - 1 else 0.0)
+            res = max(res, abs(R[i] - max(0.0, g - hi[i])), abs(L[i] - max(0.0, -g - lo[i])))
+        return res
+
+    @nb.njit(inline="always")
+    def contact(t, Ax, R, L, hi, lo, s0, n):
+        # contact t joins local sites t and t + 1; t = -1 and t = n - 1 are the open ends
+        a, b = t, t + 1
+        u = 0.0
+        v = 0.0
+        if a >= 0:
+            u = Ax[s0 + a] + (R[s0 + a - 1] if a - 1 >= 0 else 0.0) - hi[s0 + a]
+        if b < n:
+            v = -Ax[s0 + b] + (L[s0 + b + 1] if b + 1 < n else 0.0) - lo[s0 + b]
+        if a >= 0 and b < n:
+            if u >= v:
+                R[s0 + a] = max(0.0, u)
+                L[s0 + b] = 0.0
+            else:
+                R[s0 + a] = 0.0
+                L[s0 + b] = max(0.0, v)
+        elif a >= 0:
+            R[s0 + a] = max(0.0, u)
+        else:
+            L[s0 + b] = max(0.0, v)
+
+    @nb.njit
+    def pile(seed, p, M, tmin, tmax, W, tol, cap, max_iter):
+        span = tmax - tmin
+        V = np.zeros(cap)
+        Ax = np.zeros(cap)
+        Vn = np.zeros(cap)
+        Axn = np.zeros(cap)
+        t1 = np.zeros(cap)
+        t2 = np.zeros(cap)
+        R = np.zeros(cap)
+        L = np.zeros(cap)
+        hi = np.zeros(cap)
+        lo = np.zeros(cap)
+        f1 = np.zeros(cap)
+        f2 = np.zeros(cap)
+        widths = np.zeros(M, np.int64)
+        s0, n = cap // 2, 1                 # granwarp's slots: k = 2 s - cap + par
+        V[s0] = W
+        for r in range(M):
+            par = r % 2
+            vmax = 0.0
+            for i in range(s0, s0 + n):
+                t1[i], t2[i] = angles(seed, p, r, 2 * i - cap + par, tmin, span)
+                hi[i] = V[i] * math.cos(t2[i]) / math.sin(t2[i])
+                lo[i] = V[i] * math.cos(t1[i]) / math.sin(t1[i])
+                R[i] = 0.0
+                L[i] = 0.0
+                vmax = max(vmax, V[i])
+            tolv = tol * vmax
+            iters = 0
+            while True:
+                res = residual(Ax, R, L, hi, lo, s0, n)
+                if res <= tolv:
+                    if R[s0 + n - 1] > tolv:
+                        b = s0 + n
+                    elif L[s0] > tolv:
+                        b = s0 - 1
+                        s0 -= 1
+                    else:
+                        break
+                    if b < 1 or b >= cap - 1:
+                        raise RuntimeError("row wider than the row buffer")
+                    n += 1
+                    V[b], Ax[b] = W, 0.0
+                    t1[b], t2[b] = angles(seed, p, r, 2 * b - cap + par, tmin, span)
+                    hi[b] = W * math.cos(t2[b]) / math.sin(t2[b])
+                    lo[b] = W * math.cos(t1[b]) / math.sin(t1[b])
+                    R[b] = 0.0
+                    L[b] = 0.0
+                    continue
+                if iters >= max_iter:
+                    raise RuntimeError("row did not converge")
+                for t in range(-1, n):
+                    contact(t, Ax, R, L, hi, lo, s0, n)
+                for t in range(n - 1, -2, -1):
+                    contact(t, Ax, R, L, hi, lo, s0, n)
+                iters += 1
+            R[s0 + n - 1] = 0.0
+            L[s0] = 0.0
+            widths[r] = n
+            last = r + 1 >= M
+            s0n = s0 - 1 + par
+            if not last:
+                for i in range(s0n, s0n + n + 1):
+                    Vn[i] = W
+                    Axn[i] = 0.0
+            for j in range(n):
+                i = s0 + j
+                g = Ax[i] + (R[i - 1] if j > 0 else 0.0) - (L[i + 1] if j < n - 1 else 0.0) - R[i] + L[i]
+                c1, s1, c2, s2 = math.cos(t1[i]), math.sin(t1[i]), math.cos(t2[i]), math.sin(t2[i])
+                s12 = s1 * c2 + c1 * s2
+                f1[i] = (V[i] * c2 - g * s2) / s12
+                f2[i] = (V[i] * c1 + g * s1) / s12
+                if not last:
+                    Vn[i - 1 + par] += f1[i] * s1
+                    Axn[i - 1 + par] -= f1[i] * c1
+                    Vn[i + par] += f2[i] * s2
+                    Axn[i + par] += f2[i] * c2
+            if not last:
+                V, Vn = Vn, V
+                Ax, Axn = Axn, Ax
+                s0, n = s0n, n + 1
+        par = (M - 1) % 2
+        ks = 2 * np.arange(s0, s0 + n) - cap + par
+        return ks, V[s0:s0 + n].copy(), f1[s0:s0 + n].copy(), f2[s0:s0 + n].copy(), widths
+
+    return pile
+
+
+_NUMBA_GW = None
+
+
+def numba_gw_piles(seed, piles, rows, tmin, tmax, weight=1.0, tol=1e-12, max_iter=10000):
+    global _NUMBA_GW
+    if _NUMBA_GW is None:
+        _NUMBA_GW = _numba_gw_kernel()
+    cap = 8 * rows + 64           # room for wide-angle buttresses (granwarp grows its buffers instead)
+    return [_NUMBA_GW(np.uint32(seed), p, rows, tmin, tmax, weight, tol, cap, max_iter) for p in piles]
 
 
 # ---- NumPy ---------------------------------------------------------------------------------------

@@ -502,7 +502,9 @@ def bench(
     backend: str = typer.Option("cpu", "--backend", metavar="[cpu|cuda]", help="cpu or cuda"),
     repeats: int = typer.Option(3, "--repeats", help="timed repeats per case (the median is reported)"),
     peers: bool = typer.Option(True, "--peers/--no-peers", help="also time the NumPy and Numba peers"),
-    peer: list[str] = typer.Option(["numba", "numpy"], "--peer", metavar="[numba|numpy]", help="which peers: numba, numpy"),
+    peer: list[str] = typer.Option(["numba", "numba-gw", "numpy"], "--peer", metavar="[numba|numba-gw|numpy]",
+                                   help="which peers: numba (the SPEC's plain iteration), numba-gw (granwarp's "
+                                        "algorithm in Numba), numpy"),
     out: Optional[Path] = typer.Option(None, "--out", help="also write the table to this file"),
 ) -> None:
     """Sites per second on fixed workloads, granwarp against NumPy and Numba peers on the same work."""
@@ -519,9 +521,9 @@ def bench(
         _fail(f"--backend: must be cpu or cuda, got {backend!r}")
     try:
         device = device_for(backend)
-        bad_peer = [p for p in peer if p not in ("numba", "numpy")]
+        bad_peer = [p for p in peer if p not in ("numba", "numba-gw", "numpy")]
         if bad_peer:
-            raise GranwarpError(f"--peer: must be numba or numpy, got {bad_peer[0]!r}")
+            raise GranwarpError(f"--peer: must be numba, numba-gw or numpy, got {bad_peer[0]!r}")
         timings = b.run(tuple(workload), tuple(precision), repeats, peers, backend,
                         log=lambda m: typer.echo(m, err=True), peer_names=tuple(peer))
     except GranwarpError as e:

@@ -91,7 +91,8 @@ def check_peer(name, fn, scene, piles=(0, 1), max_rows: int = 500) -> float:
 
 
 def run(workloads=("400x64", "2000x16"), precisions=("float64", "float32"), repeats=3, peers=True,
-        backend="cpu", workers=(1, 0), peers_folder=None, log=print, peer_names=("numba", "numpy")) -> list[Timing]:
+        backend="cpu", workers=(1, 0), peers_folder=None, log=print,
+        peer_names=("numba", "numba-gw", "numpy")) -> list[Timing]:
     timings: list[Timing] = []
     peer_mod = load_peers(peers_folder) if peers else None
     if peers and peer_mod is None:
@@ -114,10 +115,12 @@ def run(workloads=("400x64", "2000x16"), precisions=("float64", "float32"), repe
         if peer_mod is not None and backend == "cpu":
             scene = bench_scene(rows, runs)
             sites = timings[-1].sites
-            for name, fn in (("numba", peer_mod.numba_piles), ("numpy", peer_mod.numpy_piles)):
+            # numba: the SPEC's plain site-by-site iteration; numba-gw: granwarp's own algorithm in Numba
+            for name, fn in (("numba", peer_mod.numba_piles), ("numba-gw", peer_mod.numba_gw_piles),
+                             ("numpy", peer_mod.numpy_piles)):
                 if name not in peer_names:
                     continue
-                if name == "numba" and importlib.util.find_spec("numba") is None:
+                if name.startswith("numba") and importlib.util.find_spec("numba") is None:
                     log("numba peer: numba not installed (pip install 'granwarp[bench]'); skipped")
                     continue
                 err = check_peer(name, fn, scene)

@@ -271,7 +271,7 @@ def test_help_lists_the_choices_of_choice_options():
     for choices in ("[cpu|cuda]", "[float64|float32]", "[lambda|sigma_yy|mc_outer|tail_slope|v_mean]"):
         assert choices in r.output
     r = CliRunner().invoke(app, ["bench", "--help"], env={**os.environ, "COLUMNS": "200"})
-    assert "[numba|numpy]" in r.output and "[float64|float32]" in r.output
+    assert "[numba|numba-gw|numpy]" in r.output and "[float64|float32]" in r.output
 
 
 def test_summary_passes_cf_xarray_units_and_bounds(runner, tmp_path):

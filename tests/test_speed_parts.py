@@ -1,6 +1,7 @@
 """The CPU on all cores and `granwarp bench`: behaviour, not timings (those are in benchmarks/)."""
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 import granwarp as gw
@@ -36,6 +37,27 @@ def test_numpy_peer_gives_granwarp_forces():
     peers = load_peers()
     s = gw.parse_scene('name = "p"\nrows = 30\nruns = 2\nseed = 9\n')
     assert check_peer("numpy", peers.numpy_piles, s) < 1e-9
+
+
+def test_numba_port_of_granwarps_algorithm_gives_its_forces_bit_for_bit():
+    """The fair peer (benchmarks/peers.py numba_gw_piles): the same algorithm, formulas and order as the
+    thread strategy, so the same doubles, also where buttresses grow (wide angles)."""
+    import numpy as np
+
+    from granwarp.bench import load_peers
+
+    pytest.importorskip("numba")
+    peers = load_peers()
+    for angles in ("", "[angles]\nmin_deg = 15.0\nmax_deg = 75.0\n"):
+        s = gw.parse_scene(f'name = "p"\nrows = 60\nruns = 3\nseed = 9\n{angles}')
+        res = gw.simulate(s, networks=3, workers=1)
+        for p, (k, V, f1, f2, widths) in zip(range(3), peers.numba_gw_piles(s.seed, [0, 1, 2], s.rows, s.theta_min,
+                                                                              s.theta_max)):
+            g = res.networks[p][-1]
+            assert np.array_equal(k, g.k)
+            np.testing.assert_array_equal(V, g.V)
+            np.testing.assert_array_equal(f1, g.f1)
+            np.testing.assert_array_equal(f2, g.f2)
 
 
 def test_bench_table_says_slower_when_slower_and_shows_the_spread():
