@@ -145,7 +145,7 @@ def test_response_command_writes_the_file_and_the_figure(tmp_path):
     assert r.exit_code == 0, r.output
     assert "width ~ t^" in r.output and "outer band carries" in r.output
     ds = xr.open_dataset(tmp_path / "response-q-response.h5", engine="h5netcdf")
-    assert ds["response_fy"].dims == ("force", "depth", "x") and ds.sizes["force"] == 3
+    assert ds["response_fy"].dims == ("force", "depth", "x") and ds.sizes["force"] == 5
     assert {"response_width", "response_width_exponent", "response_changed_fraction",
             "response_peak_separation"} <= set(ds.data_vars)
     # the row totals are dF, to the round-off of loads of up to ~160 W
