@@ -468,7 +468,7 @@ def response_figure(path, out_path):
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("t = depth below the force (rows)")
-    ax.set_ylabel("grain diameters")
+    ax.set_ylabel("grain diameters (peak height: 100 dV / dF, a number)")
     ax.set_title("(b) width of dV, its halves' distance from x0, the peaks' height")
     ax.legend(fontsize=6.5)
     ax = axs[1, 0]
