@@ -472,10 +472,10 @@ def response_figure(path, out_path):
     ax.set_title("(b) width of dV, its halves' distance from x0, the peaks' height")
     ax.legend(fontsize=6.5)
     ax = axs[1, 0]
-    for j, F in enumerate(forces):
+    for j in sorted({j0, int(np.argmax(forces))}):
         for side, mk in (("left", "<"), ("right", ">")):
             ax.plot(t, v[f"response_peak_{side}"][j] - x0, marker=mk, ls="-", lw=0.8,
-                    label=f"dF = {F:g}, {side} peak")
+                    label=f"dF = {forces[j]:g}, {side} peak")
     ax.plot(t, t / 2, color="0.5", ls="--", lw=0.8, label="x - x0 = +-depth / 2 (the lattice's diagonals)")
     ax.plot(t, -t / 2, color="0.5", ls="--", lw=0.8)
     ax.set_xlabel("depth below the force (rows)")
