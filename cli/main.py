@@ -163,24 +163,8 @@ def simulate(
     if checkpoint:
         _checkpointed(s, shard_piles, quiet, target, command_line)
         return
-    bar = None if quiet else _progress_bar(s.runs * s.rows)
-    try:
-        result = granwarp.simulate(s, progress=bar.update if bar else None, recorder=recorder)
-    except GranwarpError as e:
-        if bar:
-            bar.close()
-        if recorder:
-            recorder.abort()
-        _fail(str(e))
-    except KeyboardInterrupt:
-        if bar:
-            bar.close()
-        if recorder:
-            recorder.abort()
-        typer.echo("interrupted: nothing written", err=True)
-        raise typer.Exit(130)
-    if bar:
-        bar.close()
+    result = _run_with_progress(lambda progress: granwarp.simulate(s, progress=progress, recorder=recorder),
+                                s.runs * s.rows, quiet, on_abort=recorder.abort if recorder else None)
     left_out = None
     if recorder:
         import time
@@ -410,20 +394,7 @@ def response(
     if not quiet:
         typer.echo(f"response: {s.runs} piles x {s.rows} rows, each solved {J + 1} times (dF = 0, "
                    f"{', '.join(f'{f:g}' for f in s.response_forces)})", err=True)
-    bar = None if quiet else _progress_bar(s.runs * s.rows)
-    try:
-        res = simulate_response(s, progress=bar.update if bar else None)
-    except GranwarpError as e:
-        if bar:
-            bar.close()
-        _fail(str(e))
-    except KeyboardInterrupt:
-        if bar:
-            bar.close()
-        typer.echo("interrupted: nothing written", err=True)
-        raise typer.Exit(130)
-    if bar:
-        bar.close()
+    res = _run_with_progress(lambda progress: simulate_response(s, progress=progress), s.runs * s.rows, quiet)
     try:
         write_response(target, res, command_line=shlex.join(["granwarp", "response", *sys.argv[2:]]))
     except (OSError, RuntimeError) as e:
@@ -625,6 +596,29 @@ def _summary(result, target) -> None:
     if target is not None:
         lines.append(f"  wrote {target}")
     typer.echo("\n".join(lines))
+
+
+def _run_with_progress(run, total: int, quiet: bool, on_abort=None):
+    """run(progress) under a progress bar: a GranwarpError is one line and exit 2, an interrupt exit 130,
+    and in both cases on_abort() first (a recording's temporary file) and nothing written."""
+    from granwarp.errors import GranwarpError
+
+    bar = None if quiet else _progress_bar(total)
+    try:
+        return run(bar.update if bar else None)
+    except (GranwarpError, KeyboardInterrupt) as e:
+        if bar:
+            bar.close()
+            bar = None
+        if on_abort:
+            on_abort()
+        if isinstance(e, GranwarpError):
+            _fail(str(e))
+        typer.echo("interrupted: nothing written", err=True)
+        raise typer.Exit(130)
+    finally:
+        if bar:
+            bar.close()
 
 
 class _progress_bar:

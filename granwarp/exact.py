@@ -234,6 +234,13 @@ class ExactSum:
         return np.where(self.special != 0.0, out + self.special, out) if np.any(self.special) else out
 
 
+def row_sums(x: np.ndarray) -> np.ndarray:
+    """The sum along each row of a 2D array, exactly rounded: the same whatever zeros surround it."""
+    s = ExactSum(x.shape[0])
+    s.add(x.T)
+    return s.value()
+
+
 def _split(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Dekker's split: a = hi + lo exactly, each with at most 26 significant bits."""
     c = 134217729.0 * a          # 2^27 + 1

@@ -89,13 +89,6 @@ class Moments:
         return np.where(bad, np.nan, np.sqrt(np.maximum(v, 0.0)))
 
 
-def _row_sums(x: np.ndarray) -> np.ndarray:
-    """Sum along each row (a pile), exactly rounded: the same whatever the zeros around it."""
-    s = ExactSum(x.shape[0])
-    s.add(x.T)
-    return s.value()
-
-
 def _pad(a: np.ndarray, before: int, after: int) -> np.ndarray:
     return np.pad(a, (before, after)) if before or after else a
 

@@ -28,6 +28,7 @@ import numpy as np
 
 from .engine import prepare, run_batch
 from .errors import GranwarpError
+from .exact import exact_device, row_sums
 from .observables import Moments, Var, VectorMoments, _attrs, delta_method
 from .scene import Scene, load_scene
 
@@ -114,26 +115,24 @@ class ResponseStats:
             mom.S1.iadd(part.S1, sl)
             mom.S2.iadd(part.S2, sl)
             mom.n += P
-        # per pile: totals and the profile's moments, each summed exactly (exact.ExactSum, row by row)
-        from .observables import _row_sums
-
+        # per pile: totals and the profile's moments, each summed exactly (exact.row_sums)
         xr = (k / 2.0 - self.x0)[None, None]                                    # (1, 1, D, cap)
         flat = lambda a: a.reshape(-1, cap)  # noqa: E731
-        tv = _row_sums(flat(dV)).reshape(J, P, D)
-        ta = _row_sums(flat(dA)).reshape(J, P, D)
-        m1 = _row_sums(flat(dV * xr)).reshape(J, P, D)
-        m2 = _row_sums(flat(dV * xr * xr)).reshape(J, P, D)
+        tv = row_sums(flat(dV)).reshape(J, P, D)
+        ta = row_sums(flat(dA)).reshape(J, P, D)
+        m1 = row_sums(flat(dV * xr)).reshape(J, P, D)
+        m2 = row_sums(flat(dV * xr * xr)).reshape(J, P, D)
         self.totals.add(np.moveaxis(np.stack([tv, ta], -1), 1, 0))
         self.shape_m.add(np.moveaxis(np.stack([tv, m1, m2], -1), 1, 0))
         halves = []
         for side in (xr < 0, xr > 0):
             part = np.where(side, dV, 0.0)
-            halves += [_row_sums(flat(part * xr ** i)).reshape(J, P, D) for i in range(3)]
+            halves += [row_sums(flat(part * xr ** i)).reshape(J, P, D) for i in range(3)]
         self.half_m.add(np.moveaxis(np.stack(halves, -1), 1, 0))
         # the share of the vertical force in the outer band of the light cone, |x - x0| >= 0.4 t
         t = (np.asarray(self.depths) - self.force_depth).astype(np.float64)[None, None, :, None]
         edge = np.where(np.abs(xr) >= EDGE_BAND * t, dV, 0.0)
-        self.edge.add(np.moveaxis(_row_sums(flat(edge)).reshape(J, P, D), 1, 0) / self.forces[None, :, None])
+        self.edge.add(np.moveaxis(row_sums(flat(edge)).reshape(J, P, D), 1, 0) / self.forces[None, :, None])
         phi = math.radians(self.angle_deg)
         F = self.forces[:, None, None]
         err = np.maximum(np.abs(tv - F * math.cos(phi)), np.abs(ta - F * math.sin(phi))) / F
@@ -388,8 +387,6 @@ def simulate_response(scene: Scene | str | None = None, *, progress=None, worker
         done += len(out.pile_ids) // (J + 1)
         if progress:
             progress(done * scene.rows, scene.runs * scene.rows)
-
-    from .exact import exact_device
 
     with exact_device(device if device.startswith("cuda") else "cpu"):
         if n_workers <= 1 or len(groups) <= 1:

@@ -312,3 +312,16 @@ def test_interrupted_sweep_without_ray_says_nothing_is_kept(runner, tmp_path, mo
     assert calls and r.exit_code == 130
     assert "interrupted: nothing written (a sweep without --ray keeps no finished sub-runs" in r.stderr
     assert "resume" not in r.stderr and not (tmp_path / "o" / "tiny.h5").exists()
+
+
+def test_interrupted_run_writes_nothing_and_removes_its_recording(runner, tmp_path, monkeypatch):
+    import granwarp
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(granwarp, "simulate", interrupted)
+    out = tmp_path / "o"
+    r = runner.invoke(app, ["simulate", str(write(tmp_path, SMALL)), "--record", "--out", str(out)])
+    assert r.exit_code == 130 and "interrupted: nothing written" in r.stderr
+    assert not list(out.glob("*")), sorted(p.name for p in out.glob("*"))
