@@ -5,8 +5,9 @@
     python benchmarks/bitwise_check.py /tmp/new.pkl
     python benchmarks/bitwise_check.py --compare /tmp/old.pkl /tmp/new.pkl
 
-Runs a few quick scenes that cover the kernels' branches (the default pile with every observable, a
-layer, the linear model, the block strategy through Warp's CPU blocks) and pickles every variable;
+Runs every built-in quick scene and a few that cover the kernels' remaining branches (the block strategy
+through Warp's CPU blocks, the q-model, float32, the response scenes) and pickles every variable and
+two piles' networks;
 --compare lists, per scene, the variables that are not bitwise equal (NaN equal to NaN).
 """
 
@@ -18,19 +19,39 @@ import sys
 import numpy as np
 
 
+QUICK = ["compare-layer-quick", "compare-quick", "paper-fig2-quick", "paper-fig4-depths-quick",
+         "paper-fig4-wide-quick", "paper-fig5-6-quick", "study-quick", "perfect-pile", "pile-300",
+         "linear-pile", "layer-64"]
+
+
 def run(path: str) -> None:
     import granwarp as gw
+    from granwarp.response import simulate_response
 
-    cases = {
-        "pile-400": gw.load_scene("pile-400").with_overrides(recording=False),
-        "layer-64": gw.load_scene("layer-64"),
-        "linear-pile": gw.load_scene("linear-pile").with_overrides(runs=4),
-        "block-pile": gw.parse_scene('name = "b"\nrows = 120\nruns = 3\n[observables]\nstress = true\n'
-                                     'force_distribution = true\ndepths = [60, 120]\nchains = true\n'
-                                     '[run]\nstrategy = "block"\nblock_dim = 32\n'),
-    }
-    out = {k: {n: np.asarray(v.data) for n, v in gw.simulate(s, networks=0).variables().items()}
-           for k, s in cases.items()}
+    obs = 'stress = true\nforce_distribution = true\nchains = true\n'
+    cases = {name: gw.load_scene(name).with_overrides(recording=False) for name in QUICK}
+    cases["pile-400"] = gw.load_scene("pile-400").with_overrides(recording=False)
+    cases["block-pile"] = gw.parse_scene('name = "b"\nrows = 120\nruns = 3\n[observables]\n' + obs +
+                                         'depths = [60, 120]\n[run]\nstrategy = "block"\nblock_dim = 32\n')
+    cases["block-layer"] = gw.parse_scene('name = "bl"\ngeometry = "layer"\nrows = 80\nruns = 3\n[layer]\n'
+                                          'width = 48\n[observables]\n' + obs + 'depths = [40, 80]\n'
+                                          '[run]\nstrategy = "block"\nblock_dim = 16\n')
+    cases["q-pile"] = gw.parse_scene('name = "q"\nmodel = "q"\nrows = 200\nruns = 8\n[observables]\n'
+                                     'force_distribution = true\nchains = true\ndepths = [100, 200]\n')
+    cases["float32-pile"] = gw.parse_scene('name = "f"\nrows = 200\nruns = 8\n[observables]\n' + obs +
+                                           'depths = [100, 200]\n[run]\nprecision = "float32"\n')
+    out = {}
+    for k, s in cases.items():
+        res = gw.simulate(s, networks=2)
+        out[k] = {n: np.asarray(v.data) for n, v in res.variables().items()}
+        for pid, rows in res.networks.items():
+            for f in ("k", "V", "Ax", "f1", "f2", "R", "L"):
+                out[k][f"net{pid}_{f}"] = np.concatenate([getattr(r, f) for r in rows])
+        print(k, flush=True)
+    for name in ("response-vector", "response-pile", "response-q"):
+        s = gw.load_scene(name).with_overrides(runs=24)
+        out[name] = {n: np.asarray(v.data) for n, v in simulate_response(s).variables().items()}
+        print(name, flush=True)
     with open(path, "wb") as f:
         pickle.dump(out, f)
 

@@ -54,7 +54,7 @@ def main() -> None:
     import warp as wp
 
     gw.engine.init_warp()
-    from granwarp.kernels_block import block_kernel
+    from granwarp.block_strategy import block_kernel
 
     dev = wp.get_device("cuda:0")
     sm = dev.sm_count if hasattr(dev, "sm_count") else None

@@ -23,7 +23,7 @@ import warp as wp
 
 import granwarp as gw
 from granwarp.engine import row_plans
-from granwarp.kernels_block import block_kernel
+from granwarp.block_strategy import block_kernel
 
 OBS = "stress = true\nforce_distribution = true\nchains = true\n"
 

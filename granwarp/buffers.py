@@ -3,14 +3,15 @@
 `buffer_types(T)` returns, for the kernels' float type T:
 
 - Model: what a launch reads and never writes (the batch's pile indices, the angle law and seed, the
-  tolerances, the given angle field, the measured depths and the observables' parameters);
+  tolerances, the given angle field, the measured depths);
 - State: a pile's row buffers, carried between row-chunk launches (loads of this row and the next in
   two halves, the angles, the bonds' x capacities, the pushes, the bond forces of the row, the row's
   span, the error slot);
-- Outputs: the per-row records and the observables' sums;
+- Outputs: each row's width, and one field per registered observable with a device part
+  (`Outputs.<name>`, the observable's own struct of parameters and outputs; observables/);
 - Network: the full force network of the rows of one launch (only when a plan keeps it).
 
-Both strategies (kernels.py, kernels_block.py) take (r_begin, r_end, Model, State, Outputs, Network),
+Both strategies (thread_strategy.py, block_strategy.py) take (r_begin, r_end, Model, State, Outputs, Network),
 so a buffer is added in one place. Arrays a plan does not use are (1, ...) placeholders, never read:
 the code that would touch them is specialised away.
 """
@@ -19,6 +20,14 @@ import functools
 from typing import NamedTuple
 
 import warp as wp
+
+
+_DTYPES = {"float64": wp.float64, "float32": wp.float32}
+
+
+def dtype_of(plan):
+    """The kernels' float type for a plan's precision."""
+    return _DTYPES[plan.precision]
 
 
 class BufferTypes(NamedTuple):
@@ -49,15 +58,6 @@ def buffer_types(T) -> BufferTypes:
         field2: wp.array2d(dtype=wp.float64)
         field_half: int
         depth_slot: wp.array(dtype=wp.int32)      # row -> index of its measured depth, or -1
-        v_scale: wp.array(dtype=wp.float64)       # per depth: the load histogram's unit
-        window: int
-        w0: int
-        chain_factor: T
-        force_row: int                            # response: the extra force's row, site, direction
-        force_k: int
-        force_ux: T
-        force_uy: T
-        force_scale: wp.array(dtype=wp.float64)   # per pile entry: the extra force's magnitude (0: none)
 
     @wp.struct
     class State:
@@ -78,20 +78,15 @@ def buffer_types(T) -> BufferTypes:
         err_value: wp.array(dtype=wp.float64)
         res_max: wp.array(dtype=wp.float64)
 
-    @wp.struct
-    class Outputs:
-        site_bal: wp.array(dtype=wp.float64)
-        widths: wp.array2d(dtype=wp.int32)
-        rolled: wp.array2d(dtype=wp.int32)
-        iters: wp.array2d(dtype=wp.int32)
-        floor_fx: wp.array2d(dtype=T)
-        floor_v: wp.array2d(dtype=T)
-        stress: wp.array4d(dtype=wp.float64)
-        force_sums: wp.array3d(dtype=wp.float64)
-        force_hist: wp.array2d(dtype=wp.int32)
-        chains: wp.array3d(dtype=wp.int32)
-        depth_V: wp.array3d(dtype=wp.float64)     # response: (P, depth, slot) the loads V and Ax at the depths
-        depth_Ax: wp.array3d(dtype=wp.float64)
+    from .observables import REGISTRY
+
+    fields = {"widths": wp.array2d(dtype=wp.int32)}    # (P, rows): always, the pile's shape and the sites solved
+    for o in REGISTRY:
+        t = o.data_type(T)
+        if t is not None:
+            fields[o.name] = t
+    Outputs = wp.struct(type("Outputs", (), {"__annotations__": fields, "__module__": __name__,
+                                              "__qualname__": f"Outputs_{T.__name__}"}))
 
     @wp.struct
     class Network:

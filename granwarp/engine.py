@@ -1,7 +1,9 @@
-"""Host side of the CPU strategy: buffers, launches in row chunks, error checks, batch outputs.
+"""Host side of both strategies: buffers, launches in row chunks, error checks, batch outputs.
 
 `run_batch` advances a batch of piles through all rows and returns what the Plan asked for as
-NumPy arrays. Nothing here touches physics; it only maps work to kernel launches.
+NumPy arrays. Nothing here touches physics; it only maps work to kernel launches. The observables'
+buffers are allocated and read back by the observables themselves (observables/, REGISTRY), so
+nothing here names one.
 """
 
 from __future__ import annotations
@@ -16,8 +18,9 @@ import numpy as np
 import warp as wp
 
 from .errors import SolverError
-from .buffers import buffer_types
-from .kernels import FORCE_SUMS, HIST_SLOTS, dtype_of, pile_kernels
+from .buffers import buffer_types, dtype_of
+from .observables import REGISTRY
+from .thread_strategy import pile_kernels
 from .plan import ERR_CAPACITY, ERR_FIELD, ERR_FORCE_SITE, ERR_NONFINITE, ERR_NOT_CONVERGED, Params, Plan
 
 _initialised = False
@@ -48,9 +51,23 @@ def row_plans(plan: Plan) -> tuple[Plan, Plan]:
     registers everywhere (on CUDA: fewer blocks per SM for the whole run). So the other rows run a
     kernel without them and each measured row (and the bottom row) a launch of the full plan.
     A network plan (small piles; its rows are stored per launch) keeps one build."""
-    if plan.network or not (plan.measures_depths or plan.floor):
+    measured = [o for o in REGISTRY if o.measured and o.enabled(plan)]
+    if plan.network or not measured:
         return plan, plan
-    return replace(plan, stress=False, forces=False, floor=False, response=False), plan
+    return replace(plan, **{o.flag: False for o in measured}), plan
+
+
+def special_rows(plan: Plan, params: Params) -> set[int]:
+    """The rows that run the full plan's kernel: those the enabled measured observables measure."""
+    rows: set[int] = set()
+    for o in REGISTRY:
+        if o.measured and o.enabled(plan):
+            rows |= o.special_rows(params)
+    return rows
+
+
+def uses_depths(plan: Plan) -> bool:
+    return any(o.uses_depths and o.enabled(plan) for o in REGISTRY)
 
 
 def row_segments(r0: int, r1: int, special: set[int]) -> list[tuple[int, int, bool]]:
@@ -76,7 +93,7 @@ def prepare(plan: Plan, device: str = "cpu", strategy: str = "thread", block_dim
     pile_kernels(plan)[0].module.load(dev, 1 if dev.is_cpu else 256)  # the block size wp.launch resolves by default
     for p in dict.fromkeys(row_plans(plan)):
         if strategy == "block":
-            from .kernels_block import block_kernel
+            from .block_strategy import block_kernel
 
             _enable_cpu_blocks(dev)
             block_kernel(p, block_dim, max_registers).module.load(dev, block_dim)
@@ -99,6 +116,30 @@ def default_capacity(plan: Plan, params: Params) -> int:
 
 
 @dataclass
+class BatchSetup:
+    """What an observable's `allocate` sizes its buffers by: the batch, its plan and parameters."""
+
+    plan: Plan
+    params: Params
+    P: int                                    # pile entries
+    M: int                                    # rows
+    D: int                                    # measured depths
+    cap: int                                  # slots per row buffer
+    T: type                                   # the kernels' float type
+    device: str
+    v_scale: np.ndarray                       # (D,) a load scale near each measured row's mean V
+    force_scale: np.ndarray | None = None     # response: per pile entry, the extra force's magnitude
+
+    def empty(self, shape, dtype, used: bool = True):
+        """Zeros of `shape`, or a (1, ...) placeholder of its rank where the plan does not use them."""
+        shape = (shape,) if isinstance(shape, int) else tuple(shape)
+        return wp.zeros(shape if used else (1,) * len(shape), dtype=dtype, device=self.device)
+
+    def array(self, values, dtype):
+        return wp.array(np.asarray(values), dtype=dtype, device=self.device)
+
+
+@dataclass
 class BatchOutput:
     plan: Plan
     pile_ids: np.ndarray
@@ -107,22 +148,8 @@ class BatchOutput:
     bottom_s0: np.ndarray                     # (P,) slot span of the bottom row
     bottom_n: np.ndarray
     widths: np.ndarray                        # (P, M) sites per row
-    rolled: np.ndarray | None = None          # (P, M)
-    iterations: np.ndarray | None = None      # (P, M)
-    site_balance: np.ndarray | None = None    # (P,) largest site force-balance error / row max V
-    floor_fx: np.ndarray | None = None        # (P, capacity), zero off the bottom row
-    floor_v: np.ndarray | None = None
     network: dict[str, np.ndarray] = field(default_factory=dict)
-    depths: tuple[int, ...] = ()
-    window: int = 0
-    w0: int = 0                               # window index of x = 0 in `stress`
-    v_scale: np.ndarray | None = None         # (D,) scale of the V histogram at each depth
-    stress: np.ndarray | None = None          # (P, D, windows, 3): sigma_xx, sigma_yy, sigma_xy per window
-    force_sums: np.ndarray | None = None      # (P, D, 6): see kernels.FORCE_SUMS
-    force_hist: np.ndarray | None = None      # (D, HIST_SLOTS) counts of log2(V / v_scale), kernels.hist_bin
-    chains: np.ndarray | None = None          # (P, M, 2): chain bonds per row, and those in the inner region
-    depth_V: np.ndarray | None = None         # (P, D, capacity): response: V of each slot at the measured depths
-    depth_Ax: np.ndarray | None = None        # (P, D, capacity): and the x load Ax it receives from above
+    data: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)   # observable name -> its read-back
 
     def slot_k(self, slots: np.ndarray, row: int) -> np.ndarray:
         par = row % 2
@@ -231,39 +258,29 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, 
     st = State()
     st.V, st.Ax = empty((P, 2 * cap), T), empty((P, 2 * cap), T)
     st.t1, st.t2, st.hi, st.lo, st.R, st.L = (empty((P, cap), T) for _ in range(6))
-    st.F1 = empty((P, cap), T, plan.chains or strategy == "block")   # the block strategy keeps the row's forces
-    st.F2 = empty((P, cap), T, plan.chains or strategy == "block")
+    # the row's bond forces, for the block strategy and for observables that read them after the site pass
+    keep = strategy == "block" or any(o.reads_row_forces and o.enabled(plan) for o in REGISTRY)
+    st.F1, st.F2 = empty((P, cap), T, keep), empty((P, cap), T, keep)
     st.s0, st.n = empty(P, wp.int32), empty(P, wp.int32)
     st.err_code, st.err_row = empty(P, wp.int32), empty(P, wp.int32)
     st.err_value, st.res_max = empty(P, wp.float64), empty(P, wp.float64)
 
     D = len(params.depths)
-    if plan.measures_depths and D == 0:
+    depths_used = uses_depths(plan)
+    if depths_used and D == 0:
         raise ValueError("a plan that measures depths needs Params.depths")
-    depth_slot = np.full(M if plan.measures_depths else 1, -1, dtype=np.int32)
+    depth_slot = np.full(M if depths_used else 1, -1, dtype=np.int32)
     for d, r in enumerate(params.depths):
         depth_slot[r] = d
     v_scale = np.array([v_scale_for(plan, params, r) for r in params.depths] or [1.0])
-    n_win = max(1, params.window)
-    if plan.geometry == "layer":
-        w0, NW = 0, params.layer_width // n_win + 2
-    else:
-        w0 = cap // (2 * n_win) + 2
-        NW = 2 * w0 + 1
+    setup = BatchSetup(plan=plan, params=params, P=P, M=M, D=D, cap=cap, T=T, device=device, v_scale=v_scale,
+                       force_scale=force_scale)
 
     out_b = Outputs()
-    out_b.site_bal = empty(P, wp.float64)
     out_b.widths = empty((P, M), wp.int32)   # always: the pile's shape, and the sites solved
-    out_b.rolled = empty((P, M), wp.int32, plan.diagnostics)
-    out_b.iters = empty((P, M), wp.int32, plan.diagnostics)
-    out_b.floor_fx = empty((P, cap), T, plan.floor)
-    out_b.floor_v = empty((P, cap), T, plan.floor)
-    out_b.stress = empty((P, D, NW, 3), wp.float64, plan.stress)
-    out_b.force_sums = empty((P, D, FORCE_SUMS), wp.float64, plan.forces)
-    out_b.force_hist = empty((D, HIST_SLOTS), wp.int32, plan.forces)
-    out_b.chains = empty((P, M, 2), wp.int32, plan.chains)
-    out_b.depth_V = empty((P, D, cap), wp.float64, plan.response)
-    out_b.depth_Ax = empty((P, D, cap), wp.float64, plan.response)
+    for o in REGISTRY:
+        if o.data_type(T) is not None:
+            setattr(out_b, o.name, o.allocate(setup, o.enabled(plan)))
 
     step = chunk_rows or M
     # rows of the network are written per launch (row r at r - r_begin) and copied out after it
@@ -287,29 +304,15 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, 
         m.field1 = m.field2 = empty((1, 1), wp.float64)
         m.field_half = 0
     m.depth_slot = wp.array(depth_slot, dtype=wp.int32, device=device)
-    m.v_scale = wp.array(v_scale, dtype=wp.float64, device=device)
-    m.window, m.w0, m.chain_factor = n_win, w0, T(params.chain_factor)
-    m.force_row, m.force_k = params.force_row, params.force_k
-    m.force_ux, m.force_uy = T(params.force_ux), T(params.force_uy)
-    if plan.response:
-        if force_scale is None or len(force_scale) != P:
-            raise ValueError("a response plan needs force_scale, one per pile entry")
-        m.force_scale = wp.array(np.asarray(force_scale, dtype=np.float64), dtype=wp.float64, device=device)
-    else:
-        m.force_scale = empty(1, wp.float64)
 
     wp.launch(init_k, dim=P, device=device, inputs=[m, st])
 
     plain, full = row_plans(plan)
-    special = set(params.depths) if plan.measures_depths else set()
-    if plan.floor:
-        special.add(M - 1)
-    if plan.response:
-        special.add(params.force_row)
+    special = special_rows(plan, params)
     if plain == full:
         special = set()
     if strategy == "block":
-        from .kernels_block import block_kernel
+        from .block_strategy import block_kernel
 
         _enable_cpu_blocks(wp.get_device(device))
         kernels = {k: block_kernel(p, block_dim, max_registers) for k, p in ((False, plain), (True, full))}
@@ -344,25 +347,9 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, 
 
     out = BatchOutput(plan=plan, pile_ids=np.asarray(pile_ids), capacity=cap, res_max=st.res_max.numpy(),
                       bottom_s0=st.s0.numpy(), bottom_n=st.n.numpy(), widths=out_b.widths.numpy())
-    if plan.diagnostics:
-        out.site_balance = out_b.site_bal.numpy()
-        out.rolled = out_b.rolled.numpy()
-        out.iterations = out_b.iters.numpy()
-    if plan.floor:
-        out.floor_fx = out_b.floor_fx.numpy().astype(np.float64)
-        out.floor_v = out_b.floor_v.numpy().astype(np.float64)
-    if plan.measures_depths:
-        out.depths, out.window, out.w0, out.v_scale = tuple(params.depths), n_win, w0, v_scale
-    if plan.stress:
-        out.stress = out_b.stress.numpy()
-    if plan.forces:
-        out.force_sums = out_b.force_sums.numpy()
-        out.force_hist = out_b.force_hist.numpy()
-    if plan.chains:
-        out.chains = out_b.chains.numpy()
-    if plan.response:
-        out.depth_V = out_b.depth_V.numpy()
-        out.depth_Ax = out_b.depth_Ax.numpy()
+    for o in REGISTRY:
+        if o.data_type(T) is not None and o.enabled(plan):
+            out.data[o.name] = o.read(getattr(out_b, o.name), setup)
     if net_parts:
         out.network = {name: np.concatenate([p[name] for p in net_parts], axis=1) for name in net_parts[0]}
     return out

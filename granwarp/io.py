@@ -33,23 +33,13 @@ _COORDS = {
 
 
 def result_coords(result) -> dict[str, np.ndarray]:
-    """Coordinate values of every dimension the result's variables use."""
-    coords = {"row": np.arange(result.scene.rows)}
-    if result.floor is not None:
-        coords["x"] = result.floor.x
-    if result.stress is not None or result.forces is not None:
-        coords["depth"] = np.array(result.scene.measured_depths)
-    if result.stress is not None:
-        coords["window"] = result.stress.x
-    if result.forces is not None:
-        f = result.forces
-        lin, log = f.LINEAR_EDGES, f.LOG_EDGES
-        coords["f_linear"] = 0.5 * (lin[1:] + lin[:-1])
-        coords["f_log"] = np.sqrt(log[1:] * log[:-1])
-        from .kernels import hist_edges
+    """Coordinate values of every dimension the result's variables use (each observable gives its own)."""
+    from .observables import REGISTRY
 
-        coords["v_bin"] = hist_edges()
-        coords["bnd"] = np.arange(2)
+    coords = {"row": np.arange(result.scene.rows)}
+    for o in REGISTRY:
+        if o.name in result.observables:
+            coords.update(o.coords(result.observables[o.name], result.scene))
     return coords
 
 

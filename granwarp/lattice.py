@@ -1,15 +1,24 @@
 """The lattice as Warp functions: slots of a row buffer, neighbours, and the angles of a site.
 
-`lattice_funcs(periodic, field_mode)` returns (slot_k, left_of, right_of, draw_angles, is_inner) for a geometry
+`lattice_funcs(periodic, field_mode)` returns a Lattice (slot_k, left_of, right_of, draw_angles, is_inner) for a geometry
 (pile: an open line; layer: a ring) and a field source ("hash": the random field of field.py,
 "constant": theta_min everywhere, "array": angles given by the caller). Every strategy uses these.
 """
 
 import functools
+from typing import NamedTuple
 
 import warp as wp
 
 from .field import STREAM_THETA1, STREAM_THETA2, site_key, site_uniform
+
+
+class Lattice(NamedTuple):
+    slot_k: object
+    left_of: object
+    right_of: object
+    draw_angles: object
+    is_inner: object
 
 
 @functools.cache
@@ -68,4 +77,4 @@ def lattice_funcs(periodic: bool, field_mode: str):
             return 0
         return 1
 
-    return slot_k, left_of, right_of, draw_angles, is_inner
+    return Lattice(slot_k, left_of, right_of, draw_angles, is_inner)

@@ -35,10 +35,6 @@ class Plan:
     chains: bool = False            # force chains per row (bonds above c x their row's mean)
     response: bool = False          # an extra force on one site (scaled per pile entry); loads kept at the depths
 
-    @property
-    def measures_depths(self) -> bool:
-        return self.stress or self.forces or self.response
-
     def __post_init__(self):
         checks = {
             "model": ("vector", "q"),

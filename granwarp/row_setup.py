@@ -1,6 +1,7 @@
 """A row's sites around the fixpoint: their setup, the buttresses grown at the ends, the settled loads.
 
-`row_setup(T, periodic, field_mode, rollover)` returns the functions both strategies call:
+`row_setup(T, periodic, field_mode, rollover)` returns (a RowSetup, by name) the functions both
+strategies call:
 
 - setup_site: a site's bond angles and the x capacities of its bonds (hi: what its right bond can
   take from the right, lo: its left bond from the left), pushes zeroed;
@@ -8,10 +9,12 @@
   tolerance, and if so the slot and angles of the new end site (or the error that stops the pile);
 - add_site: writes that site, loaded by its own weight only;
 - settled_loads: after the fixpoint, a site's V, the net horizontal load its bonds carry (what it
-  received, less the pushes it gives), and its pushes R, L.
+  received, less the pushes it gives), and its pushes R, L;
+- bond_trig: cos and sin of a site's two bond angles.
 """
 
 import functools
+from typing import NamedTuple
 
 import warp as wp
 
@@ -21,11 +24,20 @@ from .plan import ERR_CAPACITY, ERR_FIELD
 from .row_solver import make_row_solver
 
 
+class RowSetup(NamedTuple):
+    setup_site: object
+    outward_site: object
+    add_site: object
+    settled_loads: object
+    bond_trig: object
+
+
 @functools.cache
 def row_setup(T, periodic: bool, field_mode: str, rollover: bool):
     zero = T(0.0)
-    slot_k, _, _, draw_angles, _ = lattice_funcs(periodic, field_mode)
-    Model, State, _, _, _ = buffer_types(T)
+    lat = lattice_funcs(periodic, field_mode)
+    slot_k, draw_angles = lat.slot_k, lat.draw_angles
+    Model, State = buffer_types(T).Model, buffer_types(T).State
     solver = make_row_solver(T, periodic)
 
     @wp.func
@@ -83,4 +95,10 @@ def row_setup(T, periodic: bool, field_mode: str, rollover: bool):
             gx = solver.received_x(p, j, s0, n, cur, st.Ax, st.R, st.L) - Rs + Ls
         return st.V[p, cur + s], gx, Rs, Ls
 
-    return setup_site, outward_site, add_site, settled_loads
+    @wp.func
+    def bond_trig(p: int, s: int, st: State):
+        x1 = st.t1[p, s]
+        x2 = st.t2[p, s]
+        return wp.cos(x1), wp.sin(x1), wp.cos(x2), wp.sin(x2)
+
+    return RowSetup(setup_site, outward_site, add_site, settled_loads, bond_trig)

@@ -15,8 +15,7 @@ import numpy as np
 from .exact import exact_device
 from .engine import BatchOutput, init_warp, prepare, run_batch
 from .errors import GranwarpError
-from .engine import v_scale_for
-from .observables import ChainStats, DiagnosticStats, FloorStats, ForceStats, StressStats, Var, WidthStats
+from .observables import REGISTRY, ChainStats, DiagnosticStats, FloorStats, ForceStats, StressStats, Var, WidthStats
 from .scene import Scene, load_scene
 from .solve import RowForces, network_rows
 
@@ -87,25 +86,14 @@ class Result:
 
 
 def _accumulators(scene: Scene) -> dict:
+    """The accumulator of every observable the scene's plan builds in, in registry order."""
+    plan = scene.plan()
     acc = {}
-    if scene.widths:
-        acc["widths"] = WidthStats(scene.rows, scene.theta_mean)
-    if scene.floor:
-        W = scene.weight if scene.weight_effect else 0.0
-        top = 0.0
-        if scene.geometry == "layer" and scene.layer_load != "none":
-            top = scene.layer_load_value * (scene.layer_width if scene.layer_load == "uniform" else 1)
-        acc["floor"] = FloorStats(scene.rows, W, top)
-    if scene.diagnostics:
-        acc["diagnostics"] = DiagnosticStats(scene.rows)
-    plan, params = scene.plan(), scene.params()
-    if scene.stress:
-        acc["stress"] = StressStats(scene.measured_depths, scene.window)
-    if scene.force_distribution:
-        acc["forces"] = ForceStats(scene.measured_depths, [v_scale_for(plan, params, r) for r in params.depths],
-                                   scene.tail_from, scene.weight if scene.weight_effect else 0.0)
-    if scene.chains:
-        acc["chains"] = ChainStats(scene.rows, scene.chain_factor, scene.geometry)
+    for o in REGISTRY:
+        if o.enabled(plan):
+            a = o.accumulator(scene)
+            if a is not None:
+                acc[o.name] = a
     return acc
 
 

@@ -30,14 +30,14 @@ def network_rows(out, pile: int = 0, first_row: int = 0) -> list[RowForces]:
     hold rows first_row, first_row + 1, ... (a part streamed during the run starts past 0)."""
     rows = []
     net = out.network
+    iters = out.data.get("diagnostics", {}).get("iterations")
     for i in range(net["s0"].shape[1]):
         n = int(out.widths[pile, i])
         s = int(net["s0"][pile, i]) + np.arange(n)
         rows.append(RowForces(
             k=out.slot_k(s, first_row + i),
             **{name: net[name][pile, i, :n].astype(np.float64) for name in ("V", "Ax", "f1", "f2", "R", "L")},
-            iterations=int(out.iterations[pile, first_row + i]) if out.iterations is not None
-            and out.iterations.shape[1] > first_row + i else -1,
+            iterations=int(iters[pile, first_row + i]) if iters is not None and iters.shape[1] > first_row + i else -1,
         ))
     return rows
 

@@ -51,7 +51,7 @@ def test_cuda_block_strategy_gives_the_cpu_piles(top, tables, precision, tol, bl
 
 
 def test_cuda_response_gives_the_cpu_response():
-    """The response (the extra force and the depth loads, response_funcs.py) on the GPU's block strategy:
+    """The response (the extra force and the depth loads, observables/response.py) on the GPU's block strategy:
     the CPU thread strategy's mean profiles to round-off, on a shallow layer (no amplification)."""
     from granwarp.response import simulate_response
 

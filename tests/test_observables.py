@@ -10,7 +10,7 @@ import granwarp as gw
 from granwarp.field import pile_field
 from granwarp.observables import (ForceStats, VectorMoments, delta_method, mean_field_tail_slope, mohr_coulomb,
                                   stress_ratio)
-from granwarp.kernels import HIST_SLOTS, hist_bins_numpy
+from granwarp.observables.forces import HIST_SLOTS, hist_bins_numpy
 
 SCENE = """name = "obs"
 rows = 120

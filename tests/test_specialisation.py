@@ -3,10 +3,12 @@
 import glob
 import os
 
+import pytest
 import warp as wp
 
 from granwarp.engine import prepare
-from granwarp.kernels import pile_kernels
+from granwarp.thread_strategy import pile_kernels
+from granwarp.observables import REGISTRY
 from granwarp.plan import Plan
 
 
@@ -38,6 +40,21 @@ def test_unrequested_observables_are_not_written():
     bare = generated_source(Plan(floor=False, diagnostics=False))
     # the buffers stay in the Outputs struct, but no store to them is generated (Warp writes each
     # statement it generates code for as a comment above that code)
-    for store in ("out.floor_fx[p, s] =", "out.floor_v[p, s] =", "out.rolled[p, r] =", "out.iters[p, r] ="):
+    for store in ("out.floor.fx[c.row.p, c.s] =", "out.floor.v[c.row.p, c.s] =",
+                  "out.diagnostics.rolled[rc.p, rc.r] =", "out.diagnostics.iters[rc.p, rc.r] ="):
         assert f"// {store}" in full
         assert f"// {store}" not in bare
+
+
+@pytest.mark.parametrize("name", [o.name for o in REGISTRY if o.data_type(wp.float64) is not None])
+def test_each_observable_is_in_the_code_only_when_its_plan_flag_is_on(name):
+    """Registry-wide: an observable's device code (every access to its Outputs struct) is generated
+    only in a kernel whose plan turns it on."""
+    o = next(o for o in REGISTRY if o.name == name)
+    off = {x.flag: False for x in REGISTRY if x.flag in Plan.__dataclass_fields__}
+    on = generated_source(Plan(**{**off, o.flag: True}))
+    assert f"out.{name}." in on
+    others = [x.name for x in REGISTRY if x.name != name and x.data_type(wp.float64) is not None]
+    for other in others:
+        assert f"out.{other}." not in on, other
+    assert f"out.{name}." not in generated_source(Plan(**off))

@@ -10,7 +10,9 @@ barriers and broadcasts. Per row:
    contacts and, per iteration, reads the two boundary pushes its neighbours own, then solves its run
    with a forward and a backward sweep of exact contact solves (site.contact_pushes, as the CPU's row
    solver); a block-wide max of the SPEC residual decides convergence; buttresses as on the CPU;
-3. bond forces per site, then the observables with block reductions (deterministic for a block size);
+3. bond forces per site, then the plan's observables (observables/device.py, never named here): their
+   per-row sums and maxima reduced over the block's lanes (deterministic for a block size), a second
+   pass where they ask for one, and their segments one lane each;
 4. the next row's loads gathered from each site's two ancestors (no write conflicts).
 
 Reading the neighbours' boundary values only between barriers makes the result independent of thread
@@ -22,17 +24,14 @@ import functools
 
 import warp as wp
 
-from .buffers import buffer_types
+from .buffers import buffer_types, dtype_of
 from .lattice import lattice_funcs
-from .kernels import dtype_of, hist_bin
-from .row_observables import row_observables
+from .observables.device import observers
 from .row_setup import row_setup
-from .response_funcs import response_funcs
 from .row_solver import make_row_solver
 from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Plan
 from .site import bond_forces, push_residual
 
-vec6d = wp.types.vector(length=6, dtype=wp.float64)
 
 
 @functools.cache
@@ -44,12 +43,13 @@ def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
     periodic = plan.geometry == "layer"
     zero = T(0.0)
 
-    slot_k, left_of, right_of, angles, is_inner = lattice_funcs(periodic, plan.field)
+    lat = lattice_funcs(periodic, plan.field)
+    slot_k, angles = lat.slot_k, lat.draw_angles
     Model, State, Outputs, Network, store_network = buffer_types(T)
-    setup_site, outward_site, add_site, settled_loads = row_setup(T, periodic, plan.field, plan.rollover)
-    bond_trig, balance_error, stress_window, add_stress, strong_bonds = row_observables(T)
-
-    resp = response_funcs(T, periodic)
+    rs = row_setup(T, periodic, plan.field, plan.rollover)
+    setup_site, outward_site, add_site, settled_loads = rs.setup_site, rs.outward_site, rs.add_site, rs.settled_loads
+    obs = observers(plan, T)
+    NM = obs.NM
     solver = make_row_solver(T, periodic)
     contact = solver.update_contact
     r_left = solver.push_left_of
@@ -99,16 +99,15 @@ def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
             nxt = (1 - par) * m.cap
             s0 = int(st.s0[p])
             n = int(st.n[p])
-            if wp.static(plan.response):
-                if r == m.force_row:
-                    if lane == 0:
-                        code = resp.add_point_force(p, par, cur, s0, n, m, st)
-                        if code != 0:
-                            st.err_code[p] = code
-                            st.err_row[p] = r
-                    barrier_max(zero)
-                    if st.err_code[p] != 0:
-                        ok = 0
+            if wp.static(obs.has_row_start):
+                if lane == 0:
+                    code = obs.row_start(p, r, par, cur, s0, n, m, st, out)
+                    if code != 0:
+                        st.err_code[p] = code
+                        st.err_row[p] = r
+                barrier_max(zero)
+                if st.err_code[p] != 0:
+                    ok = 0
             # 1. set up the row's sites
             local_max = zero
             bad = int(0)
@@ -219,57 +218,43 @@ def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
             if ok == 1:
                 # 3. bond forces and the observables of the row
                 d = int(-1)
-                if wp.static(plan.measures_depths):
+                if wp.static(obs.uses_depths):
                     d = m.depth_slot[r]
                 last = r + 1 >= m.n_rows
-                rolled = int(0)
+                rc = obs.RowCtx()
+                rc.p = p
+                rc.pid = pid
+                rc.r = r
+                rc.i_row = r - r_begin
+                rc.par = par
+                rc.s0 = s0
+                rc.n = n
+                rc.cur = cur
+                rc.cap = m.cap
+                rc.d = d
+                rc.last = int(last)
+                rc.vmax = vmax
+                rc.tolv = tolv
+                rc.W = W
+                rc.iters = iters
+                rc.total_f = zero
+                sums = obs.vecS()
+                maxs = obs.vecM()
                 fsum = zero
-                bal = wp.float64(0.0)
-                sn_ = wp.float64(0.0)
-                sv_ = wp.float64(0.0)
-                svv_ = wp.float64(0.0)
-                spair_ = wp.float64(0.0)
-                npair_ = wp.float64(0.0)
-                sarch_ = wp.float64(0.0)
                 j = int(lane)
                 while j < n:
                     s = s0 + j
                     V, gx, Rs, Ls = settled_loads(p, j, s0, n, cur, st)
-                    if wp.static(plan.rollover):
-                        if Rs > tolv or Ls > tolv:
-                            rolled = rolled + 1
-                    c1, s1, c2, s2 = bond_trig(p, s, st)
+                    c1, s1, c2, s2 = rs.bond_trig(p, s, st)
                     f1, f2 = bond_forces(V, gx, c1, s1, c2, s2)
                     st.F1[p, s] = f1
                     st.F2[p, s] = f2
                     fsum = fsum + f1 + f2
-                    if wp.static(plan.diagnostics):
-                        bal = wp.max(bal, balance_error(V, gx, f1, f2, c1, s1, c2, s2, vmax))
-                    if wp.static(plan.floor):
-                        if last:
-                            out.floor_fx[p, s] = gx
-                            out.floor_v[p, s] = V
+                    if wp.static(obs.has_site):
+                        c = obs.make_site(rc, j, s, V, gx, Rs, Ls, f1, f2, c1, s1, c2, s2)
+                        sums, maxs = obs.site(c, m, st, out, sums, maxs)
                     if wp.static(plan.network):
                         store_network(net, p, r - r_begin, j, V, st.Ax[p, cur + s], f1, f2, Rs, Ls)
-                    if wp.static(plan.response):
-                        if d >= 0:
-                            resp.keep_loads(p, d, s, V, st.Ax[p, cur + s], out)
-                    if wp.static(plan.forces):
-                        if d >= 0:
-                            if is_inner(slot_k(s, par, m.cap), r) == 1:
-                                vd = wp.float64(V)
-                                sn_ = sn_ + wp.float64(1.0)
-                                sv_ = sv_ + vd
-                                svv_ = svv_ + vd * vd
-                                jr = right_of(j, n)
-                                if jr >= 0:
-                                    if is_inner(slot_k(s0 + jr, par, m.cap), r) == 1:
-                                        spair_ = spair_ + vd * wp.float64(st.V[p, cur + s0 + jr])
-                                        npair_ = npair_ + wp.float64(1.0)
-                                if V - W <= tolv:
-                                    sarch_ = sarch_ + wp.float64(1.0)
-                                else:
-                                    wp.atomic_add(out.force_hist, d, hist_bin(vd, m.v_scale[d]), 1)
                     j += BD
                 total_f = barrier_sum(fsum)
                 if not wp.isfinite(total_f):
@@ -277,58 +262,27 @@ def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
                     if lane == 0:
                         st.err_code[p] = ERR_NONFINITE
                         st.err_row[p] = r
-                n_rolled = barrier_sum_i(rolled)
-                if wp.static(plan.diagnostics):
-                    row_bal = wp.tile_max(wp.tile(bal))[0]
+                rc.total_f = total_f
+                if wp.static(obs.has_site):
+                    tot = sums
+                    if wp.static(obs.NS > 0):
+                        tot = wp.tile_sum(wp.tile(sums, preserve_type=True))[0]
+                    mx = maxs
+                    for q in range(wp.static(NM)):
+                        mx[q] = wp.tile_max(wp.tile(maxs[q]))[0]
                     if lane == 0:
-                        out.site_bal[p] = wp.max(out.site_bal[p], row_bal)
-                        out.rolled[p, r] = n_rolled
-                        out.iters[p, r] = iters
-                if wp.static(plan.forces):
-                    sums = vec6d(sn_, sv_, svv_, spair_, npair_, sarch_)
-                    tot = wp.tile_sum(wp.tile(sums, preserve_type=True))[0]
-                    if lane == 0 and d >= 0:
-                        for q in range(6):
-                            out.force_sums[p, d, q] = out.force_sums[p, d, q] + tot[q]
-                if wp.static(plan.stress):
-                    if d >= 0:
-                        # one lane per window, summing its sites in order (deterministic)
-                        w_first = stress_window(slot_k(s0, par, m.cap), m)
-                        w_last = stress_window(slot_k(s0 + n - 1, par, m.cap), m)
-                        wi = w_first + lane
-                        while wi <= w_last:
-                            # window wi holds at most `window` consecutive sites, starting near
-                            # index (wi - w_first - 1) * window + 1 (the first window may be partial)
-                            mw = wi - w_first
-                            jj = wp.max(0, (mw - 1) * m.window)
-                            j_end = wp.min(n, (mw + 1) * m.window)
-                            while jj < j_end:
-                                s = s0 + jj
-                                if stress_window(slot_k(s, par, m.cap), m) == wi:
-                                    c1, s1, c2, s2 = bond_trig(p, s, st)
-                                    pushes = zero
-                                    if wp.static(plan.rollover):
-                                        pushes = st.R[p, s] + st.L[p, s]
-                                    add_stress(p, d, wi, st.F1[p, s], st.F2[p, s], c1, s1, c2, s2, pushes, m, out)
-                                jj += 1
-                            wi += BD
-                if wp.static(plan.chains):
-                    threshold = m.chain_factor * total_f / T(2 * n)
-                    strong_all = int(0)
-                    strong_in = int(0)
+                        obs.row_end(rc, m, st, out, tot, mx)
+                if wp.static(obs.has_pass2):
+                    sums2 = obs.vecS2()
                     j = int(lane)
                     while j < n:
-                        s = s0 + j
-                        strong = strong_bonds(p, s, threshold, st)
-                        strong_all = strong_all + strong
-                        if is_inner(slot_k(s, par, m.cap), r) == 1:
-                            strong_in = strong_in + strong
+                        sums2 = obs.site2(obs.site_context(rc, j, st), m, st, out, sums2)
                         j += BD
-                    c_all = barrier_sum_i(strong_all)
-                    c_in = barrier_sum_i(strong_in)
+                    tot2 = wp.tile_sum(wp.tile(sums2, preserve_type=True))[0]
                     if lane == 0:
-                        out.chains[p, r, 0] = c_all
-                        out.chains[p, r, 1] = c_in
+                        obs.row_end2(rc, m, st, out, tot2)
+                if wp.static(obs.has_segments):
+                    obs.segments(rc, lane, BD, m, st, out)
                 if lane == 0:
                     out.widths[p, r] = n
                     st.res_max[p] = wp.max(st.res_max[p], rel_res)

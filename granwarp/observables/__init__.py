@@ -1,0 +1,33 @@
+"""The observables: one module each, listed once here.
+
+A module holds everything about its observable (base.Observable says what): the Plan flag that
+builds it in, its device struct and `@wp.func` hooks (both strategies call them through device.py),
+its host buffers and read-back, its mergeable accumulator and the variables it writes. Adding one is
+its module and one line of REGISTRY (README, "How it works"). Registry order is the order of the
+hooks in a kernel and of the variables in a summary.
+"""
+
+from .base import Moments, Observable, Var, VectorMoments, _attrs, delta_method
+from .chains import ChainsObservable, ChainStats
+from .diagnostics import DiagnosticsObservable, DiagnosticStats
+from .floor import FloorObservable, FloorStats
+from .forces import ForcesObservable, ForceStats, mean_field_tail_slope
+from .response import ResponseObservable
+from .stress import StressObservable, StressStats, mohr_coulomb, stress_ratio
+from .widths import WidthsObservable, WidthStats
+
+REGISTRY: tuple[Observable, ...] = (
+    WidthsObservable(),
+    FloorObservable(),
+    DiagnosticsObservable(),
+    StressObservable(),
+    ForcesObservable(),
+    ChainsObservable(),
+    ResponseObservable(),
+)
+
+__all__ = [
+    "REGISTRY", "Observable", "Var", "Moments", "VectorMoments", "delta_method", "mohr_coulomb", "stress_ratio",
+    "mean_field_tail_slope", "WidthStats", "FloorStats", "DiagnosticStats", "StressStats", "ForceStats",
+    "ChainStats",
+]

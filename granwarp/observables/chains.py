@@ -1,0 +1,123 @@
+"""Force chains: per row, the bonds whose force exceeds c times the row's mean bond force, and those
+emitted by the inner region.
+
+Device: a second site pass (device.py), once the row's total bond force is known: each site counts
+its strong bonds, into the row's total and, for an inner site, the inner count.
+"""
+
+
+import functools
+from types import SimpleNamespace
+
+import numpy as np
+import warp as wp
+
+from .base import Moments, Observable, Var, _attrs
+
+
+class ChainsObservable(Observable):
+    name = "chains"
+    flag = "chains"
+    n_sums2 = 2          # strong bonds of the row, of its inner sites
+    reads_row_forces = True
+
+    def data_type(self, T):
+        return _data_type(T)
+
+    def hooks(self, T, plan, at):
+        from ..buffers import buffer_types
+        from .device import contexts
+
+        bt = buffer_types(T)
+        Model, State, Outputs = bt.Model, bt.State, bt.Outputs
+        ctx = contexts(T)
+        RowCtx, SiteCtx, vecS2 = ctx.RowCtx, ctx.SiteCtx, at.vecS2
+        o = at.s2
+
+        @wp.func
+        def site2(c: SiteCtx, m: Model, st: State, out: Outputs, sums2: vecS2):
+            a = sums2
+            threshold = out.chains.factor * c.row.total_f / T(2 * c.row.n)
+            strong = int(0)
+            if c.f1 > threshold:
+                strong = strong + 1
+            if c.f2 > threshold:
+                strong = strong + 1
+            a[wp.static(o)] = a[wp.static(o)] + wp.float64(strong)
+            if c.inner == 1:
+                a[wp.static(o + 1)] = a[wp.static(o + 1)] + wp.float64(strong)
+            return a
+
+        @wp.func
+        def row_end2(rc: RowCtx, m: Model, st: State, out: Outputs, sums2: vecS2):
+            out.chains.counts[rc.p, rc.r, 0] = int(sums2[wp.static(o)])
+            out.chains.counts[rc.p, rc.r, 1] = int(sums2[wp.static(o + 1)])
+
+        return SimpleNamespace(site2=site2, row_end2=row_end2)
+
+    def allocate(self, b, used):
+        d = _data_type(b.T)()
+        d.factor = b.T(b.params.chain_factor)
+        d.counts = b.empty((b.P, b.M, 2), wp.int32, used)
+        return d
+
+    def read(self, data, b):
+        return {"counts": data.counts.numpy()}
+
+    def accumulator(self, scene):
+        return ChainStats(scene.rows, scene.chain_factor, scene.geometry)
+
+
+@functools.cache
+def _data_type(T):
+    @wp.struct
+    class ChainsData:
+        factor: T                             # c: a chain bond carries more than c x its row's mean
+        counts: wp.array3d(dtype=wp.int32)    # (P, rows, 2): chain bonds, and those of inner sites
+
+    return ChainsData
+
+
+class ChainStats:
+    """Force chains: bonds of row r whose force exceeds c times the mean bond force of row r."""
+
+    name = "chains"
+
+    def __init__(self, rows: int, factor: float, geometry: str = "pile"):
+        self.factor = factor
+        self.geometry = geometry
+        self.m = Moments.zeros((rows, 2))
+        self.sites = 0.0
+        self.inner_sites = 0.0
+
+    def add(self, out) -> None:
+        self.m.add(out.data["chains"]["counts"])
+        self.sites += float(out.widths.sum())
+        rows = out.widths.shape[1]
+        inner = np.minimum(np.arange(1, rows + 1)[None, :], out.widths) if self.geometry == "pile" else out.widths
+        self.inner_sites += float(inner.sum())
+
+    def merge(self, other: "ChainStats") -> "ChainStats":
+        c = ChainStats(self.m.shape[0], self.factor, self.geometry)
+        c.m = self.m.merged(other.m)
+        c.sites = self.sites + other.sites
+        c.inner_sites = self.inner_sites + other.inner_sites
+        return c
+
+    def inner_fraction(self) -> float:
+        total = self.m.s1[:, 0].sum()
+        return float(self.m.s1[:, 1].sum() / total) if total else float("nan")
+
+    def variables(self) -> dict[str, Var]:
+        mean, se = self.m.mean(), self.m.stderr()
+        c = self.factor
+        return {
+            "chain_bonds": Var(("row",), mean[:, 0], _attrs("bonds", f"mean number of bonds above {c} x their row's mean force")),
+            "chain_bonds_se": Var(("row",), se[:, 0], _attrs("bonds", "standard error of chain_bonds")),
+            "chain_bonds_inner": Var(("row",), mean[:, 1], _attrs("bonds", "chain bonds emitted by inner sites (|x| <= r/2)")),
+            "chain_bonds_inner_se": Var(("row",), se[:, 1], _attrs("bonds", "standard error of chain_bonds_inner")),
+            "chain_inner_fraction": Var((), np.float64(self.inner_fraction()), _attrs(
+                "1", "fraction of all chain bonds that the inner region emits")),
+            "inner_site_fraction": Var((), np.float64(self.inner_sites / max(self.sites, 1)), _attrs(
+                "1", "fraction of all sites in the inner region (what chains spread evenly would give)")),
+        }

@@ -1,0 +1,128 @@
+"""Diagnostics: per row, the sites that roll and the fixpoint's sweep pairs; the largest residual and
+the largest site force-balance error.
+
+Device: each site adds 1 to the row's roll count where it pushes above tolerance and offers its
+balance error (its bonds against its load, in the kernel's precision, relative to the row's largest
+V) to the row's maximum; the row's end writes both and the sweep pairs.
+"""
+
+
+import functools
+from types import SimpleNamespace
+
+import numpy as np
+import warp as wp
+
+from .base import Moments, Observable, Var, _attrs
+
+
+class DiagnosticsObservable(Observable):
+    name = "diagnostics"
+    flag = "diagnostics"
+    n_sums = 1          # sites that roll
+    n_maxs = 1          # the largest site balance error
+
+    def data_type(self, T):
+        return _data_type()
+
+    def hooks(self, T, plan, at):
+        from ..buffers import buffer_types
+        from .device import contexts
+
+        Model, State, Outputs = buffer_types(T).Model, buffer_types(T).State, buffer_types(T).Outputs
+        ctx = contexts(T)
+        RowCtx, SiteCtx, vecS, vecM = ctx.RowCtx, ctx.SiteCtx, at.vecS, at.vecM
+        rollover = plan.rollover
+
+        @wp.func
+        def site(c: SiteCtx, m: Model, st: State, out: Outputs, sums: vecS, maxs: vecM):
+            a = sums
+            b = maxs
+            if wp.static(rollover):
+                if c.Rs > c.row.tolv or c.Ls > c.row.tolv:
+                    a[wp.static(at.s)] = a[wp.static(at.s)] + wp.float64(1.0)
+            # in the kernel's precision: what float32 costs shows here
+            bx = wp.abs(c.f2 * c.c2 - c.f1 * c.c1 - c.gx)
+            by = wp.abs(c.f1 * c.s1 + c.f2 * c.s2 - c.V)
+            b[wp.static(at.m)] = wp.max(b[wp.static(at.m)], wp.float64(wp.max(bx, by) / c.row.vmax))
+            return a, b
+
+        @wp.func
+        def row_end(rc: RowCtx, m: Model, st: State, out: Outputs, sums: vecS, maxs: vecM):
+            out.diagnostics.rolled[rc.p, rc.r] = int(sums[wp.static(at.s)])
+            out.diagnostics.iters[rc.p, rc.r] = rc.iters
+            out.diagnostics.site_bal[rc.p] = wp.max(out.diagnostics.site_bal[rc.p], maxs[wp.static(at.m)])
+
+        return SimpleNamespace(site=site, row_end=row_end)
+
+    def allocate(self, b, used):
+        d = _data_type()()
+        d.site_bal = b.empty(b.P, wp.float64, used)
+        d.rolled = b.empty((b.P, b.M), wp.int32, used)
+        d.iters = b.empty((b.P, b.M), wp.int32, used)
+        return d
+
+    def read(self, data, b):
+        return {"site_balance": data.site_bal.numpy(), "rolled": data.rolled.numpy(),
+                "iterations": data.iters.numpy()}
+
+    def accumulator(self, scene):
+        return DiagnosticStats(scene.rows)
+
+
+@functools.cache
+def _data_type():
+    @wp.struct
+    class DiagnosticsData:
+        site_bal: wp.array(dtype=wp.float64)      # (P,) largest site balance error over the pile
+        rolled: wp.array2d(dtype=wp.int32)        # (P, rows)
+        iters: wp.array2d(dtype=wp.int32)
+
+    return DiagnosticsData
+
+
+class DiagnosticStats:
+    """Fraction of sites that roll per row, fixpoint sweep pairs per row, largest residual."""
+
+    name = "diagnostics"
+
+    def __init__(self, rows: int):
+        self.rolled = np.zeros(rows)
+        self.sites = np.zeros(rows)
+        self.iters = Moments.zeros(rows)
+        self.iters_max = np.zeros(rows, dtype=np.int64)
+        self.residual_max = 0.0
+        self.site_balance_max = 0.0
+
+    def add(self, out) -> None:
+        mine = out.data["diagnostics"]
+        self.site_balance_max = max(self.site_balance_max, float(mine["site_balance"].max()))
+        self.rolled += mine["rolled"].sum(axis=0)
+        self.sites += out.widths.sum(axis=0)
+        self.iters.add(mine["iterations"])
+        self.iters_max = np.maximum(self.iters_max, mine["iterations"].max(axis=0))
+        self.residual_max = max(self.residual_max, float(out.res_max.max()))
+
+    def merge(self, other: "DiagnosticStats") -> "DiagnosticStats":
+        m = DiagnosticStats(len(self.rolled))
+        m.rolled = self.rolled + other.rolled
+        m.sites = self.sites + other.sites
+        m.iters = self.iters.merged(other.iters)
+        m.iters_max = np.maximum(self.iters_max, other.iters_max)
+        m.residual_max = max(self.residual_max, other.residual_max)
+        m.site_balance_max = max(self.site_balance_max, other.site_balance_max)
+        return m
+
+    def variables(self) -> dict[str, Var]:
+        return {
+            "rolling_fraction": Var(("row",), self.rolled / np.maximum(self.sites, 1), _attrs(
+                "1", "fraction of sites in row r that roll (R > 0 or L > 0)")),
+            "iterations_mean": Var(("row",), self.iters.mean(), _attrs(
+                "1", "mean rollover fixpoint sweep pairs in row r")),
+            "iterations_max": Var(("row",), self.iters_max, _attrs("1", "most fixpoint sweep pairs in row r")),
+            "residual_max": Var((), np.float64(self.residual_max), _attrs(
+                "1", "largest fixpoint residual relative to its row's largest V")),
+            "site_balance_max": Var((), np.float64(self.site_balance_max), _attrs(
+                "1", "largest force-balance error of a site (its bonds against its load), relative to its "
+                     "row's largest V, in the run's precision")),
+        }

@@ -1,0 +1,586 @@
+"""The response to a point force: how an extra force on one site spreads with depth (beyond the paper).
+
+Each pile is solved once unperturbed and once per force magnitude dF of the scene's [response]
+section, all as entries of the same batch: the random field is keyed by the pile index, so every
+solution of a pile sees the same angles (and q's), and the difference of the loads is the response,
+not noise. At each measured depth the response is, site by site, dV = V(dF) - V(0) and
+dAx = Ax(dF) - Ax(0), the vertical and horizontal loads a site receives (absent sites carry 0).
+
+Reported, per force and depth: the mean response profiles and their standard errors, their pile-to-pile
+spread, the total (which equals the applied force's components: vertical and horizontal force
+balance), the centre and the width (second moment) of dV, the two largest peaks of the mean dV on
+either side of its centre, the fraction of piles whose rolling pattern changed above the depth, and
+how far dV / dF departs from that of the smallest force (the linear regime). Across depths: the
+width's power law, width ~ (depth below the force)^a (diffusive a = 1/2, propagative a = 1).
+
+Device (ResponseObservable): at the start of the force's row the extra force, force_scale[p] x (ux, uy),
+is added to the site's load, A += (dFx, -dFy) in the SPEC's sign (V += dFy, Ax += dFx), before the row
+is solved; at each measured depth every site keeps its V and Ax (what it receives from above, before
+pushes). A pile entry with force_scale 0 is the unperturbed pile. The statistics sum exactly
+(exact.py), so a result does not depend on batches or workers.
+"""
+
+
+import functools
+import math
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, replace
+from types import SimpleNamespace
+
+import numpy as np
+import warp as wp
+
+from ..errors import GranwarpError
+from ..exact import exact_device, row_sums
+from ..plan import ERR_FORCE_SITE
+from ..scene import Scene, load_scene
+from .base import Moments, Observable, Var, VectorMoments, _attrs, delta_method
+
+DEFAULT_RESPONSE_SCENE = "response-vector"
+EDGE_BAND = 0.4      # the outer band of the light cone |x - x0| <= t / 2 where the propagating peaks run
+
+
+class ResponseObservable(Observable):
+    name = "response"
+    flag = "response"
+    measured = True
+    uses_depths = True
+
+    def special_rows(self, params):
+        return set(params.depths) | {params.force_row}
+
+    def data_type(self, T):
+        return _data_type(T)
+
+    def hooks(self, T, plan, at):
+        from ..buffers import buffer_types
+        from .device import contexts
+
+        bt = buffer_types(T)
+        Model, State, Outputs = bt.Model, bt.State, bt.Outputs
+        SiteCtx, vecS, vecM = contexts(T).SiteCtx, at.vecS, at.vecM
+        periodic = plan.geometry == "layer"
+
+        @wp.func
+        def row_start(p: int, r: int, par: int, cur: int, s0: int, n: int, m: Model, st: State, out: Outputs) -> int:
+            if r != out.response.row:
+                return 0
+            # the slot of lattice k (the inverse of lattice.slot_k)
+            s = int(0)
+            if wp.static(periodic):
+                s = (out.response.k - par) // 2
+            else:
+                s = (out.response.k + m.cap - par) // 2
+            if s < s0 or s >= s0 + n:
+                return ERR_FORCE_SITE
+            dF = T(out.response.scale[p])
+            st.V[p, cur + s] = st.V[p, cur + s] + dF * out.response.uy
+            st.Ax[p, cur + s] = st.Ax[p, cur + s] + dF * out.response.ux
+            return 0
+
+        @wp.func
+        def site(c: SiteCtx, m: Model, st: State, out: Outputs, sums: vecS, maxs: vecM):
+            rc = c.row
+            if rc.d >= 0:
+                out.response.V[rc.p, rc.d, c.s] = wp.float64(c.V)
+                out.response.Ax[rc.p, rc.d, c.s] = wp.float64(st.Ax[rc.p, rc.cur + c.s])
+            return sums, maxs
+
+        return SimpleNamespace(row_start=row_start, site=site)
+
+    def allocate(self, b, used):
+        d = _data_type(b.T)()
+        d.row, d.k = b.params.force_row, b.params.force_k
+        d.ux, d.uy = b.T(b.params.force_ux), b.T(b.params.force_uy)
+        if used:
+            if b.force_scale is None or len(b.force_scale) != b.P:
+                raise ValueError("a response plan needs force_scale, one per pile entry")
+            d.scale = b.array(np.asarray(b.force_scale, dtype=np.float64), wp.float64)
+        else:
+            d.scale = b.empty(1, wp.float64, False)
+        d.V = b.empty((b.P, b.D, b.cap), wp.float64, used)
+        d.Ax = b.empty((b.P, b.D, b.cap), wp.float64, used)
+        return d
+
+    def read(self, data, b):
+        return {"V": data.V.numpy(), "Ax": data.Ax.numpy()}
+
+
+@functools.cache
+def _data_type(T):
+    @wp.struct
+    class ResponseData:
+        row: int                               # the extra force's row, its site's k, its direction
+        k: int
+        ux: T
+        uy: T
+        scale: wp.array(dtype=wp.float64)      # per pile entry: the force's magnitude (0: none)
+        V: wp.array3d(dtype=wp.float64)        # (P, depth, slot): the loads V and Ax at the depths
+        Ax: wp.array3d(dtype=wp.float64)
+
+    return ResponseData
+
+
+def _centre(m):
+    return m[..., 1] / m[..., 0]
+
+
+def _width(m):
+    c = m[..., 1] / m[..., 0]
+    return np.sqrt(np.maximum(m[..., 2] / m[..., 0] - c * c, 0.0))
+
+
+def _half_distance(m):
+    # m: (L0, L1, L2, R0, R1, R2), moments of dV about x0 over x < x0 and x > x0: how far each half's
+    # centroid lies from x0, averaged over the two halves
+    return 0.5 * (m[..., 4] / m[..., 3] - m[..., 1] / m[..., 0])
+
+
+class ResponseStats:
+    """Mergeable statistics of the response (exact sums: the same for any split of the piles)."""
+
+    name = "response"
+
+    def __init__(self, forces, depths, force_depth: int, x0: float, angle_deg: float, k_lo: int, nk: int):
+        self.forces = np.asarray(forces, dtype=np.float64)
+        self.depths = tuple(depths)                 # 1-based, like observables.depths
+        self.force_depth = force_depth
+        self.x0 = x0
+        self.angle_deg = angle_deg
+        J, D = len(self.forces), len(self.depths)
+        self.k_lo = k_lo                            # k of grid column 0 (the grid steps by 1 in k)
+        self.fy = Moments.zeros((J, D, nk))
+        self.fx = Moments.zeros((J, D, nk))
+        self.totals = Moments.zeros((J, D, 2))
+        self.shape_m = VectorMoments.zeros((J, D), 3)   # per pile: sum dV, sum (x - x0) dV, sum (x - x0)^2 dV
+        self.half_m = VectorMoments.zeros((J, D), 6)    # the same over x < x0, then over x > x0
+        self.edge = Moments.zeros((J, D))               # per pile: sum of dV / dF over |x - x0| >= EDGE_BAND t
+        self.changed = np.zeros((J, D), dtype=np.int64)
+        self.balance_max = 0.0
+        self.n_piles = 0
+
+    @property
+    def x(self) -> np.ndarray:
+        return (self.k_lo + np.arange(self.fy.shape[2])) / 2.0
+
+    def _fit_grid(self, k_lo: int, nk: int) -> None:
+        have = self.fy.shape[2]
+        before = max(0, self.k_lo - k_lo)
+        after = max(0, (k_lo + nk) - (self.k_lo + have))
+        if before or after:
+            for m in (self.fy, self.fx):
+                m.pad(2, before, after)
+            self.k_lo -= before
+
+    def add(self, out, J: int) -> None:
+        """out: a batch of (J + 1) x P entries, the unperturbed piles first, then each force's."""
+        P = len(out.pile_ids) // (J + 1)
+        cap = out.capacity
+        D = len(self.depths)
+        slots = np.arange(cap)
+        k = np.stack([out.slot_k(slots, d - 1) for d in self.depths])          # (D, cap)
+        k_lo = int(k.min())
+        nk = int(k.max()) - k_lo + 1
+        self._fit_grid(k_lo, nk)
+        i0 = k_lo - self.k_lo
+        cols = k - k_lo                                                         # (D, cap) grid columns
+        V = out.data["response"]["V"].reshape(J + 1, P, D, cap)
+        A = out.data["response"]["Ax"].reshape(J + 1, P, D, cap)
+        dV = V[1:] - V[:1]                                                      # (J, P, D, cap)
+        dA = A[1:] - A[:1]
+        grid_v = np.zeros((P, J, D, nk))
+        grid_a = np.zeros((P, J, D, nk))
+        for d in range(D):
+            grid_v[:, :, d, cols[d]] = np.moveaxis(dV[:, :, d], 0, 1)
+            grid_a[:, :, d, cols[d]] = np.moveaxis(dA[:, :, d], 0, 1)
+        sl = (slice(None), slice(None), slice(i0, i0 + nk))
+        for mom, g in ((self.fy, grid_v), (self.fx, grid_a)):
+            part = Moments.zeros(g.shape[1:])
+            part.add(g)
+            mom.S1.iadd(part.S1, sl)
+            mom.S2.iadd(part.S2, sl)
+            mom.n += P
+        # per pile: totals and the profile's moments, each summed exactly (exact.row_sums)
+        xr = (k / 2.0 - self.x0)[None, None]                                    # (1, 1, D, cap)
+        flat = lambda a: a.reshape(-1, cap)  # noqa: E731
+        tv = row_sums(flat(dV)).reshape(J, P, D)
+        ta = row_sums(flat(dA)).reshape(J, P, D)
+        m1 = row_sums(flat(dV * xr)).reshape(J, P, D)
+        m2 = row_sums(flat(dV * xr * xr)).reshape(J, P, D)
+        self.totals.add(np.moveaxis(np.stack([tv, ta], -1), 1, 0))
+        self.shape_m.add(np.moveaxis(np.stack([tv, m1, m2], -1), 1, 0))
+        halves = []
+        for side in (xr < 0, xr > 0):
+            part = np.where(side, dV, 0.0)
+            halves += [row_sums(flat(part * xr ** i)).reshape(J, P, D) for i in range(3)]
+        self.half_m.add(np.moveaxis(np.stack(halves, -1), 1, 0))
+        # the share of the vertical force in the outer band of the light cone, |x - x0| >= 0.4 t
+        t = (np.asarray(self.depths) - self.force_depth).astype(np.float64)[None, None, :, None]
+        edge = np.where(np.abs(xr) >= EDGE_BAND * t, dV, 0.0)
+        self.edge.add(np.moveaxis(row_sums(flat(edge)).reshape(J, P, D), 1, 0) / self.forces[None, :, None])
+        phi = math.radians(self.angle_deg)
+        F = self.forces[:, None, None]
+        err = np.maximum(np.abs(tv - F * math.cos(phi)), np.abs(ta - F * math.sin(phi))) / F
+        self.balance_max = max(self.balance_max, float(err.max()))
+        # a changed rolling pattern: a row above the depth (below the force) with another count of
+        # rolling sites or another width than the unperturbed pile's
+        rolled = out.data["diagnostics"]["rolled"].reshape(J + 1, P, -1)
+        widths = out.widths.reshape(J + 1, P, -1)
+        diff = (rolled[1:] != rolled[:1]) | (widths[1:] != widths[:1])          # (J, P, rows)
+        for d, depth in enumerate(self.depths):
+            self.changed[:, d] += diff[:, :, :depth].any(axis=2).sum(axis=1)
+        self.n_piles += P
+
+    def merge(self, other: "ResponseStats") -> "ResponseStats":
+        m = ResponseStats(self.forces, self.depths, self.force_depth, self.x0, self.angle_deg, self.k_lo,
+                          self.fy.shape[2])
+        for src in (self, other):
+            nk = src.fy.shape[2]
+            m._fit_grid(src.k_lo, nk)
+            i0 = src.k_lo - m.k_lo
+            sl = (slice(None), slice(None), slice(i0, i0 + nk))
+            for mine, theirs in ((m.fy, src.fy), (m.fx, src.fx)):
+                mine.S1.iadd(theirs.S1, sl)
+                mine.S2.iadd(theirs.S2, sl)
+        m.fy.n = m.fx.n = self.fy.n + other.fy.n
+        m.totals = self.totals.merged(other.totals)
+        m.shape_m = self.shape_m.merged(other.shape_m)
+        m.half_m = self.half_m.merged(other.half_m)
+        m.edge = self.edge.merged(other.edge)
+        m.changed = self.changed + other.changed
+        m.balance_max = max(self.balance_max, other.balance_max)
+        m.n_piles = self.n_piles + other.n_piles
+        return m
+
+    # ---- derived quantities ----------------------------------------------------------------------
+
+    def centre_width(self):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            mean, cov = self.shape_m.mean(), self.shape_m.cov_of_mean()
+            return delta_method(_centre, mean, cov), delta_method(_width, mean, cov)
+
+    def half_distance(self):
+        """(distance, se) per (force, depth): each half's (x < x0, x > x0) centroid distance from x0,
+        averaged over the two halves, by the delta method."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return delta_method(_half_distance, self.half_m.mean(), self.half_m.cov_of_mean())
+
+    def peak_height(self) -> tuple[np.ndarray, np.ndarray]:
+        """(height, se) per (force, depth): the two peaks' mean dV / dF, averaged (a peak that keeps its
+        weight and broadens as t^b falls as t^-b)."""
+        pk = self.peaks()
+        prof, se = self.fy.mean(), self.fy.stderr()
+        x = self.x
+        h = np.full(pk.shape[:2], np.nan)
+        h_se = np.full(pk.shape[:2], np.nan)
+        for j in range(pk.shape[0]):
+            for d in range(pk.shape[1]):
+                if np.all(np.isfinite(pk[j, d])):
+                    i = [int(np.flatnonzero(x == p)[0]) for p in pk[j, d]]
+                    h[j, d] = 0.5 * (prof[j, d, i[0]] + prof[j, d, i[1]]) / self.forces[j]
+                    h_se[j, d] = 0.5 * math.hypot(se[j, d, i[0]], se[j, d, i[1]]) / self.forces[j]
+        return h, h_se
+
+    def peaks(self) -> np.ndarray:
+        """(force, depth, 2): x of the largest mean dV left and right of the profile's centre."""
+        (c, _), _ = self.centre_width()
+        prof = self.fy.mean()
+        x = self.x
+        out = np.full((*prof.shape[:2], 2), np.nan)
+        for j in range(prof.shape[0]):
+            for d in range(prof.shape[1]):
+                xc = self.x0 + c[j, d]
+                for side, sel in enumerate((x < xc, x > xc)):
+                    if sel.any() and np.nanmax(prof[j, d, sel]) > 0:
+                        out[j, d, side] = x[sel][np.nanargmax(prof[j, d, sel])]
+        return out
+
+    def nonlinearity(self) -> np.ndarray:
+        """(force, depth): sum |<dV>_j / dF_j - <dV>_0 / dF_0| / sum |<dV>_0 / dF_0| (0 for the smallest force)."""
+        g = self.fy.mean() / self.forces[:, None, None]
+        i0 = int(np.argmin(self.forces))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.abs(g - g[i0]).sum(axis=2) / np.abs(g[i0]).sum(axis=1)
+
+    def exponent(self, y: np.ndarray, se: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per force: the slope a of log y = a log(depth - force depth) + b, weighted by y's errors,
+        and its standard error (NaN with fewer than two usable depths)."""
+        t = np.log(np.asarray(self.depths, dtype=np.float64) - self.force_depth)
+        a = np.full(len(self.forces), np.nan)
+        a_se = np.full(len(self.forces), np.nan)
+        for j in range(len(self.forces)):
+            ok = np.isfinite(y[j]) & (y[j] > 0)
+            if ok.sum() < 2:
+                continue
+            ly, tt = np.log(y[j][ok]), t[ok]
+            e = se[j][ok]
+            if np.all(np.isfinite(e) & (e > 0)):
+                w = (y[j][ok] / e) ** 2                              # var(log y) = (se / y)^2
+            else:                                                    # no spread (a perfect lattice): unweighted
+                w = np.ones_like(ly)
+            W, Wt, Wtt = w.sum(), (w * tt).sum(), (w * tt * tt).sum()
+            det = W * Wtt - Wt * Wt
+            if det <= 0:
+                continue
+            a[j] = (W * (w * tt * ly).sum() - Wt * (w * ly).sum()) / det
+            if np.all(np.isfinite(e) & (e > 0)):
+                a_se[j] = math.sqrt(W / det)
+            elif len(ly) > 2:                                        # from the scatter about the line
+                b = ((w * ly).sum() - a[j] * Wt) / W
+                s2 = ((ly - a[j] * tt - b) ** 2).sum() / (len(ly) - 2)
+                a_se[j] = math.sqrt(s2 * W / det)
+        return a, a_se
+
+    def variables(self) -> dict[str, Var]:
+        fy, fy_se = self.fy.mean(), self.fy.stderr()
+        fx, fx_se = self.fx.mean(), self.fx.stderr()
+        n = max(self.fy.n, 1)
+        spread = lambda se: se * math.sqrt(max(n - 1, 0))  # noqa: E731  (the population sd over piles)
+        tot, tot_se = self.totals.mean(), self.totals.stderr()
+        (c, c_se), (w, w_se) = self.centre_width()
+        pk = self.peaks()
+        a, a_se = self.exponent(w, w_se)
+        hd, hd_se = self.half_distance()
+        hd_a, hd_a_se = self.exponent(hd, hd_se)
+        ph, ph_se = self.peak_height()
+        ph_a, ph_a_se = self.exponent(ph, ph_se)
+        ew, ew_se = self.edge.mean(), self.edge.stderr()
+        sep = pk[..., 1] - pk[..., 0]
+        FDX, FD = ("force", "depth", "x"), ("force", "depth")
+        out = {
+            "response_fy": Var(FDX, fy, _attrs("W", "mean vertical response dV = V(dF) - V(0) of the site at x")),
+            "response_fy_se": Var(FDX, fy_se, _attrs("W", "standard error of response_fy")),
+            "response_fx": Var(FDX, fx, _attrs("W", "mean horizontal response dAx = Ax(dF) - Ax(0) of the site at x")),
+            "response_fx_se": Var(FDX, fx_se, _attrs("W", "standard error of response_fx")),
+            "response_fy_spread": Var(FDX, spread(fy_se), _attrs("W", "pile-to-pile standard deviation of dV")),
+            "response_fx_spread": Var(FDX, spread(fx_se), _attrs("W", "pile-to-pile standard deviation of dAx")),
+            "response_total_fy": Var(FD, tot[..., 0], _attrs("W", "sum over the row of dV (= dF cos(angle))")),
+            "response_total_fy_se": Var(FD, tot_se[..., 0], _attrs("W", "standard error of response_total_fy")),
+            "response_total_fx": Var(FD, tot[..., 1], _attrs("W", "sum over the row of dAx (= dF sin(angle))")),
+            "response_total_fx_se": Var(FD, tot_se[..., 1], _attrs("W", "standard error of response_total_fx")),
+            "response_balance_max": Var((), np.float64(self.balance_max), _attrs(
+                "1", "largest |row total of the response - applied force component| / dF over piles and depths")),
+            "response_centre": Var(FD, c, _attrs("grain diameter", "centre of dV relative to the force's x")),
+            "response_centre_se": Var(FD, c_se, _attrs("grain diameter", "standard error, delta method over piles")),
+            "response_width": Var(FD, w, _attrs("grain diameter", "width of dV: sqrt of its second moment about the centre")),
+            "response_width_se": Var(FD, w_se, _attrs("grain diameter", "standard error, delta method over piles")),
+            "response_peak_left": Var(FD, pk[..., 0], _attrs("grain diameter", "x of the largest mean dV left of the centre")),
+            "response_peak_right": Var(FD, pk[..., 1], _attrs("grain diameter", "x of the largest mean dV right of the centre")),
+            "response_peak_separation": Var(FD, sep, _attrs("grain diameter", "response_peak_right - response_peak_left")),
+            "response_changed_fraction": Var(FD, self.changed / max(self.n_piles, 1), _attrs(
+                "1", "fraction of piles with another rolling-site count or width in some row above the depth "
+                     "(a lower bound on those whose rolling pattern changed)")),
+            "response_nonlinearity": Var(FD, self.nonlinearity(), _attrs(
+                "1", "sum |<dV>/dF - the smallest force's <dV>/dF| / sum |the smallest force's <dV>/dF|")),
+            "response_width_exponent": Var(("force",), a, _attrs(
+                "1", "a of response_width ~ (depth - response depth)^a, weighted least squares in log-log")),
+            "response_width_exponent_se": Var(("force",), a_se, _attrs("1", "standard error of response_width_exponent")),
+            "response_half_distance": Var(FD, hd, _attrs(
+                "grain diameter", "distance from x0 of the centroid of dV over each half (x < x0, x > x0), averaged")),
+            "response_half_distance_se": Var(FD, hd_se, _attrs("grain diameter", "standard error, delta method over piles")),
+            "response_peak_height": Var(FD, ph, _attrs(
+                "1", "the two peaks' mean dV / dF, averaged (the fraction of dF on the peak sites)")),
+            "response_peak_height_se": Var(FD, ph_se, _attrs("1", "standard error of response_peak_height")),
+            "response_edge_weight": Var(FD, ew, _attrs(
+                "1", f"fraction of dF carried by the outer band |x - x0| >= {EDGE_BAND} t of the light cone "
+                     "(t = depth below the force)")),
+            "response_edge_weight_se": Var(FD, ew_se, _attrs("1", "standard error of response_edge_weight")),
+            "response_half_distance_exponent": Var(("force",), hd_a, _attrs(
+                "1", "a of response_half_distance ~ (depth - response depth)^a (1: propagating peaks)")),
+            "response_half_distance_exponent_se": Var(("force",), hd_a_se, _attrs("1", "standard error")),
+            "response_peak_height_exponent": Var(("force",), ph_a, _attrs(
+                "1", "b of response_peak_height ~ (depth - response depth)^b (-1/2: a peak that broadens diffusively)")),
+            "response_peak_height_exponent_se": Var(("force",), ph_a_se, _attrs("1", "standard error")),
+        }
+        return out
+
+
+@dataclass
+class ResponseResult:
+    scene: Scene
+    stats: ResponseStats
+    n_piles: int
+    sites: int
+    wall_time: float
+    device: str
+    build_time: float = 0.0
+
+    def variables(self) -> dict[str, Var]:
+        return self.stats.variables()
+
+    def coords(self) -> dict[str, tuple]:
+        s = self.stats
+        return {
+            "force": (s.forces, _attrs("W", "magnitude dF of the extra force")),
+            "depth": (np.asarray(s.depths), _attrs("1", "measured row, counted 1 .. rows from the top")),
+            "x": (s.x, _attrs("grain diameter", "horizontal position x = k / 2")),
+        }
+
+
+def response_plan(scene: Scene):
+    plan = replace(scene.plan(), response=True, diagnostics=True, floor=False, stress=False, forces=False,
+                   chains=False)
+    params = replace(scene.params(), depths=tuple(d - 1 for d in scene.measured_depths),
+                     force_row=scene.response_depth - 1, force_k=int(round(2 * scene.response_x)),
+                     force_ux=math.sin(math.radians(scene.response_angle_deg)),
+                     force_uy=math.cos(math.radians(scene.response_angle_deg)))
+    return plan, params
+
+
+def simulate_response(scene: Scene | str | None = None, *, progress=None, workers: int | None = None,
+                      **overrides) -> ResponseResult:
+    """Run a scene's [response]: every pile unperturbed and with each force, the response at its depths.
+
+    progress(done, total) in pile-rows of the unperturbed piles; overrides as simulate's."""
+    from ..engine import prepare, run_batch
+    from ..simulate import auto_batch, check_memory, device_for, workers_for
+
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene or DEFAULT_RESPONSE_SCENE)
+    if overrides:
+        scene = scene.with_overrides(**overrides)
+    if not scene.response_forces:
+        raise GranwarpError(f"scene {scene.name!r} has no [response] section (response.forces, angle_deg, depth, x)")
+    J = len(scene.response_forces)
+    device = device_for(scene.backend)
+    n_workers = workers_for(scene, device, workers)
+    check_memory(replace(scene, runs=scene.runs * (J + 1)), device, n_workers)
+    plan, params = response_plan(scene)
+    strategy = scene.resolved_strategy
+    build = prepare(plan, device, strategy, scene.block_dim, scene.max_registers)
+    batch = max(1, auto_batch(scene, n_workers) // (J + 1)) if not scene.batch else scene.batch
+    ids = np.arange(scene.runs)
+    groups = [ids[i:i + batch] for i in range(0, len(ids), batch)]
+    scale = np.concatenate([[0.0], scene.response_forces])
+    cap0 = 2 * scene.rows + 32 if scene.geometry == "pile" else scene.layer_width
+    stats = ResponseStats(scene.response_forces, scene.measured_depths, scene.response_depth, scene.response_x,
+                          scene.response_angle_deg, -cap0 if scene.geometry == "pile" else 0, 1)
+    done = 0
+
+    def run_group(g):
+        entries = np.tile(g, J + 1)
+        return run_batch(plan, params, entries, device=device, strategy=strategy, block_dim=scene.block_dim,
+                         max_registers=scene.max_registers, capacity=scene.capacity or None,
+                         force_scale=np.repeat(scale, len(g)))
+
+    t0 = time.perf_counter()
+    sites = 0
+
+    def collect(out):
+        nonlocal done, sites
+        stats.add(out, J)
+        sites += int(out.widths.sum())
+        done += len(out.pile_ids) // (J + 1)
+        if progress:
+            progress(done * scene.rows, scene.runs * scene.rows)
+
+    with exact_device(device if device.startswith("cuda") else "cpu"):
+        if n_workers <= 1 or len(groups) <= 1:
+            for g in groups:
+                collect(run_group(g))
+        else:
+            with ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="granwarp-response") as pool:
+                for out in pool.map(run_group, groups):
+                    collect(out)
+    return ResponseResult(scene, stats, scene.runs, sites, time.perf_counter() - t0, device, build)
+
+
+def write_response(path, result: ResponseResult, command_line: str | None = None):
+    """<name>-response.h5: the response variables on (force, depth, x), netCDF-4 compatible, atomically."""
+    from ..io import provenance, write_datasets
+
+    coords = {name: (values, a.get("granwarp_unit", a["units"]), a["long_name"].split(" [in units")[0])
+              for name, (values, a) in result.coords().items()}
+    attrs = provenance(result, command_line)
+    attrs["title"] = f"granwarp response of scene {result.scene.name}"
+    attrs.update({"response_forces": np.asarray(result.scene.response_forces),
+                  "response_angle_deg": np.float64(result.scene.response_angle_deg),
+                  "response_depth": np.int64(result.scene.response_depth),
+                  "response_x": np.float64(result.scene.response_x)})
+    return write_datasets(path, coords, result.variables(), attrs)
+
+
+def response_figure(path, out_path):
+    """response.png from a response file: (a) the mean response dV / dF against x - x0 at each depth
+    (smallest force), (b) its width against depth below the force, log-log, with the fitted exponent and
+    the diffusive (1/2) and propagative (1) slopes, (c) the two peaks' positions against depth, (d) dV / dF
+    at the deepest depth for every force (where the linear regime ends)."""
+    from ..report import _pyplot, _save, load_summary
+
+    plt = _pyplot()
+    loaded = load_summary(path)
+    v, attrs = loaded["vars"], loaded["attrs"]
+    forces, depths, x = v["force"], v["depth"], v["x"]
+    x0 = float(attrs.get("response_x", 0.0))
+    d0 = int(attrs.get("response_depth", 1))
+    j0 = int(np.argmin(forces))
+    fig, axs = plt.subplots(2, 2, figsize=(11, 8.5))
+    ax = axs[0, 0]
+    cmap = plt.get_cmap("viridis")
+    for d, depth in enumerate(depths):
+        # scaled by the depth t below the force: propagation along the diagonals puts peaks at +-1/2
+        t_d = depth - d0
+        y = v["response_fy"][j0, d] / forces[j0] * t_d
+        se = v["response_fy_se"][j0, d] / forces[j0] * t_d
+        ok = np.abs(y) + se > 0
+        col = cmap(d / max(len(depths) - 1, 1))
+        ax.plot((x[ok] - x0) / t_d, y[ok], color=col, lw=1.0, label=f"depth {depth}")
+        ax.fill_between((x[ok] - x0) / t_d, (y - se)[ok], (y + se)[ok], color=col, alpha=0.25, lw=0)
+    ax.axhline(0, color="0.6", lw=0.6)
+    ax.set_xlabel("(x - x0) / t, t = depth below the force")
+    ax.set_ylabel("t x mean response dV / dF")
+    ax.set_title(f"(a) vertical response, dF = {forces[j0]:g} W")
+    ax.legend(fontsize=8)
+    ax = axs[0, 1]
+    t = depths - d0
+    for j, F in enumerate(forces):
+        for name, mk, what in (("width", "o", "width"), ("half_distance", "s", "halves' distance"),
+                               ("peak_height", "^", "peak height x 100")):
+            y, se = v[f"response_{name}"][j], v[f"response_{name}_se"][j]
+            if name == "peak_height":
+                y, se = 100 * y, 100 * se
+            a, a_se = v[f"response_{name}_exponent"][j], v[f"response_{name}_exponent_se"][j]
+            if j != j0 and name != "peak_height":
+                continue
+            lab = f"{what}, dF = {F:g}: ~ t^{a:.3f} +- {a_se:.3f}" if np.isfinite(a) else f"{what}, dF = {F:g}"
+            ax.errorbar(t, y, yerr=se, marker=mk, ms=4, capsize=2, lw=1.0, label=lab)
+    ref = np.array([t.min(), t.max()], dtype=float)
+    wmid = np.nanmax(v["response_width"][j0]) if np.any(np.isfinite(v["response_width"][j0])) else 1.0
+    for slope, ls in ((0.5, ":"), (1.0, "--")):
+        ax.plot(ref, wmid * (ref / ref[-1]) ** slope, color="0.4", ls=ls, lw=0.9, label=f"slope {slope:g}")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("t = depth below the force (rows)")
+    ax.set_ylabel("grain diameters (peak height: 100 dV / dF, a number)")
+    ax.set_title("(b) width of dV, its halves' distance from x0, the peaks' height")
+    ax.legend(fontsize=6.5)
+    ax = axs[1, 0]
+    for j in sorted({j0, int(np.argmax(forces))}):
+        for side, mk in (("left", "<"), ("right", ">")):
+            ax.plot(t, v[f"response_peak_{side}"][j] - x0, marker=mk, ls="-", lw=0.8,
+                    label=f"dF = {forces[j]:g}, {side} peak")
+    ax.plot(t, t / 2, color="0.5", ls="--", lw=0.8, label="x - x0 = +-depth / 2 (the lattice's diagonals)")
+    ax.plot(t, -t / 2, color="0.5", ls="--", lw=0.8)
+    ax.set_xlabel("depth below the force (rows)")
+    ax.set_ylabel("peak position x - x0 (grain diameters)")
+    ax.set_title("(c) peaks of the mean response")
+    ax.legend(fontsize=7)
+    ax = axs[1, 1]
+    for j, F in enumerate(forces):
+        y = v["response_fy"][j, -1] / F
+        ok = np.abs(y) > 0
+        ax.plot(x[ok] - x0, y[ok], lw=1.0, label=f"dF = {F:g} (nonlinearity {v['response_nonlinearity'][j, -1]:.2g})")
+    ax.axhline(0, color="0.6", lw=0.6)
+    ax.set_xlabel("x - x0 (grain diameters)")
+    ax.set_ylabel("dV / dF")
+    ax.set_title(f"(d) linearity at depth {depths[-1]}")
+    ax.legend(fontsize=7)
+    s = attrs.get("scene_name", "")
+    fig.suptitle(f"response to a point force: scene {s}, {attrs.get('piles', '?')} piles, "
+                 f"force at depth {d0}, x0 = {x0:g}, angle {float(attrs.get('response_angle_deg', 0)):g} deg",
+                 fontsize=10)
+    fig.tight_layout()
+    out = _save(fig, out_path)
+    plt.close(fig)
+    return out

@@ -1,0 +1,210 @@
+"""Coarse-grained stress (SPEC section 5) in windows of `window` sites at the measured depths, and the
+Mohr-Coulomb ratio of the ensemble-mean stresses.
+
+Device: a segmented pass (device.py): window w holds the sites with x in [(w - 1/2) n, (w + 1/2) n);
+one thread per window adds its sites' stresses in site order, so the sums are the same on any
+strategy and block size.
+"""
+
+
+import functools
+from types import SimpleNamespace
+
+import numpy as np
+import warp as wp
+
+from ..site import site_stress
+from .base import Observable, Var, VectorMoments, _attrs, delta_method
+
+
+class StressObservable(Observable):
+    name = "stress"
+    flag = "stress"
+    measured = True
+    uses_depths = True
+    segmented = True
+    reads_row_forces = True
+
+    def special_rows(self, params):
+        return set(params.depths)
+
+    def data_type(self, T):
+        return _data_type()
+
+    def hooks(self, T, plan, at):
+        from ..buffers import buffer_types
+        from .device import contexts
+
+        bt = buffer_types(T)
+        Model, State, Outputs = bt.Model, bt.State, bt.Outputs
+        ctx = contexts(T)
+        RowCtx, SiteCtx = ctx.RowCtx, ctx.SiteCtx
+        from ..lattice import lattice_funcs
+
+        slot_k = lattice_funcs(plan.geometry == "layer", plan.field).slot_k
+
+        @wp.func
+        def window_of(k: int, out: Outputs) -> int:
+            n = out.stress.window
+            return (k + n + 2 * n * out.stress.w0) // (2 * n)
+
+        @wp.func
+        def seg_bounds(rc: RowCtx, m: Model, out: Outputs):
+            if rc.d < 0:
+                return 0, -1
+            return (window_of(slot_k(rc.s0, rc.par, rc.cap), out),
+                    window_of(slot_k(rc.s0 + rc.n - 1, rc.par, rc.cap), out))
+
+        @wp.func
+        def seg_sites(rc: RowCtx, w: int, first: int, m: Model, out: Outputs):
+            # window w holds at most `window` consecutive sites, starting near index
+            # (w - first - 1) * window + 1 (the first window may be partial)
+            mw = w - first
+            return wp.max(0, (mw - 1) * out.stress.window), wp.min(rc.n, (mw + 1) * out.stress.window)
+
+        @wp.func
+        def seg_of(c: SiteCtx, m: Model, out: Outputs) -> int:
+            return window_of(c.k, out)
+
+        @wp.func
+        def seg_add(c: SiteCtx, w: int, m: Model, st: State, out: Outputs):
+            sxx, syy, sxy = site_stress(c.f1, c.f2, c.c1, c.s1, c.c2, c.s2, c.Rs + c.Ls)
+            inv = wp.float64(1.0) / wp.float64(out.stress.window)
+            p = c.row.p
+            d = c.row.d
+            out.stress.sums[p, d, w, 0] = out.stress.sums[p, d, w, 0] + wp.float64(sxx) * inv
+            out.stress.sums[p, d, w, 1] = out.stress.sums[p, d, w, 1] + wp.float64(syy) * inv
+            out.stress.sums[p, d, w, 2] = out.stress.sums[p, d, w, 2] + wp.float64(sxy) * inv
+
+        return SimpleNamespace(seg_bounds=seg_bounds, seg_sites=seg_sites, seg_of=seg_of, seg_add=seg_add)
+
+    @staticmethod
+    def windows(b):
+        n_win = max(1, b.params.window)
+        if b.plan.geometry == "layer":
+            return n_win, 0, b.params.layer_width // n_win + 2
+        w0 = b.cap // (2 * n_win) + 2
+        return n_win, w0, 2 * w0 + 1
+
+    def allocate(self, b, used):
+        n_win, w0, NW = self.windows(b)
+        d = _data_type()()
+        d.window, d.w0 = n_win, w0
+        d.sums = b.empty((b.P, b.D, NW, 3), wp.float64, used)
+        return d
+
+    def read(self, data, b):
+        return {"sums": data.sums.numpy(), "w0": data.w0, "window": data.window}
+
+    def accumulator(self, scene):
+        return StressStats(scene.measured_depths, scene.window)
+
+    def coords(self, acc, scene):
+        return {"depth": np.array(scene.measured_depths), "window": acc.x}
+
+
+@functools.cache
+def _data_type():
+    @wp.struct
+    class StressData:
+        window: int                           # sites per window
+        w0: int                               # index of the window at x = 0 in `sums`
+        sums: wp.array4d(dtype=wp.float64)    # (P, depth, window, 3): sigma_xx, sigma_yy, sigma_xy
+
+    return StressData
+
+
+def stress_ratio(m: np.ndarray) -> np.ndarray:
+    return m[..., 0] / m[..., 1]
+
+
+def mohr_coulomb(m: np.ndarray) -> np.ndarray:
+    """((s_xx - s_yy)^2 + 4 s_xy^2) / (s_xx + s_yy)^2: 1 for stress along one direction, sin^2(alpha) at MC yield."""
+    a, b, c = m[..., 0], m[..., 1], m[..., 2]
+    return ((a - b) ** 2 + 4 * c * c) / (a + b) ** 2
+
+
+class StressStats:
+    """Coarse-grained stress over windows of n sites at each measured depth (SPEC section 5).
+
+    Window w holds the sites with x in [(w - 1/2) n, (w + 1/2) n); absent sites count as empty space.
+    sigma_xx/sigma_yy and the Mohr-Coulomb ratio come from the ensemble-mean stresses, with standard
+    errors by the delta method over piles.
+    """
+
+    name = "stress"
+
+    def __init__(self, depths, window: int):
+        self.depths = tuple(depths)
+        self.window = window
+        self.w_lo = 0
+        self.m = VectorMoments.zeros((len(self.depths), 0), 3)
+
+    def _grow(self, lo: int, hi: int) -> None:
+        nw = self.m.shape[1]
+        if nw == 0:
+            self.w_lo, before, after = lo, 0, hi - lo + 1
+        else:
+            before = max(0, self.w_lo - lo)
+            after = max(0, hi - (self.w_lo + nw - 1))
+            self.w_lo -= before
+        self.m.pad(1, before, after)
+
+    def _add_block(self, w_first: int, part: VectorMoments) -> None:
+        nw = part.shape[1]
+        self._grow(w_first, w_first + nw - 1)
+        i0 = w_first - self.w_lo
+        self.m.iadd(part, (slice(None), slice(i0, i0 + nw)))
+        self.m.n += part.n
+
+    def add(self, out) -> None:
+        x = out.data["stress"]["sums"]
+        used = np.flatnonzero(np.any(x != 0, axis=(0, 1, 3)))
+        sel = x[:, :, used[0]:used[-1] + 1] if len(used) else x[:, :, :1]
+        first = (int(used[0]) if len(used) else 0) - out.data["stress"]["w0"]
+        vm = VectorMoments.zeros(sel.shape[1:3], 3)
+        vm.add(sel)
+        self._add_block(first, vm)
+
+    def merge(self, other: "StressStats") -> "StressStats":
+        m = StressStats(self.depths, self.window)
+        for src in (self, other):
+            if src.m.shape[1]:
+                m._add_block(src.w_lo, src.m)
+        return m
+
+    @property
+    def x(self) -> np.ndarray:
+        return (self.w_lo + np.arange(self.m.shape[1])) * float(self.window)
+
+    def ratio(self) -> tuple[np.ndarray, np.ndarray]:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return delta_method(stress_ratio, self.m.mean(), self.m.cov_of_mean())
+
+    def mc(self) -> tuple[np.ndarray, np.ndarray]:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return delta_method(mohr_coulomb, self.m.mean(), self.m.cov_of_mean())
+
+    def variables(self) -> dict[str, Var]:
+        mean = self.m.mean()
+        cov = self.m.cov_of_mean()
+        se = np.sqrt(np.maximum(np.diagonal(cov, axis1=-2, axis2=-1), 0.0)) if self.m.n >= 2 else np.full(mean.shape, np.nan)
+        # ratios of near-empty edge windows are noise: report them where sigma_yy is above 2% of its peak
+        occupied = mean[..., 1] > 0.02 * np.max(mean[..., 1], axis=-1, keepdims=True, initial=0.0)
+        ratio, ratio_se = self.ratio()
+        mc, mc_se = self.mc()
+        out = {}
+        names = {0: ("sigma_xx", "xx"), 1: ("sigma_yy", "yy"), 2: ("sigma_xy", "xy (y up)")}
+        for i, (name, comp) in names.items():
+            out[name] = Var(("depth", "window"), mean[..., i], _attrs(
+                "W per grain", f"coarse-grained stress sigma_{comp} over windows of {self.window} sites"))
+            out[name + "_se"] = Var(("depth", "window"), se[..., i], _attrs("W per grain", f"standard error of {name}"))
+        out["stress_ratio"] = Var(("depth", "window"), np.where(occupied, ratio, np.nan), _attrs(
+            "1", "sigma_xx / sigma_yy of the ensemble-mean stresses"))
+        out["stress_ratio_se"] = Var(("depth", "window"), np.where(occupied, ratio_se, np.nan), _attrs(
+            "1", "standard error of stress_ratio, delta method over piles"))
+        out["mc_ratio"] = Var(("depth", "window"), np.where(occupied, mc, np.nan), _attrs(
+            "1", "Mohr-Coulomb ratio ((s_xx - s_yy)^2 + 4 s_xy^2) / (s_xx + s_yy)^2 of the mean stresses"))
+        out["mc_ratio_se"] = Var(("depth", "window"), np.where(occupied, mc_se, np.nan), _attrs(
+            "1", "standard error of mc_ratio, delta method over piles"))
+        return out

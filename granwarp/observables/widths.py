@@ -1,0 +1,73 @@
+"""Pile widths: w(r), lambda(r) = (r + 1) / <w(r)>, and the angle of repose.
+
+Host only: every kernel writes each row's width (Outputs.widths), which is also what counts the sites
+solved, so this observable has no device part.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .base import Moments, Observable, Var, _attrs
+
+
+class WidthsObservable(Observable):
+    name = "widths"
+    flag = "widths"
+
+    def accumulator(self, scene):
+        return WidthStats(scene.rows, scene.theta_mean)
+
+
+class WidthStats:
+    """w(r), lambda(r) = (r + 1) / <w(r)> and the angle of repose tan(alpha) = lambda(M-1) tan(theta_mean)."""
+
+    name = "widths"
+
+    def __init__(self, rows: int, theta_mean: float):
+        self.theta_mean = theta_mean
+        self.w = Moments.zeros(rows)
+
+    def add(self, out) -> None:
+        self.w.add(out.widths)
+
+    def merge(self, other: "WidthStats") -> "WidthStats":
+        m = WidthStats(self.w.shape[0], self.theta_mean)
+        m.w = self.w.merged(other.w)
+        return m
+
+    def lambda_row(self) -> tuple[np.ndarray, np.ndarray]:
+        r1 = np.arange(1, self.w.shape[0] + 1)
+        mean, se = self.w.mean(), self.w.stderr()
+        lam = r1 / mean
+        return lam, lam * se / mean
+
+    @property
+    def lambda_(self) -> tuple[float, float]:
+        lam, se = self.lambda_row()
+        return float(lam[-1]), float(se[-1])
+
+    @property
+    def alpha_deg(self) -> tuple[float, float]:
+        lam, se = self.lambda_
+        t = math.tan(self.theta_mean)
+        alpha = math.atan(lam * t)
+        return math.degrees(alpha), math.degrees(t * se / (1 + (lam * t) ** 2))
+
+    def variables(self) -> dict[str, Var]:
+        lam_r, lam_r_se = self.lambda_row()
+        lam, lam_se = self.lambda_
+        alpha, alpha_se = self.alpha_deg
+        return {
+            "width_mean": Var(("row",), self.w.mean(), _attrs("sites", "mean number of sites in row r, <w(r)>")),
+            "width_se": Var(("row",), self.w.stderr(), _attrs("sites", "standard error of <w(r)>")),
+            "lambda_row": Var(("row",), lam_r, _attrs("1", "lambda(r) = (r + 1) / <w(r)>")),
+            "lambda_row_se": Var(("row",), lam_r_se, _attrs("1", "standard error of lambda(r), delta method")),
+            "lambda": Var((), np.float64(lam), _attrs("1", "lambda = M / <w(M - 1)> at the bottom row")),
+            "lambda_se": Var((), np.float64(lam_se), _attrs("1", "standard error of lambda, delta method")),
+            "alpha_deg": Var((), np.float64(alpha), _attrs(
+                "degree", "angle of repose, tan(alpha) = lambda tan(theta_mean)")),
+            "alpha_deg_se": Var((), np.float64(alpha_se), _attrs("degree", "standard error of alpha_deg")),
+        }
