@@ -21,7 +21,7 @@ from .errors import SolverError
 from .buffers import buffer_types, dtype_of
 from .observables import REGISTRY
 from .thread_strategy import pile_kernels
-from .plan import ERR_CAPACITY, ERR_FIELD, ERR_FORCE_SITE, ERR_NONFINITE, ERR_NOT_CONVERGED, Params, Plan
+from .plan import ERR_CAPACITY, ERR_FIELD, ERR_FORCE_SITE, ERR_NONFINITE, ERR_NOT_CONVERGED, Params, Plan, with_flags
 
 _initialised = False
 
@@ -54,7 +54,7 @@ def row_plans(plan: Plan) -> tuple[Plan, Plan]:
     measured = [o for o in REGISTRY if o.measured and o.enabled(plan)]
     if plan.network or not measured:
         return plan, plan
-    return replace(plan, **{o.flag: False for o in measured}), plan
+    return with_flags(plan, **{o.flag: False for o in measured}), plan
 
 
 def special_rows(plan: Plan, params: Params) -> set[int]:

@@ -7,7 +7,7 @@ parameters (seed, angles, weight, tolerance, sizes) travel separately, in `Param
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 ERR_OK = 0
 ERR_NOT_CONVERGED = 1
@@ -34,6 +34,7 @@ class Plan:
     forces: bool = False            # P(f) histogram, arching and adjacent-load sums, at the measured depths
     chains: bool = False            # force chains per row (bonds above c x their row's mean)
     response: bool = False          # an extra force on one site (scaled per pile entry); loads kept at the depths
+    extra: frozenset = frozenset()  # the flags of registered observables that have no field here, turned on
 
     def __post_init__(self):
         checks = {
@@ -50,6 +51,16 @@ class Plan:
             raise ValueError("a top load needs the layer geometry")
         if self.model == "q" and (self.rollover or self.stress or self.field == "array"):
             raise ValueError("the q-model has no rollover, no stress tensor and no angle field")
+
+
+def with_flags(plan: Plan, **flags: bool) -> Plan:
+    """The plan with observables' flags set: a Plan field, or a name in Plan.extra."""
+    fields = {k: v for k, v in flags.items() if k in Plan.__dataclass_fields__}
+    extra = set(plan.extra)
+    for k, v in flags.items():
+        if k not in fields:
+            (extra.add if v else extra.discard)(k)
+    return replace(plan, **fields, extra=frozenset(extra))
 
 
 @dataclass(frozen=True)
@@ -73,3 +84,4 @@ class Params:
     force_k: int = 0                         # its k (x = k / 2)
     force_ux: float = 0.0                    # the force's direction: (sin phi, cos phi), phi from the vertical
     force_uy: float = 1.0
+    extras: tuple = ()                       # ((key, value), ...): registered observables' scene keys

@@ -90,148 +90,12 @@ def _title(attrs) -> str:
     return f"{attrs['scene_name']}: {attrs['piles']} piles x {attrs['rows']} rows"
 
 
-def fig_pile(plt, v, attrs, out: Path):
-    """The pile with its chains (Fig. 2): bonds coloured by force over their row's mean, chains in black."""
-    from matplotlib.collections import LineCollection
 
-    sel = v["net_pile"] == v["net_pile"].min()
-    r, k, f1, f2 = v["net_row"][sel], v["net_k"][sel], v["net_f1"][sel], v["net_f2"][sel]
-    M = int(r.max()) + 1
-    theta_mean = float(attrs.get("theta_mean_rad", math.pi / 4))
-    h = math.tan(theta_mean) / 2
-    rowsum = np.bincount(r, weights=f1 + f2, minlength=M)
-    rowcnt = np.bincount(r, minlength=M) * 2
-    mean = (rowsum / np.maximum(rowcnt, 1))[r]
-    c = float(attrs.get("chain_factor", 4.0))
-    x0, y0 = k / 2, -r * h
-    segs, rel = [], []
-    for dx, f in ((-0.5, f1), (0.5, f2)):
-        segs.append(np.stack([np.stack([x0, y0], -1), np.stack([x0 + dx, y0 - h], -1)], 1))
-        rel.append(f / mean)
-    segs, rel = np.concatenate(segs), np.concatenate(rel)
-    fig, ax = plt.subplots(figsize=(10, min(14.0, 10 * (M * h) / max(1.0, (k.max() - k.min()) / 2) + 1.5)))
-    weak = rel <= c
-    lc = LineCollection(segs[weak], array=np.clip(rel[weak], 0, c), cmap="viridis", linewidths=0.3)
-    ax.add_collection(lc)
-    ax.add_collection(LineCollection(segs[~weak], colors="black", linewidths=1.2))
-    ax.plot([-M / 2, 0, M / 2], [-M * h, 0, -M * h], color="red", lw=0.6, ls="--", label="inner region |x| = r/2")
-    ax.set_xlim(k.min() / 2 - 1, k.max() / 2 + 1)
-    ax.set_ylim(-(M + 1) * h, h)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (grain diameters)")
-    ax.set_ylabel("y (grain diameters)")
-    fig.colorbar(lc, ax=ax, shrink=0.6, label="bond force / row mean")
-    ax.set_title(f"pile {int(v['net_pile'].min())} of {attrs['scene_name']}: chains (black) are bonds above "
-                 f"{c:g} x their row's mean")
-    ax.legend(loc="lower right")
-    return _save(fig, out / "fig2_pile_chains.png")
+def figures() -> list:
+    """(figure function, the variables it needs) of every registered observable, in registry order."""
+    from .observables import REGISTRY
 
-
-def fig_floor(plt, v, attrs, out: Path):
-    x = v["x"]
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    _band(ax, x, v["floor_fy"], v.get("floor_fy_se"), r"$f_y$")
-    _band(ax, x, v["floor_fx"], v.get("floor_fx_se"), r"$f_x$")
-    M = int(attrs["rows"])
-    for s in (-1, 1):
-        ax.axvline(s * (M - 1) / 2, color="gray", ls=":", lw=0.8)
-    ax.set_xlabel("x (grain diameters)")
-    ax.set_ylabel("floor force per site (W)")
-    ax.set_title(f"floor forces across the base; dotted: inner region\n{_title(attrs)}")
-    ax.legend()
-    return _save(fig, out / "floor_forces.png")
-
-
-def fig_stress(plt, v, attrs, out: Path):
-    x, depths = v["window"], v["depth"]
-    d = len(depths) - 1
-    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.5))
-    for name, lab in (("sigma_yy", r"$\sigma_{yy}$"), ("sigma_xx", r"$\sigma_{xx}$"), ("sigma_xy", r"$\sigma_{xy}$")):
-        a.errorbar(x, v[name][d], yerr=v[name + "_se"][d], fmt="o-", ms=3, capsize=2, label=lab)
-    b.errorbar(x, v["stress_ratio"][d], yerr=v["stress_ratio_se"][d], fmt="o-", ms=3, capsize=2, color="C3")
-    for ax in (a, b):
-        for s in (-1, 1):
-            ax.axvline(s * (depths[d] - 1) / 2, color="gray", ls=":", lw=0.8)
-        ax.set_xlabel("x (grain diameters)")
-    a.set_ylabel("stress (W per grain)")
-    a.legend()
-    a.set_title(f"(a) stress at depth {depths[d]}, windows of {int(np.diff(x[:2])[0]) if len(x) > 1 else 1} sites")
-    b.set_ylabel(r"$\sigma_{xx} / \sigma_{yy}$")
-    b.set_title("(b) stress ratio; dotted: inner region")
-    fig.suptitle(_title(attrs))
-    return _save(fig, out / "fig5_stress.png")
-
-
-def fig_mc(plt, v, attrs, out: Path):
-    x, depths = v["window"], v["depth"]
-    d = len(depths) - 1
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    ax.errorbar(x, v["mc_ratio"][d], yerr=v["mc_ratio_se"][d], fmt="o-", ms=3, capsize=2, label="lattice")
-    if "alpha_deg" in v:
-        s2 = math.sin(math.radians(float(v["alpha_deg"]))) ** 2
-        ax.axhline(s2, color="k", ls="--", label=rf"$\sin^2\alpha$, $\alpha$ = {float(v['alpha_deg']):.1f} deg")
-    for s in (-1, 1):
-        ax.axvline(s * (depths[d] - 1) / 2, color="gray", ls=":", lw=0.8)
-    ax.set_xlabel("x (grain diameters)")
-    ax.set_ylabel(r"$[(\sigma_{xx}-\sigma_{yy})^2 + 4\sigma_{xy}^2] / (\sigma_{xx}+\sigma_{yy})^2$")
-    ax.set_title(f"Mohr-Coulomb ratio at depth {depths[d]} (above the line: MC violated)\n{_title(attrs)}")
-    ax.legend()
-    return _save(fig, out / "fig6_mohr_coulomb.png")
-
-
-def fig_pf(plt, v, attrs, out: Path):
-    f, depths = v["f_linear"], v["depth"]
-    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.5))
-    for d, depth in enumerate(depths):
-        P, se = v["pf_linear"][d], v["pf_linear_se"][d]
-        ok = P > 0
-        lab = f"depth {depth}"
-        if "tail_slope" in v:
-            lab += f", tail slope {v['tail_slope'][d]:.3f} +- {v['tail_slope_se'][d]:.3f}"
-        a.errorbar(f[ok], P[ok], yerr=se[ok], fmt="o-", ms=3, capsize=2, label=lab)
-        fl, Pl = v["f_log"], v["pf_log"][d]
-        Pl_se = v["pf_log_se"][d] if "pf_log_se" in v else None
-        b.errorbar(fl[Pl > 0], Pl[Pl > 0], yerr=None if Pl_se is None else Pl_se[Pl > 0], fmt="o-", ms=3, capsize=2,
-                   label=f"depth {depth}")
-    fexp = np.linspace(0, f.max(), 200)
-    a.plot(fexp, 4 * fexp * np.exp(-2 * fexp), "k:", label=r"$4 f e^{-2f}$ (q-model mean field)")
-    a.set_yscale("log")
-    a.set_xlabel("f = V / <V>")
-    a.set_ylabel("P(f)")
-    a.set_title("(a) semi-log P(f), inner sites")
-    a.legend(fontsize=8)
-    b.set_xscale("log")
-    b.set_yscale("log")
-    b.set_xlabel("f")
-    b.set_ylabel("P(f)")
-    b.set_title("(b) small f: P(f -> 0) stays finite")
-    fig.suptitle(_title(attrs))
-    return _save(fig, out / "fig4_pf.png")
-
-
-def fig_lambda(plt, v, attrs, out: Path):
-    r = v["row"]
-    fig, ax = plt.subplots(figsize=(7, 4))
-    _band(ax, r, v["lambda_row"], v.get("lambda_row_se"), r"$\lambda(r) = (r+1)/\langle w(r)\rangle$")
-    if "rolling_fraction" in v:
-        ax.plot(r, v["rolling_fraction"], label="fraction of sites that roll")
-    ax.set_xlabel("row r")
-    ax.set_ylabel(r"$\lambda(r)$; fraction of sites")
-    ax.set_ylim(0, 1.05)
-    ax.set_title(f"lambda = {float(v['lambda']):.4f} +- {float(v['lambda_se']):.4f}, alpha = "
-                 f"{float(v['alpha_deg']):.2f} deg\n{_title(attrs)}")
-    ax.legend()
-    return _save(fig, out / "lambda.png")
-
-
-FIGURES = [
-    (fig_pile, ("net_row", "net_k", "net_f1", "net_f2", "net_pile")),
-    (fig_floor, ("floor_fx", "floor_fy", "x")),
-    (fig_stress, ("sigma_xx", "sigma_yy", "sigma_xy", "stress_ratio", "window", "depth")),
-    (fig_mc, ("mc_ratio", "window", "depth")),
-    (fig_pf, ("pf_linear", "pf_log", "depth")),
-    (fig_lambda, ("lambda_row", "lambda", "alpha_deg")),
-]
+    return [f for o in REGISTRY for f in o.figures()]
 
 
 def _draw(figures, path, out_dir) -> tuple[list[Path], list[str]]:
@@ -256,7 +120,7 @@ def report(path, out_dir=None) -> tuple[list[Path], list[str]]:
 
     Returns (written files, names of figures skipped for lack of data).
     """
-    return _draw(FIGURES, path, out_dir)
+    return _draw(figures(), path, out_dir)
 
 
 # ---- granwarp compare --------------------------------------------------------------------------

@@ -160,6 +160,7 @@ class Scene:
     response_depth: int = 1
     response_x: float = 0.0
     sweep: tuple = ()                              # ((key, (values...)), ...)
+    extras: tuple = ()                             # ((key, value), ...): registered observables' [observables] keys
     text: str = field(default="", compare=False)   # the TOML it came from, for provenance
 
     @property
@@ -186,7 +187,14 @@ class Scene:
             return self.tolerance
         return 1e-12 if self.precision == "float64" else 1e-5
 
+    def option(self, key: str):
+        """A registered observable's [observables] key (Observable.scene_keys)."""
+        return dict(self.extras)[key]
+
     def plan(self) -> Plan:
+        from .observables import REGISTRY
+
+        on = dict(self.extras)
         return Plan(
             model=self.model,
             geometry=self.geometry,
@@ -201,6 +209,7 @@ class Scene:
             stress=self.stress,
             forces=self.force_distribution,
             chains=self.chains,
+            extra=frozenset(o.flag for o in REGISTRY if o.scene_keys and on.get(o.flag)),
         )
 
     @property
@@ -215,7 +224,7 @@ class Scene:
             tolerance=self.solver_tolerance, max_iterations=self.max_iterations, layer_width=self.layer_width,
             top_load=self.layer_load_value, top_load_site=self.layer_load_site,
             depths=tuple(d - 1 for d in self.measured_depths) if (self.stress or self.force_distribution) else (),
-            window=self.window, chain_factor=self.chain_factor,
+            window=self.window, chain_factor=self.chain_factor, extras=self.extras,
         )
 
     def with_overrides(self, **overrides: Any) -> "Scene":
@@ -301,6 +310,10 @@ def scene_to_dict(s: Scene) -> dict:
         "output": {"dir": s.output_dir, "hdf5": s.hdf5},
         "recording": {"enabled": s.recording, "piles": s.recording_piles, "max_sites": s.recording_max_sites},
     }
+    # registered observables' own keys, where they differ from their defaults (so that a scene that
+    # does not use them keeps its text and its result_key)
+    defaults = {k: spec[0] for k, spec in _observable_keys()}
+    d["observables"].update({k: v for k, v in s.extras if k not in defaults or v != defaults[k]})
     if s.response_forces:
         d["response"] = {"forces": list(s.response_forces), "angle_deg": s.response_angle_deg,
                          "depth": s.response_depth, "x": s.response_x}
@@ -358,22 +371,30 @@ class _Checker:
         return value
 
 
+def _observable_keys() -> list:
+    """(key, spec) of every registered observable's own [observables] keys (Observable.scene_keys)."""
+    from .observables import REGISTRY
+
+    return [(k, spec) for o in REGISTRY for k, spec in o.scene_keys.items()]
+
+
 def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
     if not isinstance(data, dict):
         raise SceneError(["a scene must be a table of keys"], source)
     problems = []
+    sections = {**_SECTIONS, "observables": _SECTIONS["observables"] | {k for k, _ in _observable_keys()}}
     for key, value in data.items():
-        if key in _SECTIONS:
+        if key in sections:
             if not isinstance(value, dict):
                 problems.append(f"{key}: must be a table ([{key}]), got {value!r}")
                 continue
-            if _SECTIONS[key] is None:
+            if sections[key] is None:
                 continue
             for sub in value:
-                if sub not in _SECTIONS[key]:
-                    problems.append(f"{key}.{sub}: unknown key (allowed: {', '.join(sorted(_SECTIONS[key]))})")
+                if sub not in sections[key]:
+                    problems.append(f"{key}.{sub}: unknown key (allowed: {', '.join(sorted(sections[key]))})")
         elif key not in _TOP:
-            problems.append(f"{key}: unknown key (allowed: {', '.join(sorted(_TOP | set(_SECTIONS)))})")
+            problems.append(f"{key}: unknown key (allowed: {', '.join(sorted(_TOP | set(sections)))})")
 
     c = _Checker(data)
     pos_int = lambda v: v >= 1  # noqa: E731
@@ -444,6 +465,8 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
     chain_factor = c.get("observables.chain_factor", 4.0, float, lambda v: math.isfinite(v) and v > 0,
                          "a finite number > 0")
     network_piles = c.get("observables.network_piles", 0, int, lambda v: v >= 0, "an integer >= 0")
+    extras = tuple((k, c.get(f"observables.{k}", default, kind, rule, allowed))
+                   for k, (default, kind, rule, allowed) in _observable_keys())
 
     backend = c.get("run.backend", "cpu", str, lambda v: v in ("cpu", "cuda"), "'cpu' or 'cuda'")
     precision = c.get("run.precision", "float64", str, lambda v: v in ("float64", "float32"),
@@ -523,7 +546,7 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
         batch=batch, capacity=capacity, workers=workers, strategy=strategy, block_dim=block_dim, max_registers=max_registers, output_dir=output_dir, hdf5=hdf5, recording=recording,
         recording_piles=recording_piles, recording_max_sites=recording_max_sites,
         response_forces=tuple(float(f) for f in r_forces), response_angle_deg=r_angle, response_depth=r_depth,
-        response_x=r_x, sweep=tuple(sweep), text=text,
+        response_x=r_x, sweep=tuple(sweep), extras=extras, text=text,
     )
 
 

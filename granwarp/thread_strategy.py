@@ -171,25 +171,26 @@ def pile_kernels(plan: Plan):
                 d = int(-1)
                 if wp.static(obs.uses_depths):
                     d = m.depth_slot[r]
-                rc = obs.RowCtx()
-                rc.p = p
-                rc.pid = pid
-                rc.r = r
-                rc.i_row = r - r_begin
-                rc.par = par
-                rc.s0 = s0
-                rc.n = n
-                rc.cur = cur
-                rc.cap = m.cap
-                rc.d = d
-                rc.last = int(r + 1 >= m.n_rows)
-                rc.vmax = vmax
-                rc.tolv = tolv
-                rc.W = W
-                rc.iters = iters
-                rc.total_f = zero
-                sums = obs.vecS()
-                maxs = obs.vecM()
+                if wp.static(obs.has_hooks):
+                    rc = obs.RowCtx()
+                    rc.p = p
+                    rc.pid = pid
+                    rc.r = r
+                    rc.i_row = r - r_begin
+                    rc.par = par
+                    rc.s0 = s0
+                    rc.n = n
+                    rc.cur = cur
+                    rc.cap = m.cap
+                    rc.d = d
+                    rc.last = int(r + 1 >= m.n_rows)
+                    rc.vmax = vmax
+                    rc.tolv = tolv
+                    rc.W = W
+                    rc.iters = iters
+                    rc.total_f = zero
+                    sums = obs.vecS()
+                    maxs = obs.vecM()
                 for j in range(n):
                     s = s0 + j
                     V, gx, Rs, Ls = settled_loads(p, j, s0, n, cur, st)
@@ -229,7 +230,8 @@ def pile_kernels(plan: Plan):
                         sums, maxs = obs.site(c, m, st, out, sums, maxs)
                     if wp.static(plan.network):
                         store_network(net, p, r - r_begin, j, V, st.Ax[p, cur + s], f1, f2, Rs, Ls)
-                rc.total_f = check
+                if wp.static(obs.has_hooks):
+                    rc.total_f = check
                 if wp.static(obs.has_site):
                     obs.row_end(rc, m, st, out, sums, maxs)
                 if wp.static(obs.has_pass2):

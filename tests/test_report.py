@@ -19,6 +19,7 @@ window = 5
 force_distribution = true
 depths = [30, 60]
 chains = true
+fabric = true
 network_piles = 1
 """
 
@@ -33,7 +34,7 @@ def test_report_writes_every_figure(summary, tmp_path):
     written, skipped = report(summary, tmp_path / "figs")
     names = sorted(p.name for p in written)
     assert names == sorted(["fig2_pile_chains.png", "floor_forces.png", "fig5_stress.png",
-                            "fig6_mohr_coulomb.png", "fig4_pf.png", "lambda.png"])
+                            "fig6_mohr_coulomb.png", "fig4_pf.png", "lambda.png", "fabric.png"])
     assert skipped == []
     for p in written:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 5000
@@ -44,7 +45,7 @@ def test_report_skips_figures_without_data(tmp_path):
     path = gw.write_summary(tmp_path / "bare.h5", gw.simulate(s))
     written, skipped = report(path)
     assert sorted(p.name for p in written) == ["floor_forces.png", "lambda.png"]
-    assert set(skipped) == {"pile", "stress", "mc", "pf"}
+    assert set(skipped) == {"pile", "stress", "mc", "pf", "fabric"}
     assert (tmp_path / "bare-report" / "lambda.png").exists()
 
 
@@ -116,3 +117,4 @@ def test_figures_show_the_summary_variables(summary, tmp_path, monkeypatch):
         assert has(a, v["f_linear"][P > 0], P[P > 0])
         assert has(b, v["f_log"][Pl > 0], Pl[Pl > 0])
     assert has(figs["lambda.png"].axes[0], v["row"], v["lambda_row"])
+    assert has(figs["fabric.png"].axes[0], v["row"] + 1, v["fabric_yy"])

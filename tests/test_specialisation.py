@@ -9,7 +9,7 @@ import warp as wp
 from granwarp.engine import prepare
 from granwarp.thread_strategy import pile_kernels
 from granwarp.observables import REGISTRY
-from granwarp.plan import Plan
+from granwarp.plan import Plan, with_flags
 
 
 def generated_source(plan: Plan) -> str:
@@ -51,10 +51,10 @@ def test_each_observable_is_in_the_code_only_when_its_plan_flag_is_on(name):
     """Registry-wide: an observable's device code (every access to its Outputs struct) is generated
     only in a kernel whose plan turns it on."""
     o = next(o for o in REGISTRY if o.name == name)
-    off = {x.flag: False for x in REGISTRY if x.flag in Plan.__dataclass_fields__}
-    on = generated_source(Plan(**{**off, o.flag: True}))
+    off = with_flags(Plan(), **{x.flag: False for x in REGISTRY})
+    on = generated_source(with_flags(off, **{o.flag: True}))
     assert f"out.{name}." in on
     others = [x.name for x in REGISTRY if x.name != name and x.data_type(wp.float64) is not None]
     for other in others:
         assert f"out.{other}." not in on, other
-    assert f"out.{name}." not in generated_source(Plan(**off))
+    assert f"out.{name}." not in generated_source(off)

@@ -10,6 +10,7 @@ hooks in a kernel and of the variables in a summary.
 from .base import Moments, Observable, Var, VectorMoments, _attrs, delta_method
 from .chains import ChainsObservable, ChainStats
 from .diagnostics import DiagnosticsObservable, DiagnosticStats
+from .fabric import FabricObservable, FabricStats
 from .floor import FloorObservable, FloorStats
 from .forces import ForcesObservable, ForceStats, mean_field_tail_slope
 from .response import ResponseObservable
@@ -24,10 +25,11 @@ REGISTRY: tuple[Observable, ...] = (
     ForcesObservable(),
     ChainsObservable(),
     ResponseObservable(),
+    FabricObservable(),
 )
 
 __all__ = [
     "REGISTRY", "Observable", "Var", "Moments", "VectorMoments", "delta_method", "mohr_coulomb", "stress_ratio",
     "mean_field_tail_slope", "WidthStats", "FloorStats", "DiagnosticStats", "StressStats", "ForceStats",
-    "ChainStats",
+    "ChainStats", "FabricStats",
 ]

@@ -205,7 +205,8 @@ class Observable:
     - read(data, b): its outputs as NumPy arrays (BatchOutput.data[name]);
     - accumulator(scene): the mergeable accumulator simulate() keeps (Result.observables[name]) or None;
       it has add(batch_output), merge(other) and variables();
-    - coords(acc, scene): values of the dimensions its variables use, other than row (io.py).
+    - coords(acc, scene): values of the dimensions its variables use, other than row (io.py);
+    - figures(): its figures for `granwarp report`, each drawn where a summary has what it needs.
     """
 
     name: str = ""
@@ -218,8 +219,14 @@ class Observable:
     segmented: bool = False
     reads_row_forces: bool = False   # reads st.F1, st.F2 after the site pass (site2, segments)
 
+    # [observables] keys of an observable that has no Scene field of its own: key -> (default, type,
+    # rule or None, what is allowed); the one named `flag` turns it on (Scene.extras, Plan.extra)
+    scene_keys: dict = {}
+
     def enabled(self, plan) -> bool:
-        return bool(getattr(plan, self.flag))
+        if self.flag in type(plan).__dataclass_fields__:
+            return bool(getattr(plan, self.flag))
+        return self.flag in plan.extra
 
     def special_rows(self, params) -> set[int]:
         return set()
@@ -241,3 +248,7 @@ class Observable:
 
     def coords(self, acc, scene) -> dict:
         return {}
+
+    def figures(self) -> list:
+        """(function(plt, vars, attrs, out_dir) -> path, names of the variables it needs) for `granwarp report`."""
+        return []

@@ -7,6 +7,7 @@ its strong bonds, into the row's total and, for an inner site, the inner count.
 
 
 import functools
+import math
 from types import SimpleNamespace
 
 import numpy as np
@@ -17,6 +18,9 @@ from .base import Moments, Observable, Var, _attrs
 
 class ChainsObservable(Observable):
     name = "chains"
+
+    def figures(self):
+        return [(fig_pile, ("net_row", "net_k", "net_f1", "net_f2", "net_pile"))]
     flag = "chains"
     n_sums2 = 2          # strong bonds of the row, of its inner sites
     reads_row_forces = True
@@ -121,3 +125,43 @@ class ChainStats:
             "inner_site_fraction": Var((), np.float64(self.inner_sites / max(self.sites, 1)), _attrs(
                 "1", "fraction of all sites in the inner region (what chains spread evenly would give)")),
         }
+
+
+# ---- its figure for `granwarp report` (report.py draws it where a summary has the variables it needs) ----
+
+def fig_pile(plt, v, attrs, out):
+    """The pile with its chains (Fig. 2): bonds coloured by force over their row's mean, chains in black."""
+    from ..report import _band, _save, _title  # noqa: F401 (matplotlib only where a figure is drawn)
+    from matplotlib.collections import LineCollection
+
+    sel = v["net_pile"] == v["net_pile"].min()
+    r, k, f1, f2 = v["net_row"][sel], v["net_k"][sel], v["net_f1"][sel], v["net_f2"][sel]
+    M = int(r.max()) + 1
+    theta_mean = float(attrs.get("theta_mean_rad", math.pi / 4))
+    h = math.tan(theta_mean) / 2
+    rowsum = np.bincount(r, weights=f1 + f2, minlength=M)
+    rowcnt = np.bincount(r, minlength=M) * 2
+    mean = (rowsum / np.maximum(rowcnt, 1))[r]
+    c = float(attrs.get("chain_factor", 4.0))
+    x0, y0 = k / 2, -r * h
+    segs, rel = [], []
+    for dx, f in ((-0.5, f1), (0.5, f2)):
+        segs.append(np.stack([np.stack([x0, y0], -1), np.stack([x0 + dx, y0 - h], -1)], 1))
+        rel.append(f / mean)
+    segs, rel = np.concatenate(segs), np.concatenate(rel)
+    fig, ax = plt.subplots(figsize=(10, min(14.0, 10 * (M * h) / max(1.0, (k.max() - k.min()) / 2) + 1.5)))
+    weak = rel <= c
+    lc = LineCollection(segs[weak], array=np.clip(rel[weak], 0, c), cmap="viridis", linewidths=0.3)
+    ax.add_collection(lc)
+    ax.add_collection(LineCollection(segs[~weak], colors="black", linewidths=1.2))
+    ax.plot([-M / 2, 0, M / 2], [-M * h, 0, -M * h], color="red", lw=0.6, ls="--", label="inner region |x| = r/2")
+    ax.set_xlim(k.min() / 2 - 1, k.max() / 2 + 1)
+    ax.set_ylim(-(M + 1) * h, h)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (grain diameters)")
+    ax.set_ylabel("y (grain diameters)")
+    fig.colorbar(lc, ax=ax, shrink=0.6, label="bond force / row mean")
+    ax.set_title(f"pile {int(v['net_pile'].min())} of {attrs['scene_name']}: chains (black) are bonds above "
+                 f"{c:g} x their row's mean")
+    ax.legend(loc="lower right")
+    return _save(fig, out / "fig2_pile_chains.png")

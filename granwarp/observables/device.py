@@ -246,6 +246,7 @@ def observers(plan, T) -> SimpleNamespace:
         RowCtx=RowCtx, SiteCtx=SiteCtx, vecS=vecS, vecM=vecM, vecS2=vecS2, NS=NS, NM=NM, NS2=NS2,
         has_row_start=bool(having("row_start")), has_site=bool(having("site") or having("row_end")),
         has_pass2=NS2 > 0 or bool(having("site2")), has_segments=bool(seg_hooks),
+        has_hooks=bool(having("site") or having("row_end") or having("site2") or seg_hooks),
         keeps_row_forces=any(o.reads_row_forces for o in on), uses_depths=any(o.uses_depths for o in on),
         row_start=chain_row_start(having("row_start")), site=chain_site(having("site")),
         row_end=chain_row_end(having("row_end")), site2=chain_site2(having("site2")),

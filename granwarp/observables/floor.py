@@ -18,6 +18,9 @@ from .base import Moments, Observable, Var, _attrs, _pad
 
 class FloorObservable(Observable):
     name = "floor"
+
+    def figures(self):
+        return [(fig_floor, ("floor_fx", "floor_fy", "x"))]
     flag = "floor"
     measured = True
 
@@ -186,3 +189,21 @@ class FloorStats:
             "floor_balance_max": Var((), np.float64(self.balance_max), _attrs(
                 "1", "largest |sum of floor forces - (0, -N W)| / (N W) over piles")),
         }
+
+
+# ---- its figure for `granwarp report` (report.py draws it where a summary has the variables it needs) ----
+
+def fig_floor(plt, v, attrs, out):
+    from ..report import _band, _save, _title  # noqa: F401 (matplotlib only where a figure is drawn)
+    x = v["x"]
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    _band(ax, x, v["floor_fy"], v.get("floor_fy_se"), r"$f_y$")
+    _band(ax, x, v["floor_fx"], v.get("floor_fx_se"), r"$f_x$")
+    M = int(attrs["rows"])
+    for s in (-1, 1):
+        ax.axvline(s * (M - 1) / 2, color="gray", ls=":", lw=0.8)
+    ax.set_xlabel("x (grain diameters)")
+    ax.set_ylabel("floor force per site (W)")
+    ax.set_title(f"floor forces across the base; dotted: inner region\n{_title(attrs)}")
+    ax.legend()
+    return _save(fig, out / "floor_forces.png")

@@ -61,6 +61,9 @@ def hist_edges() -> np.ndarray:
 
 class ForcesObservable(Observable):
     name = "forces"
+
+    def figures(self):
+        return [(fig_pf, ("pf_linear", "pf_log", "depth"))]
     flag = "forces"
     measured = True
     uses_depths = True
@@ -309,3 +312,36 @@ class ForceStats:
                      "V = W are not here but in arching_weight); first slot: below 2^-20, last: above 2^6")),
             "v_scale": Var(D, self.v_scale, _attrs("W", "load scale of the V histogram at each depth")),
         }
+
+
+# ---- its figure for `granwarp report` (report.py draws it where a summary has the variables it needs) ----
+
+def fig_pf(plt, v, attrs, out):
+    from ..report import _band, _save, _title  # noqa: F401 (matplotlib only where a figure is drawn)
+    f, depths = v["f_linear"], v["depth"]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.5))
+    for d, depth in enumerate(depths):
+        P, se = v["pf_linear"][d], v["pf_linear_se"][d]
+        ok = P > 0
+        lab = f"depth {depth}"
+        if "tail_slope" in v:
+            lab += f", tail slope {v['tail_slope'][d]:.3f} +- {v['tail_slope_se'][d]:.3f}"
+        a.errorbar(f[ok], P[ok], yerr=se[ok], fmt="o-", ms=3, capsize=2, label=lab)
+        fl, Pl = v["f_log"], v["pf_log"][d]
+        Pl_se = v["pf_log_se"][d] if "pf_log_se" in v else None
+        b.errorbar(fl[Pl > 0], Pl[Pl > 0], yerr=None if Pl_se is None else Pl_se[Pl > 0], fmt="o-", ms=3, capsize=2,
+                   label=f"depth {depth}")
+    fexp = np.linspace(0, f.max(), 200)
+    a.plot(fexp, 4 * fexp * np.exp(-2 * fexp), "k:", label=r"$4 f e^{-2f}$ (q-model mean field)")
+    a.set_yscale("log")
+    a.set_xlabel("f = V / <V>")
+    a.set_ylabel("P(f)")
+    a.set_title("(a) semi-log P(f), inner sites")
+    a.legend(fontsize=8)
+    b.set_xscale("log")
+    b.set_yscale("log")
+    b.set_xlabel("f")
+    b.set_ylabel("P(f)")
+    b.set_title("(b) small f: P(f -> 0) stays finite")
+    fig.suptitle(_title(attrs))
+    return _save(fig, out / "fig4_pf.png")

@@ -8,6 +8,7 @@ strategy and block size.
 
 
 import functools
+import math
 from types import SimpleNamespace
 
 import numpy as np
@@ -19,6 +20,10 @@ from .base import Observable, Var, VectorMoments, _attrs, delta_method
 
 class StressObservable(Observable):
     name = "stress"
+
+    def figures(self):
+        return [(fig_stress, ("sigma_xx", "sigma_yy", "sigma_xy", "stress_ratio", "window", "depth")),
+                (fig_mc, ("mc_ratio", "window", "depth"))]
     flag = "stress"
     measured = True
     uses_depths = True
@@ -208,3 +213,44 @@ class StressStats:
         out["mc_ratio_se"] = Var(("depth", "window"), np.where(occupied, mc_se, np.nan), _attrs(
             "1", "standard error of mc_ratio, delta method over piles"))
         return out
+
+
+# ---- its figure for `granwarp report` (report.py draws it where a summary has the variables it needs) ----
+
+def fig_stress(plt, v, attrs, out):
+    from ..report import _band, _save, _title  # noqa: F401 (matplotlib only where a figure is drawn)
+    x, depths = v["window"], v["depth"]
+    d = len(depths) - 1
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.5))
+    for name, lab in (("sigma_yy", r"$\sigma_{yy}$"), ("sigma_xx", r"$\sigma_{xx}$"), ("sigma_xy", r"$\sigma_{xy}$")):
+        a.errorbar(x, v[name][d], yerr=v[name + "_se"][d], fmt="o-", ms=3, capsize=2, label=lab)
+    b.errorbar(x, v["stress_ratio"][d], yerr=v["stress_ratio_se"][d], fmt="o-", ms=3, capsize=2, color="C3")
+    for ax in (a, b):
+        for s in (-1, 1):
+            ax.axvline(s * (depths[d] - 1) / 2, color="gray", ls=":", lw=0.8)
+        ax.set_xlabel("x (grain diameters)")
+    a.set_ylabel("stress (W per grain)")
+    a.legend()
+    a.set_title(f"(a) stress at depth {depths[d]}, windows of {int(np.diff(x[:2])[0]) if len(x) > 1 else 1} sites")
+    b.set_ylabel(r"$\sigma_{xx} / \sigma_{yy}$")
+    b.set_title("(b) stress ratio; dotted: inner region")
+    fig.suptitle(_title(attrs))
+    return _save(fig, out / "fig5_stress.png")
+
+
+def fig_mc(plt, v, attrs, out):
+    from ..report import _band, _save, _title  # noqa: F401 (matplotlib only where a figure is drawn)
+    x, depths = v["window"], v["depth"]
+    d = len(depths) - 1
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    ax.errorbar(x, v["mc_ratio"][d], yerr=v["mc_ratio_se"][d], fmt="o-", ms=3, capsize=2, label="lattice")
+    if "alpha_deg" in v:
+        s2 = math.sin(math.radians(float(v["alpha_deg"]))) ** 2
+        ax.axhline(s2, color="k", ls="--", label=rf"$\sin^2\alpha$, $\alpha$ = {float(v['alpha_deg']):.1f} deg")
+    for s in (-1, 1):
+        ax.axvline(s * (depths[d] - 1) / 2, color="gray", ls=":", lw=0.8)
+    ax.set_xlabel("x (grain diameters)")
+    ax.set_ylabel(r"$[(\sigma_{xx}-\sigma_{yy})^2 + 4\sigma_{xy}^2] / (\sigma_{xx}+\sigma_{yy})^2$")
+    ax.set_title(f"Mohr-Coulomb ratio at depth {depths[d]} (above the line: MC violated)\n{_title(attrs)}")
+    ax.legend()
+    return _save(fig, out / "fig6_mohr_coulomb.png")

@@ -15,6 +15,9 @@ from .base import Moments, Observable, Var, _attrs
 
 class WidthsObservable(Observable):
     name = "widths"
+
+    def figures(self):
+        return [(fig_lambda, ("lambda_row", "lambda", "alpha_deg"))]
     flag = "widths"
 
     def accumulator(self, scene):
@@ -71,3 +74,21 @@ class WidthStats:
                 "degree", "angle of repose, tan(alpha) = lambda tan(theta_mean)")),
             "alpha_deg_se": Var((), np.float64(alpha_se), _attrs("degree", "standard error of alpha_deg")),
         }
+
+
+# ---- its figure for `granwarp report` (report.py draws it where a summary has the variables it needs) ----
+
+def fig_lambda(plt, v, attrs, out):
+    from ..report import _band, _save, _title  # noqa: F401 (matplotlib only where a figure is drawn)
+    r = v["row"]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    _band(ax, r, v["lambda_row"], v.get("lambda_row_se"), r"$\lambda(r) = (r+1)/\langle w(r)\rangle$")
+    if "rolling_fraction" in v:
+        ax.plot(r, v["rolling_fraction"], label="fraction of sites that roll")
+    ax.set_xlabel("row r")
+    ax.set_ylabel(r"$\lambda(r)$; fraction of sites")
+    ax.set_ylim(0, 1.05)
+    ax.set_title(f"lambda = {float(v['lambda']):.4f} +- {float(v['lambda_se']):.4f}, alpha = "
+                 f"{float(v['alpha_deg']):.2f} deg\n{_title(attrs)}")
+    ax.legend()
+    return _save(fig, out / "lambda.png")
