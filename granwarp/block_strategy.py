@@ -221,23 +221,7 @@ def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
                 if wp.static(obs.uses_depths):
                     d = m.depth_slot[r]
                 last = r + 1 >= m.n_rows
-                rc = obs.RowCtx()
-                rc.p = p
-                rc.pid = pid
-                rc.r = r
-                rc.i_row = r - r_begin
-                rc.par = par
-                rc.s0 = s0
-                rc.n = n
-                rc.cur = cur
-                rc.cap = m.cap
-                rc.d = d
-                rc.last = int(last)
-                rc.vmax = vmax
-                rc.tolv = tolv
-                rc.W = W
-                rc.iters = iters
-                rc.total_f = zero
+                rc = obs.row_ctx(p, pid, r, r_begin, par, s0, n, cur, d, vmax, tolv, W, iters, m)
                 sums = obs.vecS()
                 maxs = obs.vecM()
                 fsum = zero

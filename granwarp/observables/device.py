@@ -172,7 +172,29 @@ def observers(plan, T) -> SimpleNamespace:
             rest(rc, m, st, out, sums2)
         return row_end2
 
-    # ---- building a site ----
+    # ---- building a row and a site ----
+
+    @wp.func
+    def row_ctx(p: int, pid: int, r: int, r_begin: int, par: int, s0: int, n: int, cur: int, d: int,
+                vmax: T, tolv: T, W: T, iters: int, m: Model) -> RowCtx:
+        rc = RowCtx()
+        rc.p = p
+        rc.pid = pid
+        rc.r = r
+        rc.i_row = r - r_begin
+        rc.par = par
+        rc.s0 = s0
+        rc.n = n
+        rc.cur = cur
+        rc.cap = m.cap
+        rc.d = d
+        rc.last = int(r + 1 >= m.n_rows)
+        rc.vmax = vmax
+        rc.tolv = tolv
+        rc.W = W
+        rc.iters = iters
+        rc.total_f = T(0.0)
+        return rc
 
     @wp.func
     def make_site(rc: RowCtx, j: int, s: int, V: T, gx: T, Rs: T, Ls: T, f1: T, f2: T,
@@ -251,5 +273,5 @@ def observers(plan, T) -> SimpleNamespace:
         row_start=chain_row_start(having("row_start")), site=chain_site(having("site")),
         row_end=chain_row_end(having("row_end")), site2=chain_site2(having("site2")),
         row_end2=chain_row_end2(having("row_end2")), segments=chain_segments(seg_hooks),
-        make_site=make_site, site_context=site_context,
+        row_ctx=row_ctx, make_site=make_site, site_context=site_context,
     )
