@@ -186,7 +186,8 @@ class Observable:
 
     Device (Warp), built once per (plan, precision) by device.observers:
     - data_type(T): a wp.struct of its parameters and output arrays, the field `Outputs.<name>`;
-    - hooks(T, plan, at): a SimpleNamespace of @wp.funcs, any of
+    - hooks(T, plan, at): a SimpleNamespace of @wp.funcs (`at` holds the types to annotate them with:
+      at.Model, at.State, at.Outputs, at.RowCtx, at.SiteCtx, at.vecS, at.vecM, at.vecS2), any of
         row_start(p, r, par, cur, s0, n, m, st, out) -> int: before the row's sites are set up (one
             thread of a pile), an error code or 0;
         site(c, m, st, out, sums, maxs) -> (sums, maxs): each site once its bond forces are known

@@ -29,17 +29,10 @@ class ChainsObservable(Observable):
         return _data_type(T)
 
     def hooks(self, T, plan, at):
-        from ..buffers import buffer_types
-        from .device import contexts
-
-        bt = buffer_types(T)
-        Model, State, Outputs = bt.Model, bt.State, bt.Outputs
-        ctx = contexts(T)
-        RowCtx, SiteCtx, vecS2 = ctx.RowCtx, ctx.SiteCtx, at.vecS2
         o = at.s2
 
         @wp.func
-        def site2(c: SiteCtx, m: Model, st: State, out: Outputs, sums2: vecS2):
+        def site2(c: at.SiteCtx, m: at.Model, st: at.State, out: at.Outputs, sums2: at.vecS2):
             a = sums2
             threshold = out.chains.factor * c.row.total_f / T(2 * c.row.n)
             strong = int(0)
@@ -53,7 +46,7 @@ class ChainsObservable(Observable):
             return a
 
         @wp.func
-        def row_end2(rc: RowCtx, m: Model, st: State, out: Outputs, sums2: vecS2):
+        def row_end2(rc: at.RowCtx, m: at.Model, st: at.State, out: at.Outputs, sums2: at.vecS2):
             out.chains.counts[rc.p, rc.r, 0] = int(sums2[wp.static(o)])
             out.chains.counts[rc.p, rc.r, 1] = int(sums2[wp.static(o + 1)])
 

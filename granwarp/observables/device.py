@@ -92,7 +92,9 @@ def observers(plan, T) -> SimpleNamespace:
     vecS, vecM, vecS2 = _vector(NS), _vector(NM), _vector(NS2)
     hooks, s, m_, s2 = [], 0, 0, 0
     for o in on:
-        at = SimpleNamespace(s=s, m=m_, s2=s2, vecS=vecS, vecM=vecM, vecS2=vecS2)
+        # what a hook factory gets: its offsets in the row's sums and maxima, and the types to annotate with
+        at = SimpleNamespace(s=s, m=m_, s2=s2, vecS=vecS, vecM=vecM, vecS2=vecS2, Model=Model, State=State,
+                             Outputs=Outputs, RowCtx=RowCtx, SiteCtx=SiteCtx)
         hooks.append(o.hooks(T, plan, at))
         s, m_, s2 = s + o.n_sums, m_ + o.n_maxs, s2 + o.n_sums2
 

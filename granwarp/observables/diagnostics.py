@@ -26,16 +26,10 @@ class DiagnosticsObservable(Observable):
         return _data_type()
 
     def hooks(self, T, plan, at):
-        from ..buffers import buffer_types
-        from .device import contexts
-
-        Model, State, Outputs = buffer_types(T).Model, buffer_types(T).State, buffer_types(T).Outputs
-        ctx = contexts(T)
-        RowCtx, SiteCtx, vecS, vecM = ctx.RowCtx, ctx.SiteCtx, at.vecS, at.vecM
         rollover = plan.rollover
 
         @wp.func
-        def site(c: SiteCtx, m: Model, st: State, out: Outputs, sums: vecS, maxs: vecM):
+        def site(c: at.SiteCtx, m: at.Model, st: at.State, out: at.Outputs, sums: at.vecS, maxs: at.vecM):
             a = sums
             b = maxs
             if wp.static(rollover):
@@ -48,7 +42,7 @@ class DiagnosticsObservable(Observable):
             return a, b
 
         @wp.func
-        def row_end(rc: RowCtx, m: Model, st: State, out: Outputs, sums: vecS, maxs: vecM):
+        def row_end(rc: at.RowCtx, m: at.Model, st: at.State, out: at.Outputs, sums: at.vecS, maxs: at.vecM):
             out.diagnostics.rolled[rc.p, rc.r] = int(sums[wp.static(at.s)])
             out.diagnostics.iters[rc.p, rc.r] = rc.iters
             out.diagnostics.site_bal[rc.p] = wp.max(out.diagnostics.site_bal[rc.p], maxs[wp.static(at.m)])

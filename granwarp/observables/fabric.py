@@ -31,15 +31,10 @@ class FabricObservable(Observable):
         return _data_type()
 
     def hooks(self, T, plan, at):
-        from ..buffers import buffer_types
-        from .device import contexts
-
-        bt, ctx, o = buffer_types(T), contexts(T), at.s
-        Model, State, Outputs = bt.Model, bt.State, bt.Outputs
-        RowCtx, SiteCtx, vecS, vecM = ctx.RowCtx, ctx.SiteCtx, at.vecS, at.vecM
+        o = at.s
 
         @wp.func
-        def site(c: SiteCtx, m: Model, st: State, out: Outputs, sums: vecS, maxs: vecM):
+        def site(c: at.SiteCtx, m: at.Model, st: at.State, out: at.Outputs, sums: at.vecS, maxs: at.vecM):
             a = sums
             if c.f1 > c.row.tolv:
                 a[wp.static(o)] = a[wp.static(o)] + wp.float64(1.0)
@@ -54,7 +49,7 @@ class FabricObservable(Observable):
             return a, maxs
 
         @wp.func
-        def row_end(rc: RowCtx, m: Model, st: State, out: Outputs, sums: vecS, maxs: vecM):
+        def row_end(rc: at.RowCtx, m: at.Model, st: at.State, out: at.Outputs, sums: at.vecS, maxs: at.vecM):
             for q in range(4):
                 out.fabric.sums[rc.p, rc.r, q] = sums[wp.static(o) + q]
 

@@ -31,15 +31,9 @@ class FloorObservable(Observable):
         return _data_type(T)
 
     def hooks(self, T, plan, at):
-        from ..buffers import buffer_types
-        from .device import contexts
-
-        bt = buffer_types(T)
-        Model, State, Outputs = bt.Model, bt.State, bt.Outputs
-        SiteCtx, vecS, vecM = contexts(T).SiteCtx, at.vecS, at.vecM
 
         @wp.func
-        def site(c: SiteCtx, m: Model, st: State, out: Outputs, sums: vecS, maxs: vecM):
+        def site(c: at.SiteCtx, m: at.Model, st: at.State, out: at.Outputs, sums: at.vecS, maxs: at.vecM):
             if c.row.last == 1:
                 out.floor.fx[c.row.p, c.s] = c.gx
                 out.floor.v[c.row.p, c.s] = c.V

@@ -76,19 +76,13 @@ class ForcesObservable(Observable):
         return _data_type()
 
     def hooks(self, T, plan, at):
-        from ..buffers import buffer_types
         from ..lattice import lattice_funcs
-        from .device import contexts
 
-        bt = buffer_types(T)
-        Model, State, Outputs = bt.Model, bt.State, bt.Outputs
-        ctx = contexts(T)
-        RowCtx, SiteCtx, vecS, vecM = ctx.RowCtx, ctx.SiteCtx, at.vecS, at.vecM
         lat = lattice_funcs(plan.geometry == "layer", plan.field)
         o = at.s
 
         @wp.func
-        def site(c: SiteCtx, m: Model, st: State, out: Outputs, sums: vecS, maxs: vecM):
+        def site(c: at.SiteCtx, m: at.Model, st: at.State, out: at.Outputs, sums: at.vecS, maxs: at.vecM):
             a = sums
             rc = c.row
             if rc.d >= 0 and c.inner == 1:
@@ -108,7 +102,7 @@ class ForcesObservable(Observable):
             return a, maxs
 
         @wp.func
-        def row_end(rc: RowCtx, m: Model, st: State, out: Outputs, sums: vecS, maxs: vecM):
+        def row_end(rc: at.RowCtx, m: at.Model, st: at.State, out: at.Outputs, sums: at.vecS, maxs: at.vecM):
             if rc.d >= 0:
                 for q in range(FORCE_SUMS):
                     out.forces.sums[rc.p, rc.d, q] = out.forces.sums[rc.p, rc.d, q] + sums[wp.static(o) + q]

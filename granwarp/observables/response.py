@@ -54,16 +54,10 @@ class ResponseObservable(Observable):
         return _data_type(T)
 
     def hooks(self, T, plan, at):
-        from ..buffers import buffer_types
-        from .device import contexts
-
-        bt = buffer_types(T)
-        Model, State, Outputs = bt.Model, bt.State, bt.Outputs
-        SiteCtx, vecS, vecM = contexts(T).SiteCtx, at.vecS, at.vecM
         periodic = plan.geometry == "layer"
 
         @wp.func
-        def row_start(p: int, r: int, par: int, cur: int, s0: int, n: int, m: Model, st: State, out: Outputs) -> int:
+        def row_start(p: int, r: int, par: int, cur: int, s0: int, n: int, m: at.Model, st: at.State, out: at.Outputs) -> int:
             if r != out.response.row:
                 return 0
             # the slot of lattice k (the inverse of lattice.slot_k)
@@ -80,7 +74,7 @@ class ResponseObservable(Observable):
             return 0
 
         @wp.func
-        def site(c: SiteCtx, m: Model, st: State, out: Outputs, sums: vecS, maxs: vecM):
+        def site(c: at.SiteCtx, m: at.Model, st: at.State, out: at.Outputs, sums: at.vecS, maxs: at.vecM):
             rc = c.row
             if rc.d >= 0:
                 out.response.V[rc.p, rc.d, c.s] = wp.float64(c.V)

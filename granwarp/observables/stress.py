@@ -37,42 +37,35 @@ class StressObservable(Observable):
         return _data_type()
 
     def hooks(self, T, plan, at):
-        from ..buffers import buffer_types
-        from .device import contexts
-
-        bt = buffer_types(T)
-        Model, State, Outputs = bt.Model, bt.State, bt.Outputs
-        ctx = contexts(T)
-        RowCtx, SiteCtx = ctx.RowCtx, ctx.SiteCtx
         from ..lattice import lattice_funcs
 
         slot_k = lattice_funcs(plan.geometry == "layer", plan.field).slot_k
 
         @wp.func
-        def window_of(k: int, out: Outputs) -> int:
+        def window_of(k: int, out: at.Outputs) -> int:
             n = out.stress.window
             return (k + n + 2 * n * out.stress.w0) // (2 * n)
 
         @wp.func
-        def seg_bounds(rc: RowCtx, m: Model, out: Outputs):
+        def seg_bounds(rc: at.RowCtx, m: at.Model, out: at.Outputs):
             if rc.d < 0:
                 return 0, -1
             return (window_of(slot_k(rc.s0, rc.par, rc.cap), out),
                     window_of(slot_k(rc.s0 + rc.n - 1, rc.par, rc.cap), out))
 
         @wp.func
-        def seg_sites(rc: RowCtx, w: int, first: int, m: Model, out: Outputs):
+        def seg_sites(rc: at.RowCtx, w: int, first: int, m: at.Model, out: at.Outputs):
             # window w holds at most `window` consecutive sites, starting near index
             # (w - first - 1) * window + 1 (the first window may be partial)
             mw = w - first
             return wp.max(0, (mw - 1) * out.stress.window), wp.min(rc.n, (mw + 1) * out.stress.window)
 
         @wp.func
-        def seg_of(c: SiteCtx, m: Model, out: Outputs) -> int:
+        def seg_of(c: at.SiteCtx, m: at.Model, out: at.Outputs) -> int:
             return window_of(c.k, out)
 
         @wp.func
-        def seg_add(c: SiteCtx, w: int, m: Model, st: State, out: Outputs):
+        def seg_add(c: at.SiteCtx, w: int, m: at.Model, st: at.State, out: at.Outputs):
             sxx, syy, sxy = site_stress(c.f1, c.f2, c.c1, c.s1, c.c2, c.s2, c.Rs + c.Ls)
             inv = wp.float64(1.0) / wp.float64(out.stress.window)
             p = c.row.p
