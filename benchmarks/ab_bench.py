@@ -6,7 +6,9 @@
 Each round times, in a fresh process per code version (PYTHONPATH), the bench scene without
 observables (`granwarp bench`'s) and with every observable (stress, P(f), chains, floor, diagnostics),
 one worker, kernels built beforehand; old and new alternate within every round, so drifts of the
-machine fall on both. Prints the median time of each and the ratio new / old with its spread over rounds.
+machine fall on both. Prints the median wall time and process CPU time of each (one worker: the kernel
+runs in the calling thread, so CPU time is the work done, less sensitive to a noisy machine) and the
+ratio new / old with its spread over rounds.
 """
 
 from __future__ import annotations
@@ -27,11 +29,14 @@ s = bench_scene(rows, runs, "float64", "cpu", observables=obs)
 if obs:
     s = s.with_overrides(workers=1)
 gw.simulate(s, runs=1, workers=1)
-print(json.dumps(gw.simulate(s, workers=1).wall_time))
+import time
+c0 = time.process_time()
+wall = gw.simulate(s, workers=1).wall_time
+print(json.dumps([wall, time.process_time() - c0]))
 """
 
 
-def timed(path: str, rows: int, runs: int, obs: bool) -> float:
+def timed(path: str, rows: int, runs: int, obs: bool) -> list[float]:
     env = {**os.environ, "PYTHONPATH": path}
     out = subprocess.run([sys.executable, "-c", SNIPPET, str(rows), str(runs), "1" if obs else "0"], env=env,
                          capture_output=True, text=True, check=True, cwd="/tmp")
@@ -53,10 +58,12 @@ def main() -> int:
                 pair = [(a.old, old), (a.new, new)]
                 for path, ts in (pair if i % 2 == 0 else pair[::-1]):
                     ts.append(timed(path, rows, runs, obs))
-            ratios = [n / o for n, o in zip(new, old)]
-            print(f"{wl} {'every observable' if obs else 'no observables  '}: old {statistics.median(old):.3f} s, "
-                  f"new {statistics.median(new):.3f} s, new/old {statistics.median(ratios):.3f} "
-                  f"(rounds {min(ratios):.3f} .. {max(ratios):.3f})", flush=True)
+            for k, what in ((0, "wall"), (1, "CPU ")):
+                o, n = [t[k] for t in old], [t[k] for t in new]
+                ratios = [x / y for x, y in zip(n, o)]
+                print(f"{wl} {'every observable' if obs else 'no observables  '} {what}: old {statistics.median(o):.3f} s, "
+                      f"new {statistics.median(n):.3f} s, new/old {statistics.median(ratios):.3f} "
+                      f"(rounds {min(ratios):.3f} .. {max(ratios):.3f})", flush=True)
     return 0
 
 

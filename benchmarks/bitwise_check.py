@@ -9,6 +9,8 @@ Runs every built-in quick scene and a few that cover the kernels' remaining bran
 through Warp's CPU blocks, the q-model, float32, the response scenes) and pickles every variable and
 two piles' networks;
 --compare lists, per scene, the variables that are not bitwise equal (NaN equal to NaN).
+Leave the tree alone while it runs: Warp reads a kernel's source when it first builds it, so an edit
+made mid-run ends up in the kernels built after it.
 """
 
 from __future__ import annotations
