@@ -1,4 +1,4 @@
-"""The wheel installs the package granwarp (with granwarp.cli and the scenes), and no bare `cli`."""
+"""The wheel installs the package granwarp (every module of it, granwarp.cli and the scenes), and no bare `cli`."""
 
 import shutil
 import subprocess
@@ -24,5 +24,8 @@ def test_wheel_has_no_top_level_cli(tmp_path):
     assert tops <= {"granwarp", next(t for t in tops if t.endswith(".dist-info"))}
     assert "granwarp/cli/main.py" in names and "granwarp/cli/__init__.py" in names
     assert "granwarp/scenes/pile-400.toml" in names
+    # every module of the source tree is in the wheel (a new subpackage must be listed in pyproject.toml)
+    modules = {f"granwarp/{p.relative_to(ROOT / 'granwarp').as_posix()}" for p in (ROOT / "granwarp").rglob("*.py")}
+    assert modules <= set(names), sorted(modules - set(names))
     entry = zipfile.ZipFile(wheel).read(next(n for n in names if n.endswith("entry_points.txt"))).decode()
     assert "granwarp = granwarp.cli.main:main" in entry
