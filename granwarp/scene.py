@@ -77,6 +77,7 @@ Schema (defaults in brackets):
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -96,8 +97,7 @@ _SECTIONS = {
     "angles": {"min_deg", "max_deg"},
     "layer": {"width", "load", "load_value", "load_site"},
     "effects": {"weight", "rollover", "disorder"},
-    "observables": {"widths", "floor", "diagnostics", "stress", "window", "force_distribution", "depths",
-                    "tail_from", "chains", "chain_factor", "network_piles"},
+    "observables": {"depths", "network_piles"},   # and each registered observable's keys (_observable_keys)
     "solver": {"tolerance", "max_iterations"},
     "run": {"backend", "precision", "batch", "capacity", "workers", "strategy", "block_dim", "max_registers"},
     "output": {"dir", "hdf5"},
@@ -300,9 +300,8 @@ def scene_to_dict(s: Scene) -> dict:
         "runs": s.runs, "seed": s.seed, "weight": s.weight,
         "angles": {"min_deg": s.theta_min_deg, "max_deg": s.theta_max_deg},
         "effects": {"weight": s.weight_effect, "rollover": s.rollover, "disorder": s.disorder},
-        "observables": {"floor": s.floor, "diagnostics": s.diagnostics, "stress": s.stress, "window": s.window,
-                        "force_distribution": s.force_distribution, "tail_from": s.tail_from,
-                        "chains": s.chains, "chain_factor": s.chain_factor, "network_piles": s.network_piles},
+        "observables": {**{k: v for o in _registry() for k, v in o.scene_dict(s).items()},
+                        "network_piles": s.network_piles},
         "solver": {"max_iterations": s.max_iterations},
         "run": {"backend": s.backend, "precision": s.precision, "batch": s.batch, "capacity": s.capacity,
                 "workers": s.workers, "strategy": s.strategy, "block_dim": s.block_dim,
@@ -323,8 +322,6 @@ def scene_to_dict(s: Scene) -> dict:
         d["observables"]["depths"] = list(s.depths)
     if s.tolerance is not None:
         d["solver"]["tolerance"] = s.tolerance
-    if s.geometry == "pile":
-        d["observables"]["widths"] = s.widths
     if s.geometry == "layer":
         d["layer"] = {"width": s.layer_width, "load": s.layer_load, "load_value": s.layer_load_value,
                       "load_site": s.layer_load_site}
@@ -371,18 +368,23 @@ class _Checker:
         return value
 
 
-def _observable_keys() -> list:
-    """(key, spec) of every registered observable's own [observables] keys (Observable.scene_keys)."""
+def _registry():
     from .observables import REGISTRY
 
-    return [(k, spec) for o in REGISTRY for k, spec in o.scene_keys.items()]
+    return REGISTRY
+
+
+def _observable_keys() -> list:
+    """(key, spec) of every registered observable's own [observables] keys (Observable.scene_keys)."""
+    return [(k, spec) for o in _registry() for k, spec in o.scene_keys.items()]
 
 
 def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
     if not isinstance(data, dict):
         raise SceneError(["a scene must be a table of keys"], source)
     problems = []
-    sections = {**_SECTIONS, "observables": _SECTIONS["observables"] | {k for k, _ in _observable_keys()}}
+    sections = {**_SECTIONS, "observables": _SECTIONS["observables"] | {k for k, _ in _observable_keys()}
+                | {k for o in _registry() for k in o.keys}}
     for key, value in data.items():
         if key in sections:
             if not isinstance(value, dict):
@@ -444,26 +446,16 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
         problems.append("effects.weight: false leaves nothing to carry; keep the weight "
                         "or put a top load on a layer (layer.load)")
 
-    widths = c.get("observables.widths", not is_layer, bool, None, "true or false")
-    if widths and is_layer:
-        problems.append("observables.widths: only for geometry = 'pile' (a layer's rows have a fixed width)")
-    floor = c.get("observables.floor", True, bool, None, "true or false")
-    diagnostics = c.get("observables.diagnostics", True, bool, None, "true or false")
-    stress = c.get("observables.stress", False, bool, None, "true or false")
-    if stress and model == "q":
-        problems.append("observables.stress: the q-model is scalar and has no stress tensor (use model = 'vector')")
-    window = c.get("observables.window", 20, int, pos_int, "an integer >= 1 (sites per window)")
-    force_distribution = c.get("observables.force_distribution", False, bool, None, "true or false")
+    # each observable reads and checks its own keys (observables/, Observable.scene_fields)
+    ctx = SimpleNamespace(model=model, geometry=geometry, problems=problems)
+    obs_fields = {}
+    for o in _registry():
+        obs_fields.update(o.scene_fields(c, ctx))
     depths = c.get("observables.depths", [], list, lambda v: len(v) > 0 and all(
         isinstance(d, int) and not isinstance(d, bool) and d >= 1 for d in v),
         "a non-empty list of integers >= 1 (rows from the top, 1 .. rows)")
     if rows is not None and any(d > rows for d in depths):
         problems.append(f"observables.depths: every depth must be in 1 .. {rows} (rows), got {depths!r}")
-    tail_from = c.get("observables.tail_from", 1.5, float, lambda v: math.isfinite(v) and 0 < v < 10,
-                      "a number between 0 and 10")
-    chains = c.get("observables.chains", False, bool, None, "true or false")
-    chain_factor = c.get("observables.chain_factor", 4.0, float, lambda v: math.isfinite(v) and v > 0,
-                         "a finite number > 0")
     network_piles = c.get("observables.network_piles", 0, int, lambda v: v >= 0, "an integer >= 0")
     extras = tuple((k, c.get(f"observables.{k}", default, kind, rule, allowed))
                    for k, (default, kind, rule, allowed) in _observable_keys())
@@ -538,9 +530,7 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
         name=name, rows=rows, description=description, model=model, geometry=geometry, runs=runs, seed=seed,
         weight=weight, theta_min_deg=tmin, theta_max_deg=tmax, layer_width=width, layer_load=load,
         layer_load_value=load_value, layer_load_site=load_site, weight_effect=weight_effect,
-        rollover=rollover, disorder=disorder, widths=widths, floor=floor, diagnostics=diagnostics,
-        stress=stress, window=window, force_distribution=force_distribution,
-        depths=tuple(sorted(set(depths))), tail_from=tail_from, chains=chains, chain_factor=chain_factor,
+        rollover=rollover, disorder=disorder, **obs_fields, depths=tuple(sorted(set(depths))),
         network_piles=network_piles,
         tolerance=tolerance, max_iterations=max_iterations, backend=backend, precision=precision,
         batch=batch, capacity=capacity, workers=workers, strategy=strategy, block_dim=block_dim, max_registers=max_registers, output_dir=output_dir, hdf5=hdf5, recording=recording,

@@ -223,6 +223,17 @@ class Observable:
     # [observables] keys of an observable that has no Scene field of its own: key -> (default, type,
     # rule or None, what is allowed); the one named `flag` turns it on (Scene.extras, Plan.extra)
     scene_keys: dict = {}
+    # the built-in observables' keys are Scene fields: `keys` names them, `scene_fields(c, ctx)` reads
+    # and checks them (c: the scene's checker, c.get(key, default, type, rule, allowed); ctx: the
+    # scene's model, geometry, and the problems list for checks across keys) and `scene_dict(scene)`
+    # writes them back
+    keys: tuple = ()
+
+    def scene_fields(self, c, ctx) -> dict:
+        return {}
+
+    def scene_dict(self, scene) -> dict:
+        return {}
 
     def enabled(self, plan) -> bool:
         if self.flag in type(plan).__dataclass_fields__:

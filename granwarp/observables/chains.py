@@ -19,6 +19,16 @@ from .base import Moments, Observable, Var, _attrs
 class ChainsObservable(Observable):
     name = "chains"
 
+    keys = ("chains", "chain_factor")
+
+    def scene_fields(self, c, ctx):
+        return {"chains": c.get("observables.chains", False, bool, None, "true or false"),
+                "chain_factor": c.get("observables.chain_factor", 4.0, float, lambda v: math.isfinite(v) and v > 0,
+                                      "a finite number > 0")}
+
+    def scene_dict(self, scene):
+        return {"chains": scene.chains, "chain_factor": scene.chain_factor}
+
     def figures(self):
         return [(fig_pile, ("net_row", "net_k", "net_f1", "net_f2", "net_pile"))]
     flag = "chains"

@@ -19,6 +19,14 @@ from .base import Moments, Observable, Var, _attrs, _pad
 class FloorObservable(Observable):
     name = "floor"
 
+    keys = ("floor",)
+
+    def scene_fields(self, c, ctx):
+        return {"floor": c.get("observables.floor", True, bool, None, "true or false")}
+
+    def scene_dict(self, scene):
+        return {"floor": scene.floor}
+
     def figures(self):
         return [(fig_floor, ("floor_fx", "floor_fy", "x"))]
     flag = "floor"

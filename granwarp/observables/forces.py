@@ -9,6 +9,7 @@ order).
 
 
 import functools
+import math
 from types import SimpleNamespace
 
 import numpy as np
@@ -61,6 +62,16 @@ def hist_edges() -> np.ndarray:
 
 class ForcesObservable(Observable):
     name = "forces"
+
+    keys = ("force_distribution", "tail_from")
+
+    def scene_fields(self, c, ctx):
+        return {"force_distribution": c.get("observables.force_distribution", False, bool, None, "true or false"),
+                "tail_from": c.get("observables.tail_from", 1.5, float, lambda v: math.isfinite(v) and 0 < v < 10,
+                                   "a number between 0 and 10")}
+
+    def scene_dict(self, scene):
+        return {"force_distribution": scene.force_distribution, "tail_from": scene.tail_from}
 
     def figures(self):
         return [(fig_pf, ("pf_linear", "pf_log", "depth"))]

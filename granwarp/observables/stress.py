@@ -21,6 +21,18 @@ from .base import Observable, Var, VectorMoments, _attrs, delta_method
 class StressObservable(Observable):
     name = "stress"
 
+    keys = ("stress", "window")
+
+    def scene_fields(self, c, ctx):
+        stress = c.get("observables.stress", False, bool, None, "true or false")
+        if stress and ctx.model == "q":
+            ctx.problems.append("observables.stress: the q-model is scalar and has no stress tensor (use model = 'vector')")
+        window = c.get("observables.window", 20, int, lambda v: v >= 1, "an integer >= 1 (sites per window)")
+        return {"stress": stress, "window": window}
+
+    def scene_dict(self, scene):
+        return {"stress": scene.stress, "window": scene.window}
+
     def figures(self):
         return [(fig_stress, ("sigma_xx", "sigma_yy", "sigma_xy", "stress_ratio", "window", "depth")),
                 (fig_mc, ("mc_ratio", "window", "depth"))]

@@ -16,6 +16,18 @@ from .base import Moments, Observable, Var, _attrs
 class WidthsObservable(Observable):
     name = "widths"
 
+    keys = ("widths",)
+
+    def scene_fields(self, c, ctx):
+        layer = ctx.geometry == "layer"
+        widths = c.get("observables.widths", not layer, bool, None, "true or false")
+        if widths and layer:
+            ctx.problems.append("observables.widths: only for geometry = 'pile' (a layer's rows have a fixed width)")
+        return {"widths": widths}
+
+    def scene_dict(self, scene):
+        return {"widths": scene.widths} if scene.geometry == "pile" else {}
+
     def figures(self):
         return [(fig_lambda, ("lambda_row", "lambda", "alpha_deg"))]
     flag = "widths"
