@@ -45,7 +45,8 @@ def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
 
     lat = lattice_funcs(periodic, plan.field)
     slot_k, angles = lat.slot_k, lat.draw_angles
-    Model, State, Outputs, Network, store_network = buffer_types(T)
+    bt = buffer_types(T)
+    Model, State, Outputs, Network, store_network = bt.Model, bt.State, bt.Outputs, bt.Network, bt.store_network
     rs = row_setup(T, periodic, plan.field, plan.rollover)
     setup_site, outward_site, add_site, settled_loads = rs.setup_site, rs.outward_site, rs.add_site, rs.settled_loads
     obs = observers(plan, T)

@@ -249,7 +249,8 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, 
     P = len(pile_ids)
     M = params.rows
     init_k, sweep_k = pile_kernels(plan)
-    Model, State, Outputs, Network, _ = buffer_types(T)
+    bt = buffer_types(T)
+    Model, State, Outputs, Network = bt.Model, bt.State, bt.Outputs, bt.Network
 
     def empty(shape, dtype, used=True):
         # an unused buffer is a placeholder of the right rank: the code that would touch it is compiled out

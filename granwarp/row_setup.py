@@ -37,7 +37,8 @@ def row_setup(T, periodic: bool, field_mode: str, rollover: bool):
     zero = T(0.0)
     lat = lattice_funcs(periodic, field_mode)
     slot_k, draw_angles = lat.slot_k, lat.draw_angles
-    Model, State = buffer_types(T).Model, buffer_types(T).State
+    bt = buffer_types(T)
+    Model, State = bt.Model, bt.State
     solver = make_row_solver(T, periodic)
 
     @wp.func

@@ -25,7 +25,8 @@ from .site import contact_pushes, push_residual
 def make_row_solver(T, periodic: bool):
     zero = T(0.0)
 
-    _, left_of, right_of, _, _ = lattice_funcs(periodic, "constant")
+    lat = lattice_funcs(periodic, "constant")
+    left_of, right_of = lat.left_of, lat.right_of
 
     @wp.func
     def push_left_of(p: int, t: int, s0: int, n: int, R: wp.array2d(dtype=T)) -> T:

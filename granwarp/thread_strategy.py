@@ -39,7 +39,8 @@ def pile_kernels(plan: Plan):
 
     lat = lattice_funcs(periodic, plan.field)
     slot_k, draw_angles = lat.slot_k, lat.draw_angles
-    Model, State, Outputs, Network, store_network = buffer_types(T)
+    bt = buffer_types(T)
+    Model, State, Outputs, Network, store_network = bt.Model, bt.State, bt.Outputs, bt.Network, bt.store_network
     rs = row_setup(T, periodic, plan.field, plan.rollover)
     setup_site, outward_site, add_site, settled_loads = rs.setup_site, rs.outward_site, rs.add_site, rs.settled_loads
     obs = observers(plan, T)

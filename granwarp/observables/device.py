@@ -79,11 +79,13 @@ def observers(plan, T) -> SimpleNamespace:
     """The plan's observables, composed into the functions a strategy calls (see the module's text)."""
     from . import REGISTRY
 
-    Model, State, Outputs, _, _ = buffer_types(T)
+    bt = buffer_types(T)
+    Model, State, Outputs = bt.Model, bt.State, bt.Outputs
     ctx = contexts(T)
     RowCtx, SiteCtx = ctx.RowCtx, ctx.SiteCtx
     periodic = plan.geometry == "layer"
-    slot_k, _, _, _, is_inner = lattice_funcs(periodic, plan.field)
+    lat = lattice_funcs(periodic, plan.field)
+    slot_k, is_inner = lat.slot_k, lat.is_inner
     rs = row_setup(T, periodic, plan.field, plan.rollover)
     q_model = plan.model == "q"
 
