@@ -24,11 +24,7 @@ import functools
 
 import warp as wp
 
-from .buffers import buffer_types, dtype_of
-from .lattice import lattice_funcs
-from .observables.device import observers
-from .row_setup import row_setup
-from .row_solver import make_row_solver
+from .strategy_parts import strategy_parts
 from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Plan
 from .site import bond_forces, push_residual
 
@@ -38,20 +34,11 @@ from .site import bond_forces, push_residual
 def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
     if plan.model != "vector":
         raise ValueError("the block strategy runs the vector model")
-    T = dtype_of(plan)
+    P = strategy_parts(plan)
     BD = block_dim
-    periodic = plan.geometry == "layer"
-    zero = T(0.0)
-
-    lat = lattice_funcs(periodic, plan.field)
-    slot_k, angles = lat.slot_k, lat.draw_angles
-    bt = buffer_types(T)
-    Model, State, Outputs, Network, store_network = bt.Model, bt.State, bt.Outputs, bt.Network, bt.store_network
-    rs = row_setup(T, periodic, plan.field, plan.rollover)
-    setup_site, outward_site, add_site, settled_loads = rs.setup_site, rs.outward_site, rs.add_site, rs.settled_loads
-    obs = observers(plan, T)
+    T, periodic, zero, solver, obs = P.T, P.periodic, P.zero, P.solver, P.obs
+    Model, State, Outputs, Network = P.Model, P.State, P.Outputs, P.Network
     NM = obs.NM
-    solver = make_row_solver(T, periodic)
     contact = solver.update_contact
     r_left = solver.push_left_of
     l_right = solver.push_right_of
@@ -115,12 +102,12 @@ def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
             j = int(lane)
             while j < n:
                 s = s0 + j
-                a1, a2, good = angles(pid, r, slot_k(s, par, m.cap), m.seed, m.theta_min, m.theta_span,
+                a1, a2, good = P.draw_angles(pid, r, P.slot_k(s, par, m.cap), m.seed, m.theta_min, m.theta_span,
                                       m.field1, m.field2, m.field_half)
                 if good == 0:
                     bad = 1
                 V = st.V[p, cur + s]
-                setup_site(p, s, V, a1, a2, st)
+                P.setup_site(p, s, V, a1, a2, st)
                 local_max = wp.max(local_max, V)
                 j += BD
             vmax = barrier_max(local_max)
@@ -166,7 +153,7 @@ def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
                         rel_res = wp.float64(res / vmax)
                         status = 1
                         if wp.static(not periodic):
-                            code, grow, sb, a1, a2 = outward_site(p, pid, r, par, s0, n, tolv, m, st)
+                            code, grow, sb, a1, a2 = P.outward_site(p, pid, r, par, s0, n, tolv, m, st)
                             if code != 0:
                                 status = 2
                                 ok = 0
@@ -175,7 +162,7 @@ def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
                                     st.err_row[p] = r
                             elif grow != 0:
                                 if lane == 0:
-                                    add_site(p, cur, sb, W, a1, a2, st)
+                                    P.add_site(p, cur, sb, W, a1, a2, st)
                                 n = n + 1
                                 if grow < 0:
                                     s0 = s0 - 1
@@ -229,8 +216,8 @@ def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
                 j = int(lane)
                 while j < n:
                     s = s0 + j
-                    V, gx, Rs, Ls = settled_loads(p, j, s0, n, cur, st)
-                    c1, s1, c2, s2 = rs.bond_trig(p, s, st)
+                    V, gx, Rs, Ls = P.settled_loads(p, j, s0, n, cur, st)
+                    c1, s1, c2, s2 = P.bond_trig(p, s, st)
                     f1, f2 = bond_forces(V, gx, c1, s1, c2, s2)
                     st.F1[p, s] = f1
                     st.F2[p, s] = f2
@@ -239,7 +226,7 @@ def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
                         c = obs.make_site(rc, j, s, V, gx, Rs, Ls, f1, f2, c1, s1, c2, s2)
                         sums, maxs = obs.site(c, m, st, out, sums, maxs)
                     if wp.static(plan.network):
-                        store_network(net, p, r - r_begin, j, V, st.Ax[p, cur + s], f1, f2, Rs, Ls)
+                        P.store_network(net, p, r - r_begin, j, V, st.Ax[p, cur + s], f1, f2, Rs, Ls)
                     j += BD
                 total_f = barrier_sum(fsum)
                 if not wp.isfinite(total_f):

@@ -19,31 +19,18 @@ import functools
 
 import warp as wp
 
-from .buffers import buffer_types, dtype_of
 from .field import STREAM_Q, site_key, site_uniform
-from .lattice import lattice_funcs
-from .observables.device import observers
+from .strategy_parts import strategy_parts
 from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Plan
-from .row_setup import row_setup
-from .row_solver import make_row_solver
 from .site import bond_forces
 
 
 @functools.cache
 def pile_kernels(plan: Plan):
-    T = dtype_of(plan)
-    periodic = plan.geometry == "layer"
-    solver = make_row_solver(T, periodic)
-    zero = T(0.0)
+    P = strategy_parts(plan)
+    T, periodic, zero, solver, obs = P.T, P.periodic, P.zero, P.solver, P.obs
+    Model, State, Outputs, Network = P.Model, P.State, P.Outputs, P.Network
     q_model = plan.model == "q"
-
-    lat = lattice_funcs(periodic, plan.field)
-    slot_k, draw_angles = lat.slot_k, lat.draw_angles
-    bt = buffer_types(T)
-    Model, State, Outputs, Network, store_network = bt.Model, bt.State, bt.Outputs, bt.Network, bt.store_network
-    rs = row_setup(T, periodic, plan.field, plan.rollover)
-    setup_site, outward_site, add_site, settled_loads = rs.setup_site, rs.outward_site, rs.add_site, rs.settled_loads
-    obs = observers(plan, T)
     keep_forces = obs.keeps_row_forces
 
     @wp.kernel(module="unique", enable_backward=False)
@@ -98,12 +85,12 @@ def pile_kernels(plan: Plan):
                 s = s0 + j
                 V = st.V[p, cur + s]
                 if wp.static(not q_model):
-                    a1, a2, ok = draw_angles(pid, r, slot_k(s, par, m.cap), m.seed, m.theta_min, m.theta_span,
+                    a1, a2, ok = P.draw_angles(pid, r, P.slot_k(s, par, m.cap), m.seed, m.theta_min, m.theta_span,
                                              m.field1, m.field2, m.field_half)
                     if ok == 0:
                         st.err_code[p] = ERR_FIELD
                         st.err_row[p] = r
-                    setup_site(p, s, V, a1, a2, st)
+                    P.setup_site(p, s, V, a1, a2, st)
                 vmax = wp.max(vmax, V)
             if not wp.isfinite(vmax):
                 st.err_code[p] = ERR_NONFINITE
@@ -127,13 +114,13 @@ def pile_kernels(plan: Plan):
                         status = 1
                         if wp.static(not periodic):
                             # buttresses: an end that pushes outward above tolerance gets a neighbour
-                            code, grow, sb, a1, a2 = outward_site(p, pid, r, par, s0, n, tolv, m, st)
+                            code, grow, sb, a1, a2 = P.outward_site(p, pid, r, par, s0, n, tolv, m, st)
                             if code != 0:
                                 st.err_code[p] = code
                                 st.err_row[p] = r
                                 status = 2
                             elif grow != 0:
-                                add_site(p, cur, sb, W, a1, a2, st)
+                                P.add_site(p, cur, sb, W, a1, a2, st)
                                 n = n + 1
                                 if grow < 0:
                                     s0 = s0 - 1
@@ -178,7 +165,7 @@ def pile_kernels(plan: Plan):
                     maxs = obs.vecM()
                 for j in range(n):
                     s = s0 + j
-                    V, gx, Rs, Ls = settled_loads(p, j, s0, n, cur, st)
+                    V, gx, Rs, Ls = P.settled_loads(p, j, s0, n, cur, st)
                     c1 = zero
                     s1 = T(1.0)
                     c2 = zero
@@ -190,11 +177,11 @@ def pile_kernels(plan: Plan):
                         # 1 - q down-right, as vertical "bonds"; q is keyed like the angles
                         q = T(0.5)
                         if wp.static(plan.field == "hash"):
-                            q = T(site_uniform(site_key(m.seed, pid, r, slot_k(s, par, m.cap)), STREAM_Q))
+                            q = T(site_uniform(site_key(m.seed, pid, r, P.slot_k(s, par, m.cap)), STREAM_Q))
                         f1 = q * V
                         f2 = V - f1
                     else:
-                        c1, s1, c2, s2 = rs.bond_trig(p, s, st)
+                        c1, s1, c2, s2 = P.bond_trig(p, s, st)
                         f1, f2 = bond_forces(V, gx, c1, s1, c2, s2)
                     check = check + f1 + f2
                     if not last:
@@ -214,7 +201,7 @@ def pile_kernels(plan: Plan):
                         c = obs.make_site(rc, j, s, V, gx, Rs, Ls, f1, f2, c1, s1, c2, s2)
                         sums, maxs = obs.site(c, m, st, out, sums, maxs)
                     if wp.static(plan.network):
-                        store_network(net, p, r - r_begin, j, V, st.Ax[p, cur + s], f1, f2, Rs, Ls)
+                        P.store_network(net, p, r - r_begin, j, V, st.Ax[p, cur + s], f1, f2, Rs, Ls)
                 if wp.static(obs.has_hooks):
                     rc.total_f = check
                 if wp.static(obs.has_site):
