@@ -1,0 +1,32 @@
+#!/bin/bash
+# One GPU session's measurements on the lent device machine (../shared/DEVICE.md), after Warp is staged
+# in /root/stage (call 1 copies .devstage/warp.tar.xz.part-aa there; call 2 runs `stage` first):
+#
+#   bash benchmarks/gpu_session.sh [stage] test            # tests/test_gpu.py, the exact-sum GPU path first
+#   bash benchmarks/gpu_session.sh [stage] tune [ARGS...]  # benchmarks/gpu_tune.py on this tree
+#   bash benchmarks/gpu_session.sh tune-old DIR [ARGS...]  # the same on an older tree copied to DIR
+#                                                          # (untracked, inside the repository, so it travels)
+# Logs and results go under $OUT. Each step has its own timeout inside the 600 s a call may run.
+set -u
+if [ "${1:-}" = stage ]; then
+  cp .devstage/warp.tar.xz.part-ab /root/stage/ && (cd /root/stage && cat warp.tar.xz.part-* | xz -d | tar -x && rm warp.tar.xz.part-*)
+  shift
+fi
+test -d /root/stage/warp || { echo "no Warp in /root/stage: stage it first (../shared/DEVICE.md)"; exit 3; }
+nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
+ROOT=$PWD
+mode=${1:-test}; shift || true
+case $mode in
+  test)
+    (export PYTHONPATH=/root/stage:$ROOT
+     timeout 60 python -m pytest -q tests/test_gpu.py::test_exact_sums_on_the_gpu_are_the_cpu_bits -p no:cacheprovider 2>&1 | tail -5
+     timeout 200 python -m pytest -q tests/test_gpu.py -k "not exact" -p no:cacheprovider --durations=5 2>&1 | tail -20) | tee "$OUT/test_gpu.log" ;;
+  tune)
+    mkdir -p "$OUT/new"
+    PYTHONPATH=/root/stage:$ROOT timeout 400 python benchmarks/gpu_tune.py --out "$OUT/new" "$@" 2>&1 | tee "$OUT/new/tune.log" ;;
+  tune-old)
+    old=$1; shift
+    mkdir -p "$OUT/old"
+    (cd "$old" && PYTHONPATH=/root/stage:$PWD timeout 400 python benchmarks/gpu_tune.py --out "$OUT/old" "$@" 2>&1 | tee "$OUT/old/tune.log") ;;
+  *) echo "unknown step $mode (test, tune, tune-old)"; exit 2 ;;
+esac
