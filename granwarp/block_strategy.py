@@ -248,7 +248,7 @@ def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
                     sums2 = obs.vecS2()
                     j = int(lane)
                     while j < n:
-                        sums2 = obs.site2(obs.site_context(rc, j, st), m, st, out, sums2)
+                        sums2 = obs.site2(obs.bond_site(rc, j, st), m, st, out, sums2)
                         j += BD
                     tot2 = wp.tile_sum(wp.tile(sums2, preserve_type=True))[0]
                     if lane == 0:

@@ -209,7 +209,7 @@ def pile_kernels(plan: Plan):
                 if wp.static(obs.has_pass2):
                     sums2 = obs.vecS2()
                     for j in range(n):
-                        sums2 = obs.site2(obs.site_context(rc, j, st), m, st, out, sums2)
+                        sums2 = obs.site2(obs.bond_site(rc, j, st), m, st, out, sums2)
                     obs.row_end2(rc, m, st, out, sums2)
                 if wp.static(obs.has_segments):
                     obs.segments(rc, 0, 1, m, st, out)

@@ -195,7 +195,8 @@ class Observable:
             maxs[at.m + i] (i < n_maxs); per-site writes to its own arrays are fine here;
         row_end(rc, m, st, out, sums, maxs): once per row with the row's reduced sums and maxima;
         site2 / row_end2: the same over sums2[at.s2 + i] (i < n_sums2), in a second pass that knows the
-            row's total bond force rc.total_f (the bond forces are read back from st.F1, st.F2);
+            row's total bond force rc.total_f; its sites carry only j, s, k, inner, V, f1 and f2 (read
+            back from the stored row), the rest zero;
         seg_bounds(rc, m, out) -> (first, last), seg_sites(rc, w, first, m, out) -> (j0, j1),
         seg_of(c, m, out) -> int, seg_add(c, w, m, st, out): a pass over segments w of the row, each
             summing its sites (those of [j0, j1) with seg_of == w) in site order: deterministic in

@@ -8,7 +8,8 @@ A strategy (thread_strategy.py, block_strategy.py) never names an observable. Pe
 3. reduces them over the row (thread: already one thread; block: tile sums and maxima over the lanes)
    and calls `obs.row_end` once;
 4. with `obs.has_pass2`, does the same over `sums2` in a second site pass that knows the row's total
-   bond force (the sites rebuilt by `obs.site_context` from the stored row);
+   bond force (its sites, `obs.bond_site`, carry only their place, V and bond forces, read back from the
+   stored row);
 5. with `obs.has_segments`, runs `obs.segments(rc, start, step, ...)`: segments start, start + step, ...
    of every segmented observable, each summing its sites in order (thread: 0, 1; block: lane, block_dim).
 Everything is composed at build time from the plan's observables only (closures over `wp.func`s), so
@@ -234,6 +235,15 @@ def observers(plan, T) -> SimpleNamespace:
             c1, s1, c2, s2 = rs.bond_trig(rc.p, s, st)
         return make_site(rc, j, s, V, gx, Rs, Ls, st.F1[rc.p, s], st.F2[rc.p, s], c1, s1, c2, s2)
 
+    @wp.func
+    def bond_site(rc: RowCtx, j: int, st: State) -> SiteCtx:
+        # the second pass's site: its place, V and bond forces from the stored row; its angles, gx and
+        # pushes are not rebuilt (zero): that pass runs on every row, and a full site_context would
+        # redo the settled loads and four cos/sin per site for hooks that read only the bond forces
+        s = rc.s0 + j
+        z = T(0.0)
+        return make_site(rc, j, s, st.V[rc.p, rc.cur + s], z, z, z, st.F1[rc.p, s], st.F2[rc.p, s], z, z, z, z)
+
     # ---- the segment passes, one per segmented observable ----
 
     def segment_pass(h):
@@ -277,5 +287,5 @@ def observers(plan, T) -> SimpleNamespace:
         row_start=chain_row_start(having("row_start")), site=chain_site(having("site")),
         row_end=chain_row_end(having("row_end")), site2=chain_site2(having("site2")),
         row_end2=chain_row_end2(having("row_end2")), segments=chain_segments(seg_hooks),
-        row_ctx=row_ctx, make_site=make_site, site_context=site_context,
+        row_ctx=row_ctx, make_site=make_site, site_context=site_context, bond_site=bond_site,
     )
