@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 import sys
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -188,10 +188,6 @@ def v_scale_for(plan: Plan, params: Params, r: int) -> float:
     return (r + 2) * W / 2
 
 
-def _empty(shape, dtype, device):
-    return wp.zeros(shape, dtype=dtype, device=device)
-
-
 def run_batch(
     plan: Plan,
     params: Params,
@@ -252,20 +248,6 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, 
     bt = buffer_types(T)
     Model, State, Outputs, Network = bt.Model, bt.State, bt.Outputs, bt.Network
 
-    def empty(shape, dtype, used=True):
-        # an unused buffer is a placeholder of the right rank: the code that would touch it is compiled out
-        return _empty(shape if used else (1,) * len(shape), dtype, device)
-
-    st = State()
-    st.V, st.Ax = empty((P, 2 * cap), T), empty((P, 2 * cap), T)
-    st.t1, st.t2, st.hi, st.lo, st.R, st.L = (empty((P, cap), T) for _ in range(6))
-    # the row's bond forces, for the block strategy and for observables that read them after the site pass
-    keep = strategy == "block" or any(o.reads_row_forces and o.enabled(plan) for o in REGISTRY)
-    st.F1, st.F2 = empty((P, cap), T, keep), empty((P, cap), T, keep)
-    st.s0, st.n = empty(P, wp.int32), empty(P, wp.int32)
-    st.err_code, st.err_row = empty(P, wp.int32), empty(P, wp.int32)
-    st.err_value, st.res_max = empty(P, wp.float64), empty(P, wp.float64)
-
     D = len(params.depths)
     depths_used = uses_depths(plan)
     if depths_used and D == 0:
@@ -276,6 +258,17 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, 
     v_scale = np.array([v_scale_for(plan, params, r) for r in params.depths] or [1.0])
     setup = BatchSetup(plan=plan, params=params, P=P, M=M, D=D, cap=cap, T=T, device=device, v_scale=v_scale,
                        force_scale=force_scale)
+    empty = setup.empty
+
+    st = State()
+    st.V, st.Ax = empty((P, 2 * cap), T), empty((P, 2 * cap), T)
+    st.t1, st.t2, st.hi, st.lo, st.R, st.L = (empty((P, cap), T) for _ in range(6))
+    # the row's bond forces, for the block strategy and for observables that read them after the site pass
+    keep = strategy == "block" or any(o.reads_row_forces and o.enabled(plan) for o in REGISTRY)
+    st.F1, st.F2 = empty((P, cap), T, keep), empty((P, cap), T, keep)
+    st.s0, st.n = empty(P, wp.int32), empty(P, wp.int32)
+    st.err_code, st.err_row = empty(P, wp.int32), empty(P, wp.int32)
+    st.err_value, st.res_max = empty(P, wp.float64), empty(P, wp.float64)
 
     out_b = Outputs()
     out_b.widths = empty((P, M), wp.int32)   # always: the pile's shape, and the sites solved
