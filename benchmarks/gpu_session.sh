@@ -3,9 +3,12 @@
 # in /root/stage (call 1 copies .devstage/warp.tar.xz.part-aa there; call 2 runs `stage` first):
 #
 #   bash benchmarks/gpu_session.sh [stage] test            # tests/test_gpu.py, the exact-sum GPU path first
+#   bash benchmarks/gpu_session.sh [stage] exact           # only the exact-sum GPU test
 #   bash benchmarks/gpu_session.sh [stage] tune [ARGS...]  # benchmarks/gpu_tune.py on this tree
 #   bash benchmarks/gpu_session.sh tune-old DIR [ARGS...]  # the same on an older tree copied to DIR
 #                                                          # (untracked, inside the repository, so it travels)
+#   bash benchmarks/gpu_session.sh [stage] profile [ROWS PILES]  # phases timed, then Nsight Compute on the
+#                                                          # plain rows' kernel at depth (gpu_profile.py)
 # Logs and results go under $OUT. Each step has its own timeout inside the 600 s a call may run.
 set -u
 if [ "${1:-}" = stage ]; then
@@ -21,6 +24,8 @@ case $mode in
     (export PYTHONPATH=/root/stage:$ROOT
      timeout 60 python -m pytest -q tests/test_gpu.py::test_exact_sums_on_the_gpu_are_the_cpu_bits -p no:cacheprovider 2>&1 | tail -5
      timeout 200 python -m pytest -q tests/test_gpu.py -k "not exact" -p no:cacheprovider --durations=5 2>&1 | tail -20) | tee "$OUT/test_gpu.log" ;;
+  exact)
+    PYTHONPATH=/root/stage:$ROOT timeout 90 python -m pytest -q tests/test_gpu.py::test_exact_sums_on_the_gpu_are_the_cpu_bits -p no:cacheprovider 2>&1 | tail -5 | tee "$OUT/test_exact.log" ;;
   tune)
     mkdir -p "$OUT/new"
     PYTHONPATH=/root/stage:$ROOT timeout 400 python benchmarks/gpu_tune.py --out "$OUT/new" "$@" 2>&1 | tee "$OUT/new/tune.log" ;;
@@ -28,5 +33,21 @@ case $mode in
     old=$1; shift
     mkdir -p "$OUT/old"
     (cd "$old" && PYTHONPATH=/root/stage:$PWD timeout 400 python benchmarks/gpu_tune.py --out "$OUT/old" "$@" 2>&1 | tee "$OUT/old/tune.log") ;;
-  *) echo "unknown step $mode (test, tune, tune-old)"; exit 2 ;;
+  profile)
+    rows=${1:-2000}; piles=${2:-396}
+    export PYTHONPATH=/root/stage:$ROOT
+    timeout 150 python benchmarks/gpu_profile.py --rows "$rows" --piles "$piles" --phases --out "$OUT" 2>&1 | tee "$OUT/phases.log"
+    NCU=$(command -v ncu || ls /usr/local/cuda*/bin/ncu /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)
+    if [ -z "$NCU" ]; then echo "no ncu here"; exit 0; fi
+    timeout 300 "$NCU" -k regex:block_sweep --launch-count 1 --import-source yes \
+      --section LaunchStats --section Occupancy --section SpeedOfLight --section MemoryWorkloadAnalysis \
+      --section MemoryWorkloadAnalysis_Tables --section WarpStateStats --section SchedulerStats \
+      --section InstructionStats --section SourceCounters -o "$OUT/sweep" \
+      python benchmarks/gpu_profile.py --rows "$rows" --piles "$piles" > "$OUT/ncu_run.log" 2>&1
+    tail -3 "$OUT/ncu_run.log"
+    "$NCU" -i "$OUT/sweep.ncu-rep" --print-details all > "$OUT/ncu_details.txt" 2>&1
+    "$NCU" -i "$OUT/sweep.ncu-rep" --page raw --csv > "$OUT/ncu_raw.csv" 2>&1
+    "$NCU" -i "$OUT/sweep.ncu-rep" --page source --csv --print-source sass > "$OUT/ncu_sass.csv" 2>"$OUT/ncu_sass.err"
+    grep -E "Registers Per|Achieved Occupancy|Theoretical Occupancy|Memory Throughput|DRAM Throughput|L1/TEX Hit|L2 Hit|Warp Cycles Per Issued|Stall|Issued Warp|Duration" "$OUT/ncu_details.txt" | head -60 ;;
+  *) echo "unknown step $mode (test, exact, tune, tune-old, profile)"; exit 2 ;;
 esac

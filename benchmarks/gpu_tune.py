@@ -2,7 +2,8 @@
 
     python benchmarks/gpu_tune.py --configs 128:0,128:128,128:96,128:64 [--paper] [--out DIR]
 
-A config is BLOCK_DIM:MAX_REGISTERS (0: nvcc's choice). For each config:
+A config is BLOCK_DIM:MAX_REGISTERS (0: nvcc's choice), timed for each of --sweeps (the block
+strategy's ways of passing a solved push along a lane's run). For each config:
 1. the compiled kernel's registers per thread and local (spill) memory, from
    wp.get_cuda_kernel_properties, and the occupancy they allow;
 2. a 300-row, 8-pile ensemble with every observable against the CPU thread strategy: the same rows,
@@ -43,6 +44,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--configs", default="128:0,128:128,128:96,128:64")
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--sweeps", default="", help="block_strategy.SWEEPS variants to time per config "
+                    "(comma-separated; default: the current SWEEP only)")
     ap.add_argument("--size", default="2000x2000", help="ROWSxPILES timed per config")
     ap.add_argument("--paper", action="store_true")
     ap.add_argument("--paper-precisions", default="float64,float32")
@@ -54,6 +57,7 @@ def main() -> None:
     import warp as wp
 
     gw.engine.init_warp()
+    import granwarp.block_strategy as bs
     from granwarp.block_strategy import block_kernel
 
     dev = wp.get_device("cuda:0")
@@ -66,8 +70,11 @@ def main() -> None:
 
     ref = gw.simulate(scene(300, 8, "cpu", extra='strategy = "thread"\n'), networks=8)
     rows, piles = (int(x) for x in a.size.split("x"))
-    for cfg in a.configs.split(","):
-        bd, regs = (int(x) for x in cfg.split(":"))
+    sweeps = a.sweeps.split(",") if a.sweeps else [bs.SWEEP]
+    for cfg in [f"{c}:{w}" for c in a.configs.split(",") for w in sweeps]:
+        bd, regs, sweep = cfg.split(":")
+        bd, regs = int(bd), int(regs)
+        bs.SWEEP = sweep
         extra = f"block_dim = {bd}\nmax_registers = {regs}\n"
         s = scene(rows, piles, "cuda", extra=extra)
         t0 = time.perf_counter()
@@ -81,7 +88,7 @@ def main() -> None:
             res = gw.simulate(s)
             times.append(res.wall_time)
         med = statistics.median(times)
-        row = {"block_dim": bd, "max_registers": regs, "build_s": build, **props, "check_same_rows": same,
+        row = {"block_dim": bd, "max_registers": regs, "sweep": sweep, "build_s": build, **props, "check_same_rows": same,
                "check_force_rel": worst, "times_s": times, "median_s": med,
                "gsites_per_s": res.sites / med / 1e9, "lambda": res.lambda_}
         report["configs"][cfg] = row
@@ -90,8 +97,9 @@ def main() -> None:
             f"({', '.join(f'{t:.3f}' for t in times)}), {res.sites / med / 1e9:.2f} G sites/s")
         save()
     best = min(report["configs"].values(), key=lambda r: r["median_s"] if r["check_same_rows"] else 1e9)
-    log(f"best: block_dim {best['block_dim']}, max_registers {best['max_registers']}")
-    report["best"] = [best["block_dim"], best["max_registers"]]
+    log(f"best: block_dim {best['block_dim']}, max_registers {best['max_registers']}, sweep {best['sweep']}")
+    report["best"] = [best["block_dim"], best["max_registers"], best["sweep"]]
+    bs.SWEEP = best["sweep"]
     save()
     if a.paper:
         cases = [(prec, None) for prec in a.paper_precisions.split(",")]

@@ -26,12 +26,29 @@ import warp as wp
 
 from .strategy_parts import strategy_parts
 from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Plan
-from .site import bond_forces, push_residual
+from .site import bond_forces, contact_pushes, push_residual
 
+
+
+# How a lane runs its contacts. "reload": each contact reads its inputs from the row buffers, including
+# the push the contact before it just stored (the earlier code); "carry": that push stays in a
+# register; "lean": every value a contact shares with the next (the push, the shared site's Ax) stays
+# in registers, the next contact's inputs are loaded before this contact's store, and the forward
+# sweep does not store the L pushes that the backward sweep overwrites before anything reads them.
+# All three give the same bits; they are kept to be timed against each other on a GPU
+# (benchmarks/gpu_tune.py --sweeps).
+SWEEP = "lean"
+SWEEPS = ("lean", "carry", "reload")
+
+
+def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
+    return _block_kernel(plan, block_dim, max_registers, SWEEP)
 
 
 @functools.cache
-def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
+def _block_kernel(plan: Plan, block_dim: int, max_registers: int, sweep: str):
+    if sweep not in SWEEPS:
+        raise ValueError(f"sweep must be one of {SWEEPS}, not {sweep!r}")
     if plan.model != "vector":
         raise ValueError("the block strategy runs the vector model")
     P = strategy_parts(plan)
@@ -40,6 +57,7 @@ def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
     Model, State, Outputs, Network = P.Model, P.State, P.Outputs, P.Network
     NM = obs.NM
     contact = solver.update_contact
+    values = solver.contact_values
     r_left = solver.push_left_of
     l_right = solver.push_right_of
 
@@ -54,6 +72,137 @@ def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
         if t < c_hi - 1:
             Lr = l_right(p, t, s0, n, st.L)
         contact(p, t, s0, n, base, Rl, Lr, st.Ax, st.hi, st.lo, st.R, st.L)
+
+    @wp.func
+    def run_forward(p: int, c_lo: int, c_hi: int, rb: T, lb: T, s0: int, n: int, base: int, st: State):
+        # left to right: contact t's left push is the R that contact t - 1 of this run just solved
+        Rl = rb
+        for t in range(c_lo, c_hi):
+            Lr = lb
+            if t < c_hi - 1:
+                Lr = l_right(p, t, s0, n, st.L)
+            Ra, Lb = values(p, t, s0, n, base, Rl, Lr, st.Ax, st.hi, st.lo, st.R, st.L)
+            Rl = Ra
+
+    @wp.func
+    def run_backward(p: int, c_lo: int, c_hi: int, rb: T, lb: T, s0: int, n: int, base: int, st: State):
+        # right to left: contact t's right push is the L that contact t + 1 just solved
+        Lr = lb
+        for i in range(c_hi - c_lo):
+            t = c_hi - 1 - i
+            Rl = rb
+            if t > c_lo:
+                Rl = r_left(p, t, s0, n, st.R)
+            Ra, Lb = values(p, t, s0, n, base, Rl, Lr, st.Ax, st.hi, st.lo, st.R, st.L)
+            Lr = Lb
+
+    @wp.func
+    def wrap(b: int, n: int) -> int:
+        if wp.static(periodic):
+            return b % n
+        return b
+
+    @wp.func
+    def lean_forward(p: int, c_lo: int, c_hi: int, rb: T, lb: T, s0: int, n: int, base: int, st: State):
+        # the registers hold contact t's inputs at the top of each step: its left site a = t (Ax, hi),
+        # its right site b (Ax, lo) and the outer pushes Rl (carried) and Lr
+        ax_a = zero
+        hi_a = zero
+        if c_lo >= 0:
+            ax_a = st.Ax[p, base + s0 + c_lo]
+            hi_a = st.hi[p, s0 + c_lo]
+        b0 = wrap(c_lo + 1, n)
+        ax_b = zero
+        lo_b = zero
+        if b0 < n:
+            ax_b = st.Ax[p, base + s0 + b0]
+            lo_b = st.lo[p, s0 + b0]
+        Lr = lb
+        if c_lo < c_hi - 1:
+            Lr = l_right(p, c_lo, s0, n, st.L)
+        Rl = rb
+        for t in range(c_lo, c_hi):
+            b = wrap(t + 1, n)
+            u = zero
+            v = zero
+            if t >= 0:
+                u = ax_a + Rl - hi_a
+            if b < n:
+                v = -ax_b + Lr - lo_b
+            Ra = zero
+            if t >= 0 and b < n:
+                Ra, Lb = contact_pushes(u, v)
+            elif t >= 0:
+                Ra = wp.max(zero, u)
+            if t + 1 < c_hi:
+                # the next contact's left site is b (inside the row: t + 1 < c_hi <= n on a line)
+                bn = wrap(t + 2, n)
+                ax_a = ax_b
+                hi_a = st.hi[p, s0 + b]
+                ax_b = zero
+                lo_b = zero
+                if bn < n:
+                    ax_b = st.Ax[p, base + s0 + bn]
+                    lo_b = st.lo[p, s0 + bn]
+                Lr = lb
+                if t + 1 < c_hi - 1:
+                    Lr = l_right(p, t + 1, s0, n, st.L)
+            if t >= 0:
+                st.R[p, s0 + t] = Ra
+            Rl = Ra
+
+    @wp.func
+    def lean_backward(p: int, c_lo: int, c_hi: int, rb: T, lb: T, s0: int, n: int, base: int, st: State):
+        t0 = c_hi - 1
+        b0 = wrap(t0 + 1, n)
+        ax_b = zero
+        lo_b = zero
+        if b0 < n:
+            ax_b = st.Ax[p, base + s0 + b0]
+            lo_b = st.lo[p, s0 + b0]
+        ax_a = zero
+        hi_a = zero
+        if t0 >= 0:
+            ax_a = st.Ax[p, base + s0 + t0]
+            hi_a = st.hi[p, s0 + t0]
+        Rl = rb
+        if t0 > c_lo:
+            Rl = r_left(p, t0, s0, n, st.R)
+        Lr = lb
+        for i in range(c_hi - c_lo):
+            t = c_hi - 1 - i
+            b = wrap(t + 1, n)
+            u = zero
+            v = zero
+            if t >= 0:
+                u = ax_a + Rl - hi_a
+            if b < n:
+                v = -ax_b + Lr - lo_b
+            Ra = zero
+            Lb = zero
+            if t >= 0 and b < n:
+                Ra, Lb = contact_pushes(u, v)
+            elif t >= 0:
+                Ra = wp.max(zero, u)
+            else:
+                Lb = wp.max(zero, v)
+            if t - 1 >= c_lo:
+                # the next contact's right site is t (so t >= 0)
+                ax_b = ax_a
+                lo_b = st.lo[p, s0 + t]
+                ax_a = zero
+                hi_a = zero
+                if t - 1 >= 0:
+                    ax_a = st.Ax[p, base + s0 + t - 1]
+                    hi_a = st.hi[p, s0 + t - 1]
+                Rl = rb
+                if t - 1 > c_lo:
+                    Rl = r_left(p, t - 1, s0, n, st.R)
+            if t >= 0:
+                st.R[p, s0 + t] = Ra
+            if b < n:
+                st.L[p, s0 + b] = Lb
+            Lr = Lb
 
     @wp.func
     def barrier_max(x: T) -> T:
@@ -192,10 +341,17 @@ def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
                             lb = l_right(p, c_hi - 1, s0, n, st.L)
                         barrier_max(zero)
                         if c_lo < c_hi:
-                            for t in range(c_lo, c_hi):
-                                owned_contact(p, t, c_lo, c_hi, rb, lb, s0, n, cur, st)
-                            for i in range(c_hi - c_lo):
-                                owned_contact(p, c_hi - 1 - i, c_lo, c_hi, rb, lb, s0, n, cur, st)
+                            if wp.static(sweep == "lean"):
+                                lean_forward(p, c_lo, c_hi, rb, lb, s0, n, cur, st)
+                                lean_backward(p, c_lo, c_hi, rb, lb, s0, n, cur, st)
+                            elif wp.static(sweep == "carry"):
+                                run_forward(p, c_lo, c_hi, rb, lb, s0, n, cur, st)
+                                run_backward(p, c_lo, c_hi, rb, lb, s0, n, cur, st)
+                            else:
+                                for t in range(c_lo, c_hi):
+                                    owned_contact(p, t, c_lo, c_hi, rb, lb, s0, n, cur, st)
+                                for i in range(c_hi - c_lo):
+                                    owned_contact(p, c_hi - 1 - i, c_lo, c_hi, rb, lb, s0, n, cur, st)
                         barrier_max(zero)
                         iters = iters + 1
                 if ok == 1 and wp.static(not periodic):

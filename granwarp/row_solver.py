@@ -52,7 +52,7 @@ def make_row_solver(T, periodic: bool):
         return L[p, s0 + bp]
 
     @wp.func
-    def update_contact(
+    def contact_values(
         p: int, t: int, s0: int, n: int, base: int, Rl: T, Lr: T,
         Ax: wp.array2d(dtype=T), hi: wp.array2d(dtype=T), lo: wp.array2d(dtype=T),
         R: wp.array2d(dtype=T), L: wp.array2d(dtype=T),
@@ -60,6 +60,8 @@ def make_row_solver(T, periodic: bool):
         # contact t joins local sites a = t and b = t + 1 (wrapped on a ring; on a line t = -1 and
         # t = n - 1 are the open ends, where only the inner site's outward push is updated). Rl and Lr
         # are the outer neighbours' pushes, passed in so that a parallel strategy can use a snapshot.
+        # Returns the pushes written, (R_a, L_b), zero for a site that is not there: a sweep carries
+        # them to the next contact in registers instead of reading back what it just stored.
         a = t
         b = t + 1
         if wp.static(periodic):
@@ -70,14 +72,27 @@ def make_row_solver(T, periodic: bool):
             u = Ax[p, base + s0 + a] + Rl - hi[p, s0 + a]
         if b < n:
             v = -Ax[p, base + s0 + b] + Lr - lo[p, s0 + b]
+        Ra = zero
+        Lb = zero
         if a >= 0 and b < n:
             Ra, Lb = contact_pushes(u, v)
             R[p, s0 + a] = Ra
             L[p, s0 + b] = Lb
         elif a >= 0:
-            R[p, s0 + a] = wp.max(zero, u)
+            Ra = wp.max(zero, u)
+            R[p, s0 + a] = Ra
         else:
-            L[p, s0 + b] = wp.max(zero, v)
+            Lb = wp.max(zero, v)
+            L[p, s0 + b] = Lb
+        return Ra, Lb
+
+    @wp.func
+    def update_contact(
+        p: int, t: int, s0: int, n: int, base: int, Rl: T, Lr: T,
+        Ax: wp.array2d(dtype=T), hi: wp.array2d(dtype=T), lo: wp.array2d(dtype=T),
+        R: wp.array2d(dtype=T), L: wp.array2d(dtype=T),
+    ):
+        contact_values(p, t, s0, n, base, Rl, Lr, Ax, hi, lo, R, L)
 
     @wp.func
     def solve_contact(
@@ -136,16 +151,19 @@ def make_row_solver(T, periodic: bool):
             res = check
         return res
 
-    return _RowSolver(sweep_pair, row_residual, received_x, update_contact, push_left_of, push_right_of)
+    return _RowSolver(sweep_pair, row_residual, received_x, update_contact, contact_values, push_left_of,
+                      push_right_of)
 
 
 class _RowSolver:
     """The row solver's functions: a sweep pair, the residual, and the pieces a parallel strategy uses."""
 
-    def __init__(self, sweep_pair, residual, received_x, update_contact, push_left_of, push_right_of):
+    def __init__(self, sweep_pair, residual, received_x, update_contact, contact_values, push_left_of,
+                 push_right_of):
         self.sweep_pair = sweep_pair
         self.residual = residual
         self.received_x = received_x
         self.update_contact = update_contact
+        self.contact_values = contact_values
         self.push_left_of = push_left_of
         self.push_right_of = push_right_of

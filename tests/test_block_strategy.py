@@ -84,3 +84,26 @@ def test_block_strategy_reports_unconverged_rows():
     text = BASE + '[solver]\nmax_iterations = 1\n[run]\nstrategy = "block"\nblock_dim = 4\n'
     with pytest.raises(gw.SolverError, match=r"pile \d+, row \d+: rollover fixpoint did not converge"):
         gw.simulate(gw.parse_scene(text))
+
+
+@pytest.mark.parametrize("sweep", ["lean", "carry"])
+@pytest.mark.parametrize("body", [
+    'rows = 90\n[angles]\nmin_deg = 10\nmax_deg = 80\n',
+    'geometry = "layer"\nrows = 60\n[layer]\nwidth = 37\n',
+])
+def test_every_sweep_variant_gives_the_same_bits(monkeypatch, sweep, body):
+    # the variants differ only in what a lane's run keeps in registers and which dead stores it skips
+    import granwarp.block_strategy as bs
+
+    text = f'name = "sw"\nruns = 3\nseed = 4\n{body}[run]\nstrategy = "block"\nblock_dim = 4\n'
+    runs = {}
+    for v in (sweep, "reload"):
+        monkeypatch.setattr(bs, "SWEEP", v)
+        runs[v] = gw.simulate(gw.parse_scene(text), networks=3)
+    a, b = runs[sweep], runs["reload"]
+    for pid in b.networks:
+        for x, y in zip(a.networks[pid], b.networks[pid]):
+            for f in ("V", "Ax", "f1", "f2", "R", "L"):
+                assert getattr(x, f).tobytes() == getattr(y, f).tobytes(), (pid, f)
+    va, vb = a.variables(), b.variables()
+    assert all(va[k].data.tobytes() == vb[k].data.tobytes() for k in vb)
