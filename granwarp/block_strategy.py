@@ -26,7 +26,7 @@ import warp as wp
 
 from .strategy_parts import strategy_parts
 from .plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, ERR_NOT_CONVERGED, Plan
-from .site import bond_forces, contact_pushes, push_residual
+from .site import bond_forces, push_residual
 
 
 
@@ -34,11 +34,13 @@ from .site import bond_forces, contact_pushes, push_residual
 # the push the contact before it just stored (the earlier code); "carry": that push stays in a
 # register; "lean": every value a contact shares with the next (the push, the shared site's Ax) stays
 # in registers, the next contact's inputs are loaded before this contact's store, and the forward
-# sweep does not store the L pushes that the backward sweep overwrites before anything reads them.
-# All three give the same bits; they are kept to be timed against each other on a GPU
-# (benchmarks/gpu_tune.py --sweeps).
-SWEEP = "lean"
-SWEEPS = ("lean", "carry", "reload")
+# sweep does not store the L pushes that the backward sweep overwrites before anything reads them;
+# "fused": lean, and the backward sweep also takes the residual of each site it leaves final, so that
+# only the sites at the runs' ends are read again for the convergence test (a whole pass over the row
+# only at its start and after a buttress grows). All four give the same bits; they are kept to be
+# timed against each other on a GPU (benchmarks/gpu_tune.py --sweeps).
+SWEEP = "fused"
+SWEEPS = ("fused", "lean", "carry", "reload")
 
 
 def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
@@ -49,6 +51,7 @@ def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
 def _block_kernel(plan: Plan, block_dim: int, max_registers: int, sweep: str):
     if sweep not in SWEEPS:
         raise ValueError(f"sweep must be one of {SWEEPS}, not {sweep!r}")
+    fused = sweep == "fused"
     if plan.model != "vector":
         raise ValueError("the block strategy runs the vector model")
     P = strategy_parts(plan)
@@ -94,114 +97,6 @@ def _block_kernel(plan: Plan, block_dim: int, max_registers: int, sweep: str):
             if t > c_lo:
                 Rl = r_left(p, t, s0, n, st.R)
             Ra, Lb = values(p, t, s0, n, base, Rl, Lr, st.Ax, st.hi, st.lo, st.R, st.L)
-            Lr = Lb
-
-    @wp.func
-    def wrap(b: int, n: int) -> int:
-        if wp.static(periodic):
-            return b % n
-        return b
-
-    @wp.func
-    def lean_forward(p: int, c_lo: int, c_hi: int, rb: T, lb: T, s0: int, n: int, base: int, st: State):
-        # the registers hold contact t's inputs at the top of each step: its left site a = t (Ax, hi),
-        # its right site b (Ax, lo) and the outer pushes Rl (carried) and Lr
-        ax_a = zero
-        hi_a = zero
-        if c_lo >= 0:
-            ax_a = st.Ax[p, base + s0 + c_lo]
-            hi_a = st.hi[p, s0 + c_lo]
-        b0 = wrap(c_lo + 1, n)
-        ax_b = zero
-        lo_b = zero
-        if b0 < n:
-            ax_b = st.Ax[p, base + s0 + b0]
-            lo_b = st.lo[p, s0 + b0]
-        Lr = lb
-        if c_lo < c_hi - 1:
-            Lr = l_right(p, c_lo, s0, n, st.L)
-        Rl = rb
-        for t in range(c_lo, c_hi):
-            b = wrap(t + 1, n)
-            u = zero
-            v = zero
-            if t >= 0:
-                u = ax_a + Rl - hi_a
-            if b < n:
-                v = -ax_b + Lr - lo_b
-            Ra = zero
-            if t >= 0 and b < n:
-                Ra, Lb = contact_pushes(u, v)
-            elif t >= 0:
-                Ra = wp.max(zero, u)
-            if t + 1 < c_hi:
-                # the next contact's left site is b (inside the row: t + 1 < c_hi <= n on a line)
-                bn = wrap(t + 2, n)
-                ax_a = ax_b
-                hi_a = st.hi[p, s0 + b]
-                ax_b = zero
-                lo_b = zero
-                if bn < n:
-                    ax_b = st.Ax[p, base + s0 + bn]
-                    lo_b = st.lo[p, s0 + bn]
-                Lr = lb
-                if t + 1 < c_hi - 1:
-                    Lr = l_right(p, t + 1, s0, n, st.L)
-            if t >= 0:
-                st.R[p, s0 + t] = Ra
-            Rl = Ra
-
-    @wp.func
-    def lean_backward(p: int, c_lo: int, c_hi: int, rb: T, lb: T, s0: int, n: int, base: int, st: State):
-        t0 = c_hi - 1
-        b0 = wrap(t0 + 1, n)
-        ax_b = zero
-        lo_b = zero
-        if b0 < n:
-            ax_b = st.Ax[p, base + s0 + b0]
-            lo_b = st.lo[p, s0 + b0]
-        ax_a = zero
-        hi_a = zero
-        if t0 >= 0:
-            ax_a = st.Ax[p, base + s0 + t0]
-            hi_a = st.hi[p, s0 + t0]
-        Rl = rb
-        if t0 > c_lo:
-            Rl = r_left(p, t0, s0, n, st.R)
-        Lr = lb
-        for i in range(c_hi - c_lo):
-            t = c_hi - 1 - i
-            b = wrap(t + 1, n)
-            u = zero
-            v = zero
-            if t >= 0:
-                u = ax_a + Rl - hi_a
-            if b < n:
-                v = -ax_b + Lr - lo_b
-            Ra = zero
-            Lb = zero
-            if t >= 0 and b < n:
-                Ra, Lb = contact_pushes(u, v)
-            elif t >= 0:
-                Ra = wp.max(zero, u)
-            else:
-                Lb = wp.max(zero, v)
-            if t - 1 >= c_lo:
-                # the next contact's right site is t (so t >= 0)
-                ax_b = ax_a
-                lo_b = st.lo[p, s0 + t]
-                ax_a = zero
-                hi_a = zero
-                if t - 1 >= 0:
-                    ax_a = st.Ax[p, base + s0 + t - 1]
-                    hi_a = st.hi[p, s0 + t - 1]
-                Rl = rb
-                if t - 1 > c_lo:
-                    Rl = r_left(p, t - 1, s0, n, st.R)
-            if t >= 0:
-                st.R[p, s0 + t] = Ra
-            if b < n:
-                st.L[p, s0 + b] = Lb
             Lr = Lb
 
     @wp.func
@@ -279,17 +174,33 @@ def _block_kernel(plan: Plan, block_dim: int, max_registers: int, sweep: str):
                 status = int(0)
                 if ok == 0:
                     status = 2
+                # the fused sweep's residual of its runs' interior sites; full = 1: read the whole row
+                full = int(1)
+                loc_f = zero
+                chk_f = zero
+                c_lo = int(0)
+                c_hi = int(0)
                 while status == 0:
                     # residual of the SPEC's equations over the row (block-wide max)
                     loc = zero
                     chk = zero
-                    j = int(lane)
-                    while j < n:
-                        s = s0 + j
-                        g = solver.received_x(p, j, s0, n, cur, st.Ax, st.R, st.L)
-                        loc = wp.max(loc, push_residual(st.R[p, s], st.L[p, s], g, st.hi[p, s], st.lo[p, s]))
-                        chk = chk + g + st.hi[p, s] + st.lo[p, s]
-                        j += BD
+                    if full == 1:
+                        j = int(lane)
+                        while j < n:
+                            s = s0 + j
+                            g = solver.received_x(p, j, s0, n, cur, st.Ax, st.R, st.L)
+                            loc = wp.max(loc, push_residual(st.R[p, s], st.L[p, s], g, st.hi[p, s], st.lo[p, s]))
+                            chk = chk + g + st.hi[p, s] + st.lo[p, s]
+                            j += BD
+                    else:
+                        loc = loc_f
+                        chk = chk_f
+                        if c_lo < c_hi and c_lo >= 0:
+                            # the run's first site: its left pushes belong to the lane on the left
+                            s = s0 + c_lo
+                            g = solver.received_x(p, c_lo, s0, n, cur, st.Ax, st.R, st.L)
+                            loc = wp.max(loc, push_residual(st.R[p, s], st.L[p, s], g, st.hi[p, s], st.lo[p, s]))
+                            chk = chk + g + st.hi[p, s] + st.lo[p, s]
                     res = barrier_max(loc)
                     finite = barrier_sum_i(int(not wp.isfinite(chk)))
                     if finite > 0:
@@ -316,6 +227,7 @@ def _block_kernel(plan: Plan, block_dim: int, max_registers: int, sweep: str):
                                 if grow < 0:
                                     s0 = s0 - 1
                                 status = 0
+                                full = 1
                                 barrier_max(zero)
                     elif iters >= m.max_iter:
                         status = 2
@@ -340,10 +252,15 @@ def _block_kernel(plan: Plan, block_dim: int, max_registers: int, sweep: str):
                             rb = r_left(p, c_lo, s0, n, st.R)
                             lb = l_right(p, c_hi - 1, s0, n, st.L)
                         barrier_max(zero)
+                        loc_f = zero
+                        chk_f = zero
+                        if wp.static(fused):
+                            full = 0
                         if c_lo < c_hi:
-                            if wp.static(sweep == "lean"):
-                                lean_forward(p, c_lo, c_hi, rb, lb, s0, n, cur, st)
-                                lean_backward(p, c_lo, c_hi, rb, lb, s0, n, cur, st)
+                            if wp.static(sweep == "lean" or sweep == "fused"):
+                                solver.run_forward(p, c_lo, c_hi, rb, lb, s0, n, cur, st.Ax, st.hi, st.lo, st.R, st.L)
+                                loc_f, chk_f = solver.run_backward(p, c_lo, c_hi, rb, lb, s0, n, cur,
+                                                                   st.Ax, st.hi, st.lo, st.R, st.L)
                             elif wp.static(sweep == "carry"):
                                 run_forward(p, c_lo, c_hi, rb, lb, s0, n, cur, st)
                                 run_backward(p, c_lo, c_hi, rb, lb, s0, n, cur, st)

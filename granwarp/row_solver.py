@@ -151,15 +151,160 @@ def make_row_solver(T, periodic: bool):
             res = check
         return res
 
+    @wp.func
+    def wrap(b: int, n: int) -> int:
+        if wp.static(periodic):
+            return b % n
+        return b
+
+    # A lane's run of contacts [c_lo, c_hi) in the block strategy (one run per lane, the pushes just
+    # outside the run held at the snapshot rb, lb; the thread strategy's sweep_pair is one run over
+    # the whole row, reading its outer pushes as it goes). Every value a contact shares with the next
+    # (the solved push, the shared site's Ax and capacity) stays in registers, and the next contact's
+    # inputs are loaded before this contact's store. The forward sweep stores no L: the backward sweep
+    # rewrites every L of the run before anything reads one. The same arithmetic as update_contact,
+    # so the same bits.
+    @wp.func
+    def run_forward(
+        p: int, c_lo: int, c_hi: int, rb: T, lb: T, s0: int, n: int, base: int,
+        Ax: wp.array2d(dtype=T), hi: wp.array2d(dtype=T), lo: wp.array2d(dtype=T),
+        R: wp.array2d(dtype=T), L: wp.array2d(dtype=T),
+    ):
+        # the registers hold contact t's inputs at the top of each step: its left site a = t (Ax, hi),
+        # its right site b (Ax, lo) and the outer pushes Rl (carried) and Lr
+        ax_a = zero
+        hi_a = zero
+        if c_lo >= 0:
+            ax_a = Ax[p, base + s0 + c_lo]
+            hi_a = hi[p, s0 + c_lo]
+        b0 = wrap(c_lo + 1, n)
+        ax_b = zero
+        lo_b = zero
+        if b0 < n:
+            ax_b = Ax[p, base + s0 + b0]
+            lo_b = lo[p, s0 + b0]
+        Lr = lb
+        if c_lo < c_hi - 1:
+            Lr = push_right_of(p, c_lo, s0, n, L)
+        Rl = rb
+        for t in range(c_lo, c_hi):
+            b = wrap(t + 1, n)
+            u = zero
+            v = zero
+            if t >= 0:
+                u = ax_a + Rl - hi_a
+            if b < n:
+                v = -ax_b + Lr - lo_b
+            Ra = zero
+            if t >= 0 and b < n:
+                Ra, Lb = contact_pushes(u, v)
+            elif t >= 0:
+                Ra = wp.max(zero, u)
+            if t + 1 < c_hi:
+                # the next contact's left site is b (inside the row: t + 1 < c_hi <= n on a line)
+                bn = wrap(t + 2, n)
+                ax_a = ax_b
+                hi_a = hi[p, s0 + b]
+                ax_b = zero
+                lo_b = zero
+                if bn < n:
+                    ax_b = Ax[p, base + s0 + bn]
+                    lo_b = lo[p, s0 + bn]
+                Lr = lb
+                if t + 1 < c_hi - 1:
+                    Lr = push_right_of(p, t + 1, s0, n, L)
+            if t >= 0:
+                R[p, s0 + t] = Ra
+            Rl = Ra
+
+    @wp.func
+    def run_backward(
+        p: int, c_lo: int, c_hi: int, rb: T, lb: T, s0: int, n: int, base: int,
+        Ax: wp.array2d(dtype=T), hi: wp.array2d(dtype=T), lo: wp.array2d(dtype=T),
+        R: wp.array2d(dtype=T), L: wp.array2d(dtype=T),
+    ):
+        # also returns the SPEC residual (and a finiteness sum) of the run's interior sites c_lo + 1 ..
+        # c_hi - 1, each taken as soon as its pushes are final: after contact t, site t + 1 has all four
+        # (R_t from this contact, L_{t+1} from it, R_{t+1} and L_{t+2} from contact t + 1)
+        loc = zero
+        chk = zero
+        Ra_prev = zero
+        hi_prev = zero
+        t0 = c_hi - 1
+        b0 = wrap(t0 + 1, n)
+        ax_b = zero
+        lo_b = zero
+        if b0 < n:
+            ax_b = Ax[p, base + s0 + b0]
+            lo_b = lo[p, s0 + b0]
+        ax_a = zero
+        hi_a = zero
+        if t0 >= 0:
+            ax_a = Ax[p, base + s0 + t0]
+            hi_a = hi[p, s0 + t0]
+        Rl = rb
+        if t0 > c_lo:
+            Rl = push_left_of(p, t0, s0, n, R)
+        Lr = lb
+        for i in range(c_hi - c_lo):
+            t = c_hi - 1 - i
+            b = wrap(t + 1, n)
+            u = zero
+            v = zero
+            if t >= 0:
+                u = ax_a + Rl - hi_a
+            if b < n:
+                v = -ax_b + Lr - lo_b
+            Ra = zero
+            Lb = zero
+            if t >= 0 and b < n:
+                Ra, Lb = contact_pushes(u, v)
+            elif t >= 0:
+                Ra = wp.max(zero, u)
+            else:
+                Lb = wp.max(zero, v)
+            if i >= 1:
+                # site b = t + 1 < n: Gx_b = Ax_b + R_t - L_{t+2}, the same sums as received_x
+                g = ax_b
+                if wp.static(periodic) or t >= 0:
+                    g = g + Ra
+                if wp.static(periodic) or b + 1 < n:
+                    g = g - Lr
+                loc = wp.max(loc, push_residual(Ra_prev, Lb, g, hi_prev, lo_b))
+                chk = chk + g + hi_prev + lo_b
+            Ra_prev = Ra
+            hi_prev = hi_a
+            if t - 1 >= c_lo:
+                # the next contact's right site is t (so t >= 0)
+                ax_b = ax_a
+                lo_b = lo[p, s0 + t]
+                ax_a = zero
+                hi_a = zero
+                if t - 1 >= 0:
+                    ax_a = Ax[p, base + s0 + t - 1]
+                    hi_a = hi[p, s0 + t - 1]
+                Rl = rb
+                if t - 1 > c_lo:
+                    Rl = push_left_of(p, t - 1, s0, n, R)
+            if t >= 0:
+                R[p, s0 + t] = Ra
+            if b < n:
+                L[p, s0 + b] = Lb
+            Lr = Lb
+        return loc, chk
+
+
     return _RowSolver(sweep_pair, row_residual, received_x, update_contact, contact_values, push_left_of,
-                      push_right_of)
+                      push_right_of, run_forward, run_backward)
 
 
 class _RowSolver:
     """The row solver's functions: a sweep pair, the residual, and the pieces a parallel strategy uses."""
 
     def __init__(self, sweep_pair, residual, received_x, update_contact, contact_values, push_left_of,
-                 push_right_of):
+                 push_right_of, run_forward, run_backward):
+        self.run_forward = run_forward
+        self.run_backward = run_backward
         self.sweep_pair = sweep_pair
         self.residual = residual
         self.received_x = received_x

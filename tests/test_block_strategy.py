@@ -107,3 +107,93 @@ def test_every_sweep_variant_gives_the_same_bits(monkeypatch, sweep, body):
                 assert getattr(x, f).tobytes() == getattr(y, f).tobytes(), (pid, f)
     va, vb = a.variables(), b.variables()
     assert all(va[k].data.tobytes() == vb[k].data.tobytes() for k in vb)
+
+
+def _lane_run_kernel(periodic):
+    import warp as wp
+
+    from granwarp.row_solver import make_row_solver
+    from granwarp.site import push_residual
+
+    sv = make_row_solver(wp.float64, periodic)
+    zero = wp.float64(0.0)
+
+    @wp.kernel(module="unique")
+    def lane_runs(c_lo: wp.array(dtype=int), c_hi: wp.array(dtype=int), s0: int, n: int,
+                  Ax: wp.array2d(dtype=wp.float64), hi: wp.array2d(dtype=wp.float64), lo: wp.array2d(dtype=wp.float64),
+                  R1: wp.array2d(dtype=wp.float64), L1: wp.array2d(dtype=wp.float64),
+                  R2: wp.array2d(dtype=wp.float64), L2: wp.array2d(dtype=wp.float64),
+                  fused: wp.array(dtype=wp.float64), direct: wp.array(dtype=wp.float64), pair: int):
+        p = wp.tid()
+        a = c_lo[p]
+        b = c_hi[p]
+        rb = sv.push_left_of(p, a, s0, n, R1)
+        lb = sv.push_right_of(p, b - 1, s0, n, L1)
+        # contact by contact, every input read from the buffers (the block strategy's "reload")
+        for t in range(a, b * pair + a * (1 - pair)):
+            Rl = rb
+            if t > a:
+                Rl = sv.push_left_of(p, t, s0, n, R1)
+            Lr = lb
+            if t < b - 1:
+                Lr = sv.push_right_of(p, t, s0, n, L1)
+            sv.update_contact(p, t, s0, n, 0, Rl, Lr, Ax, hi, lo, R1, L1)
+        for i in range(b - a):
+            t = b - 1 - i
+            Rl = rb
+            if t > a:
+                Rl = sv.push_left_of(p, t, s0, n, R1)
+            Lr = lb
+            if t < b - 1:
+                Lr = sv.push_right_of(p, t, s0, n, L1)
+            sv.update_contact(p, t, s0, n, 0, Rl, Lr, Ax, hi, lo, R1, L1)
+        # the register-carrying runs, and the residual their backward sweep takes on the way
+        if pair == 1:
+            sv.run_forward(p, a, b, rb, lb, s0, n, 0, Ax, hi, lo, R2, L2)
+        loc, chk = sv.run_backward(p, a, b, rb, lb, s0, n, 0, Ax, hi, lo, R2, L2)
+        fused[p] = loc
+        res = zero
+        for j in range(a + 1, b):
+            g = sv.received_x(p, j, s0, n, 0, Ax, R2, L2)
+            res = wp.max(res, push_residual(R2[p, s0 + j], L2[p, s0 + j], g, hi[p, s0 + j], lo[p, s0 + j]))
+        direct[p] = res
+
+    return lane_runs
+
+
+@pytest.mark.parametrize("pair", [1, 0])
+@pytest.mark.parametrize("periodic", [False, True])
+def test_lane_runs_match_contact_by_contact_on_random_rows(periodic, pair):
+    # far from converged rows (random loads and pushes), so that the pushes move: the carried runs must
+    # give the contact-by-contact bits, and the residual the backward sweep takes must be the SPEC's
+    # residual of the sites it leaves final. After a whole pair that residual is zero at every interior
+    # site (so seen here, on every random row: only the runs' ends and the row's ends keep a row from
+    # converging); after a backward sweep alone (pair = 0) it is not, which tests the residual itself.
+    import warp as wp
+
+    gw.engine.init_warp()
+    n, s0, cap = 12, 3, 20
+    runs = [(0, 4), (3, 9), (0, 12), (9, 12), (5, 6), (2, 4)] if periodic else \
+        [(-1, 3), (2, 7), (5, 12), (-1, 12), (4, 5), (11, 12), (-1, 0), (-1, 1)]
+    P = len(runs) * 40
+    rng = np.random.default_rng(5)
+    arr = {k: rng.uniform(-1, 1, (P, cap)) for k in ("Ax",)}
+    arr.update({k: rng.uniform(0.2, 1.5, (P, cap)) for k in ("hi", "lo")})
+    arr.update({k: rng.uniform(0.0, 1.0, (P, cap)) * (rng.random((P, cap)) < 0.6) for k in ("R", "L")})
+    c_lo = np.array([r[0] for r in runs] * 40, dtype=np.int32)
+    c_hi = np.array([r[1] for r in runs] * 40, dtype=np.int32)
+    f64 = lambda x: wp.array(np.ascontiguousarray(x), dtype=wp.float64, device="cpu")  # noqa: E731
+    R1, L1, R2, L2 = f64(arr["R"]), f64(arr["L"]), f64(arr["R"]), f64(arr["L"])
+    fused, direct = wp.zeros(P, dtype=wp.float64, device="cpu"), wp.zeros(P, dtype=wp.float64, device="cpu")
+    wp.launch(_lane_run_kernel(periodic), dim=P, device="cpu",
+              inputs=[wp.array(c_lo, dtype=int, device="cpu"), wp.array(c_hi, dtype=int, device="cpu"), s0, n,
+                      f64(arr["Ax"]), f64(arr["hi"]), f64(arr["lo"]), R1, L1, R2, L2, fused, direct, pair])
+    assert R1.numpy().tobytes() == R2.numpy().tobytes()
+    assert L1.numpy().tobytes() == L2.numpy().tobytes()
+    assert not np.array_equal(R1.numpy(), arr["R"])          # the sweeps did move the pushes
+    d, f = direct.numpy(), fused.numpy()
+    if pair == 0:
+        assert (d[c_hi - c_lo >= 3] > 1e-3).mean() > 0.5     # interior residual left to find
+    else:
+        assert d.max() == 0.0
+    assert f.tobytes() == d.tobytes()
