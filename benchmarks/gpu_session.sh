@@ -48,6 +48,9 @@ case $mode in
     "$NCU" -i "$OUT/sweep.ncu-rep" --print-details all > "$OUT/ncu_details.txt" 2>&1
     "$NCU" -i "$OUT/sweep.ncu-rep" --page raw --csv > "$OUT/ncu_raw.csv" 2>&1
     "$NCU" -i "$OUT/sweep.ncu-rep" --page source --csv --print-source sass > "$OUT/ncu_sass.csv" 2>"$OUT/ncu_sass.err"
+    "$NCU" -i "$OUT/sweep.ncu-rep" --page source --csv --print-source cuda,sass > "$OUT/ncu_cuda_sass.csv" 2>>"$OUT/ncu_sass.err"
+    mkdir -p "$OUT/cu" && find "$HOME/.cache/warp" /tmp -name "*.cu" -newer "$OUT/phases.log" 2>/dev/null | head -8 | xargs -r -I{} cp {} "$OUT/cu/"
+    gzip -f "$OUT"/ncu_*.csv 2>/dev/null
     grep -E "Registers Per|Achieved Occupancy|Theoretical Occupancy|Memory Throughput|DRAM Throughput|L1/TEX Hit|L2 Hit|Warp Cycles Per Issued|Stall|Issued Warp|Duration" "$OUT/ncu_details.txt" | head -60 ;;
   *) echo "unknown step $mode (test, exact, tune, tune-old, profile)"; exit 2 ;;
 esac
