@@ -28,7 +28,7 @@ case $mode in
     PYTHONPATH=/root/stage:$ROOT timeout 90 python -m pytest -q tests/test_gpu.py::test_exact_sums_on_the_gpu_are_the_cpu_bits -p no:cacheprovider 2>&1 | tail -5 | tee "$OUT/test_exact.log" ;;
   tune)
     mkdir -p "$OUT/new"
-    PYTHONPATH=/root/stage:$ROOT timeout 400 python benchmarks/gpu_tune.py --out "$OUT/new" "$@" 2>&1 | tee "$OUT/new/tune.log" ;;
+    PYTHONPATH=/root/stage:$ROOT timeout ${TUNE_TIMEOUT:-400} python benchmarks/gpu_tune.py --out "$OUT/new" "$@" 2>&1 | tee "$OUT/new/tune.log" ;;
   tune-old)
     old=$1; shift
     mkdir -p "$OUT/old"
