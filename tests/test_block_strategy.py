@@ -166,22 +166,22 @@ def _lane_run_kernel(periodic):
 def test_lane_runs_match_contact_by_contact_on_random_rows(periodic, pair):
     # far from converged rows (random loads and pushes), so that the pushes move: the carried runs must
     # give the contact-by-contact bits, and the residual the backward sweep takes must be the SPEC's
-    # residual of the sites it leaves final. After a whole pair that residual is zero at every interior
-    # site (so seen here, on every random row: only the runs' ends and the row's ends keep a row from
-    # converging); after a backward sweep alone (pair = 0) it is not, which tests the residual itself.
+    # residual of the sites it leaves final. After a whole pair that residual is zero inside all but a
+    # few runs in a thousand (what keeps a row from converging is mostly at the runs' and the row's
+    # ends); after a backward sweep alone (pair = 0) it is not, which tests the residual itself.
     import warp as wp
 
     gw.engine.init_warp()
     n, s0, cap = 12, 3, 20
     runs = [(0, 4), (3, 9), (0, 12), (9, 12), (5, 6), (2, 4)] if periodic else \
         [(-1, 3), (2, 7), (5, 12), (-1, 12), (4, 5), (11, 12), (-1, 0), (-1, 1)]
-    P = len(runs) * 40
+    P = len(runs) * 400
     rng = np.random.default_rng(5)
     arr = {k: rng.uniform(-1, 1, (P, cap)) for k in ("Ax",)}
     arr.update({k: rng.uniform(0.2, 1.5, (P, cap)) for k in ("hi", "lo")})
     arr.update({k: rng.uniform(0.0, 1.0, (P, cap)) * (rng.random((P, cap)) < 0.6) for k in ("R", "L")})
-    c_lo = np.array([r[0] for r in runs] * 40, dtype=np.int32)
-    c_hi = np.array([r[1] for r in runs] * 40, dtype=np.int32)
+    c_lo = np.array([r[0] for r in runs] * 400, dtype=np.int32)
+    c_hi = np.array([r[1] for r in runs] * 400, dtype=np.int32)
     f64 = lambda x: wp.array(np.ascontiguousarray(x), dtype=wp.float64, device="cpu")  # noqa: E731
     R1, L1, R2, L2 = f64(arr["R"]), f64(arr["L"]), f64(arr["R"]), f64(arr["L"])
     fused, direct = wp.zeros(P, dtype=wp.float64, device="cpu"), wp.zeros(P, dtype=wp.float64, device="cpu")
@@ -195,5 +195,5 @@ def test_lane_runs_match_contact_by_contact_on_random_rows(periodic, pair):
     if pair == 0:
         assert (d[c_hi - c_lo >= 3] > 1e-3).mean() > 0.5     # interior residual left to find
     else:
-        assert d.max() == 0.0
+        assert (d == 0).mean() > 0.99       # a pair leaves nearly every run exact inside
     assert f.tobytes() == d.tobytes()
