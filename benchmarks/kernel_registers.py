@@ -1,6 +1,7 @@
 """Registers per thread of the CUDA block sweep, without a GPU: compile for sm_90 here and ask ptxas.
 
     python benchmarks/kernel_registers.py [--precision float64] [--block-dim 128] [--max-registers 0]
+        [--sweeps fused,lean,carry,reload]
 
 Warp compiles the kernel to PTX with its bundled NVRTC (no device needed, wp.compile_aot_module);
 ptxas (CUDA toolkit, on PATH) assembles it for sm_90 and reports registers and spills. The PTX's
@@ -52,18 +53,27 @@ def main() -> None:
     ap.add_argument("--precision", default="float64")
     ap.add_argument("--block-dim", type=int, default=128)
     ap.add_argument("--max-registers", type=int, default=0)
+    ap.add_argument("--sweeps", default="", help="block_strategy.SWEEPS variants (comma-separated; default: SWEEP)")
     a = ap.parse_args()
+    import granwarp.block_strategy as bs
     if shutil.which("ptxas") is None:
         raise SystemExit("needs ptxas (the CUDA toolkit) on PATH")
     gw.engine.init_warp()
     s = gw.parse_scene(f'name = "r"\nrows = 100\nruns = 2\n[observables]\n{OBS}[run]\nprecision = "{a.precision}"\n')
     plain, full = row_plans(s.plan())
-    for name, plan in (("rows without measured observables", plain), ("measured rows and the bottom row", full)):
-        regs, spill = registers(plan, a.block_dim, a.max_registers)
-        warp_regs = -(-regs * 32 // 256) * 256               # allocated per warp in units of 256
-        blocks = min(65536 // (warp_regs * (a.block_dim // 32)), 2048 // a.block_dim)
-        print(f"{name}: {regs} registers ({spill}); {blocks} blocks of {a.block_dim} per SM, "
-              f"occupancy {100 * blocks * a.block_dim / 2048:.1f}%")
+    for sweep in a.sweeps.split(",") if a.sweeps else [bs.SWEEP]:
+        bs.SWEEP = sweep
+        print(f"sweep {sweep}:")
+        for name, plan in (("rows without measured observables", plain), ("measured rows and the bottom row", full)):
+            show(name, plan, a)
+
+
+def show(name, plan, a) -> None:
+    regs, spill = registers(plan, a.block_dim, a.max_registers)
+    warp_regs = -(-regs * 32 // 256) * 256               # allocated per warp in units of 256
+    blocks = min(65536 // (warp_regs * (a.block_dim // 32)), 2048 // a.block_dim)
+    print(f"  {name}: {regs} registers ({spill}); {blocks} blocks of {a.block_dim} per SM, "
+          f"occupancy {100 * blocks * a.block_dim / 2048:.1f}%")
 
 
 if __name__ == "__main__":

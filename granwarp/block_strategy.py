@@ -37,9 +37,11 @@ from .site import bond_forces, push_residual
 # sweep does not store the L pushes that the backward sweep overwrites before anything reads them;
 # "fused": lean, and the backward sweep also takes the residual of each site it leaves final, so that
 # only the sites at the runs' ends are read again for the convergence test (a whole pass over the row
-# only at its start and after a buttress grows). All four give the same bits; they are kept to be
-# timed against each other on a GPU (benchmarks/gpu_tune.py --sweeps).
-SWEEP = "fused"
+# only at its start and after a buttress grows). All four give the same bits (tests/test_block_strategy.py);
+# they are kept to be timed against each other on a GPU (benchmarks/gpu_tune.py --sweeps), and the
+# default stays the one last timed there until a GPU says otherwise: the others need more registers
+# (ptxas for sm_90: 213 and 252 against 168 for the plain rows), so fewer blocks fit an SM.
+SWEEP = "reload"
 SWEEPS = ("fused", "lean", "carry", "reload")
 
 
