@@ -45,7 +45,12 @@ def main() -> None:
     ap.add_argument("--phases", action="store_true")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", default="")
+    ap.add_argument("--sweep", default="", help="a block_strategy.SWEEPS variant (default: SWEEP)")
     a = ap.parse_args()
+    if a.sweep:
+        import granwarp.block_strategy as bs
+
+        bs.SWEEP = a.sweep
     if not a.phases:
         import warp as wp
 
