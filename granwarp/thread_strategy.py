@@ -103,8 +103,22 @@ def pile_kernels(plan: Plan):
                 status = int(0)  # 0: iterating, 1: solved, 2: failed
                 if st.err_code[p] != 0:
                     status = 2
+                # on a line the sweep pair is one run of contacts with no outer pushes, whose backward
+                # sweep takes the residual of every site (row_solver.run_backward): the whole row is
+                # read for the residual only at the start and after a buttress grows
+                full = int(1)
+                loc_f = zero
+                chk_f = zero
                 while status == 0:
-                    res = solver.residual(p, s0, n, cur, st.Ax, st.hi, st.lo, st.R, st.L)
+                    res = zero
+                    if wp.static(periodic):
+                        res = solver.residual(p, s0, n, cur, st.Ax, st.hi, st.lo, st.R, st.L)
+                    elif full == 1:
+                        res = solver.residual(p, s0, n, cur, st.Ax, st.hi, st.lo, st.R, st.L)
+                    else:
+                        res = loc_f
+                        if not wp.isfinite(chk_f):
+                            res = chk_f
                     if not wp.isfinite(res):
                         st.err_code[p] = ERR_NONFINITE
                         st.err_row[p] = r
@@ -125,13 +139,20 @@ def pile_kernels(plan: Plan):
                                 if grow < 0:
                                     s0 = s0 - 1
                                 status = 0
+                                full = 1
                     elif iters >= m.max_iter:
                         st.err_code[p] = ERR_NOT_CONVERGED
                         st.err_row[p] = r
                         st.err_value[p] = wp.float64(res / vmax)
                         status = 2
                     else:
-                        solver.sweep_pair(p, s0, n, cur, st.Ax, st.hi, st.lo, st.R, st.L)
+                        if wp.static(periodic):
+                            solver.sweep_pair(p, s0, n, cur, st.Ax, st.hi, st.lo, st.R, st.L)
+                        else:
+                            solver.run_forward(p, -1, n, zero, zero, s0, n, cur, st.Ax, st.hi, st.lo, st.R, st.L)
+                            loc_f, chk_f = solver.run_backward(p, -1, n, zero, zero, s0, n, cur,
+                                                               st.Ax, st.hi, st.lo, st.R, st.L)
+                            full = 0
                         iters = iters + 1
                 if wp.static(not periodic):
                     # what is left of an outward push at an open end is round-off: the bonds carry it

@@ -24,9 +24,11 @@ def generated_source(plan: Plan) -> str:
 def test_no_rollover_kernel_has_no_fixpoint_loop():
     with_rollover = generated_source(Plan())
     without = generated_source(Plan(rollover=False))
-    for name in ("sweep_pair", "row_residual", "solve_contact", "contact_pushes"):
+    for name in ("run_forward", "run_backward", "row_residual", "contact_pushes"):
         assert name in with_rollover
         assert name not in without
+    layer = generated_source(Plan(geometry="layer"))     # a ring sweeps its contacts one by one
+    assert "sweep_pair" in layer and "solve_contact" in layer
 
 
 def test_perfect_lattice_kernel_draws_no_random_numbers():
