@@ -43,20 +43,24 @@ from .site import bond_forces, push_residual
 # (ptxas for sm_90: 213 and 252 against 168 for the plain rows), so fewer blocks fit an SM.
 SWEEP = "reload"
 SWEEPS = ("fused", "lean", "carry", "reload")
+# Whether setup stores each site's cos and sin (the thread strategy does: 0.78x the CPU time) or its
+# angles, the forces and the gather taking cos and sin again (two arrays fewer: 168 registers against
+# 182 on sm_90, one block more per SM). The same bits; to be timed on a GPU like SWEEP.
+CACHE_TRIG = False
 
 
 def block_kernel(plan: Plan, block_dim: int, max_registers: int = 0):
-    return _block_kernel(plan, block_dim, max_registers, SWEEP)
+    return _block_kernel(plan, block_dim, max_registers, SWEEP, CACHE_TRIG)
 
 
 @functools.cache
-def _block_kernel(plan: Plan, block_dim: int, max_registers: int, sweep: str):
+def _block_kernel(plan: Plan, block_dim: int, max_registers: int, sweep: str, cache_trig: bool):
     if sweep not in SWEEPS:
         raise ValueError(f"sweep must be one of {SWEEPS}, not {sweep!r}")
     fused = sweep == "fused"
     if plan.model != "vector":
         raise ValueError("the block strategy runs the vector model")
-    P = strategy_parts(plan)
+    P = strategy_parts(plan, cache_trig)
     BD = block_dim
     T, periodic, zero, solver, obs = P.T, P.periodic, P.zero, P.solver, P.obs
     Model, State, Outputs, Network = P.Model, P.State, P.Outputs, P.Network
@@ -358,11 +362,13 @@ def _block_kernel(plan: Plan, block_dim: int, max_registers: int, sweep: str):
                             ul = (ul + n) % n
                             ur = ur % n
                         if ul >= s0 and ul < s0 + n:
-                            V = V + st.F2[p, ul] * wp.sin(st.t2[p, ul])
-                            Ax = Ax + st.F2[p, ul] * wp.cos(st.t2[p, ul])
+                            c1, s1, c2, s2 = P.bond_trig(p, ul, st)
+                            V = V + st.F2[p, ul] * s2
+                            Ax = Ax + st.F2[p, ul] * c2
                         if ur >= s0 and ur < s0 + n:
-                            V = V + st.F1[p, ur] * wp.sin(st.t1[p, ur])
-                            Ax = Ax - st.F1[p, ur] * wp.cos(st.t1[p, ur])
+                            c1, s1, c2, s2 = P.bond_trig(p, ur, st)
+                            V = V + st.F1[p, ur] * s1
+                            Ax = Ax - st.F1[p, ur] * c1
                         st.V[p, nxt + sn] = V
                         st.Ax[p, nxt + sn] = Ax
                         j += BD

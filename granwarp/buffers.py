@@ -63,8 +63,12 @@ def buffer_types(T) -> BufferTypes:
     class State:
         V: wp.array2d(dtype=T)                    # (P, 2 cap): this row's loads and the next row's
         Ax: wp.array2d(dtype=T)
-        t1: wp.array2d(dtype=T)                   # (P, cap) from here on
-        t2: wp.array2d(dtype=T)
+        t1: wp.array2d(dtype=T)                   # (P, cap) from here on: the bond angles, or
+        t2: wp.array2d(dtype=T)                   # their cos and sin taken once at setup (a
+        c1: wp.array2d(dtype=T)                   # strategy's choice: row_setup's cache_trig)
+        s1: wp.array2d(dtype=T)
+        c2: wp.array2d(dtype=T)
+        s2: wp.array2d(dtype=T)
         hi: wp.array2d(dtype=T)
         lo: wp.array2d(dtype=T)
         R: wp.array2d(dtype=T)

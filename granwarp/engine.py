@@ -26,6 +26,15 @@ from .plan import ERR_CAPACITY, ERR_FIELD, ERR_FORCE_SITE, ERR_NONFINITE, ERR_NO
 _initialised = False
 
 
+def caches_trig(strategy: str) -> bool:
+    """Whether the strategy's kernels keep each site's cos and sin (row_setup's cache_trig)."""
+    if strategy == "block":
+        from . import block_strategy
+
+        return block_strategy.CACHE_TRIG
+    return True
+
+
 def init_warp() -> None:
     """Initialise Warp once, quietly: no banner, no module-load lines, and no driver warning on a
     machine without a GPU (granwarp says so itself when a scene asks for cuda)."""
@@ -262,7 +271,10 @@ def _run_batch(plan, params, pile_ids, device, cap, field, chunk_rows, on_rows, 
 
     st = State()
     st.V, st.Ax = empty((P, 2 * cap), T), empty((P, 2 * cap), T)
-    st.t1, st.t2, st.hi, st.lo, st.R, st.L = (empty((P, cap), T) for _ in range(6))
+    st.hi, st.lo, st.R, st.L = (empty((P, cap), T) for _ in range(4))
+    trig = caches_trig(strategy)
+    st.t1, st.t2 = (empty((P, cap), T, not trig) for _ in range(2))
+    st.c1, st.s1, st.c2, st.s2 = (empty((P, cap), T, trig) for _ in range(4))
     # the row's bond forces, for the block strategy and for observables that read them after the site pass
     keep = strategy == "block" or any(o.reads_row_forces and o.enabled(plan) for o in REGISTRY)
     st.F1, st.F2 = empty((P, cap), T, keep), empty((P, cap), T, keep)

@@ -1,7 +1,7 @@
 """A row's sites around the fixpoint: their setup, the buttresses grown at the ends, the settled loads.
 
-`row_setup(T, periodic, field_mode, rollover)` returns (a RowSetup, by name) the functions both
-strategies call:
+`row_setup(T, periodic, field_mode, rollover, cache_trig)` returns (a RowSetup, by name) the functions
+both strategies call:
 
 - setup_site: a site's bond angles and the x capacities of its bonds (hi: what its right bond can
   take from the right, lo: its left bond from the left), pushes zeroed;
@@ -10,7 +10,10 @@ strategies call:
 - add_site: writes that site, loaded by its own weight only;
 - settled_loads: after the fixpoint, a site's V, the net horizontal load its bonds carry (what it
   received, less the pushes it gives), and its pushes R, L;
-- bond_trig: cos and sin of a site's two bond angles.
+- bond_trig: cos and sin of a site's two bond angles. With cache_trig, setup_site stores them and
+  bond_trig loads them (the thread strategy: the CPU saves four sines and cosines a site); without,
+  setup_site stores the angles and bond_trig takes cos and sin again (the block strategy's default: two
+  more arrays cost a CUDA kernel registers). The same values either way.
 """
 
 import functools
@@ -33,7 +36,7 @@ class RowSetup(NamedTuple):
 
 
 @functools.cache
-def row_setup(T, periodic: bool, field_mode: str, rollover: bool):
+def row_setup(T, periodic: bool, field_mode: str, rollover: bool, cache_trig: bool = True):
     zero = T(0.0)
     lat = lattice_funcs(periodic, field_mode)
     slot_k, draw_angles = lat.slot_k, lat.draw_angles
@@ -45,11 +48,25 @@ def row_setup(T, periodic: bool, field_mode: str, rollover: bool):
     def setup_site(p: int, s: int, V: T, a1: wp.float64, a2: wp.float64, st: State):
         x1 = T(a1)
         x2 = T(a2)
-        st.t1[p, s] = x1
-        st.t2[p, s] = x2
+        if wp.static(cache_trig):
+            c1 = wp.cos(x1)
+            s1 = wp.sin(x1)
+            c2 = wp.cos(x2)
+            s2 = wp.sin(x2)
+            st.c1[p, s] = c1
+            st.s1[p, s] = s1
+            st.c2[p, s] = c2
+            st.s2[p, s] = s2
+            if wp.static(rollover):
+                st.hi[p, s] = V * c2 / s2
+                st.lo[p, s] = V * c1 / s1
+        else:
+            st.t1[p, s] = x1
+            st.t2[p, s] = x2
+            if wp.static(rollover):
+                st.hi[p, s] = V * wp.cos(x2) / wp.sin(x2)
+                st.lo[p, s] = V * wp.cos(x1) / wp.sin(x1)
         if wp.static(rollover):
-            st.hi[p, s] = V * wp.cos(x2) / wp.sin(x2)
-            st.lo[p, s] = V * wp.cos(x1) / wp.sin(x1)
             st.R[p, s] = zero
             st.L[p, s] = zero
 
@@ -98,6 +115,8 @@ def row_setup(T, periodic: bool, field_mode: str, rollover: bool):
 
     @wp.func
     def bond_trig(p: int, s: int, st: State):
+        if wp.static(cache_trig):
+            return st.c1[p, s], st.s1[p, s], st.c2[p, s], st.s2[p, s]
         x1 = st.t1[p, s]
         x2 = st.t2[p, s]
         return wp.cos(x1), wp.sin(x1), wp.cos(x2), wp.sin(x2)

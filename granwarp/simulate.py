@@ -103,7 +103,7 @@ def auto_batch(scene: Scene, workers: int = 1) -> int:
     if scene.batch:
         return scene.batch
     width = scene.layer_width if scene.geometry == "layer" else 2 * scene.rows + 32
-    per_pile = width * 8 * (4 + 6) + scene.rows * 12
+    per_pile = width * 8 * (4 + 8) + scene.rows * 12
     if scene.backend == "cuda":
         per_pile += width * 8 * 2 + scene.rows * 8  # the block strategy's forces, chains per row
         return int(max(1, min(scene.runs, (8 << 30) // per_pile, 4096)))
@@ -115,7 +115,7 @@ def memory_needed(scene: Scene, n_workers: int) -> int:
     """Bytes a run holds at once, roughly: the row buffers of the batches in flight (auto_batch's
     per-pile estimate), their per-row outputs, and the accumulators (per row and per floor slot)."""
     width = scene.layer_width if scene.geometry == "layer" else 2 * scene.rows + 32
-    per_pile = width * 8 * (4 + 6) + scene.rows * 12
+    per_pile = width * 8 * (4 + 8) + scene.rows * 12
     if scene.backend == "cuda":
         per_pile += width * 8 * 2 + scene.rows * 8
     batch = auto_batch(scene, n_workers)

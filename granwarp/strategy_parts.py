@@ -17,17 +17,17 @@ from .row_solver import make_row_solver
 
 
 @functools.cache
-def strategy_parts(plan) -> SimpleNamespace:
+def strategy_parts(plan, cache_trig: bool = True) -> SimpleNamespace:
     T = dtype_of(plan)
     periodic = plan.geometry == "layer"
     bt = buffer_types(T)
     lat = lattice_funcs(periodic, plan.field)
-    rs = row_setup(T, periodic, plan.field, plan.rollover)
+    rs = row_setup(T, periodic, plan.field, plan.rollover, cache_trig)
     return SimpleNamespace(
         T=T, periodic=periodic, zero=T(0.0),
         Model=bt.Model, State=bt.State, Outputs=bt.Outputs, Network=bt.Network, store_network=bt.store_network,
         slot_k=lat.slot_k, draw_angles=lat.draw_angles,
         setup_site=rs.setup_site, outward_site=rs.outward_site, add_site=rs.add_site,
         settled_loads=rs.settled_loads, bond_trig=rs.bond_trig,
-        solver=make_row_solver(T, periodic), obs=observers(plan, T),
+        solver=make_row_solver(T, periodic), obs=observers(plan, T, cache_trig),
     )

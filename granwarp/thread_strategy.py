@@ -27,7 +27,7 @@ from .site import bond_forces
 
 @functools.cache
 def pile_kernels(plan: Plan):
-    P = strategy_parts(plan)
+    P = strategy_parts(plan, True)
     T, periodic, zero, solver, obs = P.T, P.periodic, P.zero, P.solver, P.obs
     Model, State, Outputs, Network = P.Model, P.State, P.Outputs, P.Network
     q_model = plan.model == "q"

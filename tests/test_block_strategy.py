@@ -86,21 +86,24 @@ def test_block_strategy_reports_unconverged_rows():
         gw.simulate(gw.parse_scene(text))
 
 
-@pytest.mark.parametrize("sweep", ["lean", "carry"])
+@pytest.mark.parametrize("sweep, cache_trig", [("fused", False), ("lean", False), ("carry", False),
+                                               ("reload", True)])
 @pytest.mark.parametrize("body", [
     'rows = 90\n[angles]\nmin_deg = 10\nmax_deg = 80\n',
     'geometry = "layer"\nrows = 60\n[layer]\nwidth = 37\n',
 ])
-def test_every_sweep_variant_gives_the_same_bits(monkeypatch, sweep, body):
-    # the variants differ only in what a lane's run keeps in registers and which dead stores it skips
+def test_every_sweep_variant_gives_the_same_bits(monkeypatch, sweep, cache_trig, body):
+    # the variants differ only in what a lane's run keeps in registers, which dead stores it skips and
+    # whether cos and sin are stored or taken again
     import granwarp.block_strategy as bs
 
     text = f'name = "sw"\nruns = 3\nseed = 4\n{body}[run]\nstrategy = "block"\nblock_dim = 4\n'
     runs = {}
-    for v in (sweep, "reload"):
+    for v, trig in ((sweep, cache_trig), ("reload", False)):
         monkeypatch.setattr(bs, "SWEEP", v)
-        runs[v] = gw.simulate(gw.parse_scene(text), networks=3)
-    a, b = runs[sweep], runs["reload"]
+        monkeypatch.setattr(bs, "CACHE_TRIG", trig)
+        runs[v, trig] = gw.simulate(gw.parse_scene(text), networks=3)
+    a, b = runs[sweep, cache_trig], runs["reload", False]
     for pid in b.networks:
         for x, y in zip(a.networks[pid], b.networks[pid]):
             for f in ("V", "Ax", "f1", "f2", "R", "L"):

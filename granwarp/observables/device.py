@@ -76,7 +76,7 @@ def _vector(n: int):
 
 
 @functools.cache
-def observers(plan, T) -> SimpleNamespace:
+def observers(plan, T, cache_trig: bool = True) -> SimpleNamespace:
     """The plan's observables, composed into the functions a strategy calls (see the module's text)."""
     from . import REGISTRY
 
@@ -87,7 +87,7 @@ def observers(plan, T) -> SimpleNamespace:
     periodic = plan.geometry == "layer"
     lat = lattice_funcs(periodic, plan.field)
     slot_k, is_inner = lat.slot_k, lat.is_inner
-    rs = row_setup(T, periodic, plan.field, plan.rollover)
+    rs = row_setup(T, periodic, plan.field, plan.rollover, cache_trig)
     q_model = plan.model == "q"
 
     on = [o for o in REGISTRY if o.enabled(plan)]
