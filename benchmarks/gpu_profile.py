@@ -45,12 +45,14 @@ def main() -> None:
     ap.add_argument("--phases", action="store_true")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", default="")
-    ap.add_argument("--sweep", default="", help="a block_strategy.SWEEPS variant (default: SWEEP)")
+    ap.add_argument("--sweep", default="", help="a block_strategy.SWEEPS variant, +trig for CACHE_TRIG "
+                    "(default: SWEEP)")
     a = ap.parse_args()
     if a.sweep:
         import granwarp.block_strategy as bs
 
-        bs.SWEEP = a.sweep
+        bs.SWEEP, _, trig = a.sweep.partition("+")
+        bs.CACHE_TRIG = trig == "trig"
     if not a.phases:
         import warp as wp
 

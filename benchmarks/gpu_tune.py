@@ -45,7 +45,7 @@ def main() -> None:
     ap.add_argument("--configs", default="128:0,128:128,128:96,128:64")
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--sweeps", default="", help="block_strategy.SWEEPS variants to time per config "
-                    "(comma-separated; default: the current SWEEP only)")
+                    "(comma-separated, each optionally +trig for CACHE_TRIG; default: the current SWEEP)")
     ap.add_argument("--size", default="2000x2000", help="ROWSxPILES timed per config")
     ap.add_argument("--paper", action="store_true")
     ap.add_argument("--paper-precisions", default="float64,float32")
@@ -74,7 +74,8 @@ def main() -> None:
     for cfg in [f"{c}:{w}" for c in a.configs.split(",") for w in sweeps]:
         bd, regs, sweep = cfg.split(":")
         bd, regs = int(bd), int(regs)
-        bs.SWEEP = sweep
+        bs.SWEEP, _, trig = sweep.partition("+")
+        bs.CACHE_TRIG = trig == "trig"
         extra = f"block_dim = {bd}\nmax_registers = {regs}\n"
         s = scene(rows, piles, "cuda", extra=extra)
         t0 = time.perf_counter()
@@ -99,7 +100,8 @@ def main() -> None:
     best = min(report["configs"].values(), key=lambda r: r["median_s"] if r["check_same_rows"] else 1e9)
     log(f"best: block_dim {best['block_dim']}, max_registers {best['max_registers']}, sweep {best['sweep']}")
     report["best"] = [best["block_dim"], best["max_registers"], best["sweep"]]
-    bs.SWEEP = best["sweep"]
+    bs.SWEEP, _, trig = best["sweep"].partition("+")
+    bs.CACHE_TRIG = trig == "trig"
     save()
     if a.paper:
         cases = [(prec, None) for prec in a.paper_precisions.split(",")]
