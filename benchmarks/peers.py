@@ -4,8 +4,9 @@
   alternating directions, buttresses, the same random field (the hash ported to Numba).
 - `numba_gw_piles`: granwarp's own algorithm ported to Numba (the fair peer): Gauss-Seidel over
   contacts, each contact solved exactly (site.contact_pushes), sweep pairs in alternating directions,
-  convergence judged on the SPEC's residual (row_solver.py), the same formulas and order as the thread
-  strategy, so that a timing against it says how much of granwarp's lead is Warp's code and how much
+  convergence judged on the SPEC's residual (row_solver.py; taken by the backward sweep as it goes, the
+  whole row read only at a row's start and after a buttress grows), each site's cos and sin taken once,
+  the same formulas and order as the thread strategy, so that a timing against it says how much of granwarp's lead is Warp's code and how much
   the algorithm.
 - `numpy_piles`: vectorised across piles, row by row; each half-sweep of the fixpoint is the max-plus
   recurrence R_i = max(0, e_i + R_{i-1}) done as a prefix scan (R = S - min(0, cummin S)).
@@ -63,8 +64,10 @@ def _numba_kernel():
         Ax = np.zeros(cap)
         Vn = np.zeros(cap)
         Axn = np.zeros(cap)
-        t1 = np.zeros(cap)
-        t2 = np.zeros(cap)
+        c1a = np.zeros(cap)
+        s1a = np.zeros(cap)
+        c2a = np.zeros(cap)
+        s2a = np.zeros(cap)
         R = np.zeros(cap)
         L = np.zeros(cap)
         hi = np.zeros(cap)       # V cot(theta2), V cot(theta1): the bonds' x capacities
@@ -118,7 +121,7 @@ def _numba_kernel():
                 Axn[i] = 0.0
             for i in range(s0, s0 + n):
                 g = Ax[i] + (R[i - 1] if i > s0 else 0.0) - (L[i + 1] if i < s0 + n - 1 else 0.0) - R[i] + L[i]
-                c1, s1, c2, s2 = math.cos(t1[i]), math.sin(t1[i]), math.cos(t2[i]), math.sin(t2[i])
+                c1, s1, c2, s2 = c1a[i], s1a[i], c2a[i], s2a[i]
                 s12 = s1 * c2 + c1 * s2
                 f1[i] = (V[i] * c2 - g * s2) / s12
                 f2[i] = (V[i] * c1 + g * s1) / s12
@@ -192,8 +195,10 @@ def _numba_gw_kernel():
         Ax = np.zeros(cap)
         Vn = np.zeros(cap)
         Axn = np.zeros(cap)
-        t1 = np.zeros(cap)
-        t2 = np.zeros(cap)
+        c1a = np.zeros(cap)
+        s1a = np.zeros(cap)
+        c2a = np.zeros(cap)
+        s2a = np.zeros(cap)
         R = np.zeros(cap)
         L = np.zeros(cap)
         hi = np.zeros(cap)
@@ -207,16 +212,20 @@ def _numba_gw_kernel():
             par = r % 2
             vmax = 0.0
             for i in range(s0, s0 + n):
-                t1[i], t2[i] = angles(seed, p, r, 2 * i - cap + par, tmin, span)
-                hi[i] = V[i] * math.cos(t2[i]) / math.sin(t2[i])
-                lo[i] = V[i] * math.cos(t1[i]) / math.sin(t1[i])
+                t1, t2 = angles(seed, p, r, 2 * i - cap + par, tmin, span)
+                c1a[i], s1a[i], c2a[i], s2a[i] = math.cos(t1), math.sin(t1), math.cos(t2), math.sin(t2)
+                hi[i] = V[i] * c2a[i] / s2a[i]
+                lo[i] = V[i] * c1a[i] / s1a[i]
                 R[i] = 0.0
                 L[i] = 0.0
                 vmax = max(vmax, V[i])
             tolv = tol * vmax
             iters = 0
+            full = True
+            res = 0.0
             while True:
-                res = residual(Ax, R, L, hi, lo, s0, n)
+                if full:
+                    res = residual(Ax, R, L, hi, lo, s0, n)
                 if res <= tolv:
                     if R[s0 + n - 1] > tolv:
                         b = s0 + n
@@ -229,18 +238,29 @@ def _numba_gw_kernel():
                         raise RuntimeError("row wider than the row buffer")
                     n += 1
                     V[b], Ax[b] = W, 0.0
-                    t1[b], t2[b] = angles(seed, p, r, 2 * b - cap + par, tmin, span)
-                    hi[b] = W * math.cos(t2[b]) / math.sin(t2[b])
-                    lo[b] = W * math.cos(t1[b]) / math.sin(t1[b])
+                    t1, t2 = angles(seed, p, r, 2 * b - cap + par, tmin, span)
+                    c1a[b], s1a[b], c2a[b], s2a[b] = math.cos(t1), math.sin(t1), math.cos(t2), math.sin(t2)
+                    hi[b] = W * c2a[b] / s2a[b]
+                    lo[b] = W * c1a[b] / s1a[b]
                     R[b] = 0.0
                     L[b] = 0.0
+                    full = True
                     continue
                 if iters >= max_iter:
                     raise RuntimeError("row did not converge")
                 for t in range(-1, n):
                     contact(t, Ax, R, L, hi, lo, s0, n)
+                # the backward sweep takes the residual of each site it leaves final (site t + 1
+                # after contact t), so the row is read whole only at its start and after a buttress
+                res = 0.0
                 for t in range(n - 1, -2, -1):
                     contact(t, Ax, R, L, hi, lo, s0, n)
+                    if t <= n - 2:
+                        j = t + 1
+                        i = s0 + j
+                        g = Ax[i] + (R[i - 1] if j > 0 else 0.0) - (L[i + 1] if j < n - 1 else 0.0)
+                        res = max(res, abs(R[i] - max(0.0, g - hi[i])), abs(L[i] - max(0.0, -g - lo[i])))
+                full = False
                 iters += 1
             R[s0 + n - 1] = 0.0
             L[s0] = 0.0
@@ -254,7 +274,7 @@ def _numba_gw_kernel():
             for j in range(n):
                 i = s0 + j
                 g = Ax[i] + (R[i - 1] if j > 0 else 0.0) - (L[i + 1] if j < n - 1 else 0.0) - R[i] + L[i]
-                c1, s1, c2, s2 = math.cos(t1[i]), math.sin(t1[i]), math.cos(t2[i]), math.sin(t2[i])
+                c1, s1, c2, s2 = c1a[i], s1a[i], c2a[i], s2a[i]
                 s12 = s1 * c2 + c1 * s2
                 f1[i] = (V[i] * c2 - g * s2) / s12
                 f2[i] = (V[i] * c1 + g * s1) / s12
