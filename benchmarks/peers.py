@@ -6,8 +6,8 @@
   contacts, each contact solved exactly (site.contact_pushes), sweep pairs in alternating directions,
   convergence judged on the SPEC's residual (row_solver.py; taken by the backward sweep as it goes, the
   whole row read only at a row's start and after a buttress grows), each site's cos and sin taken once,
-  the same formulas and order as the thread strategy, so that a timing against it says how much of granwarp's lead is Warp's code and how much
-  the algorithm.
+  the same formulas and order as the thread strategy, so that a timing against it says how much of
+  granwarp's lead is Warp's code and how much the algorithm.
 - `numpy_piles`: vectorised across piles, row by row; each half-sweep of the fixpoint is the max-plus
   recurrence R_i = max(0, e_i + R_{i-1}) done as a prefix scan (R = S - min(0, cummin S)).
 
@@ -64,10 +64,8 @@ def _numba_kernel():
         Ax = np.zeros(cap)
         Vn = np.zeros(cap)
         Axn = np.zeros(cap)
-        c1a = np.zeros(cap)
-        s1a = np.zeros(cap)
-        c2a = np.zeros(cap)
-        s2a = np.zeros(cap)
+        t1 = np.zeros(cap)
+        t2 = np.zeros(cap)
         R = np.zeros(cap)
         L = np.zeros(cap)
         hi = np.zeros(cap)       # V cot(theta2), V cot(theta1): the bonds' x capacities
@@ -121,7 +119,7 @@ def _numba_kernel():
                 Axn[i] = 0.0
             for i in range(s0, s0 + n):
                 g = Ax[i] + (R[i - 1] if i > s0 else 0.0) - (L[i + 1] if i < s0 + n - 1 else 0.0) - R[i] + L[i]
-                c1, s1, c2, s2 = c1a[i], s1a[i], c2a[i], s2a[i]
+                c1, s1, c2, s2 = math.cos(t1[i]), math.sin(t1[i]), math.cos(t2[i]), math.sin(t2[i])
                 s12 = s1 * c2 + c1 * s2
                 f1[i] = (V[i] * c2 - g * s2) / s12
                 f2[i] = (V[i] * c1 + g * s1) / s12
