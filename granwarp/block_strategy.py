@@ -40,7 +40,7 @@ from .site import bond_forces, push_residual
 # only at its start and after a buttress grows). All four give the same bits (tests/test_block_strategy.py);
 # they are kept to be timed against each other on a GPU (benchmarks/gpu_tune.py --sweeps), and the
 # default stays the one last timed there until a GPU says otherwise: the others need more registers
-# (ptxas for sm_90: 213 and 252 against 168 for the plain rows), so fewer blocks fit an SM.
+# (ptxas for sm_90: 189 and 228 against 168 for the plain rows), so fewer blocks fit an SM.
 SWEEP = "reload"
 SWEEPS = ("fused", "lean", "carry", "reload")
 # Whether setup stores each site's cos and sin (the thread strategy does: 0.78x the CPU time) or its

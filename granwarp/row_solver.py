@@ -52,6 +52,40 @@ def make_row_solver(T, periodic: bool):
         return L[p, s0 + bp]
 
     @wp.func
+    def pair_pushes(has_a: bool, has_b: bool, ax_a: T, hi_a: T, Rl: T, ax_b: T, lo_b: T, Lr: T):
+        # the contact of sites a and b from their x-loads and capacities and the outer pushes Rl, Lr:
+        # (R_a, L_b), zero for a site that is not there (an open end of a line)
+        u = zero
+        v = zero
+        if has_a:
+            u = ax_a + Rl - hi_a
+        if has_b:
+            v = -ax_b + Lr - lo_b
+        Ra = zero
+        Lb = zero
+        if has_a and has_b:
+            Ra, Lb = contact_pushes(u, v)
+        elif has_a:
+            Ra = wp.max(zero, u)
+        else:
+            Lb = wp.max(zero, v)
+        return Ra, Lb
+
+    @wp.func
+    def left_site(p: int, a: int, s0: int, base: int, Ax: wp.array2d(dtype=T), hi: wp.array2d(dtype=T)):
+        # (Ax, hi) of a contact's left site, zeros where there is none (a = -1)
+        if a >= 0:
+            return Ax[p, base + s0 + a], hi[p, s0 + a]
+        return zero, zero
+
+    @wp.func
+    def right_site(p: int, b: int, s0: int, n: int, base: int, Ax: wp.array2d(dtype=T), lo: wp.array2d(dtype=T)):
+        # (Ax, lo) of a contact's right site, zeros where there is none (b = n)
+        if b < n:
+            return Ax[p, base + s0 + b], lo[p, s0 + b]
+        return zero, zero
+
+    @wp.func
     def contact_values(
         p: int, t: int, s0: int, n: int, base: int, Rl: T, Lr: T,
         Ax: wp.array2d(dtype=T), hi: wp.array2d(dtype=T), lo: wp.array2d(dtype=T),
@@ -172,44 +206,20 @@ def make_row_solver(T, periodic: bool):
     ):
         # the registers hold contact t's inputs at the top of each step: its left site a = t (Ax, hi),
         # its right site b (Ax, lo) and the outer pushes Rl (carried) and Lr
-        ax_a = zero
-        hi_a = zero
-        if c_lo >= 0:
-            ax_a = Ax[p, base + s0 + c_lo]
-            hi_a = hi[p, s0 + c_lo]
-        b0 = wrap(c_lo + 1, n)
-        ax_b = zero
-        lo_b = zero
-        if b0 < n:
-            ax_b = Ax[p, base + s0 + b0]
-            lo_b = lo[p, s0 + b0]
+        ax_a, hi_a = left_site(p, c_lo, s0, base, Ax, hi)
+        ax_b, lo_b = right_site(p, wrap(c_lo + 1, n), s0, n, base, Ax, lo)
         Lr = lb
         if c_lo < c_hi - 1:
             Lr = push_right_of(p, c_lo, s0, n, L)
         Rl = rb
         for t in range(c_lo, c_hi):
             b = wrap(t + 1, n)
-            u = zero
-            v = zero
-            if t >= 0:
-                u = ax_a + Rl - hi_a
-            if b < n:
-                v = -ax_b + Lr - lo_b
-            Ra = zero
-            if t >= 0 and b < n:
-                Ra, Lb = contact_pushes(u, v)
-            elif t >= 0:
-                Ra = wp.max(zero, u)
+            Ra, Lb = pair_pushes(t >= 0, b < n, ax_a, hi_a, Rl, ax_b, lo_b, Lr)
             if t + 1 < c_hi:
                 # the next contact's left site is b (inside the row: t + 1 < c_hi <= n on a line)
-                bn = wrap(t + 2, n)
                 ax_a = ax_b
                 hi_a = hi[p, s0 + b]
-                ax_b = zero
-                lo_b = zero
-                if bn < n:
-                    ax_b = Ax[p, base + s0 + bn]
-                    lo_b = lo[p, s0 + bn]
+                ax_b, lo_b = right_site(p, wrap(t + 2, n), s0, n, base, Ax, lo)
                 Lr = lb
                 if t + 1 < c_hi - 1:
                     Lr = push_right_of(p, t + 1, s0, n, L)
@@ -231,17 +241,8 @@ def make_row_solver(T, periodic: bool):
         Ra_prev = zero
         hi_prev = zero
         t0 = c_hi - 1
-        b0 = wrap(t0 + 1, n)
-        ax_b = zero
-        lo_b = zero
-        if b0 < n:
-            ax_b = Ax[p, base + s0 + b0]
-            lo_b = lo[p, s0 + b0]
-        ax_a = zero
-        hi_a = zero
-        if t0 >= 0:
-            ax_a = Ax[p, base + s0 + t0]
-            hi_a = hi[p, s0 + t0]
+        ax_b, lo_b = right_site(p, wrap(t0 + 1, n), s0, n, base, Ax, lo)
+        ax_a, hi_a = left_site(p, t0, s0, base, Ax, hi)
         Rl = rb
         if t0 > c_lo:
             Rl = push_left_of(p, t0, s0, n, R)
@@ -249,20 +250,7 @@ def make_row_solver(T, periodic: bool):
         for i in range(c_hi - c_lo):
             t = c_hi - 1 - i
             b = wrap(t + 1, n)
-            u = zero
-            v = zero
-            if t >= 0:
-                u = ax_a + Rl - hi_a
-            if b < n:
-                v = -ax_b + Lr - lo_b
-            Ra = zero
-            Lb = zero
-            if t >= 0 and b < n:
-                Ra, Lb = contact_pushes(u, v)
-            elif t >= 0:
-                Ra = wp.max(zero, u)
-            else:
-                Lb = wp.max(zero, v)
+            Ra, Lb = pair_pushes(t >= 0, b < n, ax_a, hi_a, Rl, ax_b, lo_b, Lr)
             if i >= 1:
                 # site b = t + 1 < n: Gx_b = Ax_b + R_t - L_{t+2}, the same sums as received_x
                 g = ax_b
@@ -278,11 +266,7 @@ def make_row_solver(T, periodic: bool):
                 # the next contact's right site is t (so t >= 0)
                 ax_b = ax_a
                 lo_b = lo[p, s0 + t]
-                ax_a = zero
-                hi_a = zero
-                if t - 1 >= 0:
-                    ax_a = Ax[p, base + s0 + t - 1]
-                    hi_a = hi[p, s0 + t - 1]
+                ax_a, hi_a = left_site(p, t - 1, s0, base, Ax, hi)
                 Rl = rb
                 if t - 1 > c_lo:
                     Rl = push_left_of(p, t - 1, s0, n, R)

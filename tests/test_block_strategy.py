@@ -121,6 +121,18 @@ def _lane_run_kernel(periodic):
     sv = make_row_solver(wp.float64, periodic)
     zero = wp.float64(0.0)
 
+    @wp.func
+    def owned(p: int, t: int, a: int, b: int, rb: wp.float64, lb: wp.float64, s0: int, n: int,
+              Ax: wp.array2d(dtype=wp.float64), hi: wp.array2d(dtype=wp.float64), lo: wp.array2d(dtype=wp.float64),
+              R: wp.array2d(dtype=wp.float64), L: wp.array2d(dtype=wp.float64)):
+        Rl = rb
+        if t > a:
+            Rl = sv.push_left_of(p, t, s0, n, R)
+        Lr = lb
+        if t < b - 1:
+            Lr = sv.push_right_of(p, t, s0, n, L)
+        sv.update_contact(p, t, s0, n, 0, Rl, Lr, Ax, hi, lo, R, L)
+
     @wp.kernel(module="unique")
     def lane_runs(c_lo: wp.array(dtype=int), c_hi: wp.array(dtype=int), s0: int, n: int,
                   Ax: wp.array2d(dtype=wp.float64), hi: wp.array2d(dtype=wp.float64), lo: wp.array2d(dtype=wp.float64),
@@ -134,22 +146,9 @@ def _lane_run_kernel(periodic):
         lb = sv.push_right_of(p, b - 1, s0, n, L1)
         # contact by contact, every input read from the buffers (the block strategy's "reload")
         for t in range(a, b * pair + a * (1 - pair)):
-            Rl = rb
-            if t > a:
-                Rl = sv.push_left_of(p, t, s0, n, R1)
-            Lr = lb
-            if t < b - 1:
-                Lr = sv.push_right_of(p, t, s0, n, L1)
-            sv.update_contact(p, t, s0, n, 0, Rl, Lr, Ax, hi, lo, R1, L1)
+            owned(p, t, a, b, rb, lb, s0, n, Ax, hi, lo, R1, L1)
         for i in range(b - a):
-            t = b - 1 - i
-            Rl = rb
-            if t > a:
-                Rl = sv.push_left_of(p, t, s0, n, R1)
-            Lr = lb
-            if t < b - 1:
-                Lr = sv.push_right_of(p, t, s0, n, L1)
-            sv.update_contact(p, t, s0, n, 0, Rl, Lr, Ax, hi, lo, R1, L1)
+            owned(p, b - 1 - i, a, b, rb, lb, s0, n, Ax, hi, lo, R1, L1)
         # the register-carrying runs, and the residual their backward sweep takes on the way
         if pair == 1:
             sv.run_forward(p, a, b, rb, lb, s0, n, 0, Ax, hi, lo, R2, L2)
