@@ -39,6 +39,16 @@ def test_numpy_peer_gives_granwarp_forces():
     assert check_peer("numpy", peers.numpy_piles, s) < 1e-9
 
 
+def test_plain_numba_peer_gives_granwarp_forces():
+    # the SPEC's site-by-site iteration converges to the same fixpoint, so to round-off
+    from granwarp.bench import check_peer, load_peers
+
+    pytest.importorskip("numba")
+    peers = load_peers()
+    s = gw.parse_scene('name = "p"\nrows = 30\nruns = 2\nseed = 9\n')
+    assert check_peer("numba", peers.numba_piles, s) < 1e-9
+
+
 def test_numba_port_of_granwarps_algorithm_gives_its_forces_bit_for_bit():
     """The fair peer (benchmarks/peers.py numba_gw_piles): the same algorithm, formulas and order as the
     thread strategy, so the same doubles, also where buttresses grow (wide angles)."""
