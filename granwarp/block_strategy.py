@@ -37,8 +37,8 @@ from .site import bond_forces, push_residual
 # sweep does not store the L pushes that the backward sweep overwrites before anything reads them;
 # "fused": lean, and the backward sweep also takes the residual of each site it leaves final, so that
 # only the sites at the runs' ends are read again for the convergence test (a whole pass over the row
-# only at its start and after a buttress grows). All four give the same bits (tests/test_block_strategy.py);
-# they are kept to be timed against each other on a GPU (benchmarks/gpu_tune.py --sweeps), and the
+# only at its start and after a buttress grows). All four give the same bits
+# (tests/test_block_strategy.py); they are kept to be timed against each other on a GPU (benchmarks/gpu_tune.py --sweeps), and the
 # default stays the one last timed there until a GPU says otherwise: the others need more registers
 # (ptxas for sm_90: 189 and 228 against 168 for the plain rows), so fewer blocks fit an SM.
 SWEEP = "reload"
@@ -83,7 +83,7 @@ def _block_kernel(plan: Plan, block_dim: int, max_registers: int, sweep: str, ca
         contact(p, t, s0, n, base, Rl, Lr, st.Ax, st.hi, st.lo, st.R, st.L)
 
     @wp.func
-    def run_forward(p: int, c_lo: int, c_hi: int, rb: T, lb: T, s0: int, n: int, base: int, st: State):
+    def carry_forward(p: int, c_lo: int, c_hi: int, rb: T, lb: T, s0: int, n: int, base: int, st: State):
         # left to right: contact t's left push is the R that contact t - 1 of this run just solved
         Rl = rb
         for t in range(c_lo, c_hi):
@@ -94,7 +94,7 @@ def _block_kernel(plan: Plan, block_dim: int, max_registers: int, sweep: str, ca
             Rl = Ra
 
     @wp.func
-    def run_backward(p: int, c_lo: int, c_hi: int, rb: T, lb: T, s0: int, n: int, base: int, st: State):
+    def carry_backward(p: int, c_lo: int, c_hi: int, rb: T, lb: T, s0: int, n: int, base: int, st: State):
         # right to left: contact t's right push is the L that contact t + 1 just solved
         Lr = lb
         for i in range(c_hi - c_lo):
@@ -268,8 +268,8 @@ def _block_kernel(plan: Plan, block_dim: int, max_registers: int, sweep: str, ca
                                 loc_f, chk_f = solver.run_backward(p, c_lo, c_hi, rb, lb, s0, n, cur,
                                                                    st.Ax, st.hi, st.lo, st.R, st.L)
                             elif wp.static(sweep == "carry"):
-                                run_forward(p, c_lo, c_hi, rb, lb, s0, n, cur, st)
-                                run_backward(p, c_lo, c_hi, rb, lb, s0, n, cur, st)
+                                carry_forward(p, c_lo, c_hi, rb, lb, s0, n, cur, st)
+                                carry_backward(p, c_lo, c_hi, rb, lb, s0, n, cur, st)
                             else:
                                 for t in range(c_lo, c_hi):
                                     owned_contact(p, t, c_lo, c_hi, rb, lb, s0, n, cur, st)

@@ -111,9 +111,7 @@ def pile_kernels(plan: Plan):
                 chk_f = zero
                 while status == 0:
                     res = zero
-                    if wp.static(periodic):
-                        res = solver.residual(p, s0, n, cur, st.Ax, st.hi, st.lo, st.R, st.L)
-                    elif full == 1:
+                    if wp.static(periodic) or full == 1:
                         res = solver.residual(p, s0, n, cur, st.Ax, st.hi, st.lo, st.R, st.L)
                     else:
                         res = loc_f
