@@ -23,7 +23,7 @@ import sys
 SNIPPET = r"""
 import json, sys
 import granwarp as gw
-from granwarp.bench import bench_scene
+from granwarp.workflows.bench import bench_scene
 rows, runs, obs = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3] == "1"
 s = bench_scene(rows, runs, "float64", "cpu", observables=obs)
 if obs:

@@ -28,7 +28,7 @@ QUICK = ["compare-layer-quick", "compare-quick", "paper-fig2-quick", "paper-fig4
 
 def run(path: str) -> None:
     import granwarp as gw
-    from granwarp.response import simulate_response
+    from granwarp import simulate_response
 
     obs = 'stress = true\nforce_distribution = true\nchains = true\n'
     cases = {name: gw.load_scene(name).with_overrides(recording=False) for name in QUICK}

@@ -55,7 +55,7 @@ def compare(va: dict, vb: dict) -> tuple[list[tuple[str, float]], dict, int]:
 
 
 def main(pa: str, pb: str) -> None:
-    from granwarp.report import load_summary
+    from granwarp.workflows.report import load_summary
 
     va, vb = load_summary(pa)["vars"], load_summary(pb)["vars"]
     phys, counters, moved = compare(va, vb)

@@ -18,7 +18,7 @@ import sys
 
 import numpy as np
 
-from granwarp.report import load_summary
+from granwarp.workflows.report import load_summary
 
 QS = (0.5, 0.8, 0.9, 0.95, 1.0)
 

@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 import granwarp as gw
-from granwarp.engine import run_batch
+from granwarp.engine.batch import run_batch
 
 
 def widths(scene, precision, tol, piles):

@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 import granwarp as gw
-import granwarp.bench
+import granwarp.workflows.bench
 
 sys.path.insert(0, __import__('os').path.dirname(__file__))
 

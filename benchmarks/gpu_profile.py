@@ -49,7 +49,7 @@ def main() -> None:
                     "(default: SWEEP)")
     a = ap.parse_args()
     if a.sweep:
-        import granwarp.block_strategy as bs
+        import granwarp.kernels.block as bs
 
         bs.SWEEP, _, trig = a.sweep.partition("+")
         bs.CACHE_TRIG = trig == "trig"

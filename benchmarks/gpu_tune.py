@@ -57,8 +57,8 @@ def main() -> None:
     import warp as wp
 
     gw.engine.init_warp()
-    import granwarp.block_strategy as bs
-    from granwarp.block_strategy import block_kernel
+    import granwarp.kernels.block as bs
+    from granwarp.kernels.block import block_kernel
 
     dev = wp.get_device("cuda:0")
     sm = dev.sm_count if hasattr(dev, "sm_count") else None

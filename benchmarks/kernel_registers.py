@@ -1,7 +1,6 @@
 """Registers per thread of the CUDA block sweep, without a GPU: compile for sm_90 here and ask ptxas.
 
     python benchmarks/kernel_registers.py [--precision float64] [--block-dim 128] [--max-registers 0]
-        [--sweeps fused,lean,carry,reload]
 
 Warp compiles the kernel to PTX with its bundled NVRTC (no device needed, wp.compile_aot_module);
 ptxas (CUDA toolkit, on PATH) assembles it for sm_90 and reports registers and spills. The PTX's
@@ -23,14 +22,16 @@ import tempfile
 import warp as wp
 
 import granwarp as gw
-from granwarp.engine import row_plans
-from granwarp.block_strategy import block_kernel
+from granwarp.core.runtime import init_warp
+from granwarp.engine.batch import row_plans
+from granwarp.kernels.block import block_kernel
+from granwarp.observables import REGISTRY
 
 OBS = "stress = true\nforce_distribution = true\nchains = true\n"
 
 
 def registers(plan, block_dim: int, max_registers: int) -> tuple[int, str]:
-    k = block_kernel(plan, block_dim, max_registers)
+    k = block_kernel(plan, REGISTRY, block_dim, max_registers)
     d = tempfile.mkdtemp(prefix="gw-ptx-")
     try:
         paths = wp.compile_aot_module(k.module, arch=90, module_dir=d, use_ptx=True)
@@ -53,19 +54,14 @@ def main() -> None:
     ap.add_argument("--precision", default="float64")
     ap.add_argument("--block-dim", type=int, default=128)
     ap.add_argument("--max-registers", type=int, default=0)
-    ap.add_argument("--sweeps", default="", help="block_strategy.SWEEPS variants (comma-separated; default: SWEEP)")
     a = ap.parse_args()
-    import granwarp.block_strategy as bs
     if shutil.which("ptxas") is None:
         raise SystemExit("needs ptxas (the CUDA toolkit) on PATH")
-    gw.engine.init_warp()
+    init_warp()
     s = gw.parse_scene(f'name = "r"\nrows = 100\nruns = 2\n[observables]\n{OBS}[run]\nprecision = "{a.precision}"\n')
     plain, full = row_plans(s.plan())
-    for sweep in a.sweeps.split(",") if a.sweeps else [bs.SWEEP]:
-        bs.SWEEP = sweep
-        print(f"sweep {sweep}:")
-        for name, plan in (("rows without measured observables", plain), ("measured rows and the bottom row", full)):
-            show(name, plan, a)
+    for name, plan in (("rows without measured observables", plain), ("measured rows and the bottom row", full)):
+        show(name, plan, a)
 
 
 def show(name, plan, a) -> None:

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 import granwarp as gw
-from granwarp.distributed import run_on_ray
+from granwarp.engine.ray import run_on_ray
 
 
 def largest_difference(a, b) -> float:

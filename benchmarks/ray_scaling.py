@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import granwarp as gw
-from granwarp.distributed import run_on_ray
+from granwarp.engine.ray import run_on_ray
 
 
 def main() -> None:

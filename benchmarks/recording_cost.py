@@ -17,7 +17,7 @@ import tempfile
 import time
 
 import granwarp as gw
-from granwarp.recording import Recorder
+from granwarp.io.recording import Recorder
 
 
 def main() -> None:

@@ -13,7 +13,7 @@ import sys
 
 import numpy as np
 
-from granwarp.report import load_summary
+from granwarp.workflows.report import load_summary
 
 
 def coarse(x, y, n=20):

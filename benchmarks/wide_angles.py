@@ -9,7 +9,7 @@ import argparse
 import time
 
 import granwarp as gw
-from granwarp.errors import GranwarpError
+from granwarp.core.errors import GranwarpError
 
 
 def main() -> None:

@@ -28,7 +28,7 @@ def _fail(message: str) -> None:
 def scenes(show: Optional[str] = typer.Option(None, "--show", help="print one built-in scene's TOML")) -> None:
     """List the built-in scenes (or print one with --show NAME)."""
     from granwarp import builtin_scene_names, load_scene
-    from granwarp.errors import SceneError
+    from granwarp.core.errors import SceneError
 
     if show:
         try:
@@ -80,7 +80,7 @@ def simulate(
 ) -> None:
     """Run a scene and write <out>/<scene>.h5 with its ensemble statistics (and <scene>.rrd when recorded)."""
     import granwarp
-    from granwarp.errors import GranwarpError
+    from granwarp.core.errors import GranwarpError
 
     given = {"--out": out, "--runs": runs, "--rows": rows, "--seed": seed, "--backend": backend,
              "--precision": precision}
@@ -106,7 +106,7 @@ def simulate(
     if live and no_recording:
         _fail(f"--live: {no_recording} write no recording (run the scene alone to stream it)")
     if live:
-        from granwarp.recording import viewer_address
+        from granwarp.io.recording import viewer_address
 
         try:
             viewer_address(viewer_url)
@@ -116,7 +116,7 @@ def simulate(
     _check_out_dir(Path(s.output_dir))
     if s.hdf5 and target.exists() and target.is_dir():
         _fail(f"--out: {target} is a folder, not a file path")
-    from granwarp.io import remove_stale_temps
+    from granwarp.core.files import remove_stale_temps
 
     remove_stale_temps(target)
     if s.hdf5 and not overwrite:
@@ -127,7 +127,7 @@ def simulate(
     if s.recording and no_recording:
         typer.echo(f"recording: not written for {no_recording} (run the scene alone to record it)", err=True)
     elif s.recording:
-        from granwarp.recording import Recorder
+        from granwarp.io.recording import Recorder
 
         try:
             recorder = Recorder(s, Path(s.output_dir) / f"{s.name}.rrd", piles=list(range(min(s.recording_piles, s.runs))),
@@ -140,7 +140,7 @@ def simulate(
         _distributed(s, use_ray or bool(ray_address), ray_address, shards, target, command_line)
         return
     if target_error is not None:
-        from granwarp.study import target_run
+        from granwarp.workflows.study import target_run
 
         try:
             tr = target_run(s, target_error, observable, max_piles=max_piles, max_seconds=max_seconds,
@@ -246,7 +246,7 @@ def _refuse_other_result(target: Path, s, runs: bool = True) -> None:
     the same run again may replace its own file."""
     if not target.is_file():
         return
-    from granwarp.errors import GranwarpError
+    from granwarp.core.errors import GranwarpError
     from granwarp.scene import parse_scene, result_key
 
     try:
@@ -270,8 +270,8 @@ def _refuse_other_result(target: Path, s, runs: bool = True) -> None:
 
 def _checkpointed(s, shard_piles, quiet: bool, target: Path, command_line: str) -> None:
     import granwarp
-    from granwarp.distributed import run_checkpointed
-    from granwarp.errors import GranwarpError
+    from granwarp.core.errors import GranwarpError
+    from granwarp.engine.ray import run_checkpointed
 
     folder = Path(s.output_dir) / f"{s.name}.shards" / "local"
     bar = None if quiet else _progress_bar(s.runs * s.rows)
@@ -316,8 +316,8 @@ def compare(
     """Run the vector and q models on the same lattice, add the FPA wedge and closure fits (piles), and
     write <out>/<scene>-compare.h5 with its figures (compare_stress, compare_mc, compare_pf)."""
     import granwarp
-    from granwarp.compare import compare as run_compare
-    from granwarp.errors import GranwarpError
+    from granwarp.core.errors import GranwarpError
+    from granwarp.workflows.compare import compare as run_compare
 
     try:
         s = granwarp.load_scene(scene or "compare-quick").with_overrides(
@@ -352,7 +352,7 @@ def compare(
                    f"OSL fit k1 = {v['osl_k1']:.3f}, k2 = {v['osl_k2']:.3f} (rms misfit {100 * v['osl_rms_residual']:.1f}%, "
                    f"chi2/dof {v['osl_chi2_per_dof']:.1f})")
     try:
-        from granwarp.report import compare_report
+        from granwarp.workflows.report import compare_report
 
         written, _ = compare_report(target)
         for p in written:
@@ -375,8 +375,13 @@ def response(
     """The response to an extra force on one site: every pile solved with and without it (the same random
     field); write <out>/<scene>-response.h5 and <out>/<scene>-response/response.png."""
     import granwarp
-    from granwarp.errors import GranwarpError
-    from granwarp.response import DEFAULT_RESPONSE_SCENE, response_figure, simulate_response, write_response
+    from granwarp.core.errors import GranwarpError
+    from granwarp.workflows.response import (
+        DEFAULT_RESPONSE_SCENE,
+        response_figure,
+        simulate_response,
+        write_response,
+    )
 
     try:
         s = granwarp.load_scene(scene or DEFAULT_RESPONSE_SCENE).with_overrides(
@@ -435,8 +440,8 @@ def study_accuracy(
 ) -> None:
     """Error against time for ensemble size, precision, fixpoint tolerance and depth; HDF5, figure, table."""
     import granwarp
-    from granwarp.errors import GranwarpError
-    from granwarp.study import accuracy_study, study_table, write_study
+    from granwarp.core.errors import GranwarpError
+    from granwarp.workflows.study import accuracy_study, study_table, write_study
 
     try:
         sz = [int(v) for v in sizes.split(",")]
@@ -480,8 +485,8 @@ def bench(
 ) -> None:
     """Sites per second on fixed workloads, granwarp against NumPy and Numba peers on the same work."""
     from granwarp import bench as b
-    from granwarp.errors import GranwarpError
-    from granwarp.simulate import device_for
+    from granwarp.core.errors import GranwarpError
+    from granwarp.workflows.simulate import device_for
 
     if repeats < 1:
         _fail(f"--repeats: must be >= 1, got {repeats}")
@@ -504,7 +509,7 @@ def bench(
     text = b.table(timings, f"{device} ({wp.get_device(device).name})")
     typer.echo(text)
     if out is not None:
-        from granwarp.io import atomic_path
+        from granwarp.core.files import atomic_path
 
         with atomic_path(out) as tmp:
             tmp.write_text(text + "\n")
@@ -517,8 +522,8 @@ def report(
                                                            "(default: <RESULT stem>-report beside it)"),
 ) -> None:
     """Draw the paper's figures (PNG) from a summary: pile and chains, floor forces, stress, P(f), MC ratio."""
-    from granwarp.errors import GranwarpError
-    from granwarp.report import report as draw
+    from granwarp.core.errors import GranwarpError
+    from granwarp.workflows.report import report as draw
 
     try:
         written, skipped = draw(result, out)
@@ -533,9 +538,9 @@ def report(
 def _distributed(s, use_ray: bool, address, shards, target: Path, command_line: str) -> None:
     """--ray and/or a scene with a [sweep]: shards on Ray with checkpoints, or sub-runs one by one."""
     import granwarp
-    from granwarp.distributed import run_on_ray, sweep_scenes
-    from granwarp.errors import GranwarpError
-    from granwarp.io import write_sweep
+    from granwarp.core.errors import GranwarpError
+    from granwarp.engine.ray import run_on_ray, sweep_scenes
+    from granwarp.io.summary import write_sweep
 
     subs = sweep_scenes(s)
     try:
@@ -601,7 +606,7 @@ def _summary(result, target) -> None:
 def _run_with_progress(run, total: int, quiet: bool, on_abort=None):
     """run(progress) under a progress bar: a GranwarpError is one line and exit 2, an interrupt exit 130,
     and in both cases on_abort() first (a recording's temporary file) and nothing written."""
-    from granwarp.errors import GranwarpError
+    from granwarp.core.errors import GranwarpError
 
     bar = None if quiet else _progress_bar(total)
     try:
@@ -630,7 +635,12 @@ class _progress_bar:
         self._rich = None
         if sys.stderr.isatty():
             from rich.console import Console
-            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+            from rich.progress import (
+                BarColumn,
+                Progress,
+                TextColumn,
+                TimeRemainingColumn,
+            )
 
             self._rich = Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                                   TimeRemainingColumn(), console=Console(stderr=True), transient=True)

@@ -10,15 +10,14 @@ Public API:
     SceneError, SolverError, GranwarpError
 """
 
-__version__ = "0.1.0"
-
-from .errors import GranwarpError, SceneError, SolverError
-from .field import angles_numpy, pile_field
-from .io import write_summary
+from .core.errors import GranwarpError, SceneError, SolverError
+from .core.random_field import angles_numpy, pile_field
+from .core.version import __version__
+from .io.summary import write_summary
 from .scene import DEFAULT_SCENE, Scene, builtin_scene_names, load_scene, parse_scene
-from .response import simulate_response, write_response
-from .simulate import Result, simulate
-from .solve import RowForces, solve_pile
+from .workflows.response import simulate_response, write_response
+from .workflows.simulate import Result, simulate
+from .workflows.solve import RowForces, solve_pile
 
 __all__ = [
     "DEFAULT_SCENE", "GranwarpError", "Result", "RowForces", "Scene", "SceneError", "SolverError",

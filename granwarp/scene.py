@@ -77,16 +77,16 @@ Schema (defaults in brackets):
 from __future__ import annotations
 
 import math
-from types import SimpleNamespace
 import re
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
-from .errors import SceneError
-from .plan import Params, Plan
+from .core.errors import SceneError
+from .core.plan import Launch, Params, Plan
 
 DEFAULT_SCENE = "pile-400"
 
@@ -180,6 +180,11 @@ class Scene:
         if self.strategy != "auto":
             return self.strategy
         return "block" if self.backend == "cuda" and self.model == "vector" else "thread"
+
+    @property
+    def launch(self) -> Launch:
+        """How the run maps piles to threads (the strategy resolved for the backend)."""
+        return Launch(self.resolved_strategy, self.block_dim, self.max_registers)
 
     @property
     def solver_tolerance(self) -> float:

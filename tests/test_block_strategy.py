@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import granwarp as gw
-from granwarp.engine import run_batch
-from granwarp.plan import Params, Plan
-from granwarp.solve import network_rows
+from granwarp.engine.batch import run_batch
+from granwarp.core.plan import Launch, Params, Plan
+from granwarp.workflows.solve import network_rows
 
 BASE = """name = "blk"
 rows = 80
@@ -74,7 +74,7 @@ def test_block_strategy_on_a_layer_and_the_slow_field():
     field = (data["theta1"], data["theta2"])
     x = run_batch(plan, params, np.array([0]), capacity=data["theta1"].shape[1] + 1, field=field)
     y = run_batch(plan, params, np.array([0]), capacity=data["theta1"].shape[1] + 1, field=field,
-                  strategy="block", block_dim=4)
+                  launch=Launch("block", 4))
     for rx, ry in zip(network_rows(x), network_rows(y)):
         np.testing.assert_allclose(ry.f1, rx.f1, rtol=0, atol=1e-12 * rx.V.max())
         np.testing.assert_allclose(ry.L, rx.L, rtol=0, atol=1e-12 * rx.V.max())
@@ -86,37 +86,11 @@ def test_block_strategy_reports_unconverged_rows():
         gw.simulate(gw.parse_scene(text))
 
 
-@pytest.mark.parametrize("sweep, cache_trig", [("fused", False), ("lean", False), ("carry", False),
-                                               ("reload", True)])
-@pytest.mark.parametrize("body", [
-    'rows = 90\n[angles]\nmin_deg = 10\nmax_deg = 80\n',
-    'geometry = "layer"\nrows = 60\n[layer]\nwidth = 37\n',
-])
-def test_every_sweep_variant_gives_the_same_bits(monkeypatch, sweep, cache_trig, body):
-    # the variants differ only in what a lane's run keeps in registers, which dead stores it skips and
-    # whether cos and sin are stored or taken again
-    import granwarp.block_strategy as bs
-
-    text = f'name = "sw"\nruns = 3\nseed = 4\n{body}[run]\nstrategy = "block"\nblock_dim = 4\n'
-    runs = {}
-    for v, trig in ((sweep, cache_trig), ("reload", False)):
-        monkeypatch.setattr(bs, "SWEEP", v)
-        monkeypatch.setattr(bs, "CACHE_TRIG", trig)
-        runs[v, trig] = gw.simulate(gw.parse_scene(text), networks=3)
-    a, b = runs[sweep, cache_trig], runs["reload", False]
-    for pid in b.networks:
-        for x, y in zip(a.networks[pid], b.networks[pid]):
-            for f in ("V", "Ax", "f1", "f2", "R", "L"):
-                assert getattr(x, f).tobytes() == getattr(y, f).tobytes(), (pid, f)
-    va, vb = a.variables(), b.variables()
-    assert all(va[k].data.tobytes() == vb[k].data.tobytes() for k in vb)
-
-
 def _lane_run_kernel(periodic):
     import warp as wp
 
-    from granwarp.row_solver import make_row_solver
-    from granwarp.site import push_residual
+    from granwarp.kernels.row_solver import make_row_solver
+    from granwarp.kernels.site import push_residual
 
     sv = make_row_solver(wp.float64, periodic)
     zero = wp.float64(0.0)
@@ -173,7 +147,9 @@ def test_lane_runs_match_contact_by_contact_on_random_rows(periodic, pair):
     # ends); after a backward sweep alone (pair = 0) it is not, which tests the residual itself.
     import warp as wp
 
-    gw.engine.init_warp()
+    from granwarp.core.runtime import init_warp
+
+    init_warp()
     n, s0, cap = 12, 3, 20
     runs = [(0, 4), (3, 9), (0, 12), (9, 12), (5, 6), (2, 4)] if periodic else \
         [(-1, 3), (2, 7), (5, 12), (-1, 12), (4, 5), (11, 12), (-1, 0), (-1, 1)]

@@ -5,8 +5,8 @@ import pytest
 
 import granwarp as gw
 from conftest import assert_same_summary
-import granwarp.distributed as dist
-from granwarp.errors import GranwarpError
+import granwarp.engine.ray as dist
+from granwarp.core.errors import GranwarpError
 
 SCENE = 'name = "ck"\nrows = 40\nruns = 6\nseed = 3\n[observables]\nforce_distribution = true\ndepths = [20, 40]\n'
 

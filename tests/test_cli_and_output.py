@@ -203,7 +203,7 @@ def test_full_disk_is_one_line_and_leaves_the_old_file(tmp_path, monkeypatch):
 
     from typer.testing import CliRunner
 
-    import granwarp.io as gio
+    import granwarp.io.summary as gio
     from granwarp.cli.main import app
 
     (tmp_path / "pile-300.h5").write_text("old")
@@ -233,7 +233,7 @@ def test_full_disk_is_one_line_and_leaves_the_old_file(tmp_path, monkeypatch):
 def test_temporary_files_of_dead_runs_are_removed(tmp_path):
     import os
 
-    from granwarp.io import remove_stale_temps
+    from granwarp.core.files import remove_stale_temps
 
     target = tmp_path / "pile-300.h5"
     dead = tmp_path / ".pile-300.h5.999999999.abc.tmp"     # no such process

@@ -7,7 +7,7 @@ import pytest
 
 import granwarp as gw
 import granwarp.observables
-from granwarp.fpa import fit_bcc, fit_osl, wedge_for_lattice, wedge_mc, wedge_stress
+from granwarp.workflows.fpa import fit_bcc, fit_osl, wedge_for_lattice, wedge_mc, wedge_stress
 
 Q_LAYER = """name = "q"
 model = "q"

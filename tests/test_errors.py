@@ -7,7 +7,7 @@ import pytest
 from conftest import random_angles
 
 import granwarp as gw
-from granwarp.errors import GranwarpError, SolverError
+from granwarp.core.errors import GranwarpError, SolverError
 
 
 def test_unconverged_row_is_an_error_not_a_result(rng):
@@ -113,7 +113,7 @@ def test_sizes_beyond_what_the_kernels_index_are_refused(text, want):
 
 
 def test_a_run_that_cannot_fit_in_memory_is_refused_before_it_starts():
-    from granwarp.simulate import check_memory
+    from granwarp.workflows.simulate import check_memory
 
     s = gw.parse_scene('name = "big"\nrows = 100000000\nruns = 1\n')
     with pytest.raises(gw.GranwarpError, match=r"needs about \d+\.\d GiB of memory .* GiB are available"):

@@ -9,8 +9,8 @@ import pytest
 
 import granwarp as gw
 from conftest import assert_same_summary
-from granwarp.exact import ExactSum
-from granwarp.observables import Moments, VectorMoments
+from granwarp.stats.exact import ExactSum
+from granwarp.stats.moments import Moments, VectorMoments
 
 
 def wild(rng, shape):

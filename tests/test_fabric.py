@@ -8,7 +8,7 @@ import pytest
 
 import granwarp as gw
 from conftest import assert_same_summary
-from granwarp.field import angles_numpy
+from granwarp.core.random_field import angles_numpy
 from granwarp.scene import scene_to_toml
 
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import granwarp as gw
-from granwarp.field import angles_numpy, pile_field, site_key_numpy, site_uniform_numpy
+from granwarp.core.random_field import angles_numpy, pile_field, site_key_numpy, site_uniform_numpy
 
 SCENE = """
 name = "small"

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import granwarp as gw
-from granwarp.engine import init_warp
+from granwarp.core.runtime import init_warp
 
 init_warp()
 import warp as wp  # noqa: E402
@@ -53,7 +53,7 @@ def test_cuda_block_strategy_gives_the_cpu_piles(top, tables, precision, tol, bl
 def test_cuda_response_gives_the_cpu_response():
     """The response (the extra force and the depth loads, observables/response.py) on the GPU's block strategy:
     the CPU thread strategy's mean profiles to round-off, on a shallow layer (no amplification)."""
-    from granwarp.response import simulate_response
+    from granwarp import simulate_response
 
     text = ('name = "gr"\ngeometry = "layer"\nrows = 40\nruns = 8\nseed = 5\n[layer]\nwidth = 96\n'
             '[observables]\ndepths = [10, 40]\n[response]\nforces = [0.5, 5.0]\nangle_deg = 20.0\nx = 48.0\n')
@@ -66,7 +66,7 @@ def test_cuda_response_gives_the_cpu_response():
 
 def test_exact_sums_on_the_gpu_are_the_cpu_bits(rng):
     """A GPU run's accumulators cut their values on the GPU (exact.exact_device): the same integers."""
-    from granwarp.exact import ExactSum, exact_device
+    from granwarp.stats.exact import ExactSum, exact_device
 
     x = rng.normal(size=(300, 50, 3)) * 10.0 ** rng.integers(-30, 30, size=(300, 50, 3))
     a, b = ExactSum((50, 3)), ExactSum((50, 6))

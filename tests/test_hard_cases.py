@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from reference import SWEEPS, reference_pile
 
 import granwarp as gw
-from granwarp.errors import SolverError
+from granwarp.core.errors import SolverError
 
 DATA = Path(__file__).parent / "data"
 

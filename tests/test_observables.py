@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 import granwarp as gw
-from granwarp.field import pile_field
-from granwarp.observables import (ForceStats, VectorMoments, delta_method, mean_field_tail_slope, mohr_coulomb,
-                                  stress_ratio)
-from granwarp.observables.forces import HIST_SLOTS, hist_bins_numpy
+from granwarp.core.random_field import pile_field
+from granwarp.observables import ForceStats, mean_field_tail_slope, mohr_coulomb, stress_ratio
+from granwarp.stats.moments import VectorMoments, delta_method
+from granwarp.observables.force_distribution import HIST_SLOTS, hist_bins_numpy
 
 SCENE = """name = "obs"
 rows = 120

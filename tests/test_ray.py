@@ -8,8 +8,8 @@ from typer.testing import CliRunner
 
 import granwarp as gw
 from conftest import assert_same_summary
-from granwarp.distributed import run_on_ray, shard_ranges
-from granwarp.errors import GranwarpError
+from granwarp.engine.ray import run_on_ray, shard_ranges
+from granwarp.core.errors import GranwarpError
 
 ray = pytest.importorskip("ray")
 
@@ -65,7 +65,7 @@ def test_kill_and_resume_gives_the_uninterrupted_result(tmp_path):
 
 
 def test_stale_checkpoints_are_refused_before_ray_starts_and_damaged_shards_resolved(tmp_path, monkeypatch):
-    import granwarp.distributed as dist
+    import granwarp.engine.ray as dist
 
     scene = gw.parse_scene(SCENE)
     [(_, first, _, ck)] = run_on_ray([("run", scene)], shards=3, checkpoint_root=tmp_path)

@@ -6,7 +6,7 @@ from typer.testing import CliRunner
 
 import granwarp as gw
 from granwarp.cli.main import app
-from granwarp.recording import Recorder, force_colors
+from granwarp.io.recording import Recorder, force_colors
 
 SCENE = """name = "rec"
 rows = 40
@@ -177,7 +177,7 @@ def test_the_view_reads_like_the_papers_figure(recorded):
     """What a reader sees: the apex above the floor in rerun's 2D convention (y down), the chains drawn
     over the bonds and at a fixed screen width, rolled grains and chains in colours no other entity uses,
     and the pile's flanks and inner-region boundaries for the overview."""
-    from granwarp.recording import CHAIN_COLOR, ROLLED_COLOR
+    from granwarp.io.recording import CHAIN_COLOR, ROLLED_COLOR
 
     scene, res, path, _ = recorded
     _, chunks = read(path)
@@ -228,7 +228,7 @@ def test_blueprint_names_only_views_with_data(tmp_path):
         rec.finish(res)
         assert len(RrdReader(tmp_path / f"{scene.name}.rrd").blueprints()) == 1
         # the layout the recorder sent: view names and origins
-        from granwarp.recording import blueprint
+        from granwarp.io.recording import blueprint
 
         views = _views(blueprint([0], scene))
         assert len(views) >= 4

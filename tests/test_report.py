@@ -7,8 +7,8 @@ from typer.testing import CliRunner
 
 import granwarp as gw
 from granwarp.cli.main import app
-from granwarp.errors import GranwarpError
-from granwarp.report import report
+from granwarp.core.errors import GranwarpError
+from granwarp.workflows.report import report
 
 FULL = """name = "rep"
 rows = 60
@@ -78,17 +78,19 @@ def test_figures_show_the_summary_variables(summary, tmp_path, monkeypatch):
     axis is labelled."""
     import numpy as np
 
-    import granwarp.report as rep
+    import granwarp.workflows.report as rep
 
     figs = {}
-    real_save = rep._save
+    import granwarp.core.plotting as plotting
+
+    real_save = plotting.save
 
     def keep(fig, path):
         figs[path.name] = fig
         return real_save(fig, path)
 
-    monkeypatch.setattr(rep, "_save", keep)
-    monkeypatch.setattr(rep._pyplot(), "close", lambda *a: None)
+    monkeypatch.setattr(plotting, "save", keep)
+    monkeypatch.setattr(plotting.pyplot(), "close", lambda *a: None)
     rep.report(summary, tmp_path)
     v = rep.load_summary(summary)["vars"]
 

@@ -9,8 +9,8 @@ from typer.testing import CliRunner
 
 import granwarp as gw
 from granwarp.cli.main import app
-from granwarp.errors import GranwarpError, SceneError
-from granwarp.response import simulate_response
+from granwarp.core.errors import GranwarpError, SceneError
+from granwarp import simulate_response
 
 
 def layer_scene(extra="", model="vector", width=64, rows=24, runs=4, depths="[5, 11, 24]", forces="[0.5, 2.0]",

@@ -3,7 +3,7 @@
 import pytest
 
 import granwarp as gw
-from granwarp.errors import SceneError
+from granwarp.core.errors import SceneError
 
 BASE = 'name = "s"\nrows = 10\n'
 

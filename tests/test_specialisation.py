@@ -6,15 +6,15 @@ import os
 import pytest
 import warp as wp
 
-from granwarp.engine import prepare
-from granwarp.thread_strategy import pile_kernels
+from granwarp.engine.batch import prepare
+from granwarp.kernels.thread import thread_kernel
 from granwarp.observables import REGISTRY
-from granwarp.plan import Plan, with_flags
+from granwarp.core.plan import Plan, with_flags
 
 
 def generated_source(plan: Plan) -> str:
     prepare(plan)
-    sweep = pile_kernels(plan)[1]
+    sweep = thread_kernel(plan, REGISTRY)
     files = glob.glob(os.path.join(wp.config.kernel_cache_dir, f"wp_{sweep.module.name}_*", "*.cpp"))
     assert files, f"no generated source for {sweep.module.name}"
     with open(files[0]) as f:

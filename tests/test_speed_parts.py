@@ -32,7 +32,7 @@ def test_bench_command_times_granwarp_and_checks_peers(tmp_path):
 
 
 def test_numpy_peer_gives_granwarp_forces():
-    from granwarp.bench import check_peer, load_peers
+    from granwarp.workflows.bench import check_peer, load_peers
 
     peers = load_peers()
     s = gw.parse_scene('name = "p"\nrows = 30\nruns = 2\nseed = 9\n')
@@ -41,7 +41,7 @@ def test_numpy_peer_gives_granwarp_forces():
 
 def test_plain_numba_peer_gives_granwarp_forces():
     # the SPEC's site-by-site iteration converges to the same fixpoint, so to round-off
-    from granwarp.bench import check_peer, load_peers
+    from granwarp.workflows.bench import check_peer, load_peers
 
     pytest.importorskip("numba")
     peers = load_peers()
@@ -54,7 +54,7 @@ def test_numba_port_of_granwarps_algorithm_gives_its_forces_bit_for_bit():
     thread strategy, so the same doubles, also where buttresses grow (wide angles)."""
     import numpy as np
 
-    from granwarp.bench import load_peers
+    from granwarp.workflows.bench import load_peers
 
     pytest.importorskip("numba")
     peers = load_peers()
@@ -71,7 +71,7 @@ def test_numba_port_of_granwarps_algorithm_gives_its_forces_bit_for_bit():
 
 
 def test_bench_table_says_slower_when_slower_and_shows_the_spread():
-    from granwarp.bench import Timing, table
+    from granwarp.workflows.bench import Timing, table
 
     t = [Timing("400x64", "granwarp", "float64", 1, 1.0, 10**6, 0.02),
          Timing("400x64", "granwarp", "float64", 2, 2.0, 10**6, 0.10)]

@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 import granwarp as gw
 from conftest import assert_same_summary
 from granwarp.cli.main import app
-from granwarp.study import OBSERVABLES, scalar, target_run
+from granwarp.workflows.study import OBSERVABLES, scalar, target_run
 
 TINY = """name = "tiny-study"
 rows = 40

@@ -7,12 +7,12 @@ its module and one line of REGISTRY (README, "How it works"). Registry order is 
 hooks in a kernel and of the variables in a summary.
 """
 
-from .base import Moments, Observable, Var, VectorMoments, _attrs, delta_method
+from .base import Observable
 from .chains import ChainsObservable, ChainStats
 from .diagnostics import DiagnosticsObservable, DiagnosticStats
 from .fabric import FabricObservable, FabricStats
 from .floor import FloorObservable, FloorStats
-from .forces import ForcesObservable, ForceStats, mean_field_tail_slope
+from .force_distribution import ForcesObservable, ForceStats, mean_field_tail_slope
 from .response import ResponseObservable
 from .stress import StressObservable, StressStats, mohr_coulomb, stress_ratio
 from .widths import WidthsObservable, WidthStats
@@ -29,7 +29,7 @@ REGISTRY: tuple[Observable, ...] = (
 )
 
 __all__ = [
-    "REGISTRY", "Observable", "Var", "Moments", "VectorMoments", "delta_method", "mohr_coulomb", "stress_ratio",
+    "REGISTRY", "Observable", "mohr_coulomb", "stress_ratio",
     "mean_field_tail_slope", "WidthStats", "FloorStats", "DiagnosticStats", "StressStats", "ForceStats",
     "ChainStats", "FabricStats",
 ]

@@ -13,7 +13,10 @@ from types import SimpleNamespace
 import numpy as np
 import warp as wp
 
-from .base import Moments, Observable, Var, _attrs
+from ..core import plotting
+from ..stats.moments import Moments
+from ..stats.variables import Var, cf_attrs
+from .base import Observable
 
 
 class ChainsObservable(Observable):
@@ -119,13 +122,13 @@ class ChainStats:
         mean, se = self.m.mean(), self.m.stderr()
         c = self.factor
         return {
-            "chain_bonds": Var(("row",), mean[:, 0], _attrs("bonds", f"mean number of bonds above {c} x their row's mean force")),
-            "chain_bonds_se": Var(("row",), se[:, 0], _attrs("bonds", "standard error of chain_bonds")),
-            "chain_bonds_inner": Var(("row",), mean[:, 1], _attrs("bonds", "chain bonds emitted by inner sites (|x| <= r/2)")),
-            "chain_bonds_inner_se": Var(("row",), se[:, 1], _attrs("bonds", "standard error of chain_bonds_inner")),
-            "chain_inner_fraction": Var((), np.float64(self.inner_fraction()), _attrs(
+            "chain_bonds": Var(("row",), mean[:, 0], cf_attrs("bonds", f"mean number of bonds above {c} x their row's mean force")),
+            "chain_bonds_se": Var(("row",), se[:, 0], cf_attrs("bonds", "standard error of chain_bonds")),
+            "chain_bonds_inner": Var(("row",), mean[:, 1], cf_attrs("bonds", "chain bonds emitted by inner sites (|x| <= r/2)")),
+            "chain_bonds_inner_se": Var(("row",), se[:, 1], cf_attrs("bonds", "standard error of chain_bonds_inner")),
+            "chain_inner_fraction": Var((), np.float64(self.inner_fraction()), cf_attrs(
                 "1", "fraction of all chain bonds that the inner region emits")),
-            "inner_site_fraction": Var((), np.float64(self.inner_sites / max(self.sites, 1)), _attrs(
+            "inner_site_fraction": Var((), np.float64(self.inner_sites / max(self.sites, 1)), cf_attrs(
                 "1", "fraction of all sites in the inner region (what chains spread evenly would give)")),
         }
 
@@ -134,7 +137,6 @@ class ChainStats:
 
 def fig_pile(plt, v, attrs, out):
     """The pile with its chains (Fig. 2): bonds coloured by force over their row's mean, chains in black."""
-    from ..report import _band, _save, _title  # noqa: F401 (matplotlib only where a figure is drawn)
     from matplotlib.collections import LineCollection
 
     sel = v["net_pile"] == v["net_pile"].min()
@@ -167,4 +169,4 @@ def fig_pile(plt, v, attrs, out):
     ax.set_title(f"pile {int(v['net_pile'].min())} of {attrs['scene_name']}: chains (black) are bonds above "
                  f"{c:g} x their row's mean")
     ax.legend(loc="lower right")
-    return _save(fig, out / "fig2_pile_chains.png")
+    return plotting.save(fig, out / "fig2_pile_chains.png")

@@ -13,7 +13,9 @@ from types import SimpleNamespace
 import numpy as np
 import warp as wp
 
-from .base import Moments, Observable, Var, _attrs
+from ..stats.moments import Moments
+from ..stats.variables import Var, cf_attrs
+from .base import Observable
 
 
 class DiagnosticsObservable(Observable):
@@ -117,14 +119,14 @@ class DiagnosticStats:
 
     def variables(self) -> dict[str, Var]:
         return {
-            "rolling_fraction": Var(("row",), self.rolled / np.maximum(self.sites, 1), _attrs(
+            "rolling_fraction": Var(("row",), self.rolled / np.maximum(self.sites, 1), cf_attrs(
                 "1", "fraction of sites in row r that roll (R > 0 or L > 0)")),
-            "iterations_mean": Var(("row",), self.iters.mean(), _attrs(
+            "iterations_mean": Var(("row",), self.iters.mean(), cf_attrs(
                 "1", "mean rollover fixpoint sweep pairs in row r")),
-            "iterations_max": Var(("row",), self.iters_max, _attrs("1", "most fixpoint sweep pairs in row r")),
-            "residual_max": Var((), np.float64(self.residual_max), _attrs(
+            "iterations_max": Var(("row",), self.iters_max, cf_attrs("1", "most fixpoint sweep pairs in row r")),
+            "residual_max": Var((), np.float64(self.residual_max), cf_attrs(
                 "1", "largest fixpoint residual relative to its row's largest V")),
-            "site_balance_max": Var((), np.float64(self.site_balance_max), _attrs(
+            "site_balance_max": Var((), np.float64(self.site_balance_max), cf_attrs(
                 "1", "largest force-balance error of a site (its bonds against its load), relative to its "
                      "row's largest V, in the run's precision")),
         }

@@ -16,7 +16,10 @@ from types import SimpleNamespace
 import numpy as np
 import warp as wp
 
-from .base import Observable, Var, VectorMoments, _attrs, delta_method
+from ..core import plotting
+from ..stats.moments import VectorMoments, delta_method
+from ..stats.variables import Var, cf_attrs
+from .base import Observable
 
 
 class FabricObservable(Observable):
@@ -112,29 +115,27 @@ class FabricStats:
         with np.errstate(divide="ignore", invalid="ignore"):
             for i, (name, what) in enumerate((("xx", "n_x^2"), ("yy", "n_y^2"), ("xy", "n_x n_y")), start=1):
                 v, se = delta_method(_component(i), mean, cov)
-                out[f"fabric_{name}"] = Var(("row",), v, _attrs("1", f"fabric tensor F_{name} = <{what}> over the "
+                out[f"fabric_{name}"] = Var(("row",), v, cf_attrs("1", f"fabric tensor F_{name} = <{what}> over the "
                                                                      "load-carrying bonds of row r"))
-                out[f"fabric_{name}_se"] = Var(("row",), se, _attrs("1", f"standard error of fabric_{name}, delta method"))
+                out[f"fabric_{name}_se"] = Var(("row",), se, cf_attrs("1", f"standard error of fabric_{name}, delta method"))
             v, se = delta_method(lambda m: (m[..., 2] - m[..., 1]) / m[..., 0], mean, cov)
-            out["fabric_anisotropy"] = Var(("row",), v, _attrs("1", "F_yy - F_xx of row r"))
-            out["fabric_anisotropy_se"] = Var(("row",), se, _attrs("1", "standard error of fabric_anisotropy"))
+            out["fabric_anisotropy"] = Var(("row",), v, cf_attrs("1", "F_yy - F_xx of row r"))
+            out["fabric_anisotropy_se"] = Var(("row",), se, cf_attrs("1", "standard error of fabric_anisotropy"))
             v, se = delta_method(_carrying, mean, cov)
-            out["carrying_fraction"] = Var(("row",), v, _attrs("1", "fraction of row r's bonds that carry load"))
-            out["carrying_fraction_se"] = Var(("row",), se, _attrs("1", "standard error of carrying_fraction"))
+            out["carrying_fraction"] = Var(("row",), v, cf_attrs("1", "fraction of row r's bonds that carry load"))
+            out["carrying_fraction_se"] = Var(("row",), se, cf_attrs("1", "standard error of carrying_fraction"))
         return out
 
 
 def fig_fabric(plt, v, attrs, out):
     """F_xx, F_yy and the carrying fraction against depth."""
-    from ..report import _band, _save, _title
-
     fig, ax = plt.subplots(figsize=(6.5, 4))
     r = np.arange(1, len(v["fabric_xx"]) + 1)
     for name, label in (("fabric_yy", "$F_{yy}$"), ("fabric_xx", "$F_{xx}$"), ("carrying_fraction", "bonds that carry")):
-        _band(ax, r, v[name], v.get(name + "_se"), label)
+        plotting.band(ax, r, v[name], v.get(name + "_se"), label)
     ax.set_xscale("log")
     ax.set_xlabel("depth (rows)")
     ax.set_ylabel("<n n> of the carrying bonds; fraction that carry")
-    ax.set_title(f"fabric of the load-carrying bonds\n{_title(attrs)}")
+    ax.set_title(f"fabric of the load-carrying bonds\n{plotting.title(attrs)}")
     ax.legend()
-    return _save(fig, out / "fabric.png")
+    return plotting.save(fig, out / "fabric.png")

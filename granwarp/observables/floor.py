@@ -12,8 +12,11 @@ from types import SimpleNamespace
 import numpy as np
 import warp as wp
 
-from ..exact import cov_of_means, exact_mean
-from .base import Moments, Observable, Var, _attrs, _pad
+from ..core import plotting
+from ..stats.exact import cov_of_means, exact_mean
+from ..stats.moments import Moments, _pad
+from ..stats.variables import Var, cf_attrs
+from .base import Observable
 
 
 class FloorObservable(Observable):
@@ -180,15 +183,15 @@ class FloorStats:
         v, v_se = self.v_mean()
         W = "W"
         return {
-            "floor_fx": Var(("x",), self.fx.mean(), _attrs(W, "floor force f_x = F_x of the bottom row")),
-            "floor_fx_se": Var(("x",), self.fx.stderr(), _attrs(W, "standard error of floor_fx")),
-            "floor_fy": Var(("x",), self.fy.mean(), _attrs(W, "floor force f_y = -F_y of the bottom row")),
-            "floor_fy_se": Var(("x",), self.fy.stderr(), _attrs(W, "standard error of floor_fy")),
-            "floor_v": Var(("x",), v, _attrs(W, "mean vertical load V of bottom-row grains present at x")),
-            "floor_v_se": Var(("x",), v_se, _attrs(W, "standard error of floor_v")),
+            "floor_fx": Var(("x",), self.fx.mean(), cf_attrs(W, "floor force f_x = F_x of the bottom row")),
+            "floor_fx_se": Var(("x",), self.fx.stderr(), cf_attrs(W, "standard error of floor_fx")),
+            "floor_fy": Var(("x",), self.fy.mean(), cf_attrs(W, "floor force f_y = -F_y of the bottom row")),
+            "floor_fy_se": Var(("x",), self.fy.stderr(), cf_attrs(W, "standard error of floor_fy")),
+            "floor_v": Var(("x",), v, cf_attrs(W, "mean vertical load V of bottom-row grains present at x")),
+            "floor_v_se": Var(("x",), v_se, cf_attrs(W, "standard error of floor_v")),
             "floor_occupancy": Var(("x",), self.v_count / max(self.n_piles, 1),
-                                   _attrs("1", "fraction of piles with a bottom-row grain at x")),
-            "floor_balance_max": Var((), np.float64(self.balance_max), _attrs(
+                                   cf_attrs("1", "fraction of piles with a bottom-row grain at x")),
+            "floor_balance_max": Var((), np.float64(self.balance_max), cf_attrs(
                 "1", "largest |sum of floor forces - (0, -N W)| / (N W) over piles")),
         }
 
@@ -196,16 +199,15 @@ class FloorStats:
 # ---- its figure for `granwarp report` (report.py draws it where a summary has the variables it needs) ----
 
 def fig_floor(plt, v, attrs, out):
-    from ..report import _band, _save, _title  # noqa: F401 (matplotlib only where a figure is drawn)
     x = v["x"]
     fig, ax = plt.subplots(figsize=(8, 4.5))
-    _band(ax, x, v["floor_fy"], v.get("floor_fy_se"), r"$f_y$")
-    _band(ax, x, v["floor_fx"], v.get("floor_fx_se"), r"$f_x$")
+    plotting.band(ax, x, v["floor_fy"], v.get("floor_fy_se"), r"$f_y$")
+    plotting.band(ax, x, v["floor_fx"], v.get("floor_fx_se"), r"$f_x$")
     M = int(attrs["rows"])
     for s in (-1, 1):
         ax.axvline(s * (M - 1) / 2, color="gray", ls=":", lw=0.8)
     ax.set_xlabel("x (grain diameters)")
     ax.set_ylabel("floor force per site (W)")
-    ax.set_title(f"floor forces across the base; dotted: inner region\n{_title(attrs)}")
+    ax.set_title(f"floor forces across the base; dotted: inner region\n{plotting.title(attrs)}")
     ax.legend()
-    return _save(fig, out / "floor_forces.png")
+    return plotting.save(fig, out / "floor_forces.png")

@@ -23,21 +23,17 @@ pushes). A pile entry with force_scale 0 is the unperturbed pile. The statistics
 
 import functools
 import math
-import time
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, replace
 from types import SimpleNamespace
 
 import numpy as np
 import warp as wp
 
-from ..errors import GranwarpError
-from ..exact import exact_device, row_sums
-from ..plan import ERR_FORCE_SITE
-from ..scene import Scene, load_scene
-from .base import Moments, Observable, Var, VectorMoments, _attrs, delta_method
+from ..core.plan import ERR_FORCE_SITE
+from ..stats.exact import row_sums
+from ..stats.moments import Moments, VectorMoments, delta_method
+from ..stats.variables import Var, cf_attrs
+from .base import Observable
 
-DEFAULT_RESPONSE_SCENE = "response-vector"
 EDGE_BAND = 0.4      # the outer band of the light cone |x - x0| <= t / 2 where the propagating peaks run
 
 
@@ -343,238 +339,48 @@ class ResponseStats:
         sep = pk[..., 1] - pk[..., 0]
         FDX, FD = ("force", "depth", "x"), ("force", "depth")
         out = {
-            "response_fy": Var(FDX, fy, _attrs("W", "mean vertical response dV = V(dF) - V(0) of the site at x")),
-            "response_fy_se": Var(FDX, fy_se, _attrs("W", "standard error of response_fy")),
-            "response_fx": Var(FDX, fx, _attrs("W", "mean horizontal response dAx = Ax(dF) - Ax(0) of the site at x")),
-            "response_fx_se": Var(FDX, fx_se, _attrs("W", "standard error of response_fx")),
-            "response_fy_spread": Var(FDX, spread(fy_se), _attrs("W", "pile-to-pile standard deviation of dV")),
-            "response_fx_spread": Var(FDX, spread(fx_se), _attrs("W", "pile-to-pile standard deviation of dAx")),
-            "response_total_fy": Var(FD, tot[..., 0], _attrs("W", "sum over the row of dV (= dF cos(angle))")),
-            "response_total_fy_se": Var(FD, tot_se[..., 0], _attrs("W", "standard error of response_total_fy")),
-            "response_total_fx": Var(FD, tot[..., 1], _attrs("W", "sum over the row of dAx (= dF sin(angle))")),
-            "response_total_fx_se": Var(FD, tot_se[..., 1], _attrs("W", "standard error of response_total_fx")),
-            "response_balance_max": Var((), np.float64(self.balance_max), _attrs(
+            "response_fy": Var(FDX, fy, cf_attrs("W", "mean vertical response dV = V(dF) - V(0) of the site at x")),
+            "response_fy_se": Var(FDX, fy_se, cf_attrs("W", "standard error of response_fy")),
+            "response_fx": Var(FDX, fx, cf_attrs("W", "mean horizontal response dAx = Ax(dF) - Ax(0) of the site at x")),
+            "response_fx_se": Var(FDX, fx_se, cf_attrs("W", "standard error of response_fx")),
+            "response_fy_spread": Var(FDX, spread(fy_se), cf_attrs("W", "pile-to-pile standard deviation of dV")),
+            "response_fx_spread": Var(FDX, spread(fx_se), cf_attrs("W", "pile-to-pile standard deviation of dAx")),
+            "response_total_fy": Var(FD, tot[..., 0], cf_attrs("W", "sum over the row of dV (= dF cos(angle))")),
+            "response_total_fy_se": Var(FD, tot_se[..., 0], cf_attrs("W", "standard error of response_total_fy")),
+            "response_total_fx": Var(FD, tot[..., 1], cf_attrs("W", "sum over the row of dAx (= dF sin(angle))")),
+            "response_total_fx_se": Var(FD, tot_se[..., 1], cf_attrs("W", "standard error of response_total_fx")),
+            "response_balance_max": Var((), np.float64(self.balance_max), cf_attrs(
                 "1", "largest |row total of the response - applied force component| / dF over piles and depths")),
-            "response_centre": Var(FD, c, _attrs("grain diameter", "centre of dV relative to the force's x")),
-            "response_centre_se": Var(FD, c_se, _attrs("grain diameter", "standard error, delta method over piles")),
-            "response_width": Var(FD, w, _attrs("grain diameter", "width of dV: sqrt of its second moment about the centre")),
-            "response_width_se": Var(FD, w_se, _attrs("grain diameter", "standard error, delta method over piles")),
-            "response_peak_left": Var(FD, pk[..., 0], _attrs("grain diameter", "x of the largest mean dV left of the centre")),
-            "response_peak_right": Var(FD, pk[..., 1], _attrs("grain diameter", "x of the largest mean dV right of the centre")),
-            "response_peak_separation": Var(FD, sep, _attrs("grain diameter", "response_peak_right - response_peak_left")),
-            "response_changed_fraction": Var(FD, self.changed / max(self.n_piles, 1), _attrs(
+            "response_centre": Var(FD, c, cf_attrs("grain diameter", "centre of dV relative to the force's x")),
+            "response_centre_se": Var(FD, c_se, cf_attrs("grain diameter", "standard error, delta method over piles")),
+            "response_width": Var(FD, w, cf_attrs("grain diameter", "width of dV: sqrt of its second moment about the centre")),
+            "response_width_se": Var(FD, w_se, cf_attrs("grain diameter", "standard error, delta method over piles")),
+            "response_peak_left": Var(FD, pk[..., 0], cf_attrs("grain diameter", "x of the largest mean dV left of the centre")),
+            "response_peak_right": Var(FD, pk[..., 1], cf_attrs("grain diameter", "x of the largest mean dV right of the centre")),
+            "response_peak_separation": Var(FD, sep, cf_attrs("grain diameter", "response_peak_right - response_peak_left")),
+            "response_changed_fraction": Var(FD, self.changed / max(self.n_piles, 1), cf_attrs(
                 "1", "fraction of piles with another rolling-site count or width in some row above the depth "
                      "(a lower bound on those whose rolling pattern changed)")),
-            "response_nonlinearity": Var(FD, self.nonlinearity(), _attrs(
+            "response_nonlinearity": Var(FD, self.nonlinearity(), cf_attrs(
                 "1", "sum |<dV>/dF - the smallest force's <dV>/dF| / sum |the smallest force's <dV>/dF|")),
-            "response_width_exponent": Var(("force",), a, _attrs(
+            "response_width_exponent": Var(("force",), a, cf_attrs(
                 "1", "a of response_width ~ (depth - response depth)^a, weighted least squares in log-log")),
-            "response_width_exponent_se": Var(("force",), a_se, _attrs("1", "standard error of response_width_exponent")),
-            "response_half_distance": Var(FD, hd, _attrs(
+            "response_width_exponent_se": Var(("force",), a_se, cf_attrs("1", "standard error of response_width_exponent")),
+            "response_half_distance": Var(FD, hd, cf_attrs(
                 "grain diameter", "distance from x0 of the centroid of dV over each half (x < x0, x > x0), averaged")),
-            "response_half_distance_se": Var(FD, hd_se, _attrs("grain diameter", "standard error, delta method over piles")),
-            "response_peak_height": Var(FD, ph, _attrs(
+            "response_half_distance_se": Var(FD, hd_se, cf_attrs("grain diameter", "standard error, delta method over piles")),
+            "response_peak_height": Var(FD, ph, cf_attrs(
                 "1", "the two peaks' mean dV / dF, averaged (the fraction of dF on the peak sites)")),
-            "response_peak_height_se": Var(FD, ph_se, _attrs("1", "standard error of response_peak_height")),
-            "response_edge_weight": Var(FD, ew, _attrs(
+            "response_peak_height_se": Var(FD, ph_se, cf_attrs("1", "standard error of response_peak_height")),
+            "response_edge_weight": Var(FD, ew, cf_attrs(
                 "1", f"fraction of dF carried by the outer band |x - x0| >= {EDGE_BAND} t of the light cone "
                      "(t = depth below the force)")),
-            "response_edge_weight_se": Var(FD, ew_se, _attrs("1", "standard error of response_edge_weight")),
-            "response_half_distance_exponent": Var(("force",), hd_a, _attrs(
+            "response_edge_weight_se": Var(FD, ew_se, cf_attrs("1", "standard error of response_edge_weight")),
+            "response_half_distance_exponent": Var(("force",), hd_a, cf_attrs(
                 "1", "a of response_half_distance ~ (depth - response depth)^a (1: propagating peaks)")),
-            "response_half_distance_exponent_se": Var(("force",), hd_a_se, _attrs("1", "standard error")),
-            "response_peak_height_exponent": Var(("force",), ph_a, _attrs(
+            "response_half_distance_exponent_se": Var(("force",), hd_a_se, cf_attrs("1", "standard error")),
+            "response_peak_height_exponent": Var(("force",), ph_a, cf_attrs(
                 "1", "b of response_peak_height ~ (depth - response depth)^b (-1/2: a peak that broadens diffusively)")),
-            "response_peak_height_exponent_se": Var(("force",), ph_a_se, _attrs("1", "standard error")),
+            "response_peak_height_exponent_se": Var(("force",), ph_a_se, cf_attrs("1", "standard error")),
         }
         return out
-
-
-@dataclass
-class ResponseResult:
-    scene: Scene
-    stats: ResponseStats
-    n_piles: int
-    sites: int
-    wall_time: float
-    device: str
-    build_time: float = 0.0
-
-    def variables(self) -> dict[str, Var]:
-        return self.stats.variables()
-
-    def coords(self) -> dict[str, tuple]:
-        s = self.stats
-        return {
-            "force": (s.forces, _attrs("W", "magnitude dF of the extra force")),
-            "depth": (np.asarray(s.depths), _attrs("1", "measured row, counted 1 .. rows from the top")),
-            "x": (s.x, _attrs("grain diameter", "horizontal position x = k / 2")),
-        }
-
-
-def response_plan(scene: Scene):
-    plan = replace(scene.plan(), response=True, diagnostics=True, floor=False, stress=False, forces=False,
-                   chains=False)
-    params = replace(scene.params(), depths=tuple(d - 1 for d in scene.measured_depths),
-                     force_row=scene.response_depth - 1, force_k=int(round(2 * scene.response_x)),
-                     force_ux=math.sin(math.radians(scene.response_angle_deg)),
-                     force_uy=math.cos(math.radians(scene.response_angle_deg)))
-    return plan, params
-
-
-def simulate_response(scene: Scene | str | None = None, *, progress=None, workers: int | None = None,
-                      **overrides) -> ResponseResult:
-    """Run a scene's [response]: every pile unperturbed and with each force, the response at its depths.
-
-    progress(done, total) in pile-rows of the unperturbed piles; overrides as simulate's."""
-    from ..engine import prepare, run_batch
-    from ..simulate import auto_batch, check_memory, device_for, workers_for
-
-    if not isinstance(scene, Scene):
-        scene = load_scene(scene or DEFAULT_RESPONSE_SCENE)
-    if overrides:
-        scene = scene.with_overrides(**overrides)
-    if not scene.response_forces:
-        raise GranwarpError(f"scene {scene.name!r} has no [response] section (response.forces, angle_deg, depth, x)")
-    J = len(scene.response_forces)
-    device = device_for(scene.backend)
-    n_workers = workers_for(scene, device, workers)
-    check_memory(replace(scene, runs=scene.runs * (J + 1)), device, n_workers)
-    plan, params = response_plan(scene)
-    strategy = scene.resolved_strategy
-    build = prepare(plan, device, strategy, scene.block_dim, scene.max_registers)
-    batch = max(1, auto_batch(scene, n_workers) // (J + 1)) if not scene.batch else scene.batch
-    ids = np.arange(scene.runs)
-    groups = [ids[i:i + batch] for i in range(0, len(ids), batch)]
-    scale = np.concatenate([[0.0], scene.response_forces])
-    cap0 = 2 * scene.rows + 32 if scene.geometry == "pile" else scene.layer_width
-    stats = ResponseStats(scene.response_forces, scene.measured_depths, scene.response_depth, scene.response_x,
-                          scene.response_angle_deg, -cap0 if scene.geometry == "pile" else 0, 1)
-    done = 0
-
-    def run_group(g):
-        entries = np.tile(g, J + 1)
-        return run_batch(plan, params, entries, device=device, strategy=strategy, block_dim=scene.block_dim,
-                         max_registers=scene.max_registers, capacity=scene.capacity or None,
-                         force_scale=np.repeat(scale, len(g)))
-
-    t0 = time.perf_counter()
-    sites = 0
-
-    def collect(out):
-        nonlocal done, sites
-        stats.add(out, J)
-        sites += int(out.widths.sum())
-        done += len(out.pile_ids) // (J + 1)
-        if progress:
-            progress(done * scene.rows, scene.runs * scene.rows)
-
-    with exact_device(device if device.startswith("cuda") else "cpu"):
-        if n_workers <= 1 or len(groups) <= 1:
-            for g in groups:
-                collect(run_group(g))
-        else:
-            with ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="granwarp-response") as pool:
-                for out in pool.map(run_group, groups):
-                    collect(out)
-    return ResponseResult(scene, stats, scene.runs, sites, time.perf_counter() - t0, device, build)
-
-
-def write_response(path, result: ResponseResult, command_line: str | None = None):
-    """<name>-response.h5: the response variables on (force, depth, x), netCDF-4 compatible, atomically."""
-    from ..io import provenance, write_datasets
-
-    coords = {name: (values, a.get("granwarp_unit", a["units"]), a["long_name"].split(" [in units")[0])
-              for name, (values, a) in result.coords().items()}
-    attrs = provenance(result, command_line)
-    attrs["title"] = f"granwarp response of scene {result.scene.name}"
-    attrs.update({"response_forces": np.asarray(result.scene.response_forces),
-                  "response_angle_deg": np.float64(result.scene.response_angle_deg),
-                  "response_depth": np.int64(result.scene.response_depth),
-                  "response_x": np.float64(result.scene.response_x)})
-    return write_datasets(path, coords, result.variables(), attrs)
-
-
-def response_figure(path, out_path):
-    """response.png from a response file: (a) the mean response dV / dF against x - x0 at each depth
-    (smallest force), (b) its width against depth below the force, log-log, with the fitted exponent and
-    the diffusive (1/2) and propagative (1) slopes, (c) the two peaks' positions against depth, (d) dV / dF
-    at the deepest depth for every force (where the linear regime ends)."""
-    from ..report import _pyplot, _save, load_summary
-
-    plt = _pyplot()
-    loaded = load_summary(path)
-    v, attrs = loaded["vars"], loaded["attrs"]
-    forces, depths, x = v["force"], v["depth"], v["x"]
-    x0 = float(attrs.get("response_x", 0.0))
-    d0 = int(attrs.get("response_depth", 1))
-    j0 = int(np.argmin(forces))
-    fig, axs = plt.subplots(2, 2, figsize=(11, 8.5))
-    ax = axs[0, 0]
-    cmap = plt.get_cmap("viridis")
-    for d, depth in enumerate(depths):
-        # scaled by the depth t below the force: propagation along the diagonals puts peaks at +-1/2
-        t_d = depth - d0
-        y = v["response_fy"][j0, d] / forces[j0] * t_d
-        se = v["response_fy_se"][j0, d] / forces[j0] * t_d
-        ok = np.abs(y) + se > 0
-        col = cmap(d / max(len(depths) - 1, 1))
-        ax.plot((x[ok] - x0) / t_d, y[ok], color=col, lw=1.0, label=f"depth {depth}")
-        ax.fill_between((x[ok] - x0) / t_d, (y - se)[ok], (y + se)[ok], color=col, alpha=0.25, lw=0)
-    ax.axhline(0, color="0.6", lw=0.6)
-    ax.set_xlabel("(x - x0) / t, t = depth below the force")
-    ax.set_ylabel("t x mean response dV / dF")
-    ax.set_title(f"(a) vertical response, dF = {forces[j0]:g} W")
-    ax.legend(fontsize=8)
-    ax = axs[0, 1]
-    t = depths - d0
-    for j, F in enumerate(forces):
-        for name, mk, what in (("width", "o", "width"), ("half_distance", "s", "halves' distance"),
-                               ("peak_height", "^", "peak height x 100")):
-            y, se = v[f"response_{name}"][j], v[f"response_{name}_se"][j]
-            if name == "peak_height":
-                y, se = 100 * y, 100 * se
-            a, a_se = v[f"response_{name}_exponent"][j], v[f"response_{name}_exponent_se"][j]
-            if j != j0 and name != "peak_height":
-                continue
-            lab = f"{what}, dF = {F:g}: ~ t^{a:.3f} +- {a_se:.3f}" if np.isfinite(a) else f"{what}, dF = {F:g}"
-            ax.errorbar(t, y, yerr=se, marker=mk, ms=4, capsize=2, lw=1.0, label=lab)
-    ref = np.array([t.min(), t.max()], dtype=float)
-    wmid = np.nanmax(v["response_width"][j0]) if np.any(np.isfinite(v["response_width"][j0])) else 1.0
-    for slope, ls in ((0.5, ":"), (1.0, "--")):
-        ax.plot(ref, wmid * (ref / ref[-1]) ** slope, color="0.4", ls=ls, lw=0.9, label=f"slope {slope:g}")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("t = depth below the force (rows)")
-    ax.set_ylabel("grain diameters (peak height: 100 dV / dF, a number)")
-    ax.set_title("(b) width of dV, its halves' distance from x0, the peaks' height")
-    ax.legend(fontsize=6.5)
-    ax = axs[1, 0]
-    for j in sorted({j0, int(np.argmax(forces))}):
-        for side, mk in (("left", "<"), ("right", ">")):
-            ax.plot(t, v[f"response_peak_{side}"][j] - x0, marker=mk, ls="-", lw=0.8,
-                    label=f"dF = {forces[j]:g}, {side} peak")
-    ax.plot(t, t / 2, color="0.5", ls="--", lw=0.8, label="x - x0 = +-depth / 2 (the lattice's diagonals)")
-    ax.plot(t, -t / 2, color="0.5", ls="--", lw=0.8)
-    ax.set_xlabel("depth below the force (rows)")
-    ax.set_ylabel("peak position x - x0 (grain diameters)")
-    ax.set_title("(c) peaks of the mean response")
-    ax.legend(fontsize=7)
-    ax = axs[1, 1]
-    for j, F in enumerate(forces):
-        y = v["response_fy"][j, -1] / F
-        ok = np.abs(y) > 0
-        ax.plot(x[ok] - x0, y[ok], lw=1.0, label=f"dF = {F:g} (nonlinearity {v['response_nonlinearity'][j, -1]:.2g})")
-    ax.axhline(0, color="0.6", lw=0.6)
-    ax.set_xlabel("x - x0 (grain diameters)")
-    ax.set_ylabel("dV / dF")
-    ax.set_title(f"(d) linearity at depth {depths[-1]}")
-    ax.legend(fontsize=7)
-    s = attrs.get("scene_name", "")
-    fig.suptitle(f"response to a point force: scene {s}, {attrs.get('piles', '?')} piles, "
-                 f"force at depth {d0}, x0 = {x0:g}, angle {float(attrs.get('response_angle_deg', 0)):g} deg",
-                 fontsize=10)
-    fig.tight_layout()
-    out = _save(fig, out_path)
-    plt.close(fig)
-    return out

@@ -14,8 +14,12 @@ from types import SimpleNamespace
 import numpy as np
 import warp as wp
 
-from ..site import site_stress
-from .base import Observable, Var, VectorMoments, _attrs, delta_method
+from ..core import plotting
+from ..kernels.lattice import lattice_funcs
+from ..kernels.site import site_stress
+from ..stats.moments import VectorMoments, delta_method
+from ..stats.variables import Var, cf_attrs
+from .base import Observable
 
 
 class StressObservable(Observable):
@@ -49,8 +53,6 @@ class StressObservable(Observable):
         return _data_type()
 
     def hooks(self, T, plan, at):
-        from ..lattice import lattice_funcs
-
         slot_k = lattice_funcs(plan.geometry == "layer", plan.field).slot_k
 
         @wp.func
@@ -206,16 +208,16 @@ class StressStats:
         out = {}
         names = {0: ("sigma_xx", "xx"), 1: ("sigma_yy", "yy"), 2: ("sigma_xy", "xy (y up)")}
         for i, (name, comp) in names.items():
-            out[name] = Var(("depth", "window"), mean[..., i], _attrs(
+            out[name] = Var(("depth", "window"), mean[..., i], cf_attrs(
                 "W per grain", f"coarse-grained stress sigma_{comp} over windows of {self.window} sites"))
-            out[name + "_se"] = Var(("depth", "window"), se[..., i], _attrs("W per grain", f"standard error of {name}"))
-        out["stress_ratio"] = Var(("depth", "window"), np.where(occupied, ratio, np.nan), _attrs(
+            out[name + "_se"] = Var(("depth", "window"), se[..., i], cf_attrs("W per grain", f"standard error of {name}"))
+        out["stress_ratio"] = Var(("depth", "window"), np.where(occupied, ratio, np.nan), cf_attrs(
             "1", "sigma_xx / sigma_yy of the ensemble-mean stresses"))
-        out["stress_ratio_se"] = Var(("depth", "window"), np.where(occupied, ratio_se, np.nan), _attrs(
+        out["stress_ratio_se"] = Var(("depth", "window"), np.where(occupied, ratio_se, np.nan), cf_attrs(
             "1", "standard error of stress_ratio, delta method over piles"))
-        out["mc_ratio"] = Var(("depth", "window"), np.where(occupied, mc, np.nan), _attrs(
+        out["mc_ratio"] = Var(("depth", "window"), np.where(occupied, mc, np.nan), cf_attrs(
             "1", "Mohr-Coulomb ratio ((s_xx - s_yy)^2 + 4 s_xy^2) / (s_xx + s_yy)^2 of the mean stresses"))
-        out["mc_ratio_se"] = Var(("depth", "window"), np.where(occupied, mc_se, np.nan), _attrs(
+        out["mc_ratio_se"] = Var(("depth", "window"), np.where(occupied, mc_se, np.nan), cf_attrs(
             "1", "standard error of mc_ratio, delta method over piles"))
         return out
 
@@ -223,7 +225,6 @@ class StressStats:
 # ---- its figure for `granwarp report` (report.py draws it where a summary has the variables it needs) ----
 
 def fig_stress(plt, v, attrs, out):
-    from ..report import _band, _save, _title  # noqa: F401 (matplotlib only where a figure is drawn)
     x, depths = v["window"], v["depth"]
     d = len(depths) - 1
     fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.5))
@@ -239,12 +240,11 @@ def fig_stress(plt, v, attrs, out):
     a.set_title(f"(a) stress at depth {depths[d]}, windows of {int(np.diff(x[:2])[0]) if len(x) > 1 else 1} sites")
     b.set_ylabel(r"$\sigma_{xx} / \sigma_{yy}$")
     b.set_title("(b) stress ratio; dotted: inner region")
-    fig.suptitle(_title(attrs))
-    return _save(fig, out / "fig5_stress.png")
+    fig.suptitle(plotting.title(attrs))
+    return plotting.save(fig, out / "fig5_stress.png")
 
 
 def fig_mc(plt, v, attrs, out):
-    from ..report import _band, _save, _title  # noqa: F401 (matplotlib only where a figure is drawn)
     x, depths = v["window"], v["depth"]
     d = len(depths) - 1
     fig, ax = plt.subplots(figsize=(8, 4.5))
@@ -256,6 +256,6 @@ def fig_mc(plt, v, attrs, out):
         ax.axvline(s * (depths[d] - 1) / 2, color="gray", ls=":", lw=0.8)
     ax.set_xlabel("x (grain diameters)")
     ax.set_ylabel(r"$[(\sigma_{xx}-\sigma_{yy})^2 + 4\sigma_{xy}^2] / (\sigma_{xx}+\sigma_{yy})^2$")
-    ax.set_title(f"Mohr-Coulomb ratio at depth {depths[d]} (above the line: MC violated)\n{_title(attrs)}")
+    ax.set_title(f"Mohr-Coulomb ratio at depth {depths[d]} (above the line: MC violated)\n{plotting.title(attrs)}")
     ax.legend()
-    return _save(fig, out / "fig6_mohr_coulomb.png")
+    return plotting.save(fig, out / "fig6_mohr_coulomb.png")

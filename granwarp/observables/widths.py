@@ -10,7 +10,10 @@ import math
 
 import numpy as np
 
-from .base import Moments, Observable, Var, _attrs
+from ..core import plotting
+from ..stats.moments import Moments
+from ..stats.variables import Var, cf_attrs
+from .base import Observable
 
 
 class WidthsObservable(Observable):
@@ -76,31 +79,30 @@ class WidthStats:
         lam, lam_se = self.lambda_
         alpha, alpha_se = self.alpha_deg
         return {
-            "width_mean": Var(("row",), self.w.mean(), _attrs("sites", "mean number of sites in row r, <w(r)>")),
-            "width_se": Var(("row",), self.w.stderr(), _attrs("sites", "standard error of <w(r)>")),
-            "lambda_row": Var(("row",), lam_r, _attrs("1", "lambda(r) = (r + 1) / <w(r)>")),
-            "lambda_row_se": Var(("row",), lam_r_se, _attrs("1", "standard error of lambda(r), delta method")),
-            "lambda": Var((), np.float64(lam), _attrs("1", "lambda = M / <w(M - 1)> at the bottom row")),
-            "lambda_se": Var((), np.float64(lam_se), _attrs("1", "standard error of lambda, delta method")),
-            "alpha_deg": Var((), np.float64(alpha), _attrs(
+            "width_mean": Var(("row",), self.w.mean(), cf_attrs("sites", "mean number of sites in row r, <w(r)>")),
+            "width_se": Var(("row",), self.w.stderr(), cf_attrs("sites", "standard error of <w(r)>")),
+            "lambda_row": Var(("row",), lam_r, cf_attrs("1", "lambda(r) = (r + 1) / <w(r)>")),
+            "lambda_row_se": Var(("row",), lam_r_se, cf_attrs("1", "standard error of lambda(r), delta method")),
+            "lambda": Var((), np.float64(lam), cf_attrs("1", "lambda = M / <w(M - 1)> at the bottom row")),
+            "lambda_se": Var((), np.float64(lam_se), cf_attrs("1", "standard error of lambda, delta method")),
+            "alpha_deg": Var((), np.float64(alpha), cf_attrs(
                 "degree", "angle of repose, tan(alpha) = lambda tan(theta_mean)")),
-            "alpha_deg_se": Var((), np.float64(alpha_se), _attrs("degree", "standard error of alpha_deg")),
+            "alpha_deg_se": Var((), np.float64(alpha_se), cf_attrs("degree", "standard error of alpha_deg")),
         }
 
 
 # ---- its figure for `granwarp report` (report.py draws it where a summary has the variables it needs) ----
 
 def fig_lambda(plt, v, attrs, out):
-    from ..report import _band, _save, _title  # noqa: F401 (matplotlib only where a figure is drawn)
     r = v["row"]
     fig, ax = plt.subplots(figsize=(7, 4))
-    _band(ax, r, v["lambda_row"], v.get("lambda_row_se"), r"$\lambda(r) = (r+1)/\langle w(r)\rangle$")
+    plotting.band(ax, r, v["lambda_row"], v.get("lambda_row_se"), r"$\lambda(r) = (r+1)/\langle w(r)\rangle$")
     if "rolling_fraction" in v:
         ax.plot(r, v["rolling_fraction"], label="fraction of sites that roll")
     ax.set_xlabel("row r")
     ax.set_ylabel(r"$\lambda(r)$; fraction of sites")
     ax.set_ylim(0, 1.05)
     ax.set_title(f"lambda = {float(v['lambda']):.4f} +- {float(v['lambda_se']):.4f}, alpha = "
-                 f"{float(v['alpha_deg']):.2f} deg\n{_title(attrs)}")
+                 f"{float(v['alpha_deg']):.2f} deg\n{plotting.title(attrs)}")
     ax.legend()
-    return _save(fig, out / "lambda.png")
+    return plotting.save(fig, out / "lambda.png")

@@ -1,0 +1,162 @@
+"""A Plan says which effects and observables a kernel is built with.
+
+It is the compile-time half of a scene: every field is a `wp.static` switch in the kernel
+factory, so what a scene does not ask for is not in the generated code at all. Runtime
+parameters (seed, angles, weight, tolerance, sizes) travel separately, in `Params`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from enum import IntEnum, StrEnum
+
+
+class Model(StrEnum):
+    VECTOR = "vector"     # Narayan's model
+    Q = "q"               # the scalar q-model
+
+
+class Geometry(StrEnum):
+    PILE = "pile"         # open rows that grow buttresses
+    LAYER = "layer"       # a periodic strip
+
+
+class Precision(StrEnum):
+    FLOAT64 = "float64"
+    FLOAT32 = "float32"
+
+
+class Field(StrEnum):
+    HASH = "hash"         # the random field
+    CONSTANT = "constant" # the perfect lattice
+    ARRAY = "array"       # angles given by the caller
+
+
+class TopLoad(StrEnum):
+    NONE = "none"
+    UNIFORM = "uniform"
+    POINT = "point"
+
+
+class Strategy(StrEnum):
+    THREAD = "thread"     # one thread per pile (the CPU's)
+    BLOCK = "block"       # a block of threads per pile, parallel within rows (CUDA's)
+
+
+class ErrorCode(IntEnum):
+    """What stops a pile, as a kernel records it (the engine turns it into a SolverError)."""
+
+    OK = 0
+    NOT_CONVERGED = 1
+    NONFINITE = 2
+    CAPACITY = 3
+    FIELD = 4
+    FORCE_SITE = 5
+
+
+# the codes as plain ints, for kernels (a Warp kernel captures ints, not enum members)
+ERR_OK = int(ErrorCode.OK)
+ERR_NOT_CONVERGED = int(ErrorCode.NOT_CONVERGED)
+ERR_NONFINITE = int(ErrorCode.NONFINITE)
+ERR_CAPACITY = int(ErrorCode.CAPACITY)
+ERR_FIELD = int(ErrorCode.FIELD)
+ERR_FORCE_SITE = int(ErrorCode.FORCE_SITE)
+
+
+@dataclass(frozen=True)
+class Launch:
+    """How a batch's piles map to threads: the strategy, and the block strategy's threads per pile and
+    register cap (0: the compiler's choice)."""
+
+    strategy: Strategy = Strategy.THREAD
+    block_dim: int = 128
+    max_registers: int = 0
+
+    def __post_init__(self):
+        object.__setattr__(self, "strategy", Strategy(self.strategy))
+
+
+@dataclass(frozen=True)
+class Plan:
+    model: str = "vector"           # "vector" (Narayan's model) | "q" (the scalar q-model)
+    geometry: str = "pile"          # "pile" (open rows that grow buttresses) | "layer" (periodic strip)
+    precision: str = "float64"      # "float64" | "float32"
+    field: str = "hash"             # "hash" (random field), "constant" (perfect lattice), "array" (given angles)
+    rollover: bool = True           # the rollover fixpoint; off: linear model, bonds may pull
+    weight: bool = True             # grains weigh W
+    top_load: str = "none"          # layer only: "none" | "uniform" | "point"
+    widths: bool = True             # per-row widths w(r)
+    floor: bool = True              # bottom-row floor forces
+    diagnostics: bool = True        # rolling sites and fixpoint iterations per row, largest residual
+    network: bool = False           # every row's forces, for small piles and for solve_pile
+    stress: bool = False            # coarse-grained stress in windows, at the measured depths
+    forces: bool = False            # P(f) histogram, arching and adjacent-load sums, at the measured depths
+    chains: bool = False            # force chains per row (bonds above c x their row's mean)
+    response: bool = False          # an extra force on one site (scaled per pile entry); loads kept at the depths
+    extra: frozenset = frozenset()  # the flags of registered observables that have no field here, turned on
+
+    def __post_init__(self):
+        enums = {"model": Model, "geometry": Geometry, "precision": Precision, "field": Field, "top_load": TopLoad}
+        for name, enum in enums.items():
+            value = getattr(self, name)
+            if value not in set(enum):
+                raise ValueError(f"Plan.{name} must be one of {tuple(e.value for e in enum)}, got {value!r}")
+            object.__setattr__(self, name, enum(value))
+        if self.top_load != "none" and self.geometry != "layer":
+            raise ValueError("a top load needs the layer geometry")
+        if self.model == "q" and (self.rollover or self.stress or self.field == "array"):
+            raise ValueError("the q-model has no rollover, no stress tensor and no angle field")
+
+
+def with_flags(plan: Plan, **flags: bool) -> Plan:
+    """The plan with observables' flags set: a Plan field, or a name in Plan.extra."""
+    fields = {k: v for k, v in flags.items() if k in Plan.__dataclass_fields__}
+    extra = set(plan.extra)
+    for k, v in flags.items():
+        if k not in fields:
+            (extra.add if v else extra.discard)(k)
+    return replace(plan, **fields, extra=frozenset(extra))
+
+
+@dataclass(frozen=True)
+class Params:
+    """Runtime parameters shared by every pile of a run."""
+
+    rows: int
+    seed: int = 0
+    theta_min: float = 0.5235987755982988    # radians
+    theta_max: float = 1.0471975511965976
+    weight: float = 1.0
+    tolerance: float = 1e-12
+    max_iterations: int = 10_000
+    layer_width: int = 0                     # sites per row of a layer
+    top_load: float = 0.0                    # force on each top site (uniform) or on one (point)
+    top_load_site: int = 0
+    depths: tuple[int, ...] = ()             # row indices where stress and P(f) are measured
+    window: int = 20                         # sites per stress window
+    chain_factor: float = 4.0                # chains: bonds above chain_factor x their row's mean
+    force_row: int = -1                      # response: the row of the site that gets the extra force
+    force_k: int = 0                         # its k (x = k / 2)
+    force_ux: float = 0.0                    # the force's direction: (sin phi, cos phi), phi from the vertical
+    force_uy: float = 1.0
+    extras: tuple = ()                       # ((key, value), ...): registered observables' scene keys
+
+
+def slots_per_row(geometry: str, rows: int, layer_width: int = 0) -> int:
+    """Slots per row buffer: a pile's rows are about 1.75 (r + 1) wide, centred; a layer's are fixed."""
+    if geometry == "layer":
+        return layer_width
+    return 2 * rows + 32
+
+
+def row_capacity(plan: Plan, params: Params) -> int:
+    return slots_per_row(plan.geometry, params.rows, params.layer_width)
+
+
+def v_scale_for(plan: Plan, params: Params, r: int) -> float:
+    """A load scale of row r, near its mean V (the perfect lattice's (r + 2) W / 2 in a pile)."""
+    W = params.weight if plan.weight else 0.0
+    if plan.geometry == "layer":
+        top = params.top_load * (1.0 if plan.top_load == "uniform" else 1.0 / params.layer_width)
+        return (r + 1) * W + (top if plan.top_load != "none" else 0.0)
+    return (r + 2) * W / 2

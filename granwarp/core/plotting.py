@@ -1,0 +1,41 @@
+"""Plotting helpers every figure uses (matplotlib is optional: `pip install 'granwarp[plot]'`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .errors import GranwarpError
+from .files import atomic_path
+
+PLOT_HINT = "granwarp report needs matplotlib: pip install 'granwarp[plot]' (or pip install matplotlib)"
+
+
+def pyplot():
+    try:
+        import matplotlib
+    except ImportError:
+        raise GranwarpError(PLOT_HINT) from None
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def band(ax, x, y, se, label, color=None, **kw):
+    line = ax.plot(x, y, label=label, color=color, **kw)[0]
+    if se is not None and np.any(np.isfinite(se)):
+        ax.fill_between(x, y - se, y + se, color=line.get_color(), alpha=0.25, lw=0)
+    return line
+
+
+def save(fig, path: Path) -> Path:
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=130, bbox_inches="tight")
+    return path
+
+
+def title(attrs) -> str:
+    return f"{attrs['scene_name']}: {attrs['piles']} piles x {attrs['rows']} rows"
+

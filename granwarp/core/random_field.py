@@ -1,0 +1,57 @@
+"""The random field of SPEC section 2: its constants, and its host twin in NumPy.
+
+The device functions (kernels/field.py) hash (seed, pile, r, k) into a site's key and draw uniforms from
+it; `angles_numpy` and `pile_field` do the same on the host, bit for bit, so that tests can build the
+field of a pile independently and feed it to `solve_pile`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Offset that makes negative k non-negative before hashing (|k| stays far below it).
+K_OFFSET = 1 << 30
+# Streams of the field: one per random quantity drawn at a site.
+STREAM_THETA1 = 0
+STREAM_THETA2 = 1
+STREAM_Q = 2
+
+_M = 0x45D9F3B  # multiplier of the 32-bit integer hash (below 2**31: Warp types it as int32 otherwise)
+_GOLD = 0x3C6EF372
+
+
+def _mix_np(h: np.ndarray) -> np.ndarray:
+    h = h.astype(np.uint32)
+    with np.errstate(over="ignore"):
+        h = ((h >> np.uint32(16)) ^ h) * np.uint32(_M)
+        h = ((h >> np.uint32(16)) ^ h) * np.uint32(_M)
+    return (h >> np.uint32(16)) ^ h
+
+
+def site_key_numpy(seed: int, pile, r, k) -> np.ndarray:
+    pile, r, k = np.broadcast_arrays(np.asarray(pile), np.asarray(r), np.asarray(k))
+    h = _mix_np(np.full(pile.shape, (seed ^ _GOLD) & 0xFFFFFFFF, dtype=np.uint32))
+    h = _mix_np(h ^ pile.astype(np.int64).astype(np.uint32))
+    h = _mix_np(h ^ r.astype(np.int64).astype(np.uint32))
+    return _mix_np(h ^ (k.astype(np.int64) + K_OFFSET).astype(np.uint32))
+
+
+def site_uniform_numpy(key: np.ndarray, stream: int) -> np.ndarray:
+    with np.errstate(over="ignore"):
+        a = _mix_np(key + np.uint32(2 * stream + 1) * np.uint32(_GOLD))
+        b = _mix_np(key + np.uint32(2 * stream + 2) * np.uint32(_GOLD))
+    return ((a >> np.uint32(5)).astype(np.float64) * 67108864.0 + (b >> np.uint32(6))) * 1.1102230246251565e-16
+
+
+def angles_numpy(seed: int, pile, r, k, theta_min: float, theta_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """theta1, theta2 (radians) of sites (r, k) of a pile, exactly as the kernels draw them."""
+    key = site_key_numpy(seed, pile, r, k)
+    span = theta_max - theta_min
+    return (theta_min + span * site_uniform_numpy(key, STREAM_THETA1),
+            theta_min + span * site_uniform_numpy(key, STREAM_THETA2))
+
+
+def pile_field(seed: int, pile: int, rows: int, half_width: int, theta_min: float, theta_max: float):
+    """theta1, theta2 of shape (rows, 2*half_width+1), column k + half_width, for `solve_pile`."""
+    r, k = np.meshgrid(np.arange(rows), np.arange(-half_width, half_width + 1), indexing="ij")
+    return angles_numpy(seed, pile, r, k, theta_min, theta_max)

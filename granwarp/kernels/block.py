@@ -1,0 +1,266 @@
+"""The block strategy: one block of threads per pile, parallel within each row (for CUDA).
+
+`block_kernel(plan, observables, block_dim, max_registers)` returns a kernel for
+`wp.launch_tiled(dim=[piles], block_dim=...)`: `p, lane = wp.tid()`. The threads of a block share a pile's
+row buffers (the same structs as the thread strategy, see buffers.py) and step through the rows together,
+through row_step.py's phases; Warp's tile reductions are the block's barriers and broadcasts. What is this
+strategy's own:
+
+- sites are taken by the lanes in turn (start lane, step block_dim), and per-row values reduced over lanes
+  (deterministic for a block size);
+- the fixpoint (fixpoint.py): each lane owns a contiguous run of contacts and, per sweep, reads the two
+  pushes just outside its run (a snapshot taken between barriers), then solves its run with a forward and
+  a backward sweep of exact contact solves (site.contact_pushes, as the thread strategy); the residual is
+  a block-wide max over the whole row;
+- setup stores the angles, not their cos and sin (two arrays fewer cost a CUDA kernel fewer registers);
+- the next row's loads are gathered from each site's two ancestors (no write conflicts).
+
+Reading the neighbours' boundary values only between barriers makes the result independent of thread
+scheduling; it agrees with the thread strategy to round-off (the fixpoint is unique). With
+`wp.config.enable_cpu_blocks` the same kernel runs on the CPU, which is how the tests check it.
+"""
+
+import functools
+
+import warp as wp
+
+from ..core.plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, Plan
+from .fixpoint import make_fixpoint
+from .row_step import row_phases
+from .site import push_residual
+
+CACHES_TRIG = False
+
+
+def _reductions(T):
+    @wp.func
+    def barrier_max(x: T) -> T:
+        return wp.tile_max(wp.tile(x))[0]
+
+    @wp.func
+    def barrier_sum_i(x: int) -> int:
+        return wp.tile_sum(wp.tile(x))[0]
+
+    @wp.func
+    def barrier_sum(x: T) -> T:
+        return wp.tile_sum(wp.tile(x))[0]
+
+    return barrier_max, barrier_sum_i, barrier_sum
+
+
+def _mapping(P, BD: int):
+    T, zero, periodic, solver = P.T, P.zero, P.periodic, P.solver
+    barrier_max, barrier_sum_i, _ = _reductions(T)
+    r_left, l_right, contact = solver.push_left_of, solver.push_right_of, solver.update_contact
+
+    @wp.func
+    def residual(p: int, lane: int, s0: int, n: int, cur: int, full: int, loc_in: T, chk_in: T, st: P.State):
+        loc = zero
+        chk = zero
+        j = int(lane)
+        while j < n:
+            s = s0 + j
+            g = solver.received_x(p, j, s0, n, cur, st.Ax, st.R, st.L)
+            loc = wp.max(loc, push_residual(st.R[p, s], st.L[p, s], g, st.hi[p, s], st.lo[p, s]))
+            chk = chk + g + st.hi[p, s] + st.lo[p, s]
+            j += BD
+        return barrier_max(loc), barrier_sum_i(int(not wp.isfinite(chk)))
+
+    @wp.func
+    def owned_contact(p: int, t: int, c_lo: int, c_hi: int, rb: T, lb: T, s0: int, n: int, base: int,
+                      st: P.State):
+        # a lane's contact t: at the ends of its run the outer pushes come from the snapshot rb, lb
+        Rl = rb
+        if t > c_lo:
+            Rl = r_left(p, t, s0, n, st.R)
+        Lr = lb
+        if t < c_hi - 1:
+            Lr = l_right(p, t, s0, n, st.L)
+        contact(p, t, s0, n, base, Rl, Lr, st.Ax, st.hi, st.lo, st.R, st.L)
+
+    @wp.func
+    def sweep(p: int, lane: int, s0: int, n: int, cur: int, st: P.State):
+        # each lane owns the contacts [c_lo, c_hi)
+        first = int(-1)
+        count = n + 1
+        if wp.static(periodic):
+            first = 0
+            count = n
+        chunk = (count + BD - 1) // BD
+        c_lo = first + lane * chunk
+        c_hi = wp.min(c_lo + chunk, first + count)
+        rb = zero
+        lb = zero
+        if c_lo < c_hi:
+            rb = r_left(p, c_lo, s0, n, st.R)
+            lb = l_right(p, c_hi - 1, s0, n, st.L)
+        barrier_max(zero)
+        if c_lo < c_hi:
+            for t in range(c_lo, c_hi):
+                owned_contact(p, t, c_lo, c_hi, rb, lb, s0, n, cur, st)
+            for i in range(c_hi - c_lo):
+                owned_contact(p, c_hi - 1 - i, c_lo, c_hi, rb, lb, s0, n, cur, st)
+        barrier_max(zero)
+        return zero, zero, int(1)
+
+    @wp.func
+    def lead(lane: int) -> bool:
+        return lane == 0
+
+    @wp.func
+    def barrier():
+        barrier_max(zero)
+
+    return make_fixpoint(P, residual, sweep, lead, barrier)
+
+
+def _bonds_down(P, plan, BD: int):
+    T, zero, periodic, obs = P.T, P.zero, P.periodic, P.obs
+    barrier_max, _, barrier_sum = _reductions(T)
+    NM = obs.NM
+
+    @wp.func
+    def gather(p: int, par: int, s0: int, n: int, s0n: int, nn: int, W: T, lane: int, m: P.Model, st: P.State):
+        # the next row's loads, each site's from its two ancestors
+        nxt = (1 - par) * m.cap
+        j = int(lane)
+        while j < nn:
+            sn = s0n + j
+            V = W
+            Ax = zero
+            ul = sn - par          # upper-left ancestor (it sends f2 down-right)
+            ur = sn + 1 - par      # upper-right ancestor (it sends f1 down-left)
+            if wp.static(periodic):
+                ul = (ul + n) % n
+                ur = ur % n
+            if ul >= s0 and ul < s0 + n:
+                c1, s1, c2, s2 = P.rs.bond_trig(p, ul, st)
+                V = V + st.F2[p, ul] * s2
+                Ax = Ax + st.F2[p, ul] * c2
+            if ur >= s0 and ur < s0 + n:
+                c1, s1, c2, s2 = P.rs.bond_trig(p, ur, st)
+                V = V + st.F1[p, ur] * s1
+                Ax = Ax - st.F1[p, ur] * c1
+            st.V[p, nxt + sn] = V
+            st.Ax[p, nxt + sn] = Ax
+            j += BD
+
+    @wp.func
+    def bonds_down(p: int, pid: int, r: int, r_begin: int, par: int, s0: int, n: int, vmax: T, tolv: T, W: T,
+                   iters: int, rel_res: wp.float64, lane: int, m: P.Model, st: P.State, out: P.Outputs,
+                   net: P.Network):
+        # bond forces of the solved row and the observables of the row, then the next row's loads
+        cur = par * m.cap
+        ok = int(1)
+        d = int(-1)
+        if wp.static(obs.uses_depths):
+            d = m.depth_slot[r]
+        last = r + 1 >= m.n_rows
+        rc = obs.row_ctx(p, pid, r, r_begin, par, s0, n, cur, d, vmax, tolv, W, iters, m)
+        sums = obs.vecS()
+        maxs = obs.vecM()
+        fsum = zero
+        j = int(lane)
+        while j < n:
+            s = s0 + j
+            V, gx, Rs, Ls, f1, f2, c1, s1, c2, s2 = P.site_bonds(p, pid, r, par, j, s0, n, cur, m, st)
+            st.F1[p, s] = f1
+            st.F2[p, s] = f2
+            fsum = fsum + f1 + f2
+            sums, maxs = P.observe_site(rc, j, V, gx, Rs, Ls, f1, f2, c1, s1, c2, s2, m, st, out, net, sums, maxs)
+            j += BD
+        total_f = barrier_sum(fsum)
+        if not wp.isfinite(total_f):
+            ok = 0
+            if lane == 0:
+                P.fail(st, p, r, ERR_NONFINITE)
+        rc.total_f = total_f
+        if wp.static(obs.has_site):
+            tot = sums
+            if wp.static(obs.NS > 0):
+                tot = wp.tile_sum(wp.tile(sums, preserve_type=True))[0]
+            mx = maxs
+            for q in range(wp.static(NM)):
+                mx[q] = wp.tile_max(wp.tile(maxs[q]))[0]
+            if lane == 0:
+                obs.row_end(rc, m, st, out, tot, mx)
+        if wp.static(obs.has_pass2):
+            tot2 = wp.tile_sum(wp.tile(P.second_pass(rc, lane, BD, m, st, out), preserve_type=True))[0]
+            if lane == 0:
+                obs.row_end2(rc, m, st, out, tot2)
+        if wp.static(obs.has_segments):
+            obs.segments(rc, lane, BD, m, st, out)
+        if lane == 0:
+            P.end_row(p, r, r_begin, s0, n, rel_res, st, out, net)
+        s0n, nn, fits = P.next_span(s0, n, par, last, m)
+        if fits == 0:
+            ok = 0
+            if lane == 0:
+                P.fail(st, p, r, ERR_CAPACITY)
+        if ok == 1 and not last:
+            gather(p, par, s0, n, s0n, nn, W, lane, m, st)
+        if lane == 0 and ok == 1:
+            P.keep_span(p, last, s0, n, s0n, nn, st)
+        barrier_max(zero)
+        return ok
+
+    return bonds_down
+
+
+@functools.cache
+def block_kernel(plan: Plan, observables: tuple, block_dim: int, max_registers: int = 0):
+    if plan.model != "vector":
+        raise ValueError("the block strategy runs the vector model")
+    P = row_phases(plan, observables, CACHES_TRIG)
+    BD = block_dim
+    zero, obs = P.zero, P.obs
+    barrier_max, barrier_sum_i, _ = _reductions(P.T)
+    fixpoint = _mapping(P, BD)
+    bonds_down = _bonds_down(P, plan, BD)
+    # max_registers caps registers per thread on CUDA (occupancy against spills); 0: nvcc's choice
+    opts = {"cuda_max_registers": max_registers} if max_registers else {}
+
+    @wp.kernel(module="unique", enable_backward=False, **opts)
+    def block_sweep(r_begin: int, r_end: int, m: P.Model, st: P.State, out: P.Outputs, net: P.Network):
+        p, lane = wp.tid()
+        pid = m.pile_ids[p]
+        W = zero
+        if wp.static(plan.weight):
+            W = m.weight
+        ok = int(1)
+        if st.err_code[p] != 0:
+            ok = 0
+        r = int(r_begin)
+        while r < r_end and ok == 1:
+            par = r % 2
+            cur = par * m.cap
+            s0 = int(st.s0[p])
+            n = int(st.n[p])
+            if wp.static(obs.has_row_start):
+                if lane == 0:
+                    code = obs.row_start(p, r, par, cur, s0, n, m, st, out)
+                    if code != 0:
+                        P.fail(st, p, r, code)
+                barrier_max(zero)
+                if st.err_code[p] != 0:
+                    ok = 0
+            local_max, bad = P.setup_sites(p, pid, r, par, cur, s0, n, lane, BD, m, st)
+            vmax = barrier_max(local_max)
+            if barrier_sum_i(bad) > 0:
+                ok = 0
+                if lane == 0:
+                    P.fail(st, p, r, ERR_FIELD)
+            elif not wp.isfinite(vmax):
+                ok = 0
+                if lane == 0:
+                    P.fail(st, p, r, ERR_NONFINITE)
+            tolv = m.tol * vmax
+            iters = int(0)
+            rel_res = wp.float64(0.0)
+            if wp.static(plan.rollover):
+                ok, iters, rel_res, s0, n = fixpoint(p, pid, r, par, cur, s0, n, vmax, tolv, W, ok, lane, m, st)
+            if ok == 1:
+                ok = bonds_down(p, pid, r, r_begin, par, s0, n, vmax, tolv, W, iters, rel_res, lane, m, st, out, net)
+            r = r + 1
+
+    return block_sweep

@@ -1,0 +1,112 @@
+"""The arrays a batch of piles runs on, grouped as Warp structs (mujoco_warp's Model / Data split).
+
+`buffer_types(T, observables)` returns, for the kernels' float type T and the registry of observables:
+
+- Model: what a launch reads and never writes (the batch's pile indices, the angle law and seed, the
+  tolerances, the given angle field, the measured depths);
+- State: a pile's row buffers, carried between row-chunk launches (loads of this row and the next in
+  two halves, the angles, the bonds' x capacities, the pushes, the bond forces of the row, the row's
+  span, the error slot);
+- Outputs: each row's width, and one field per registered observable with a device part
+  (`Outputs.<name>`, the observable's own struct of parameters and outputs; the caller passes the registry,
+  so the device layer never imports the observables above it);
+- Network: the full force network of the rows of one launch (only when a plan keeps it).
+
+Both strategies (thread.py, block.py) take (r_begin, r_end, Model, State, Outputs, Network),
+so a buffer is added in one place. Arrays a plan does not use are (1, ...) placeholders, never read:
+the code that would touch them is specialised away.
+"""
+
+import functools
+from typing import NamedTuple
+
+import warp as wp
+
+_DTYPES = {"float64": wp.float64, "float32": wp.float32}
+
+
+def dtype_of(plan):
+    """The kernels' float type for a plan's precision."""
+    return _DTYPES[plan.precision]
+
+
+class BufferTypes(NamedTuple):
+    Model: type
+    State: type
+    Outputs: type
+    Network: type
+    store_network: object
+
+
+@functools.cache
+def buffer_types(T, observables: tuple) -> BufferTypes:
+    @wp.struct
+    class Model:
+        n_rows: int
+        cap: int                                   # slots per row buffer
+        seed: wp.uint32
+        theta_min: wp.float64
+        theta_span: wp.float64
+        weight: T
+        tol: T
+        max_iter: int
+        layer_width: int
+        top_load: T
+        top_site: int
+        pile_ids: wp.array(dtype=wp.int32)
+        field1: wp.array2d(dtype=wp.float64)      # a given angle field (field mode "array")
+        field2: wp.array2d(dtype=wp.float64)
+        field_half: int
+        depth_slot: wp.array(dtype=wp.int32)      # row -> index of its measured depth, or -1
+
+    @wp.struct
+    class State:
+        V: wp.array2d(dtype=T)                    # (P, 2 cap): this row's loads and the next row's
+        Ax: wp.array2d(dtype=T)
+        t1: wp.array2d(dtype=T)                   # (P, cap) from here on: the bond angles, or
+        t2: wp.array2d(dtype=T)                   # their cos and sin taken once at setup (the
+        c1: wp.array2d(dtype=T)                   # strategy's choice: Strategy.caches_trig)
+        s1: wp.array2d(dtype=T)
+        c2: wp.array2d(dtype=T)
+        s2: wp.array2d(dtype=T)
+        hi: wp.array2d(dtype=T)
+        lo: wp.array2d(dtype=T)
+        R: wp.array2d(dtype=T)
+        L: wp.array2d(dtype=T)
+        F1: wp.array2d(dtype=T)
+        F2: wp.array2d(dtype=T)
+        s0: wp.array(dtype=wp.int32)
+        n: wp.array(dtype=wp.int32)
+        err_code: wp.array(dtype=wp.int32)
+        err_row: wp.array(dtype=wp.int32)
+        err_value: wp.array(dtype=wp.float64)
+        res_max: wp.array(dtype=wp.float64)
+
+    fields = {"widths": wp.array2d(dtype=wp.int32)}    # (P, rows): always, the pile's shape and the sites solved
+    for o in observables:
+        t = o.data_type(T)
+        if t is not None:
+            fields[o.name] = t
+    Outputs = wp.struct(type("Outputs", (), {"__annotations__": fields, "__module__": __name__,
+                                              "__qualname__": f"Outputs_{T.__name__}"}))
+
+    @wp.struct
+    class Network:
+        s0: wp.array2d(dtype=wp.int32)            # (P, rows of the launch)
+        V: wp.array3d(dtype=T)                    # (P, rows of the launch, cap)
+        Ax: wp.array3d(dtype=T)
+        f1: wp.array3d(dtype=T)
+        f2: wp.array3d(dtype=T)
+        R: wp.array3d(dtype=T)
+        L: wp.array3d(dtype=T)
+
+    @wp.func
+    def store_network(net: Network, p: int, i: int, j: int, V: T, Ax: T, f1: T, f2: T, R: T, L: T):
+        net.V[p, i, j] = V
+        net.Ax[p, i, j] = Ax
+        net.f1[p, i, j] = f1
+        net.f2[p, i, j] = f2
+        net.R[p, i, j] = R
+        net.L[p, i, j] = L
+
+    return BufferTypes(Model, State, Outputs, Network, store_network)

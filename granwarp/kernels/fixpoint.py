@@ -1,0 +1,79 @@
+"""The rollover fixpoint of a row with its buttresses (SPEC section 3), written once for both strategies.
+
+Until the row is solved: take the SPEC residual of the row; if it is within tolerance, an open end that
+still pushes outward above tolerance gets a buttress site and the row is solved again; otherwise sweep.
+`make_fixpoint(P, residual, sweep, lead, barrier)` builds the loop from a strategy's mapping (P:
+row_step.row_phases):
+
+- residual(p, lane, s0, n, cur, full, loc, chk, st) -> (residual, nonfinite): the row's residual, reduced
+  over the pile's threads; full = 0 lets a strategy reuse (loc, chk), what its last sweep measured;
+- sweep(p, lane, s0, n, cur, st) -> (loc, chk, full): one sweep pair over the row;
+- lead(lane): whether this thread writes a pile's shared values (errors, a buttress site);
+- barrier(): all threads of a pile meet (the thread strategy: nothing to do).
+"""
+
+import warp as wp
+
+from ..core.plan import ERR_NONFINITE, ERR_NOT_CONVERGED
+
+
+def make_fixpoint(P, residual, sweep, lead, barrier):
+    T, zero, periodic, rs, fail = P.T, P.zero, P.periodic, P.rs, P.fail
+
+    @wp.func
+    def fixpoint(p: int, pid: int, r: int, par: int, cur: int, s0: int, n: int, vmax: T, tolv: T, W: T,
+                 ok: int, lane: int, m: P.Model, st: P.State):
+        # returns (ok, sweep pairs, residual / vmax, the row's span s0, n with its buttresses)
+        status = int(0)  # 0: iterating, 1: solved, 2: failed
+        if ok == 0:
+            status = 2
+        iters = int(0)
+        rel_res = wp.float64(0.0)
+        full = int(1)
+        loc = zero
+        chk = zero
+        while status == 0:
+            res, bad = residual(p, lane, s0, n, cur, full, loc, chk, st)
+            if bad != 0:
+                status = 2
+                ok = 0
+                if lead(lane):
+                    fail(st, p, r, ERR_NONFINITE)
+            elif res <= tolv:
+                rel_res = wp.float64(res / vmax)
+                status = 1
+                if wp.static(not periodic):
+                    # buttresses: an end that pushes outward above tolerance gets a neighbour
+                    code, grow, sb, a1, a2 = rs.outward_site(p, pid, r, par, s0, n, tolv, m, st)
+                    if code != 0:
+                        status = 2
+                        ok = 0
+                        if lead(lane):
+                            fail(st, p, r, code)
+                    elif grow != 0:
+                        if lead(lane):
+                            rs.add_site(p, cur, sb, W, a1, a2, st)
+                        n = n + 1
+                        if grow < 0:
+                            s0 = s0 - 1
+                        status = 0
+                        full = 1
+                        barrier()
+            elif iters >= m.max_iter:
+                status = 2
+                ok = 0
+                if lead(lane):
+                    fail(st, p, r, ERR_NOT_CONVERGED)
+                    st.err_value[p] = wp.float64(res / vmax)
+            else:
+                loc, chk, full = sweep(p, lane, s0, n, cur, st)
+                iters = iters + 1
+        if wp.static(not periodic):
+            # what is left of an outward push at an open end is round-off: the bonds carry it
+            if ok == 1 and lead(lane):
+                st.R[p, s0 + n - 1] = zero
+                st.L[p, s0] = zero
+        barrier()
+        return ok, iters, rel_res, s0, n
+
+    return fixpoint

@@ -1,0 +1,124 @@
+"""A row's sites around the fixpoint: their setup, the buttresses grown at the ends, the settled loads.
+
+`row_setup(T, periodic, field_mode, rollover, observables, cache_trig)` returns (a RowSetup, by name) the functions
+both strategies call:
+
+- setup_site: a site's bond angles and the x capacities of its bonds (hi: what its right bond can
+  take from the right, lo: its left bond from the left), pushes zeroed;
+- outward_site: after a converged fixpoint, whether an end of the row still pushes outward above
+  tolerance, and if so the slot and angles of the new end site (or the error that stops the pile);
+- add_site: writes that site, loaded by its own weight only;
+- settled_loads: after the fixpoint, a site's V, the net horizontal load its bonds carry (what it
+  received, less the pushes it gives), and its pushes R, L;
+- bond_trig: cos and sin of a site's two bond angles. With cache_trig, setup_site stores them and
+  bond_trig loads them (the thread strategy: the CPU saves four sines and cosines a site); without,
+  setup_site stores the angles and bond_trig takes cos and sin again (the block strategy's default: two
+  more arrays cost a CUDA kernel registers). The same values either way.
+"""
+
+import functools
+from typing import NamedTuple
+
+import warp as wp
+
+from ..core.plan import ERR_CAPACITY, ERR_FIELD
+from .buffers import buffer_types
+from .lattice import lattice_funcs
+from .row_solver import make_row_solver
+
+
+class RowSetup(NamedTuple):
+    setup_site: object
+    outward_site: object
+    add_site: object
+    settled_loads: object
+    bond_trig: object
+
+
+@functools.cache
+def row_setup(T, periodic: bool, field_mode: str, rollover: bool, observables: tuple, cache_trig: bool):
+    zero = T(0.0)
+    lat = lattice_funcs(periodic, field_mode)
+    slot_k, draw_angles = lat.slot_k, lat.draw_angles
+    bt = buffer_types(T, observables)
+    Model, State = bt.Model, bt.State
+    solver = make_row_solver(T, periodic)
+
+    @wp.func
+    def setup_site(p: int, s: int, V: T, a1: wp.float64, a2: wp.float64, st: State):
+        x1 = T(a1)
+        x2 = T(a2)
+        if wp.static(cache_trig):
+            c1 = wp.cos(x1)
+            s1 = wp.sin(x1)
+            c2 = wp.cos(x2)
+            s2 = wp.sin(x2)
+            st.c1[p, s] = c1
+            st.s1[p, s] = s1
+            st.c2[p, s] = c2
+            st.s2[p, s] = s2
+            if wp.static(rollover):
+                st.hi[p, s] = V * c2 / s2
+                st.lo[p, s] = V * c1 / s1
+        else:
+            st.t1[p, s] = x1
+            st.t2[p, s] = x2
+            if wp.static(rollover):
+                st.hi[p, s] = V * wp.cos(x2) / wp.sin(x2)
+                st.lo[p, s] = V * wp.cos(x1) / wp.sin(x1)
+        if wp.static(rollover):
+            st.R[p, s] = zero
+            st.L[p, s] = zero
+
+    @wp.func
+    def outward_site(p: int, pid: int, r: int, par: int, s0: int, n: int, tolv: T, m: Model, st: State):
+        # returns (error code or 0, growth: +1 right / -1 left / 0 none, new slot, its angles)
+        grow = int(0)
+        sb = int(0)
+        code = int(0)
+        a1 = wp.float64(0.0)
+        a2 = wp.float64(0.0)
+        if st.R[p, s0 + n - 1] > tolv:
+            grow = 1
+            sb = s0 + n
+        elif st.L[p, s0] > tolv:
+            grow = -1
+            sb = s0 - 1
+        if grow != 0:
+            if sb < 0 or sb >= m.cap:
+                code = ERR_CAPACITY
+            else:
+                good = int(0)
+                a1, a2, good = draw_angles(pid, r, slot_k(sb, par, m.cap), m.seed, m.theta_min, m.theta_span,
+                                           m.field1, m.field2, m.field_half)
+                if good == 0:
+                    code = ERR_FIELD
+        return code, grow, sb, a1, a2
+
+    @wp.func
+    def add_site(p: int, cur: int, sb: int, W: T, a1: wp.float64, a2: wp.float64, st: State):
+        st.V[p, cur + sb] = W
+        st.Ax[p, cur + sb] = zero
+        setup_site(p, sb, W, a1, a2, st)
+
+    @wp.func
+    def settled_loads(p: int, j: int, s0: int, n: int, cur: int, st: State):
+        s = s0 + j
+        gx = st.Ax[p, cur + s]
+        Rs = zero
+        Ls = zero
+        if wp.static(rollover):
+            Rs = st.R[p, s]
+            Ls = st.L[p, s]
+            gx = solver.received_x(p, j, s0, n, cur, st.Ax, st.R, st.L) - Rs + Ls
+        return st.V[p, cur + s], gx, Rs, Ls
+
+    @wp.func
+    def bond_trig(p: int, s: int, st: State):
+        if wp.static(cache_trig):
+            return st.c1[p, s], st.s1[p, s], st.c2[p, s], st.s2[p, s]
+        x1 = st.t1[p, s]
+        x2 = st.t2[p, s]
+        return wp.cos(x1), wp.sin(x1), wp.cos(x2), wp.sin(x2)
+
+    return RowSetup(setup_site, outward_site, add_site, settled_loads, bond_trig)

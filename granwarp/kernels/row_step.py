@@ -1,0 +1,192 @@
+"""One row of a pile in phases, the same for both strategies (SPEC section 3, then the observables).
+
+`row_phases(plan, observables, cache_trig)` returns, by name, what a strategy (thread.py, block.py) is
+built from for one plan: the types, the lattice, the row setup (row_setup.py), the row solver
+(row_solver.py), the plan's composed observables (observers.py), and the phases below. A strategy only
+says how they map to threads: which sites a thread takes (`start`, `step`: thread 0, 1; block lane,
+block_dim), how per-row values are reduced, and how the fixpoint sweeps (fixpoint.py).
+
+- fail: record a pile's error code and row;
+- setup_sites: a row's sites set up (angles, bond capacities, pushes zeroed); the largest V, and whether
+  a given angle field missed a site;
+- site_bonds: a solved site's settled loads and its two bond forces (the q-model: its fractions q, 1 - q);
+- observe_site: the observables' site hook and the network's row, for one site;
+- second_pass: the observables' second pass over the row's sites (start, step);
+- next_span: the next row's span, and whether it fits the row buffer;
+- end_row: the row's width, residual and span kept for the next launch.
+
+`init_kernel` sets up the top row of every pile of a batch (both strategies launch it, one thread a pile).
+"""
+
+import functools
+from types import SimpleNamespace
+
+import warp as wp
+
+from ..core.plan import Plan
+from ..core.random_field import STREAM_Q
+from .buffers import buffer_types, dtype_of
+from .field import site_key, site_uniform
+from .lattice import lattice_funcs
+from .observers import observers
+from .row_setup import row_setup
+from .row_solver import make_row_solver
+from .site import bond_forces
+
+
+@functools.cache
+def row_phases(plan: Plan, observables: tuple, cache_trig: bool) -> SimpleNamespace:
+    T = dtype_of(plan)
+    periodic = plan.geometry == "layer"
+    q_model = plan.model == "q"
+    zero = T(0.0)
+    bt = buffer_types(T, observables)
+    Model, State, Outputs, Network = bt.Model, bt.State, bt.Outputs, bt.Network
+    lat = lattice_funcs(periodic, plan.field)
+    rs = row_setup(T, periodic, plan.field, plan.rollover, observables, cache_trig)
+    obs = observers(plan, T, observables, cache_trig)
+    slot_k = lat.slot_k
+
+    @wp.func
+    def fail(st: State, p: int, r: int, code: int):
+        st.err_code[p] = code
+        st.err_row[p] = r
+
+    @wp.func
+    def setup_sites(p: int, pid: int, r: int, par: int, cur: int, s0: int, n: int, start: int, step: int,
+                    m: Model, st: State):
+        local_max = zero
+        bad = int(0)
+        j = int(start)
+        while j < n:
+            s = s0 + j
+            if wp.static(q_model):
+                local_max = wp.max(local_max, st.V[p, cur + s])
+            else:
+                a1, a2, good = lat.draw_angles(pid, r, slot_k(s, par, m.cap), m.seed, m.theta_min, m.theta_span,
+                                               m.field1, m.field2, m.field_half)
+                if good == 0:
+                    bad = 1
+                V = st.V[p, cur + s]
+                rs.setup_site(p, s, V, a1, a2, st)
+                local_max = wp.max(local_max, V)
+            j += step
+        return local_max, bad
+
+    @wp.func
+    def site_bonds(p: int, pid: int, r: int, par: int, j: int, s0: int, n: int, cur: int, m: Model, st: State):
+        s = s0 + j
+        V, gx, Rs, Ls = rs.settled_loads(p, j, s0, n, cur, st)
+        c1 = zero
+        s1 = T(1.0)
+        c2 = zero
+        s2 = T(1.0)
+        f1 = zero
+        f2 = zero
+        if wp.static(q_model):
+            # the scalar q-model (SPEC section 6): a fraction q of the load goes down-left, 1 - q
+            # down-right, as vertical "bonds"; q is keyed like the angles
+            q = T(0.5)
+            if wp.static(plan.field == "hash"):
+                q = T(site_uniform(site_key(m.seed, pid, r, slot_k(s, par, m.cap)), STREAM_Q))
+            f1 = q * V
+            f2 = V - f1
+        else:
+            c1, s1, c2, s2 = rs.bond_trig(p, s, st)
+            f1, f2 = bond_forces(V, gx, c1, s1, c2, s2)
+        return V, gx, Rs, Ls, f1, f2, c1, s1, c2, s2
+
+    @wp.func
+    def observe_site(rc: obs.RowCtx, j: int, V: T, gx: T, Rs: T, Ls: T, f1: T, f2: T, c1: T, s1: T, c2: T, s2: T,
+                     m: Model, st: State, out: Outputs, net: Network, sums: obs.vecS, maxs: obs.vecM):
+        s = rc.s0 + j
+        if wp.static(obs.has_site):
+            c = obs.make_site(rc, j, s, V, gx, Rs, Ls, f1, f2, c1, s1, c2, s2)
+            sums, maxs = obs.site(c, m, st, out, sums, maxs)
+        if wp.static(plan.network):
+            bt.store_network(net, rc.p, rc.i_row, j, V, st.Ax[rc.p, rc.cur + s], f1, f2, Rs, Ls)
+        return sums, maxs
+
+    @wp.func
+    def second_pass(rc: obs.RowCtx, start: int, step: int, m: Model, st: State, out: Outputs):
+        sums2 = obs.vecS2()
+        j = int(start)
+        while j < rc.n:
+            sums2 = obs.site2(obs.bond_site(rc, j, st), m, st, out, sums2)
+            j += step
+        return sums2
+
+    @wp.func
+    def next_span(s0: int, n: int, par: int, last: bool, m: Model):
+        # a pile's next row spans k_first - 1 .. k_last + 1; a layer's is the same ring
+        s0n = int(0)
+        nn = n
+        fits = int(1)
+        if wp.static(not periodic):
+            s0n = s0 - 1 + par
+            nn = n + 1
+            if not last and (s0n < 0 or s0n + nn > m.cap):
+                fits = 0
+        return s0n, nn, fits
+
+    @wp.func
+    def end_row(p: int, r: int, r_begin: int, s0: int, n: int, rel_res: wp.float64, st: State, out: Outputs,
+                net: Network):
+        out.widths[p, r] = n
+        st.res_max[p] = wp.max(st.res_max[p], rel_res)
+        if wp.static(plan.network):
+            net.s0[p, r - r_begin] = s0
+
+    @wp.func
+    def keep_span(p: int, last: bool, s0: int, n: int, s0n: int, nn: int, st: State):
+        # after the last row the span is the bottom row's; otherwise the next row's
+        if last:
+            st.s0[p] = s0
+            st.n[p] = n
+        else:
+            st.s0[p] = s0n
+            st.n[p] = nn
+
+    return SimpleNamespace(
+        T=T, periodic=periodic, q_model=q_model, zero=zero, Model=Model, State=State, Outputs=Outputs,
+        Network=Network, lat=lat, rs=rs, store_network=bt.store_network, solver=make_row_solver(T, periodic), obs=obs,
+        fail=fail, setup_sites=setup_sites, site_bonds=site_bonds, observe_site=observe_site,
+        second_pass=second_pass, next_span=next_span, end_row=end_row, keep_span=keep_span,
+    )
+
+
+@functools.cache
+def init_kernel(plan: Plan, observables: tuple, cache_trig: bool):
+    """The top row of every pile of a batch: a pile's one apex site, or a layer's first row with its load."""
+    P = row_phases(plan, observables, cache_trig)
+    zero = P.zero
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def init_piles(m: P.Model, st: P.State):
+        p = wp.tid()
+        W = zero
+        if wp.static(plan.weight):
+            W = m.weight
+        st.err_code[p] = 0
+        st.err_row[p] = -1
+        st.err_value[p] = wp.float64(0.0)
+        st.res_max[p] = wp.float64(0.0)
+        if wp.static(P.periodic):
+            st.s0[p] = 0
+            st.n[p] = m.layer_width
+            for j in range(m.layer_width):
+                V = W
+                if wp.static(plan.top_load == "uniform"):
+                    V = V + m.top_load
+                if wp.static(plan.top_load == "point"):
+                    if j == m.top_site:
+                        V = V + m.top_load
+                st.V[p, j] = V
+                st.Ax[p, j] = zero
+        else:
+            st.s0[p] = m.cap // 2
+            st.n[p] = 1
+            st.V[p, m.cap // 2] = W
+            st.Ax[p, m.cap // 2] = zero
+
+    return init_piles

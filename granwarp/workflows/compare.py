@@ -1,0 +1,83 @@
+"""`granwarp compare`: the vector model, the scalar q-model and the FPA wedge on the same lattice.
+
+The vector and q models run on the same scene (same geometry, seed and random-field keys); the FPA wedge
+is evaluated at the vector pile's measured angle of repose, scaled to carry the pile's weight; the BCC
+and OSL closures are fitted to the lattice's stress profile. Everything goes into one HDF5 file: the
+vector model's variables under their usual names, the q-model's with a `q_` prefix, the wedge's with
+`fpa_`, and the fits as `bcc_*` and `osl_*`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from ..scene import Scene
+from ..stats.variables import Var, cf_attrs
+from .fpa import fit_bcc, fit_osl, wedge_for_lattice, wedge_mc
+from .simulate import Result, simulate
+
+_RENAME_DIMS = {"x": "q_x"}
+
+
+def comparison_scenes(scene: Scene) -> tuple[Scene, Scene]:
+    """The scene as the vector model with the observables the comparison needs, and its q-model twin."""
+    pile = scene.geometry == "pile"
+    vec = replace(scene, model="vector", stress=pile, force_distribution=True, chains=True, widths=pile)
+    q = replace(vec, model="q", stress=False, name=f"{scene.name}-q")
+    return vec, q
+
+
+def principal_angle_deg(sxx, syy, sxy) -> np.ndarray:
+    """Angle of the major principal stress axis from the vertical, in degrees (y up)."""
+    return np.degrees(0.5 * np.arctan2(2 * sxy, syy - sxx))
+
+
+def compare(scene: Scene, progress=None) -> tuple[Result, Result, dict[str, Var], dict[str, np.ndarray], dict]:
+    vec_scene, q_scene = comparison_scenes(scene)
+    vec = simulate(vec_scene, progress=progress)
+    q = simulate(q_scene, progress=progress)
+    extra: dict[str, Var] = {}
+    for name, var in q.variables().items():
+        extra[f"q_{name}"] = Var(tuple(_RENAME_DIMS.get(d, d) for d in var.dims), var.data,
+                                 {**var.attrs, "long_name": "q-model: " + var.attrs.get("long_name", name)})
+    coords = {"q_x": q.floor.x} if q.floor is not None else {}
+    attrs = {}
+    if vec.stress is not None and vec.widths is not None:
+        v = vec.variables()
+        x = vec.stress.x
+        d = -1
+        syy, sxx, sxy = v["sigma_yy"].data[d], v["sigma_xx"].data[d], v["sigma_xy"].data[d]
+        alpha = math.radians(vec.alpha_deg)
+        depth = vec_scene.measured_depths[d]
+        integral = float(np.nansum(syy) * vec_scene.window)
+        fyy, fxx, fxy = wedge_for_lattice(x, depth, vec_scene.theta_mean, alpha, integral)
+        H = depth * math.tan(vec_scene.theta_mean) / 2
+        W = ("window",)
+        extra["fpa_sigma_yy"] = Var(W, fyy, cf_attrs("W per grain", "FPA wedge sigma_yy at phi = alpha, scaled to the pile's weight"))
+        extra["fpa_sigma_xx"] = Var(W, fxx, cf_attrs("W per grain", "FPA wedge sigma_xx"))
+        extra["fpa_sigma_xy"] = Var(W, fxy, cf_attrs("W per grain", "FPA wedge sigma_xy (y up)"))
+        extra["fpa_mc_ratio"] = Var(W, wedge_mc(x, H, alpha), cf_attrs("1", "FPA wedge Mohr-Coulomb ratio"))
+        extra["fpa_principal_angle_deg"] = Var(W, principal_angle_deg(fxx, fyy, fxy), cf_attrs(
+            "degree", "FPA: major principal axis from the vertical"))
+        extra["principal_angle_deg"] = Var(W, principal_angle_deg(sxx, syy, sxy), cf_attrs(
+            "degree", "lattice: major principal axis from the vertical, at the deepest measured depth"))
+        ok = np.isfinite(v["stress_ratio"].data[d]) & (syy > 0)
+        se = v["sigma_xx_se"].data[d][ok]
+        se = se if np.all(se > 0) else None
+        bcc = fit_bcc(sxx[ok], syy[ok], se)
+        osl = fit_osl(sxx[ok], syy[ok], sxy[ok], se)
+        for fit in (bcc, osl):
+            key = fit.name.lower()
+            for cname, value in fit.constants.items():
+                extra[f"{key}_{cname}"] = Var((), np.float64(value), cf_attrs("1", f"{fit.name} closure fit: {cname}"))
+            extra[f"{key}_rms_residual"] = Var((), np.float64(fit.rms_residual), cf_attrs(
+                "1", f"{fit.name} fit: rms of sigma_xx - fit over the mean sigma_xx"))
+            extra[f"{key}_chi2_per_dof"] = Var((), np.float64(fit.chi2_per_dof), cf_attrs(
+                "1", f"{fit.name} fit: chi^2 per degree of freedom with the standard errors of sigma_xx"))
+        attrs["fpa_phi_deg"] = np.float64(vec.alpha_deg)
+        attrs["fpa_depth_rows"] = np.int64(depth)
+    attrs["comparison"] = "vector model (plain names), q-model (q_ prefix), FPA wedge (fpa_ prefix)"
+    return vec, q, extra, coords, attrs
