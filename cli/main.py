@@ -6,6 +6,8 @@ anything is written; nothing is left at the output path when a run fails or is i
 
 from __future__ import annotations
 
+import contextlib
+import json
 import shlex
 import shutil
 import sys
@@ -79,28 +81,55 @@ def simulate(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
 ) -> None:
     """Run a scene and write <out>/<scene>.h5 with its ensemble statistics (and <scene>.rrd when recorded)."""
+    command_line = _simulate_command_line(scene, {"--out": out, "--runs": runs, "--rows": rows, "--seed": seed,
+                                                  "--backend": backend, "--precision": precision})
+    s = _load_or_fail(scene, runs=runs, rows=rows, seed=seed, backend=backend, precision=precision,
+                      output_dir=str(out) if out is not None else None, recording=record)
+    use_ray = use_ray or bool(ray_address)
+    no_recording = _check_simulate_options(s, live=live, viewer_url=viewer_url, use_ray=use_ray, shards=shards,
+                                           checkpoint=checkpoint, shard_piles=shard_piles, target_error=target_error)
+    # a --target-error run decides its number of piles itself: its own earlier result may differ in runs
+    target = _summary_target(s, overwrite, same_runs=target_error is None)
+    recorder = _open_recorder(s, no_recording, viewer_url if live else None)
+    if use_ray or s.sweep:
+        _distributed(s, use_ray, ray_address, shards, target, command_line)
+    elif target_error is not None:
+        _target_error_run(s, target_error, observable, max_piles, max_seconds, quiet, target, command_line)
+    elif checkpoint:
+        _checkpointed(s, shard_piles, quiet, target, command_line)
+    else:
+        _plain_run(s, recorder, quiet, target, command_line)
+
+
+def _simulate_command_line(scene: str | None, given: dict) -> str:
+    return shlex.join(["granwarp", "simulate", *([scene] if scene else []),
+                       *[str(a) for k, v in given.items() if v is not None for a in (k, v)]])
+
+
+def _load_or_fail(scene: str | None, **overrides):
     import granwarp
     from granwarp.core.errors import GranwarpError
 
-    given = {"--out": out, "--runs": runs, "--rows": rows, "--seed": seed, "--backend": backend,
-             "--precision": precision}
-    command_line = shlex.join(["granwarp", "simulate", *([scene] if scene else []),
-                               *[str(a) for k, v in given.items() if v is not None for a in (k, v)]])
     try:
-        s = granwarp.load_scene(scene).with_overrides(
-            runs=runs, rows=rows, seed=seed, backend=backend, precision=precision,
-            output_dir=str(out) if out is not None else None, recording=record)
+        return granwarp.load_scene(scene).with_overrides(**overrides)
     except GranwarpError as e:
         _fail(str(e))
+
+
+def _check_simulate_options(s, *, live: bool, viewer_url: str, use_ray: bool, shards, checkpoint: bool,
+                            shard_piles, target_error) -> str | None:
+    """The options that do not go together, refused before anything is made; returns why this kind of run
+    writes no recording (None: it may)."""
+    from granwarp.core.errors import GranwarpError
+
     if live and not s.recording:
         _fail("--live: this run writes no recording (add --record, or set [recording] enabled = true)")
-    if shards is not None and not (use_ray or ray_address):
+    if shards is not None and not use_ray:
         _fail("--shards: only with --ray (shards are Ray tasks; for a checkpointed run in one process use "
               "--checkpoint --shard-piles N)")
     if shard_piles is not None and not checkpoint:
         _fail("--shard-piles: only with --checkpoint")
-    # runs that write no recording: said before anything is made
-    no_recording = ("--ray runs and sweeps" if use_ray or ray_address or s.sweep else
+    no_recording = ("--ray runs and sweeps" if use_ray or s.sweep else
                     "--target-error runs" if target_error is not None else
                     "--checkpoint runs" if checkpoint else None)
     if live and no_recording:
@@ -112,93 +141,117 @@ def simulate(
             viewer_address(viewer_url)
         except GranwarpError as e:
             _fail(str(e))
+    return no_recording
+
+
+def _summary_target(s, overwrite: bool, same_runs: bool) -> Path:
+    """<out>/<scene>.h5, checked before the first pile: its folder is writable, it is not a folder, and it
+    does not hold another run's result (unless --overwrite)."""
+    from granwarp.core.files import remove_stale_temps
+
     target = Path(s.output_dir) / f"{s.name}.h5"
     _check_out_dir(Path(s.output_dir))
     if s.hdf5 and target.exists() and target.is_dir():
         _fail(f"--out: {target} is a folder, not a file path")
-    from granwarp.core.files import remove_stale_temps
-
     remove_stale_temps(target)
     if s.hdf5 and not overwrite:
-        # a --target-error run decides its number of piles itself: its own earlier result may differ in runs
-        _refuse_other_result(target, s, runs=target_error is None)
+        _refuse_other_result(target, s, runs=same_runs)
+    return target
 
-    recorder = None
-    if s.recording and no_recording:
+
+def _open_recorder(s, no_recording: str | None, live_url: str | None):
+    """The run's recorder, or None where the scene records nothing or this kind of run cannot."""
+    from granwarp.core.errors import GranwarpError
+
+    if not s.recording:
+        return None
+    if no_recording:
         typer.echo(f"recording: not written for {no_recording} (run the scene alone to record it)", err=True)
-    elif s.recording:
-        from granwarp.io.recording import Recorder
+        return None
+    from granwarp.io.recording import Recorder
 
-        try:
-            recorder = Recorder(s, Path(s.output_dir) / f"{s.name}.rrd", piles=list(range(min(s.recording_piles, s.runs))),
-                                max_sites=s.recording_max_sites, live=viewer_url if live else None)
-        except GranwarpError as e:
-            _fail(str(e))
-        for note in recorder.notes:
-            typer.echo(note, err=True)
-    if use_ray or ray_address or s.sweep:
-        _distributed(s, use_ray or bool(ray_address), ray_address, shards, target, command_line)
-        return
-    if target_error is not None:
-        from granwarp.workflows.study import target_run
+    try:
+        recorder = Recorder(s, Path(s.output_dir) / f"{s.name}.rrd", piles=list(range(min(s.recording_piles, s.runs))),
+                            max_sites=s.recording_max_sites, live=live_url)
+    except GranwarpError as e:
+        _fail(str(e))
+    for note in recorder.notes:
+        typer.echo(note, err=True)
+    return recorder
 
-        try:
-            tr = target_run(s, target_error, observable, max_piles=max_piles, max_seconds=max_seconds,
-                            progress=None if quiet else (lambda n, rel: typer.echo(
-                                f"{n} piles: relative error {rel:.3g}", err=True)))
-        except GranwarpError as e:
-            _fail(str(e))
-        result = tr.result
-        typer.echo(f"target: {tr.reason}; {observable} = {tr.value:.6g} +- {tr.stderr:.3g} "
-                   f"({result.n_piles} piles, {result.wall_time:.2f} s)")
-        if s.hdf5:
-            try:
-                granwarp.write_summary(target, result, command_line=command_line)
-            except (OSError, RuntimeError) as e:
-                _write_failed(target, e)
-        _summary(result, target if s.hdf5 else None)
-        if not tr.reached:
-            raise typer.Exit(1)
-        return
-    if checkpoint:
-        _checkpointed(s, shard_piles, quiet, target, command_line)
-        return
+
+def _target_error_run(s, target_error: float, observable: str, max_piles: int, max_seconds: float, quiet: bool,
+                      target: Path, command_line: str) -> None:
+    """Batches until the observable's relative standard error reaches target_error; exit 1 if a budget ran
+    out first (the summary is written either way)."""
+    from granwarp.core.errors import GranwarpError
+    from granwarp.workflows.study import target_run
+
+    try:
+        tr = target_run(s, target_error, observable, max_piles=max_piles, max_seconds=max_seconds,
+                        progress=None if quiet else (lambda n, rel: typer.echo(
+                            f"{n} piles: relative error {rel:.3g}", err=True)))
+    except GranwarpError as e:
+        _fail(str(e))
+    result = tr.result
+    typer.echo(f"target: {tr.reason}; {observable} = {tr.value:.6g} +- {tr.stderr:.3g} "
+               f"({result.n_piles} piles, {result.wall_time:.2f} s)")
+    if s.hdf5:
+        _write_summary(target, result, command_line)
+    _summary(result, target if s.hdf5 else None)
+    if not tr.reached:
+        raise typer.Exit(1)
+
+
+def _plain_run(s, recorder, quiet: bool, target: Path, command_line: str) -> None:
+    import granwarp
+
     result = _run_with_progress(lambda progress: granwarp.simulate(s, progress=progress, recorder=recorder),
                                 s.runs * s.rows, quiet, on_abort=recorder.abort if recorder else None)
-    left_out = None
+    left_out = _finish_recording(recorder, result) if recorder else None
+    _write_outputs(s, result, recorder, target, command_line)
+    _summary(result, target if s.hdf5 else None)
     if recorder:
-        import time
+        typer.echo(f"  wrote {recorder.path} (piles {', '.join(map(str, recorder.piles))}; "
+                   f"{recorder.seconds:.2f} s of the run went to recording)")
+        for line in left_out:
+            typer.echo(f"  recording left out: {line}")
 
-        t0 = time.perf_counter()
-        recorder.commit_on_finish = False
-        said = len(recorder.notes)
+
+def _finish_recording(recorder, result) -> list[str]:
+    """The recording's last part, written to its temporary file (committed later, beside the summary);
+    returns what it left out."""
+    import time
+
+    t0 = time.perf_counter()
+    recorder.commit_on_finish = False
+    said = len(recorder.notes)
+    try:
+        left_out = recorder.finish(result)
+        for note in recorder.notes[said:]:
+            typer.echo(note, err=True)
+    except KeyboardInterrupt:
+        recorder.abort()
+        typer.echo("interrupted: nothing written", err=True)
+        raise typer.Exit(130)
+    except (OSError, RuntimeError) as e:
         try:
-            left_out = recorder.finish(result)
-            for note in recorder.notes[said:]:
-                typer.echo(note, err=True)
-        except KeyboardInterrupt:
             recorder.abort()
-            typer.echo("interrupted: nothing written", err=True)
-            raise typer.Exit(130)
-        except (OSError, RuntimeError) as e:
-            try:
-                recorder.abort()
-            except Exception:   # the sink may already be gone; the temporary file is what matters
-                if recorder.tmp.exists():
-                    recorder.tmp.unlink()
-            free = shutil.disk_usage(recorder.path.parent).free
-            _write_failed(recorder.path, e if free > 1 << 20 else OSError(28, "No space left on device"))
-        recorder.seconds += time.perf_counter() - t0
-    # the run's two files land together: the summary, then at once the recording; an error or an
-    # interrupt before that leaves neither (the old pair, if any, stays as it was)
+        except Exception:   # the sink may already be gone; the temporary file is what matters
+            if recorder.tmp.exists():
+                recorder.tmp.unlink()
+        free = shutil.disk_usage(recorder.path.parent).free
+        _write_failed(recorder.path, e if free > 1 << 20 else OSError(28, "No space left on device"))
+    recorder.seconds += time.perf_counter() - t0
+    return left_out
+
+
+def _write_outputs(s, result, recorder, target: Path, command_line: str) -> None:
+    """The run's two files land together: the summary, then at once the recording; an error or an
+    interrupt before that leaves neither (the old pair, if any, stays as it was)."""
     try:
         if s.hdf5:
-            try:
-                granwarp.write_summary(target, result, command_line=command_line)
-            except (OSError, RuntimeError) as e:
-                if recorder:
-                    recorder.abort()
-                _write_failed(target, e)
+            _write_summary(target, result, command_line, on_error=recorder.abort if recorder else None)
         if recorder:
             recorder.commit()
     except KeyboardInterrupt:
@@ -208,12 +261,18 @@ def simulate(
                    + (f"; {target} may already hold this run's summary" if s.hdf5 and target.exists() else ""),
                    err=True)
         raise typer.Exit(130)
-    _summary(result, target if s.hdf5 else None)
-    if recorder:
-        typer.echo(f"  wrote {recorder.path} (piles {', '.join(map(str, recorder.piles))}; "
-                   f"{recorder.seconds:.2f} s of the run went to recording)")
-        for line in left_out:
-            typer.echo(f"  recording left out: {line}")
+
+
+def _write_summary(target: Path, result, command_line: str, on_error=None, **extra) -> None:
+    """write_summary, or one line and exit 2 (after on_error(), if given) when the file cannot be written."""
+    import granwarp
+
+    try:
+        granwarp.write_summary(target, result, command_line=command_line, **extra)
+    except (OSError, RuntimeError) as e:
+        if on_error:
+            on_error()
+        _write_failed(target, e)
 
 
 def _check_out_dir(folder: Path) -> None:
@@ -269,7 +328,7 @@ def _refuse_other_result(target: Path, s, runs: bool = True) -> None:
 
 
 def _checkpointed(s, shard_piles, quiet: bool, target: Path, command_line: str) -> None:
-    import granwarp
+    """Shards of piles saved as they finish under <out>/<scene>.shards/local/; the same command resumes."""
     from granwarp.core.errors import GranwarpError
     from granwarp.engine.ray import run_checkpointed
 
@@ -281,24 +340,16 @@ def _checkpointed(s, shard_piles, quiet: bool, target: Path, command_line: str) 
             typer.echo(message, err=True)
 
     try:
-        result, ck, loaded = run_checkpointed(s, folder=folder, shard_piles=shard_piles,
-                                              progress=bar.update if bar else None, log=log)
+        with bar or contextlib.nullcontext():
+            result, ck, loaded = run_checkpointed(s, folder=folder, shard_piles=shard_piles,
+                                                  progress=bar.update if bar else None, log=log)
     except GranwarpError as e:
-        if bar:
-            bar.close()
         _fail(str(e))
     except KeyboardInterrupt:
-        if bar:
-            bar.close()
         typer.echo(f"interrupted: the finished shards are kept in {folder}; the same command resumes", err=True)
         raise typer.Exit(130)
-    if bar:
-        bar.close()
     if s.hdf5:
-        try:
-            granwarp.write_summary(target, result, command_line=command_line + " --checkpoint")
-        except (OSError, RuntimeError) as e:
-            _write_failed(target, e)
+        _write_summary(target, result, command_line + " --checkpoint")
     _summary(result, target if s.hdf5 else None)
     typer.echo(f"  checkpoints: {loaded} shards of {ck.size} piles loaded, the rest solved; kept in {folder} "
                f"(run again with a larger --runs to add piles; remove the folder when done)")
@@ -315,15 +366,11 @@ def compare(
 ) -> None:
     """Run the vector and q models on the same lattice, add the FPA wedge and closure fits (piles), and
     write <out>/<scene>-compare.h5 with its figures (compare_stress, compare_mc, compare_pf)."""
-    import granwarp
     from granwarp.core.errors import GranwarpError
     from granwarp.workflows.compare import compare as run_compare
 
-    try:
-        s = granwarp.load_scene(scene or "compare-quick").with_overrides(
-            runs=runs, rows=rows, seed=seed, output_dir=str(out) if out is not None else None)
-    except GranwarpError as e:
-        _fail(str(e))
+    s = _load_or_fail(scene or "compare-quick", runs=runs, rows=rows, seed=seed,
+                      output_dir=str(out) if out is not None else None)
     if not quiet:
         typer.echo(f"comparing on {s.runs} piles x {s.rows} rows: vector model, then q-model", err=True)
     _check_out_dir(Path(s.output_dir))
@@ -332,16 +379,19 @@ def compare(
     except GranwarpError as e:
         _fail(str(e))
     target = Path(s.output_dir) / f"{s.name}-compare.h5"
-    try:
-        granwarp.write_summary(target, vec, command_line=shlex.join(["granwarp", "compare", *sys.argv[2:]]),
-                               extra=extra, extra_coords=coords, extra_attrs=attrs)
-    except (OSError, RuntimeError) as e:
-        _write_failed(target, e)
+    _write_summary(target, vec, shlex.join(["granwarp", "compare", *sys.argv[2:]]),
+                   extra=extra, extra_coords=coords, extra_attrs=attrs)
     _summary(vec, target)
-    v = {k: float(np.asarray(e.data)) for k, e in extra.items() if np.ndim(e.data) == 0}
-    qv = q.variables()
+    _compare_summary(s, vec, q, extra)
+    _compare_figures(target)
+
+
+def _compare_summary(s, vec, q, extra) -> None:
+    """The q-model's and the closures' lines below the vector model's summary."""
     from granwarp.observables import mean_field_tail_slope
 
+    v = {k: float(np.asarray(e.data)) for k, e in extra.items() if np.ndim(e.data) == 0}
+    qv = q.variables()
     typer.echo(f"  q-model: tail slope {float(qv['tail_slope'].data[-1]):.3f} (its mean field 4f e^(-2f): "
                f"{mean_field_tail_slope(s.tail_from):.2f}), "
                f"P(V = W) = {float(qv['arching_weight'].data[-1]):.4f}, "
@@ -351,6 +401,12 @@ def compare(
                    f"(rms misfit {100 * v['bcc_rms_residual']:.1f}%, chi2/dof {v['bcc_chi2_per_dof']:.1f}); "
                    f"OSL fit k1 = {v['osl_k1']:.3f}, k2 = {v['osl_k2']:.3f} (rms misfit {100 * v['osl_rms_residual']:.1f}%, "
                    f"chi2/dof {v['osl_chi2_per_dof']:.1f})")
+
+
+def _compare_figures(target: Path) -> None:
+    """granwarp compare's figures beside its summary (skipped with a line where they cannot be drawn)."""
+    from granwarp.core.errors import GranwarpError
+
     try:
         from granwarp.workflows.report import compare_report
 
@@ -374,20 +430,14 @@ def response(
 ) -> None:
     """The response to an extra force on one site: every pile solved with and without it (the same random
     field); write <out>/<scene>-response.h5 and <out>/<scene>-response/response.png."""
-    import granwarp
-    from granwarp.core.errors import GranwarpError
     from granwarp.workflows.response import (
         DEFAULT_RESPONSE_SCENE,
-        response_figure,
         simulate_response,
         write_response,
     )
 
-    try:
-        s = granwarp.load_scene(scene or DEFAULT_RESPONSE_SCENE).with_overrides(
-            runs=runs, rows=rows, seed=seed, backend=backend, output_dir=str(out) if out is not None else None)
-    except GranwarpError as e:
-        _fail(str(e))
+    s = _load_or_fail(scene or DEFAULT_RESPONSE_SCENE, runs=runs, rows=rows, seed=seed, backend=backend,
+                      output_dir=str(out) if out is not None else None)
     if not s.response_forces:
         _fail(f"scene {s.name!r} has no [response] section (response.forces, angle_deg, depth, x; "
               f"see `granwarp scenes --show {DEFAULT_RESPONSE_SCENE}`)")
@@ -404,6 +454,14 @@ def response(
         write_response(target, res, command_line=shlex.join(["granwarp", "response", *sys.argv[2:]]))
     except (OSError, RuntimeError) as e:
         _write_failed(target, e)
+    _response_summary(s, res, target)
+
+
+def _response_summary(s, res, target: Path) -> None:
+    """Per force: the response's power laws and its profile at the deepest depth; then the figure."""
+    from granwarp.core.errors import GranwarpError
+    from granwarp.workflows.response import response_figure
+
     v = res.variables()
     typer.echo(f"wrote {target} ({res.n_piles} piles, {res.wall_time:.2f} s, {res.sites / max(res.wall_time, 1e-9) / 1e6:.1f} M sites/s)")
     for j, F in enumerate(s.response_forces):
@@ -484,8 +542,8 @@ def bench(
     out: Optional[Path] = typer.Option(None, "--out", help="also write the table to this file"),
 ) -> None:
     """Sites per second on fixed workloads, granwarp against NumPy and Numba peers on the same work."""
-    from granwarp import bench as b
     from granwarp.core.errors import GranwarpError
+    from granwarp.workflows import bench as b
     from granwarp.workflows.simulate import device_for
 
     if repeats < 1:
@@ -537,28 +595,11 @@ def report(
 
 def _distributed(s, use_ray: bool, address, shards, target: Path, command_line: str) -> None:
     """--ray and/or a scene with a [sweep]: shards on Ray with checkpoints, or sub-runs one by one."""
-    import granwarp
-    from granwarp.core.errors import GranwarpError
-    from granwarp.engine.ray import run_on_ray, sweep_scenes
+    from granwarp.engine.ray import sweep_scenes
     from granwarp.io.summary import write_sweep
 
     subs = sweep_scenes(s)
-    try:
-        if use_ray:
-            runs = run_on_ray([(label, sub) for label, sub, _ in subs], address=address, shards=shards,
-                              log=lambda m: typer.echo(m, err=True))
-            done = [(label, res, prov, ck) for label, res, prov, ck in runs]
-        else:
-            done = [(label, granwarp.simulate(sub), {}, None) for label, sub, _ in subs]
-    except GranwarpError as e:
-        _fail(str(e))
-    except KeyboardInterrupt:
-        if use_ray:
-            typer.echo("interrupted: finished shards are kept; run the same command again to resume", err=True)
-        else:
-            typer.echo("interrupted: nothing written (a sweep without --ray keeps no finished sub-runs; "
-                       "add --ray to checkpoint them)", err=True)
-        raise typer.Exit(130)
+    done = _run_sub_runs(subs, use_ray, address, shards)
     params = {label: p for label, _, p in subs}
     if s.sweep:
         write_sweep(target, [(label, res, {**prov, **params[label]}) for label, res, prov, _ in done],
@@ -569,16 +610,35 @@ def _distributed(s, use_ray: bool, address, shards, target: Path, command_line: 
         typer.echo(f"  wrote {target} (one group per sub-run: {', '.join(label for label, *_ in done)})")
     else:
         label, res, prov, _ = done[0]
-        try:
-            granwarp.write_summary(target, res, command_line=command_line, extra_attrs=prov)
-        except (OSError, RuntimeError) as e:
-            _write_failed(target, e)
+        _write_summary(target, res, command_line, extra_attrs=prov)
         _summary(res, target)
         if prov:
-            typer.echo(f"  ray: {len(__import__('json').loads(prov['ray_shards']))} shards on {prov['ray_workers']}")
+            typer.echo(f"  ray: {len(json.loads(prov['ray_shards']))} shards on {prov['ray_workers']}")
     for *_, ck in done:
         if ck is not None:
             ck.remove()
+
+
+def _run_sub_runs(subs, use_ray: bool, address, shards) -> list[tuple]:
+    """(label, result, provenance, checkpoints) per sub-run; an interrupt says what was kept."""
+    import granwarp
+    from granwarp.core.errors import GranwarpError
+    from granwarp.engine.ray import run_on_ray
+
+    try:
+        if use_ray:
+            return run_on_ray([(label, sub) for label, sub, _ in subs], address=address, shards=shards,
+                              log=lambda m: typer.echo(m, err=True))
+        return [(label, granwarp.simulate(sub), {}, None) for label, sub, _ in subs]
+    except GranwarpError as e:
+        _fail(str(e))
+    except KeyboardInterrupt:
+        if use_ray:
+            typer.echo("interrupted: finished shards are kept; run the same command again to resume", err=True)
+        else:
+            typer.echo("interrupted: nothing written (a sweep without --ray keeps no finished sub-runs; "
+                       "add --ray to checkpoint them)", err=True)
+        raise typer.Exit(130)
 
 
 def _summary(result, target) -> None:
@@ -610,20 +670,15 @@ def _run_with_progress(run, total: int, quiet: bool, on_abort=None):
 
     bar = None if quiet else _progress_bar(total)
     try:
-        return run(bar.update if bar else None)
+        with bar or contextlib.nullcontext():
+            return run(bar.update if bar else None)
     except (GranwarpError, KeyboardInterrupt) as e:
-        if bar:
-            bar.close()
-            bar = None
         if on_abort:
             on_abort()
         if isinstance(e, GranwarpError):
             _fail(str(e))
         typer.echo("interrupted: nothing written", err=True)
         raise typer.Exit(130)
-    finally:
-        if bar:
-            bar.close()
 
 
 class _progress_bar:
@@ -660,6 +715,12 @@ class _progress_bar:
         if self._rich is not None:
             self._rich.stop()
             self._rich = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 def main() -> None:
