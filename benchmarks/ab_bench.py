@@ -23,9 +23,12 @@ import sys
 SNIPPET = r"""
 import json, sys
 import granwarp as gw
-from granwarp.workflows.bench import bench_scene
 rows, runs, obs = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3] == "1"
-s = bench_scene(rows, runs, "float64", "cpu", observables=obs)
+# granwarp bench's scene, written out: only the public API, so that any commit runs it
+observables = ("stress = true\nforce_distribution = true\nchains = true\n" if obs else
+               "floor = false\ndiagnostics = false\n")
+s = gw.parse_scene(f'name = "bench"\nrows = {rows}\nruns = {runs}\nseed = 20261213\n'
+                   f'[run]\nprecision = "float64"\nbackend = "cpu"\n[observables]\n{observables}')
 if obs:
     s = s.with_overrides(workers=1)
 gw.simulate(s, runs=1, workers=1)

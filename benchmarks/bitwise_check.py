@@ -15,11 +15,11 @@ made mid-run ends up in the kernels built after it.
 
 from __future__ import annotations
 
+import argparse
 import pickle
 import sys
 
 import numpy as np
-
 
 QUICK = ["compare-layer-quick", "compare-quick", "paper-fig2-quick", "paper-fig4-depths-quick",
          "paper-fig4-wide-quick", "paper-fig5-6-quick", "study-quick", "perfect-pile", "pile-300",
@@ -69,6 +69,12 @@ def compare(pa: str, pb: str) -> int:
 
 
 if __name__ == "__main__":
-    if sys.argv[1] == "--compare":
-        sys.exit(compare(sys.argv[2], sys.argv[3]))
-    run(sys.argv[1])
+    ap = argparse.ArgumentParser(description="Pickle every case's variables to OUT, or --compare two pickles.")
+    ap.add_argument("out", nargs="?", help="the pickle to write (the tree on PYTHONPATH is the one run)")
+    ap.add_argument("--compare", nargs=2, metavar=("OLD", "NEW"), help="list the variables that differ")
+    a = ap.parse_args()
+    if a.compare:
+        sys.exit(compare(*a.compare))
+    if not a.out:
+        ap.error("give OUT, or --compare OLD NEW")
+    run(a.out)

@@ -10,7 +10,7 @@ and balances, shown side by side, not compared. The fine histogram: how many sit
 
 from __future__ import annotations
 
-import sys
+import argparse
 
 import numpy as np
 
@@ -67,4 +67,8 @@ def main(pa: str, pb: str) -> None:
 
 
 if __name__ == "__main__":
-    main(*sys.argv[1:3])
+    ap = argparse.ArgumentParser(description="Two summaries' variables: physics compared, counters side by side.")
+    ap.add_argument("a", help="an HDF5 summary")
+    ap.add_argument("b", help="another summary of the same scene")
+    args = ap.parse_args()
+    main(args.a, args.b)

@@ -14,7 +14,7 @@
 
 from __future__ import annotations
 
-import sys
+import argparse
 
 import numpy as np
 
@@ -91,5 +91,7 @@ def main(path: str) -> None:
 
 
 if __name__ == "__main__":
-    for p in sys.argv[1:]:
+    ap = argparse.ArgumentParser(description="Flatness of sigma_yy and the shape of sigma_xx/sigma_yy at the centre.")
+    ap.add_argument("summaries", nargs="+", help="HDF5 summaries with stress")
+    for p in ap.parse_args().summaries:
         main(p)

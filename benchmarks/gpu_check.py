@@ -21,7 +21,8 @@ import time
 import numpy as np
 
 import granwarp as gw
-import granwarp.workflows.bench
+from granwarp.core.runtime import init_warp
+from granwarp.workflows import bench
 
 sys.path.insert(0, __import__('os').path.dirname(__file__))
 
@@ -34,8 +35,9 @@ DRY = False   # --dry-run: the script's logic on the CPU (block strategy through
 def shrink(s):
     if not DRY or s.backend != "cuda":
         return s
-    return s.with_overrides(backend="cpu", strategy="block" if s.strategy == "auto" else s.strategy,                           rows=s.rows if s.rows <= 300 else max(60, s.rows // 40),
-                          runs=s.runs if s.runs <= 8 else max(2, s.runs // 100))
+    return s.with_overrides(backend="cpu", strategy="block" if s.strategy == "auto" else s.strategy,
+                            rows=s.rows if s.rows <= 300 else max(60, s.rows // 40),
+                            runs=s.runs if s.runs <= 8 else max(2, s.runs // 100))
 
 
 def scene(rows, runs, backend, precision="float64", extra="", depths=None):
@@ -53,9 +55,9 @@ def log(*a):
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--paper", action="store_true")
-    ap.add_argument("--block-dim", type=int, default=0, help="0: the fastest of --sweep")
-    ap.add_argument("--sweep", default="32,64,128,256", help="block sizes timed on 2000 rows x 528 piles")
-    ap.add_argument("--skip-small", action="store_true", help="only the sweep and the paper's run")
+    ap.add_argument("--block-dim", type=int, default=0, help="0: the fastest of --block-dims")
+    ap.add_argument("--block-dims", default="32,64,128,256", help="block sizes timed on 2000 rows x 528 piles")
+    ap.add_argument("--skip-small", action="store_true", help="only the block sizes and the paper's run")
     ap.add_argument("--skip-check", action="store_true", help="no comparison with the CPU strategy")
     ap.add_argument("--paper-precisions", default="float64,float32")
     ap.add_argument("--out", default=None)
@@ -67,7 +69,7 @@ def main() -> None:
 
     global DRY
     DRY = a.dry_run
-    gw.engine.init_warp()
+    init_warp()
     if DRY:
         wp.config.enable_cpu_blocks = True
     dev = wp.get_device("cpu" if DRY else "cuda:0")
@@ -105,13 +107,13 @@ def main() -> None:
     best = a.block_dim
     if not best:
         times = {}
-        for b in (int(x) for x in a.sweep.split(",")):
+        for b in (int(x) for x in a.block_dims.split(",")):
             s = scene(2000, 528, "cuda", extra=f"block_dim = {b}\n")
             res = gw.simulate(s)
             times[b] = res.wall_time
             log(f"block_dim {b}: 2000x528 in {res.wall_time:.3f} s, {res.sites / res.wall_time / 1e9:.3f} G sites/s")
         best = min(times, key=times.get)
-        report["block_dim_sweep"] = times
+        report["block_dims"] = times
         # the other strategy on the same work: one thread per pile (528 threads on the whole GPU)
         res = gw.simulate(scene(2000, 528, "cuda", extra='strategy = "thread"\n'))
         log(f"thread strategy: 2000x528 in {res.wall_time:.3f} s, {res.sites / res.wall_time / 1e9:.3f} G sites/s")
@@ -173,13 +175,13 @@ def main() -> None:
     # 3. the bench workloads (no observables) on the GPU and on this host's CPU cores, against Numba
     if a.peers:
         wls = ("400x64", "2000x16")
-        timings = gw.bench.run(wls, ("float64", "float32"), repeats=3, peers=False,
+        timings = bench.run(wls, ("float64", "float32"), repeats=3, peers=False,
                                backend="cpu" if DRY else "cuda", workers=(1,), log=log)
         for t in timings:
             t.impl = "gpu"
-        timings += gw.bench.run(wls, ("float64",), repeats=1, peers=True, backend="cpu", workers=(1, 0),
+        timings += bench.run(wls, ("float64",), repeats=1, peers=True, backend="cpu", workers=(1, 0),
                                 peers_folder="benchmarks", peer_names=("numba",), log=log)
-        log(gw.bench.table(timings, dev.name))
+        log(bench.table(timings, dev.name))
         report["bench"] = [t.__dict__ for t in timings]
         save()
 

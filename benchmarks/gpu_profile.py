@@ -7,9 +7,9 @@ One batch of PILES piles (396 = 3 blocks of 128 on each of an H100's 132 SMs: on
 rows with the default observables only, so that the first launch is the plain rows' kernel over rows
 [0, ROWS - 1): wide rows, as in the paper's run, not the narrow top rows a short profile sees.
 
-With --phases the same batch is timed with effects switched off one at a time at kernel build time
-(the rollover fixpoint, buttresses through the periodic layer, the observables), which splits the
-kernel's time into its phases without a profiler. Kernel build excluded; median of --repeats.
+With --phases the same batch is timed with parts switched off one at a time at kernel build time
+(the default observables, the rollover fixpoint) and with the reproduction observables added, which
+splits the kernel's time into its phases without a profiler. Kernel build excluded; median of --repeats.
 """
 
 from __future__ import annotations
@@ -20,6 +20,9 @@ import statistics
 import time
 
 import granwarp as gw
+from granwarp.core.plan import Launch, Strategy
+from granwarp.core.runtime import init_warp
+from granwarp.engine.batch import prepare
 
 
 def scene(rows, piles, precision, body=""):
@@ -28,7 +31,7 @@ def scene(rows, piles, precision, body=""):
 
 
 def timed(s, repeats):
-    gw.engine.prepare(s.plan(), "cuda:0", "block", s.block_dim, s.max_registers)
+    prepare(s.plan(), "cuda:0", Launch(Strategy.BLOCK, s.block_dim, s.max_registers))
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -45,19 +48,12 @@ def main() -> None:
     ap.add_argument("--phases", action="store_true")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", default="")
-    ap.add_argument("--sweep", default="", help="a block_strategy.SWEEPS variant, +trig for CACHE_TRIG "
-                    "(default: SWEEP)")
     a = ap.parse_args()
-    if a.sweep:
-        import granwarp.kernels.block as bs
-
-        bs.SWEEP, _, trig = a.sweep.partition("+")
-        bs.CACHE_TRIG = trig == "trig"
     if not a.phases:
         import warp as wp
 
         wp.config.lineinfo = True      # so that Nsight Compute maps the SASS back to the generated source
-    gw.engine.init_warp()
+    init_warp()
     if not a.phases:
         res = gw.simulate(scene(a.rows, a.piles, a.precision))
         print(f"{a.rows} x {a.piles}: {res.sites:.3e} sites in {res.wall_time:.3f} s")

@@ -7,7 +7,7 @@
 #   bash benchmarks/gpu_session.sh [stage] tune [ARGS...]  # benchmarks/gpu_tune.py on this tree
 #   bash benchmarks/gpu_session.sh tune-old DIR [ARGS...]  # the same on an older tree copied to DIR
 #                                                          # (untracked, inside the repository, so it travels)
-#   bash benchmarks/gpu_session.sh [stage] profile [ROWS PILES [SWEEP]]  # phases timed, then Nsight Compute on the
+#   bash benchmarks/gpu_session.sh [stage] profile [ROWS PILES]  # phases timed, then Nsight Compute on the
 #                                                          # plain rows' kernel at depth (gpu_profile.py)
 # Logs and results go under $OUT. Each step has its own timeout inside the 600 s a call may run.
 set -u
@@ -34,16 +34,16 @@ case $mode in
     mkdir -p "$OUT/old"
     (cd "$old" && PYTHONPATH=/root/stage:$PWD timeout 400 python benchmarks/gpu_tune.py --out "$OUT/old" "$@" 2>&1 | tee "$OUT/old/tune.log") ;;
   profile)
-    rows=${1:-2000}; piles=${2:-396}; sweep=${3:-}
+    rows=${1:-2000}; piles=${2:-396}
     export PYTHONPATH=/root/stage:$ROOT
-    timeout 150 python benchmarks/gpu_profile.py --rows "$rows" --piles "$piles" --sweep "$sweep" --phases --out "$OUT" 2>&1 | tee "$OUT/phases.log"
+    timeout 150 python benchmarks/gpu_profile.py --rows "$rows" --piles "$piles" --phases --out "$OUT" 2>&1 | tee "$OUT/phases.log"
     NCU=$(command -v ncu || ls /usr/local/cuda*/bin/ncu /opt/nvidia/nsight-compute/*/ncu 2>/dev/null | head -1)
     if [ -z "$NCU" ]; then echo "no ncu here"; exit 0; fi
     timeout 300 "$NCU" -k regex:block_sweep --launch-count 1 --import-source yes \
       --section LaunchStats --section Occupancy --section SpeedOfLight --section MemoryWorkloadAnalysis \
       --section MemoryWorkloadAnalysis_Tables --section WarpStateStats --section SchedulerStats \
       --section InstructionStats --section SourceCounters -o "$OUT/sweep" \
-      python benchmarks/gpu_profile.py --rows "$rows" --piles "$piles" --sweep "$sweep" > "$OUT/ncu_run.log" 2>&1
+      python benchmarks/gpu_profile.py --rows "$rows" --piles "$piles" > "$OUT/ncu_run.log" 2>&1
     tail -3 "$OUT/ncu_run.log"
     "$NCU" -i "$OUT/sweep.ncu-rep" --print-details all > "$OUT/ncu_details.txt" 2>&1
     "$NCU" -i "$OUT/sweep.ncu-rep" --page raw --csv > "$OUT/ncu_raw.csv" 2>&1

@@ -2,10 +2,10 @@
 
     python benchmarks/gpu_tune.py --configs 128:0,128:128,128:96,128:64 [--paper] [--out DIR]
 
-A config is BLOCK_DIM:MAX_REGISTERS (0: nvcc's choice), timed for each of --sweeps (the block
-strategy's ways of passing a solved push along a lane's run). For each config:
-1. the compiled kernel's registers per thread and local (spill) memory, from
-   wp.get_cuda_kernel_properties, and the occupancy they allow;
+A config is BLOCK_DIM:MAX_REGISTERS (0: nvcc's choice). For each config:
+1. registers per thread and local (spill) memory of the two kernels a run launches (engine.batch.row_plans:
+   the rows without measured observables, and the measured rows with the bottom row), from
+   wp.get_cuda_kernel_properties, and the occupancy the registers allow;
 2. a 300-row, 8-pile ensemble with every observable against the CPU thread strategy: the same rows,
    the largest force difference relative to the row's largest load;
 3. 2000 rows x 2000 piles with the reproduction observables (stress, P(f), chains), the median of
@@ -22,8 +22,12 @@ import statistics
 import sys
 import time
 
-
 import granwarp as gw
+from granwarp.core.plan import Launch, Strategy
+from granwarp.core.runtime import init_warp
+from granwarp.engine.batch import prepare, row_plans
+from granwarp.kernels.block import block_kernel
+from granwarp.observables import REGISTRY
 
 sys.path.insert(0, __import__("os").path.dirname(__file__))
 from compare_summaries import force_difference  # noqa: E402
@@ -40,12 +44,31 @@ def log(*a):
     print(*a, flush=True)
 
 
+def register_occupancy(registers: int, block_dim: int) -> float:
+    """The share of an SM's 2048 threads that the register file (64K per SM on H100 and H200) lets run,
+    registers allocated per warp in units of 256 (per thread: rounded up to a multiple of 8)."""
+    per_block = -(-registers // 8) * 8 * block_dim
+    blocks = min(65536 // per_block, 2048 // block_dim, 32) if per_block else 0
+    return blocks * block_dim / 2048
+
+
+def kernel_properties(plan, launch: Launch, dev) -> dict:
+    """Registers, spills and register-limited occupancy of the plain rows' and the measured rows' kernels."""
+    import warp as wp
+
+    plain, full = row_plans(plan)
+    out = {}
+    for name, p in (("plain", plain), ("measured", full)):
+        k = block_kernel(p, REGISTRY, launch.block_dim, launch.max_registers)
+        props = wp.get_cuda_kernel_properties(k, dev, launch.block_dim)
+        out[name] = {**props, "occupancy": register_occupancy(props["register_count"], launch.block_dim)}
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--configs", default="128:0,128:128,128:96,128:64")
     ap.add_argument("--repeats", type=int, default=2)
-    ap.add_argument("--sweeps", default="", help="block_strategy.SWEEPS variants to time per config "
-                    "(comma-separated, each optionally +trig for CACHE_TRIG; default: the current SWEEP)")
     ap.add_argument("--size", default="2000x2000", help="ROWSxPILES timed per config")
     ap.add_argument("--paper", action="store_true")
     ap.add_argument("--paper-precisions", default="float64,float32")
@@ -56,10 +79,7 @@ def main() -> None:
     a = ap.parse_args()
     import warp as wp
 
-    gw.engine.init_warp()
-    import granwarp.kernels.block as bs
-    from granwarp.kernels.block import block_kernel
-
+    init_warp()
     dev = wp.get_device("cuda:0")
     sm = dev.sm_count if hasattr(dev, "sm_count") else None
     report = {"device": dev.name, "warp": wp.config.version, "sm_count": sm, "configs": {}}
@@ -70,18 +90,13 @@ def main() -> None:
 
     ref = gw.simulate(scene(300, 8, "cpu", extra='strategy = "thread"\n'), networks=8)
     rows, piles = (int(x) for x in a.size.split("x"))
-    sweeps = a.sweeps.split(",") if a.sweeps else [bs.SWEEP]
-    for cfg in [f"{c}:{w}" for c in a.configs.split(",") for w in sweeps]:
-        bd, regs, sweep = cfg.split(":")
-        bd, regs = int(bd), int(regs)
-        bs.SWEEP, _, trig = sweep.partition("+")
-        bs.CACHE_TRIG = trig == "trig"
+    for cfg in a.configs.split(","):
+        bd, regs = (int(x) for x in cfg.split(":"))
+        launch = Launch(Strategy.BLOCK, bd, regs)
         extra = f"block_dim = {bd}\nmax_registers = {regs}\n"
         s = scene(rows, piles, "cuda", extra=extra)
-        t0 = time.perf_counter()
-        gw.engine.prepare(s.plan(), "cuda:0", "block", bd, regs)
-        build = time.perf_counter() - t0
-        props = wp.get_cuda_kernel_properties(block_kernel(s.plan(), bd, regs), dev, bd)
+        build = prepare(s.plan(), "cuda:0", launch)
+        props = kernel_properties(s.plan(), launch, dev)
         g = gw.simulate(scene(300, 8, "cuda", extra=extra), networks=8)
         same, worst = force_difference(ref, g)
         times = []
@@ -89,19 +104,21 @@ def main() -> None:
             res = gw.simulate(s)
             times.append(res.wall_time)
         med = statistics.median(times)
-        row = {"block_dim": bd, "max_registers": regs, "sweep": sweep, "build_s": build, **props, "check_same_rows": same,
+        row = {"block_dim": bd, "max_registers": regs, "build_s": build, "kernels": props, "check_same_rows": same,
                "check_force_rel": worst, "times_s": times, "median_s": med,
                "gsites_per_s": res.sites / med / 1e9, "lambda": res.lambda_}
         report["configs"][cfg] = row
-        log(f"{cfg}: regs {props['register_count']}, local {props['local_memory_size']} B, build {build:.0f} s, "
+        pl, ms = props["plain"], props["measured"]
+        log(f"{cfg}: regs {pl['register_count']} plain / {ms['register_count']} measured rows "
+            f"(local {pl['local_memory_size']} / {ms['local_memory_size']} B, register-limited occupancy "
+            f"{100 * pl['occupancy']:.2f}% / {100 * ms['occupancy']:.2f}%), build {build:.0f} s, "
             f"check same rows {same} force {worst:.1e}, {rows}x{piles} median {med:.3f} s "
             f"({', '.join(f'{t:.3f}' for t in times)}), {res.sites / med / 1e9:.2f} G sites/s")
         save()
     best = min(report["configs"].values(), key=lambda r: r["median_s"] if r["check_same_rows"] else 1e9)
-    log(f"best: block_dim {best['block_dim']}, max_registers {best['max_registers']}, sweep {best['sweep']}")
-    report["best"] = [best["block_dim"], best["max_registers"], best["sweep"]]
-    bs.SWEEP, _, trig = best["sweep"].partition("+")
-    bs.CACHE_TRIG = trig == "trig"
+    log(f"best: block_dim {best['block_dim']}, max_registers {best['max_registers']}")
+    report["best"] = [best["block_dim"], best["max_registers"]]
+    best_launch = Launch(Strategy.BLOCK, best["block_dim"], best["max_registers"])
     save()
     if a.paper:
         cases = [(prec, None) for prec in a.paper_precisions.split(",")]
@@ -117,7 +134,7 @@ def main() -> None:
                 d.setdefault("solver", {})["tolerance"] = tol
                 s = scene_from_dict(d, source="paper-fig5-6 at float32's tolerance")
                 prec = f"{prec}-tol{tol:g}"
-            gw.engine.prepare(s.plan(), "cuda:0", "block", best["block_dim"], best["max_registers"])
+            prepare(s.plan(), "cuda:0", best_launch)
             t0 = time.perf_counter()
             res = gw.simulate(s)
             wall = time.perf_counter() - t0
@@ -128,7 +145,8 @@ def main() -> None:
             log(f"paper-fig5-6 {prec}: {res.wall_time:.2f} s ({wall:.2f} s with host), {res.sites:.3e} sites, "
                 f"{res.sites / res.wall_time / 1e9:.2f} G sites/s, lambda {res.lambda_:.5f}, mempool {mem / 2**30:.2f} GiB")
             gw.write_summary(f"{a.out}/paper-fig5-6-{prec}.h5", res,
-                             command_line=f"python benchmarks/gpu_tune.py --paper ({best})")
+                             command_line=f"python benchmarks/gpu_tune.py --paper (block_dim {best['block_dim']}, "
+                                          f"max_registers {best['max_registers']})")
             save()
 
 

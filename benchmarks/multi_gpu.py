@@ -4,7 +4,7 @@
     python benchmarks/multi_gpu.py --dry-run      # the same logic on the CPU: Ray CPU workers, tiny sizes
 
 For each GPU count n, a local Ray instance with n GPUs runs the scene as n shards of consecutive piles
-(one task per GPU, granwarp.distributed.run_on_ray); the wall time includes Ray's task start and the
+(one task per GPU, granwarp.engine.ray.run_on_ray); the wall time includes Ray's task start and the
 merge of the shards' accumulators, not the workers' kernel builds (a warm-up run loads the kernel cache
 first). The merged result is compared with the one-GPU result variable by variable: a pile is a pure
 function of (seed, pile index), so only the ensemble sums' order of addition differs.
@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 import granwarp as gw
+from granwarp.core.runtime import init_warp
 from granwarp.engine.ray import run_on_ray
 
 
@@ -52,7 +53,7 @@ def main() -> None:
     else:
         import warp as wp
 
-        gw.engine.init_warp()
+        init_warp()
         total = len(wp.get_cuda_devices())
     counts = sorted({total if g == "all" else int(g) for g in a.gpus.split(",")})
     counts = [n for n in counts if 1 <= n <= total]

@@ -24,6 +24,14 @@ def scene(rows, runs=1, lo=30.0, hi=60.0, precision="float64"):
                           f'max_deg = {hi!r}\n[run]\nprecision = "{precision}"\n')
 
 
+def floor(res):
+    return res.observables["floor"]
+
+
+def diagnostics(res):
+    return res.observables["diagnostics"]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--max-rows", type=int, default=8000)
@@ -38,14 +46,14 @@ def main() -> None:
             res = gw.simulate(scene(rows, precision=prec))
             got[prec] = (res, time.perf_counter() - t0)
         f64, f32 = got["float64"][0], got["float32"][0]
-        x64, x32 = f64.floor.x, f32.floor.x
+        x64, x32 = floor(f64).x, floor(f32).x
         common = np.intersect1d(x64[np.abs(x64) <= (rows - 1) / 2], x32)
         v64 = f64.variables()["floor_fy"].data[np.isin(x64, common)]
         v32 = f32.variables()["floor_fy"].data[np.isin(x32, common)]
         dev = np.max(np.abs(v32 - v64)) / np.max(v64)
         for prec in ("float64", "float32"):
             res, t = got[prec]
-            print(f"{rows:6d} {prec:>8s} {res.floor.balance_max:14.2e} {res.diagnostics.site_balance_max:13.2e} "
+            print(f"{rows:6d} {prec:>8s} {floor(res).balance_max:14.2e} {diagnostics(res).site_balance_max:13.2e} "
                   f"{(dev if prec == 'float32' else 0.0):13.2e} {t:7.2f}")
     print("\n# sensitivity: the same pile with W = 1 and W = 1 + 2^-52 (one ulp), float64")
     print(f"{'rows':>6s} {'floor V/W deviation':>20s}")
@@ -54,7 +62,7 @@ def main() -> None:
         ulp = 1.0 + 2.0 ** -52
         bumped = gw.simulate(gw.parse_scene(f'name = "limits"\nrows = {rows}\nruns = 1\nseed = 8\nweight = {ulp!r}\n'))
         fa, fb = base.variables()["floor_fy"].data, bumped.variables()["floor_fy"].data / ulp
-        same = np.array_equal(base.floor.x, bumped.floor.x)
+        same = np.array_equal(floor(base).x, floor(bumped).x)
         dev = np.max(np.abs(fa - fb)) / np.max(fa) if same else float("nan")
         print(f"{rows:6d} {dev:20.2e}" + ("" if same else "  (the piles grew different widths)"))
 
@@ -65,8 +73,8 @@ def main() -> None:
     for lo, hi in cases:
         try:
             res = gw.simulate(scene(200, runs=4, lo=lo, hi=hi))
-            print(f"{f'[{lo:.4g}, {hi:.6g}]':>28s} {res.lambda_:8.4f} {int(res.diagnostics.iters_max.max()):10d} "
-                  f"{res.floor.balance_max:14.2e} {res.diagnostics.site_balance_max:13.2e}")
+            print(f"{f'[{lo:.4g}, {hi:.6g}]':>28s} {res.lambda_:8.4f} {int(diagnostics(res).iters_max.max()):10d} "
+                  f"{floor(res).balance_max:14.2e} {diagnostics(res).site_balance_max:13.2e}")
         except gw.GranwarpError as e:
             print(f"{f'[{lo:.4g}, {hi:.6g}]':>28s} refused: {e}")
 

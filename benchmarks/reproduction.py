@@ -8,8 +8,8 @@ Prints one line per claim and file with the measured value.
 
 from __future__ import annotations
 
+import argparse
 import math
-import sys
 
 import numpy as np
 
@@ -96,5 +96,7 @@ def claims(path: str) -> list[str]:
 
 
 if __name__ == "__main__":
-    for p in sys.argv[1:]:
+    ap = argparse.ArgumentParser(description="Each claim of SPEC section 7, measured on granwarp summaries.")
+    ap.add_argument("summaries", nargs="+", help="HDF5 summaries (granwarp simulate paper-*)")
+    for p in ap.parse_args().summaries:
         print("\n".join(claims(p)))
