@@ -330,7 +330,7 @@ def _refuse_other_result(target: Path, s, runs: bool = True) -> None:
 def _checkpointed(s, shard_piles, quiet: bool, target: Path, command_line: str) -> None:
     """Shards of piles saved as they finish under <out>/<scene>.shards/local/; the same command resumes."""
     from granwarp.core.errors import GranwarpError
-    from granwarp.engine.ray import run_checkpointed
+    from granwarp.engine.ensemble import run_checkpointed
 
     folder = Path(s.output_dir) / f"{s.name}.shards" / "local"
     bar = None if quiet else _progress_bar(s.runs * s.rows)
@@ -393,7 +393,7 @@ def _compare_summary(s, vec, q, extra) -> None:
     v = {k: float(np.asarray(e.data)) for k, e in extra.items() if np.ndim(e.data) == 0}
     qv = q.variables()
     typer.echo(f"  q-model: tail slope {float(qv['tail_slope'].data[-1]):.3f} (its mean field 4f e^(-2f): "
-               f"{mean_field_tail_slope(s.tail_from):.2f}), "
+               f"{mean_field_tail_slope(s.option('tail_from')):.2f}), "
                f"P(V = W) = {float(qv['arching_weight'].data[-1]):.4f}, "
                f"adjacent correlation {float(qv['adjacent_correlation'].data[-1]):+.3f}")
     if "bcc_c0_squared" in v:
@@ -438,17 +438,17 @@ def response(
 
     s = _load_or_fail(scene or DEFAULT_RESPONSE_SCENE, runs=runs, rows=rows, seed=seed, backend=backend,
                       output_dir=str(out) if out is not None else None)
-    if not s.response_forces:
+    if not s.option("response.forces"):
         _fail(f"scene {s.name!r} has no [response] section (response.forces, angle_deg, depth, x; "
               f"see `granwarp scenes --show {DEFAULT_RESPONSE_SCENE}`)")
     _check_out_dir(Path(s.output_dir))
     target = Path(s.output_dir) / f"{s.name}-response.h5"
     if target.exists() and target.is_dir():
         _fail(f"--out: {target} is a folder, not a file path")
-    J = len(s.response_forces)
+    J = len(s.option("response.forces"))
     if not quiet:
         typer.echo(f"response: {s.runs} piles x {s.rows} rows, each solved {J + 1} times (dF = 0, "
-                   f"{', '.join(f'{f:g}' for f in s.response_forces)})", err=True)
+                   f"{', '.join(f'{f:g}' for f in s.option('response.forces'))})", err=True)
     res = _run_with_progress(lambda progress: simulate_response(s, progress=progress), s.runs * s.rows, quiet)
     try:
         write_response(target, res, command_line=shlex.join(["granwarp", "response", *sys.argv[2:]]))
@@ -464,7 +464,7 @@ def _response_summary(s, res, target: Path) -> None:
 
     v = res.variables()
     typer.echo(f"wrote {target} ({res.n_piles} piles, {res.wall_time:.2f} s, {res.sites / max(res.wall_time, 1e-9) / 1e6:.1f} M sites/s)")
-    for j, F in enumerate(s.response_forces):
+    for j, F in enumerate(s.option("response.forces")):
         a, a_se = float(v["response_width_exponent"].data[j]), float(v["response_width_exponent_se"].data[j])
         sep = v["response_peak_separation"].data[j, -1]
         hd, hw = (float(v[f"response_{q}_exponent"].data[j]) for q in ("half_distance", "peak_height"))
@@ -579,7 +579,7 @@ def report(
     out: Optional[Path] = typer.Option(None, "--out", help="folder for the PNG figures "
                                                            "(default: <RESULT stem>-report beside it)"),
 ) -> None:
-    """Draw the paper's figures (PNG) from a summary: pile and chains, floor forces, stress, P(f), MC ratio."""
+    """Draw the paper's figures (PNG) from a summary: the pile (Fig. 2), floor forces, stress, P(f), MC ratio."""
     from granwarp.core.errors import GranwarpError
     from granwarp.workflows.report import report as draw
 
@@ -605,7 +605,7 @@ def _distributed(s, use_ray: bool, address, shards, target: Path, command_line: 
         write_sweep(target, [(label, res, {**prov, **params[label]}) for label, res, prov, _ in done],
                     command_line=command_line)
         for label, res, _, _ in done:
-            lam = f", lambda = {res.lambda_:.4f}" if res.widths is not None else ""
+            lam = f", lambda = {res.lambda_:.4f}" if res.stats("widths") is not None else ""
             typer.echo(f"{label} {params[label]}: {res.n_piles} piles x {res.scene.rows} rows{lam}")
         typer.echo(f"  wrote {target} (one group per sub-run: {', '.join(label for label, *_ in done)})")
     else:
@@ -644,18 +644,18 @@ def _run_sub_runs(subs, use_ray: bool, address, shards) -> list[tuple]:
 def _summary(result, target) -> None:
     s = result.scene
     lines = [f"scene {s.name}: {result.n_piles} piles x {s.rows} rows, {s.geometry}, {s.precision} on {result.device}"]
-    if result.widths is not None:
-        lam, lam_se = result.widths.lambda_
-        a, a_se = result.widths.alpha_deg
+    widths, d, floor = (result.stats(name) for name in ("widths", "diagnostics", "floor"))
+    if widths is not None:
+        lam, lam_se = widths.lambda_
+        a, a_se = widths.alpha_deg
         lines.append(f"  lambda = {lam:.4f} +- {lam_se:.4f}   alpha = {a:.2f} +- {a_se:.2f} deg")
-    if result.diagnostics is not None:
-        d = result.diagnostics
+    if d is not None:
         frac = d.rolled.sum() / max(d.sites.sum(), 1)
         lines.append(f"  rolling sites {100 * frac:.1f}%   fixpoint sweep pairs per row: mean "
                      f"{d.iters.mean().mean():.2f}, max {int(d.iters_max.max())}   largest residual {d.residual_max:.2g}, "
                      f"site balance {d.site_balance_max:.2g}")
-    if result.floor is not None:
-        lines.append(f"  floor balance: largest relative error {result.floor.balance_max:.2g}")
+    if floor is not None:
+        lines.append(f"  floor balance: largest relative error {floor.balance_max:.2g}")
     lines.append(f"  {result.sites:,} site solves in {result.wall_time:.2f} s = "
                  f"{result.sites_per_second / 1e6:.2f} M sites/s (kernel build {result.build_time:.1f} s not counted)")
     if target is not None:

@@ -29,17 +29,9 @@ Schema (defaults in brackets):
     rollover = true                   # the rollover fixpoint; false: linear model, bonds may pull
     disorder = true                   # random angles; default: min_deg < max_deg
 
-    [observables]
-    widths = true                     # w(r), lambda, angle of repose (pile only) [pile: true]
-    floor = true                      # bottom-row floor forces and V by x [true]
-    diagnostics = true                # rolling fraction, fixpoint iterations, residual [true]
-    stress = false                    # coarse-grained stress, stress ratio, Mohr-Coulomb ratio [false]
-    window = 20                       # sites per stress window [20]
-    force_distribution = false        # P(f), arching weight P(V = W), tail slope, adjacent correlation [false]
-    depths = [400]                    # rows (counted 1 .. rows) where stress and P(f) are measured [rows]
-    tail_from = 1.5                   # P(f) tail fit over f > tail_from [1.5]
-    chains = false                    # force chains per row [false]
-    chain_factor = 4.0                # chains: bonds above chain_factor x their row's mean force [4]
+    [observables]                     # each registered observable's keys (observables/, Observable.scene_keys:
+                                      # the one named like its flag turns it on), and the keys they share:
+    depths = [400]                    # rows (counted 1 .. rows) where the measured observables measure [rows]
     network_piles = 0                 # store the full network of the first N piles (figures, recordings) [0]
 
     [solver]
@@ -71,7 +63,7 @@ Schema (defaults in brackets):
     [recording]                       # a rerun recording <name>.rrd of the first piles
     enabled = false                   # [false; true in the default scene]
     piles = 1                         # how many piles to record [1]
-    max_sites = 1000000               # sites per pile recorded in full; deeper rows keep chains only
+    max_sites = 1000000               # sites per pile recorded in full; deeper rows are thinned (io/recording.py)
 """
 
 from __future__ import annotations
@@ -79,7 +71,7 @@ from __future__ import annotations
 import math
 import re
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from types import SimpleNamespace
@@ -87,6 +79,7 @@ from typing import Any
 
 from .core.errors import SceneError
 from .core.plan import Launch, Params, Plan
+from .observables import REGISTRY
 
 DEFAULT_SCENE = "pile-400"
 
@@ -97,17 +90,20 @@ _SECTIONS = {
     "angles": {"min_deg", "max_deg"},
     "layer": {"width", "load", "load_value", "load_site"},
     "effects": {"weight", "rollover", "disorder"},
-    "observables": {"depths", "network_piles"},   # and each registered observable's keys (_observable_keys)
+    "observables": {"depths", "network_piles"},   # and each registered observable's keys (_OWNER)
     "solver": {"tolerance", "max_iterations"},
     "run": {"backend", "precision", "batch", "capacity", "workers", "strategy", "block_dim", "max_registers"},
     "output": {"dir", "hdf5"},
     "recording": {"enabled", "piles", "max_sites"},
-    "response": {"forces", "angle_deg", "depth", "x"},
+    # and each registered observable's own section (Observable.section, section_keys), as [response]
     "sweep": None,    # any scene key (dotted, e.g. "angles.max_deg") -> a list of values
 }
 _SWEEPABLE = {"rows", "runs", "seed", "weight", "angles.min_deg", "angles.max_deg", "layer.width",
               "layer.load_value", "solver.tolerance", "run.precision", "observables.window"}
 _TOP = {"name", "description", "model", "geometry", "rows", "runs", "seed", "weight"}
+# each registered observable's [observables] key -> the observable that owns it
+_OWNER = {k: o for o in REGISTRY for k in [*o.scene_keys, *(f"{o.section}.{k}" for k in o.section_keys)]}
+_SECTIONS.update({o.section: set(o.section_keys) for o in REGISTRY if o.section})
 
 
 @dataclass(frozen=True)
@@ -129,16 +125,7 @@ class Scene:
     weight_effect: bool = True
     rollover: bool = True
     disorder: bool = True
-    widths: bool = True
-    floor: bool = True
-    diagnostics: bool = True
-    stress: bool = False
-    window: int = 20
-    force_distribution: bool = False
     depths: tuple[int, ...] = ()                   # () : the bottom row only
-    tail_from: float = 1.5
-    chains: bool = False
-    chain_factor: float = 4.0
     network_piles: int = 0
     tolerance: float | None = None                 # None: the precision's default
     max_iterations: int = 10_000
@@ -155,12 +142,11 @@ class Scene:
     recording: bool = False
     recording_piles: int = 1
     recording_max_sites: int = 1_000_000
-    response_forces: tuple[float, ...] = ()        # () : no [response] section
-    response_angle_deg: float = 0.0
-    response_depth: int = 1
-    response_x: float = 0.0
     sweep: tuple = ()                              # ((key, (values...)), ...)
-    extras: tuple = ()                             # ((key, value), ...): registered observables' [observables] keys
+    # ((key, value), ...): the registered observables' [observables] keys (Observable.scene_keys) and
+    # the keys of their own sections as "section.key" (Observable.section_keys); a key left out has its
+    # default
+    options: tuple = ()
     text: str = field(default="", compare=False)   # the TOML it came from, for provenance
 
     @property
@@ -193,13 +179,14 @@ class Scene:
         return 1e-12 if self.precision == "float64" else 1e-5
 
     def option(self, key: str):
-        """A registered observable's [observables] key (Observable.scene_keys)."""
-        return dict(self.extras)[key]
+        """A registered observable's key: an [observables] key ("window") or one of its own section
+        ("response.forces"); its value, or its default."""
+        for k, v in self.options:
+            if k == key:
+                return v
+        return _OWNER[key].default(key, self.model, self.geometry)
 
     def plan(self) -> Plan:
-        from .observables import REGISTRY
-
-        on = dict(self.extras)
         return Plan(
             model=self.model,
             geometry=self.geometry,
@@ -208,29 +195,34 @@ class Scene:
             rollover=self.rollover and self.model == "vector",
             weight=self.weight_effect,
             top_load=self.layer_load if self.geometry == "layer" else "none",
-            widths=self.widths,
-            floor=self.floor,
-            diagnostics=self.diagnostics,
-            stress=self.stress,
-            forces=self.force_distribution,
-            chains=self.chains,
-            extra=frozenset(o.flag for o in REGISTRY if o.scene_keys and on.get(o.flag)),
+            observables=frozenset(o.flag for o in REGISTRY if o.flag in o.scene_keys and self.option(o.flag)),
         )
 
     @property
     def measured_depths(self) -> tuple[int, ...]:
-        """Depths (1 .. rows) where stress and P(f) are measured: the row index is depth - 1."""
+        """Depths (1 .. rows) where the measured observables measure: the row index is depth - 1."""
         return self.depths or (self.rows,)
 
     def params(self) -> Params:
+        plan = self.plan()
+        measures = any(o.uses_depths and o.enabled(plan) for o in REGISTRY)
         tmin, tmax = (self.theta_min, self.theta_max) if self.disorder else (self.theta_mean, self.theta_mean)
         return Params(
             rows=self.rows, seed=self.seed, theta_min=tmin, theta_max=tmax, weight=self.weight,
             tolerance=self.solver_tolerance, max_iterations=self.max_iterations, layer_width=self.layer_width,
             top_load=self.layer_load_value, top_load_site=self.layer_load_site,
-            depths=tuple(d - 1 for d in self.measured_depths) if (self.stress or self.force_distribution) else (),
-            window=self.window, chain_factor=self.chain_factor, extras=self.extras,
+            depths=tuple(d - 1 for d in self.measured_depths) if measures else (),
+            options=tuple((k, self.option(k)) for k in _OWNER),
         )
+
+    def with_observables(self, **values) -> "Scene":
+        """A copy with these keys of registered observables set (Scene.option's keys; not validated again),
+        such as with_observables(stress=True)."""
+        unknown = set(values) - set(_OWNER)
+        if unknown:
+            raise SceneError([f"observables.{k}: not a key of a registered observable" for k in sorted(unknown)],
+                             "with_observables")
+        return replace(self, options=tuple({**dict(self.options), **values}.items()))
 
     def with_overrides(self, **overrides: Any) -> "Scene":
         """A copy with run-time overrides (rows, runs, seed, backend, precision, ...), validated again."""
@@ -305,8 +297,9 @@ def scene_to_dict(s: Scene) -> dict:
         "runs": s.runs, "seed": s.seed, "weight": s.weight,
         "angles": {"min_deg": s.theta_min_deg, "max_deg": s.theta_max_deg},
         "effects": {"weight": s.weight_effect, "rollover": s.rollover, "disorder": s.disorder},
-        "observables": {**{k: v for o in _registry() for k, v in o.scene_dict(s).items()},
-                        "network_piles": s.network_piles},
+        "observables": {**{k: v for o in REGISTRY if o.written for k, v in o.scene_dict(s).items()},
+                        "network_piles": s.network_piles,
+                        **{k: v for o in REGISTRY if not o.written for k, v in o.scene_dict(s).items()}},
         "solver": {"max_iterations": s.max_iterations},
         "run": {"backend": s.backend, "precision": s.precision, "batch": s.batch, "capacity": s.capacity,
                 "workers": s.workers, "strategy": s.strategy, "block_dim": s.block_dim,
@@ -314,13 +307,9 @@ def scene_to_dict(s: Scene) -> dict:
         "output": {"dir": s.output_dir, "hdf5": s.hdf5},
         "recording": {"enabled": s.recording, "piles": s.recording_piles, "max_sites": s.recording_max_sites},
     }
-    # registered observables' own keys, where they differ from their defaults (so that a scene that
-    # does not use them keeps its text and its result_key)
-    defaults = {k: spec[0] for k, spec in _observable_keys()}
-    d["observables"].update({k: v for k, v in s.extras if k not in defaults or v != defaults[k]})
-    if s.response_forces:
-        d["response"] = {"forces": list(s.response_forces), "angle_deg": s.response_angle_deg,
-                         "depth": s.response_depth, "x": s.response_x}
+    for o in REGISTRY:
+        if o.section and o.section_dict(s):
+            d[o.section] = o.section_dict(s)
     if s.sweep:
         d["sweep"] = {k: list(v) for k, v in s.sweep}
     if s.depths:
@@ -373,23 +362,9 @@ class _Checker:
         return value
 
 
-def _registry():
-    from .observables import REGISTRY
-
-    return REGISTRY
-
-
-def _observable_keys() -> list:
-    """(key, spec) of every registered observable's own [observables] keys (Observable.scene_keys)."""
-    return [(k, spec) for o in _registry() for k, spec in o.scene_keys.items()]
-
-
-def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
-    if not isinstance(data, dict):
-        raise SceneError(["a scene must be a table of keys"], source)
+def _unknown_keys(data: dict) -> list[str]:
     problems = []
-    sections = {**_SECTIONS, "observables": _SECTIONS["observables"] | {k for k, _ in _observable_keys()}
-                | {k for o in _registry() for k in o.keys}}
+    sections = {**_SECTIONS, "observables": _SECTIONS["observables"] | {k for k in _OWNER if "." not in k}}
     for key, value in data.items():
         if key in sections:
             if not isinstance(value, dict):
@@ -402,9 +377,11 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
                     problems.append(f"{key}.{sub}: unknown key (allowed: {', '.join(sorted(sections[key]))})")
         elif key not in _TOP:
             problems.append(f"{key}: unknown key (allowed: {', '.join(sorted(_TOP | set(sections)))})")
+    return problems
 
-    c = _Checker(data)
-    pos_int = lambda v: v >= 1  # noqa: E731
+
+def _read_top(c: _Checker, data: dict, problems: list) -> dict:
+    """The top-level keys and [angles]."""
     name = c.get("name", None, str, lambda v: bool(_NAME_RE.match(v)),
                  "a name of letters, digits, '-', '_' and '.', not starting with '.', at most 100 characters")
     if "name" not in data:
@@ -413,19 +390,25 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
     rows = c.get("rows", None, int, lambda v: 1 <= v <= 2**28, "an integer >= 1 and at most 2**28")
     if "rows" not in data:
         problems.append("rows: missing (an integer >= 1)")
-    description = c.get("description", "", str, None, "a string")
-    geometry = c.get("geometry", "pile", str, lambda v: v in ("pile", "layer"), "'pile' or 'layer'")
-    model = c.get("model", "vector", str, lambda v: v in ("vector", "q"), "'vector' or 'q'")
-    runs = c.get("runs", 16, int, lambda v: 1 <= v <= 2**31 - 1, "an integer >= 1 and at most 2**31 - 1 (pile indices)")
-    seed = c.get("seed", 0, int, lambda v: 0 <= v < 2**32, "an integer in 0 .. 4294967295")
-    weight = c.get("weight", 1.0, float, lambda v: math.isfinite(v) and v > 0, "a finite number > 0")
+    top = dict(
+        name=name, rows=rows,
+        description=c.get("description", "", str, None, "a string"),
+        geometry=c.get("geometry", "pile", str, lambda v: v in ("pile", "layer"), "'pile' or 'layer'"),
+        model=c.get("model", "vector", str, lambda v: v in ("vector", "q"), "'vector' or 'q'"),
+        runs=c.get("runs", 16, int, lambda v: 1 <= v <= 2**31 - 1,
+                   "an integer >= 1 and at most 2**31 - 1 (pile indices)"),
+        seed=c.get("seed", 0, int, lambda v: 0 <= v < 2**32, "an integer in 0 .. 4294967295"),
+        weight=c.get("weight", 1.0, float, lambda v: math.isfinite(v) and v > 0, "a finite number > 0"),
+    )
     in_range = lambda v: math.isfinite(v) and 0 < v < 90  # noqa: E731
     tmin = c.get("angles.min_deg", 30.0, float, in_range, "a number of degrees strictly between 0 and 90")
     tmax = c.get("angles.max_deg", 60.0, float, in_range, "a number of degrees strictly between 0 and 90")
     if tmin > tmax:
         problems.append(f"angles: min_deg ({tmin!r}) must not exceed max_deg ({tmax!r})")
+    return {**top, "theta_min_deg": tmin, "theta_max_deg": tmax}
 
-    is_layer = geometry == "layer"
+
+def _read_layer(c: _Checker, data: dict, is_layer: bool, problems: list) -> dict:
     if not is_layer and "layer" in data:
         problems.append("layer: only allowed with geometry = 'layer'")
     width = c.get("layer.width", 0, int, lambda v: 3 <= v <= 2**28, "an integer >= 3 and at most 2**28")
@@ -440,7 +423,10 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
         problems.append(f"layer.load_site: must be in 0 .. {width - 1} (layer.width - 1), got {load_site}")
     if load != "none" and load_value == 0.0:
         problems.append(f"layer.load_value: must be > 0 with layer.load = {load!r}")
+    return dict(layer_width=width, layer_load=load, layer_load_value=load_value, layer_load_site=load_site)
 
+
+def _read_effects(c: _Checker, tmin: float, tmax: float, load: str, problems: list) -> dict:
     weight_effect = c.get("effects.weight", True, bool, None, "true or false")
     rollover = c.get("effects.rollover", True, bool, None, "true or false")
     disorder = c.get("effects.disorder", tmin < tmax, bool, None, "true or false")
@@ -450,73 +436,70 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
     if not weight_effect and load == "none":
         problems.append("effects.weight: false leaves nothing to carry; keep the weight "
                         "or put a top load on a layer (layer.load)")
+    return dict(weight_effect=weight_effect, rollover=rollover, disorder=disorder)
 
-    # each observable reads and checks its own keys (observables/, Observable.scene_fields)
+
+def _read_observables(c: _Checker, model: str, geometry: str, rows, problems: list) -> dict:
+    """[observables]: each registered observable reads and checks its own keys (Observable.scene_values),
+    then the keys they share."""
     ctx = SimpleNamespace(model=model, geometry=geometry, problems=problems)
-    obs_fields = {}
-    for o in _registry():
-        obs_fields.update(o.scene_fields(c, ctx))
+    values = {}
+    for o in REGISTRY:
+        values.update(o.scene_values(c, ctx))
     depths = c.get("observables.depths", [], list, lambda v: len(v) > 0 and all(
         isinstance(d, int) and not isinstance(d, bool) and d >= 1 for d in v),
         "a non-empty list of integers >= 1 (rows from the top, 1 .. rows)")
     if rows is not None and any(d > rows for d in depths):
         problems.append(f"observables.depths: every depth must be in 1 .. {rows} (rows), got {depths!r}")
     network_piles = c.get("observables.network_piles", 0, int, lambda v: v >= 0, "an integer >= 0")
-    extras = tuple((k, c.get(f"observables.{k}", default, kind, rule, allowed))
-                   for k, (default, kind, rule, allowed) in _observable_keys())
+    return dict(depths=depths, network_piles=network_piles, options=tuple(values.items()))
 
-    backend = c.get("run.backend", "cpu", str, lambda v: v in ("cpu", "cuda"), "'cpu' or 'cuda'")
-    precision = c.get("run.precision", "float64", str, lambda v: v in ("float64", "float32"),
-                      "'float64' or 'float32'")
-    batch = c.get("run.batch", 0, int, lambda v: v >= 0, "an integer >= 0 (0: automatic)")
-    capacity = c.get("run.capacity", 0, int, lambda v: v >= 0, "an integer >= 0 (0: automatic)")
-    workers = c.get("run.workers", 0, int, lambda v: v >= 0, "an integer >= 0 (0: all cores)")
-    strategy = c.get("run.strategy", "auto", str, lambda v: v in ("auto", "thread", "block"),
-                     "'auto', 'thread' or 'block'")
-    block_dim = c.get("run.block_dim", 128, int, lambda v: 1 <= v <= 1024 and v & (v - 1) == 0,
-                      "a power of two in 1 .. 1024")
-    max_registers = c.get("run.max_registers", 0, int, lambda v: v == 0 or 16 <= v <= 255,
-                          "0 (the compiler's choice) or an integer in 16 .. 255")
-    if strategy == "block" and model == "q":
+
+def _read_run(c: _Checker, model: str, problems: list) -> dict:
+    """[run], [solver], [output] and [recording]: how the run goes, not what it computes."""
+    out = dict(
+        backend=c.get("run.backend", "cpu", str, lambda v: v in ("cpu", "cuda"), "'cpu' or 'cuda'"),
+        precision=c.get("run.precision", "float64", str, lambda v: v in ("float64", "float32"),
+                        "'float64' or 'float32'"),
+        batch=c.get("run.batch", 0, int, lambda v: v >= 0, "an integer >= 0 (0: automatic)"),
+        capacity=c.get("run.capacity", 0, int, lambda v: v >= 0, "an integer >= 0 (0: automatic)"),
+        workers=c.get("run.workers", 0, int, lambda v: v >= 0, "an integer >= 0 (0: all cores)"),
+        strategy=c.get("run.strategy", "auto", str, lambda v: v in ("auto", "thread", "block"),
+                       "'auto', 'thread' or 'block'"),
+        block_dim=c.get("run.block_dim", 128, int, lambda v: 1 <= v <= 1024 and v & (v - 1) == 0,
+                        "a power of two in 1 .. 1024"),
+        max_registers=c.get("run.max_registers", 0, int, lambda v: v == 0 or 16 <= v <= 255,
+                            "0 (the compiler's choice) or an integer in 16 .. 255"),
+    )
+    if out["strategy"] == "block" and model == "q":
         problems.append("run.strategy: 'block' runs the vector model only (use 'thread' for model = 'q')")
-    tolerance = c.get("solver.tolerance", None, float, lambda v: math.isfinite(v) and 0 < v < 1,
-                      "a number between 0 and 1 (exclusive)")
-    max_iterations = c.get("solver.max_iterations", 10_000, int, lambda v: 1 <= v <= 2**31 - 1,
-                           "an integer >= 1 and at most 2**31 - 1 (the kernels count in 32 bits)")
-    output_dir = c.get("output.dir", "recordings", str, lambda v: v.strip() != "", "a non-empty path")
-    hdf5 = c.get("output.hdf5", True, bool, None, "true or false")
-    recording = c.get("recording.enabled", False, bool, None, "true or false")
-    recording_piles = c.get("recording.piles", 1, int, pos_int, "an integer >= 1")
-    recording_max_sites = c.get("recording.max_sites", 1_000_000, int, pos_int, "an integer >= 1")
-    r_forces = c.get("response.forces", [], list, lambda v: 1 <= len(v) <= 8 and all(
-        isinstance(f, (int, float)) and not isinstance(f, bool) and math.isfinite(f) and f > 0 for f in v),
-        "a list of 1 to 8 finite numbers > 0 (force magnitudes in units of W)")
-    if "response" in data and "forces" not in (data.get("response") or {}):
-        problems.append("response.forces: missing (a list of force magnitudes > 0, in units of W)")
-    r_angle = c.get("response.angle_deg", 0.0, float, lambda v: math.isfinite(v) and -90 < v < 90,
-                    "a number of degrees strictly between -90 and 90 (from the vertical)")
-    if model == "q" and r_angle != 0.0:
-        problems.append("response.angle_deg: the q-model is scalar: only a vertical force (0)")
-    r_depth = c.get("response.depth", 1, int, lambda v: v >= 1, "an integer >= 1 (rows from the top)")
-    r_x = c.get("response.x", 0.0, float, lambda v: math.isfinite(v) and (2 * v) == int(2 * v),
-                "a multiple of 0.5 (a site's x = k / 2)")
-    if r_forces and rows is not None:
-        r = r_depth - 1
-        k = int(2 * r_x)
-        measured = depths or [rows]
-        if r_depth >= rows:
-            problems.append(f"response.depth: must be above the bottom row, in 1 .. {rows - 1}, got {r_depth}")
-        elif any(d <= r_depth for d in measured):
-            problems.append(f"observables.depths: the response is measured below its force: every depth must "
-                            f"exceed response.depth ({r_depth}), got {measured!r}")
-        if (k - r) % 2:
-            problems.append(f"response.x: row {r_depth} has sites at x = {'integers' if r % 2 == 0 else 'half-integers'}"
-                            f" (k = 2 x has the parity of depth - 1), got {r_x!r}")
-        elif is_layer and width >= 3 and not 0 <= k < 2 * width:
-            problems.append(f"response.x: must be in 0 .. {width - 0.5} (the layer's width), got {r_x!r}")
-        elif not is_layer and abs(k) > r:
-            problems.append(f"response.x: row {r_depth} of a pile has sites at |x| <= {r / 2:g} (its inner region, "
-                            f"which every pile has), got {r_x!r}")
+    pos_int = lambda v: v >= 1  # noqa: E731
+    out.update(
+        tolerance=c.get("solver.tolerance", None, float, lambda v: math.isfinite(v) and 0 < v < 1,
+                        "a number between 0 and 1 (exclusive)"),
+        max_iterations=c.get("solver.max_iterations", 10_000, int, lambda v: 1 <= v <= 2**31 - 1,
+                             "an integer >= 1 and at most 2**31 - 1 (the kernels count in 32 bits)"),
+        output_dir=c.get("output.dir", "recordings", str, lambda v: v.strip() != "", "a non-empty path"),
+        hdf5=c.get("output.hdf5", True, bool, None, "true or false"),
+        recording=c.get("recording.enabled", False, bool, None, "true or false"),
+        recording_piles=c.get("recording.piles", 1, int, pos_int, "an integer >= 1"),
+        recording_max_sites=c.get("recording.max_sites", 1_000_000, int, pos_int, "an integer >= 1"),
+    )
+    return out
+
+
+def _read_sections(c: _Checker, data: dict, sc: dict, problems: list) -> dict:
+    """The registered observables' own sections ([response]), read once every other section is known
+    (sc: the scene's keys so far), into Scene.options as "section.key"."""
+    ctx = SimpleNamespace(**sc, data=data, problems=problems)
+    values = {}
+    for o in REGISTRY:
+        if o.section:
+            values.update(o.section_values(c, ctx))
+    return values
+
+
+def _read_sweep(data: dict, problems: list) -> tuple:
     sweep = []
     for key, values in (data.get("sweep") or {}).items() if isinstance(data.get("sweep"), dict) else []:
         if key not in _SWEEPABLE:
@@ -525,24 +508,27 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
             problems.append(f"sweep.{key}: must be a non-empty list of values, got {values!r}")
         else:
             sweep.append((key, tuple(values)))
+    return tuple(sweep)
 
+
+def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
+    if not isinstance(data, dict):
+        raise SceneError(["a scene must be a table of keys"], source)
+    problems = _unknown_keys(data)
+    c = _Checker(data)
+    sc = _read_top(c, data, problems)
+    sc.update(_read_layer(c, data, sc["geometry"] == "layer", problems))
+    sc.update(_read_effects(c, sc["theta_min_deg"], sc["theta_max_deg"], sc["layer_load"], problems))
+    sc.update(_read_observables(c, sc["model"], sc["geometry"], sc["rows"], problems))
+    sc.update(_read_run(c, sc["model"], problems))
+    sc["options"] += tuple(_read_sections(c, data, sc, problems).items())
+    sweep = _read_sweep(data, problems)
     problems += c.problems
     if not problems and sweep:
         problems += _sweep_problems(data, sweep)
     if problems:
         raise SceneError(problems, source)
-    return Scene(
-        name=name, rows=rows, description=description, model=model, geometry=geometry, runs=runs, seed=seed,
-        weight=weight, theta_min_deg=tmin, theta_max_deg=tmax, layer_width=width, layer_load=load,
-        layer_load_value=load_value, layer_load_site=load_site, weight_effect=weight_effect,
-        rollover=rollover, disorder=disorder, **obs_fields, depths=tuple(sorted(set(depths))),
-        network_piles=network_piles,
-        tolerance=tolerance, max_iterations=max_iterations, backend=backend, precision=precision,
-        batch=batch, capacity=capacity, workers=workers, strategy=strategy, block_dim=block_dim, max_registers=max_registers, output_dir=output_dir, hdf5=hdf5, recording=recording,
-        recording_piles=recording_piles, recording_max_sites=recording_max_sites,
-        response_forces=tuple(float(f) for f in r_forces), response_angle_deg=r_angle, response_depth=r_depth,
-        response_x=r_x, sweep=tuple(sweep), extras=extras, text=text,
-    )
+    return Scene(**{**sc, "depths": tuple(sorted(set(sc["depths"])))}, sweep=sweep, text=text)
 
 
 def parse_scene(text: str, source: str = "scene") -> Scene:

@@ -69,7 +69,7 @@ def test_block_strategy_on_a_layer_and_the_slow_field():
     from pathlib import Path
 
     data = np.load(Path(__file__).parent / "data" / "slow_pushes.npz")
-    plan = Plan(field="array", widths=True, floor=False, diagnostics=True, network=True)
+    plan = Plan(field="array", observables={"widths", "diagnostics"}, network=True)
     params = Params(rows=data["theta1"].shape[0])
     field = (data["theta1"], data["theta2"])
     x = run_batch(plan, params, np.array([0]), capacity=data["theta1"].shape[1] + 1, field=field)

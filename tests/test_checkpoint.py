@@ -5,7 +5,8 @@ import pytest
 
 import granwarp as gw
 from conftest import assert_same_summary
-import granwarp.engine.ray as dist
+import granwarp.engine.checkpoints as checkpoints
+import granwarp.engine.ensemble as dist
 from granwarp.core.errors import GranwarpError
 
 SCENE = 'name = "ck"\nrows = 40\nruns = 6\nseed = 3\n[observables]\nforce_distribution = true\ndepths = [20, 40]\n'
@@ -21,7 +22,7 @@ def test_checkpointed_run_equals_the_plain_run_and_resumes(tmp_path, monkeypatch
 
     # an interrupt after the first new shard: the same call resumes from what was saved
     s10 = s.with_overrides(runs=10)
-    real = dist.simulate
+    real = dist.run_ensemble
     calls = []
 
     def flaky(*args, **kw):
@@ -30,10 +31,10 @@ def test_checkpointed_run_equals_the_plain_run_and_resumes(tmp_path, monkeypatch
             raise KeyboardInterrupt
         return real(*args, **kw)
 
-    monkeypatch.setattr(dist, "simulate", flaky)
+    monkeypatch.setattr(dist, "run_ensemble", flaky)
     with pytest.raises(KeyboardInterrupt):
         dist.run_checkpointed(s10, folder=folder, shard_piles=2, log=lambda m: None)
-    monkeypatch.setattr(dist, "simulate", real)
+    monkeypatch.setattr(dist, "run_ensemble", real)
     assert len(ck.finished()) == 4                      # 3 old shards + 1 new one
     res10, _, loaded = dist.run_checkpointed(s10, folder=folder, shard_piles=2, log=lambda m: None)
     assert loaded == 4 and res10.n_piles == 10
@@ -56,7 +57,7 @@ def test_checkpoints_of_another_scene_or_damaged_are_refused(tmp_path):
 def test_checkpoints_of_an_older_accumulator_format_are_refused(tmp_path, monkeypatch):
     s = gw.parse_scene(SCENE)
     folder = tmp_path / "old"
-    monkeypatch.setattr(dist, "ACCUMULATOR_FORMAT", dist.ACCUMULATOR_FORMAT - 1)
+    monkeypatch.setattr(checkpoints, "ACCUMULATOR_FORMAT", checkpoints.ACCUMULATOR_FORMAT - 1)
     dist.run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)
     monkeypatch.undo()
     with pytest.raises(GranwarpError, match="older granwarp"):

@@ -40,12 +40,12 @@ def test_q_model_deep_layer_tends_to_mean_field(q_layer):
     """At depth 1000 in a layer 32 wide (200 layers, 6400 sites) P(v) is within KS distance 0.025 of
     4 v exp(-2 v) (the 1% critical value for 6400 independent samples is 0.020; the few-percent
     anticorrelation of neighbours at this depth loosens it), and it gets closer with depth."""
-    ks = [ks_to_mean_field(q_layer.forces, d)[0] for d in range(4)]
+    ks = [ks_to_mean_field(q_layer.stats("forces"), d)[0] for d in range(4)]
     assert ks[-1] < 0.025
     assert ks[0] > ks[1] > ks[2] > ks[-1]
     # the mean field's first moments: <v> = 1, var(v) = 1/2 (approached from below)
-    mean, _ = q_layer.forces.mean_v()
-    m = q_layer.forces.sums.mean()[-1]
+    mean, _ = q_layer.stats("forces").mean_v()
+    m = q_layer.stats("forces").sums.mean()[-1]
     var = m[2] / m[0] / mean[-1] ** 2 - 1
     assert 0.44 < var < 0.52
 
@@ -53,18 +53,18 @@ def test_q_model_deep_layer_tends_to_mean_field(q_layer):
 def test_q_model_adjacent_loads_decorrelate_with_depth(q_layer):
     """Neighbours share an ancestor; in the deep (mean-field) state their covariance vanishes. From a
     uniform top it decays slowly (about r^-0.4): -0.25 at depth 30, a few percent at 1000."""
-    corr, se = q_layer.forces.correlation()
+    corr, se = q_layer.stats("forces").correlation()
     assert np.all(np.diff(np.abs(corr)) < 0)
     assert abs(corr[-1]) < 0.06 and abs(corr[0]) > 0.15
 
 
 def test_q_model_balances_the_weight_exactly(q_layer):
-    assert q_layer.floor.balance_max < 1e-13
+    assert q_layer.stats("floor").balance_max < 1e-13
     v = q_layer.variables()
     np.testing.assert_allclose(v["floor_fx"].data, 0.0)
     pile = gw.simulate(gw.parse_scene('name = "qp"\nmodel = "q"\nrows = 200\nruns = 4\n'))
     assert pile.lambda_ == 1.0  # no rollover: no buttresses
-    assert pile.floor.balance_max < 1e-13
+    assert pile.stats("floor").balance_max < 1e-13
 
 
 def test_q_model_has_no_arching_peak_and_vector_model_has():

@@ -25,10 +25,10 @@ def test_batches_merge_to_the_joint_run():
 def test_reference_pile_lambda():
     """SPEC section 7: a 300-row reference run gave lambda = 0.57 (alpha = 29.7 deg)."""
     res = gw.simulate("pile-300")
-    lam, se = res.widths.lambda_
+    lam, se = res.stats("widths").lambda_
     assert abs(lam - 0.57) < max(4 * se, 0.01)
     # the SPEC quotes alpha to 0.1 deg: within 4 standard errors plus that rounding
-    assert abs(res.alpha_deg - 29.7) < 4 * res.widths.alpha_deg[1] + 0.05
+    assert abs(res.alpha_deg - 29.7) < 4 * res.stats("widths").alpha_deg[1] + 0.05
     assert 0 < se < 0.01
 
 
@@ -37,7 +37,7 @@ def test_ensemble_means_are_mirror_symmetric():
     f_y(-x) = f_y(x) within errors (z-scores of the pairs: mean square near 1, none beyond 5)."""
     res = gw.simulate(scene("rows = 100\nruns = 96\nseed = 8\n"))
     v = res.variables()
-    x = v["floor_fx"].data * 0 + res.floor.x
+    x = v["floor_fx"].data * 0 + res.stats("floor").x
     for name, sign in (("floor_fx", -1), ("floor_fy", 1)):
         m, se = v[name].data, v[name + "_se"].data
         pairs = [(i, int(np.flatnonzero(x == -xi)[0])) for i, xi in enumerate(x) if xi > 0 and (-xi in x)]
@@ -77,12 +77,12 @@ def test_uniform_top_load_without_weight_spreads_evenly_on_perfect_layer():
 
 def test_rolling_and_iterations_are_recorded():
     res = gw.simulate(scene("rows = 100\nruns = 4\n"))
-    d = res.diagnostics
+    d = res.stats("diagnostics")
     frac = d.rolled / d.sites
     assert frac[0] == 0.0 and 0.1 < frac[50:].mean() < 0.5
     assert d.iters_max.max() >= 1 and d.residual_max <= 1e-12
     lin = gw.simulate(scene("rows = 100\nruns = 4\n[effects]\nrollover = false\n"))
-    assert lin.diagnostics.rolled.sum() == 0 and lin.widths.lambda_[0] == 1.0
+    assert lin.stats("diagnostics").rolled.sum() == 0 and lin.stats("widths").lambda_[0] == 1.0
 
 
 def test_float32_run_stays_close_to_float64():
@@ -91,4 +91,4 @@ def test_float32_run_stays_close_to_float64():
     b = gw.simulate(s, precision="float32")
     assert b.scene.solver_tolerance == 1e-5
     assert abs(a.lambda_ - b.lambda_) < 0.01
-    assert b.floor.balance_max < 1e-5
+    assert b.stats("floor").balance_max < 1e-5

@@ -64,8 +64,8 @@ def test_row_buffer_grows_for_wide_piles_and_fixed_capacity_is_an_error():
     # near-vertical bonds roll easily: this pile grows far wider than the default buffer
     text = 'name = "w"\nrows = 60\nruns = 2\n[angles]\nmin_deg = 0.6\nmax_deg = 89.4\n'
     res = gw.simulate(gw.parse_scene(text), networks=1)
-    assert res.widths.w.mean()[-1] > 2 * 60 + 32
-    assert res.floor.balance_max < 1e-12
+    assert res.stats("widths").w.mean()[-1] > 2 * 60 + 32
+    assert res.stats("floor").balance_max < 1e-12
     with pytest.raises(SolverError, match="wider than the row buffer .* raise run.capacity"):
         gw.simulate(gw.parse_scene(text + "[run]\ncapacity = 100\n"))
 

@@ -94,7 +94,7 @@ def test_deep_pile_balance_does_not_grow(precision, bound):
     for rows in (100, 1000):
         s = gw.parse_scene(f'name = "d"\nrows = {rows}\nruns = 2\nseed = 3\n[run]\nprecision = "{precision}"\n')
         res = gw.simulate(s)
-        errs.append((res.floor.balance_max, res.diagnostics.site_balance_max))
+        errs.append((res.stats("floor").balance_max, res.stats("diagnostics").site_balance_max))
     for floor, site in errs:
         assert floor < bound and site < 10 * bound
     # ten times deeper does not mean ten times the error
@@ -140,12 +140,12 @@ def test_perfect_lattice_at_depth(theta_deg):
     s = gw.parse_scene(f'name = "p"\nrows = {M}\nruns = 1\n[angles]\nmin_deg = {theta_deg}\nmax_deg = {theta_deg}\n')
     res = gw.simulate(s)
     v = res.variables()
-    x = res.floor.x
+    x = res.stats("floor").x
     assert len(x) == M and res.sites == M * (M + 1) // 2
     # floor: f_y = V = (M + 1) W / 2 at every site, f_x = x cot(theta)
     np.testing.assert_allclose(v["floor_fy"].data, (M + 1) / 2, rtol=1e-12)
     np.testing.assert_allclose(v["floor_fx"].data, x / math.tan(math.radians(theta_deg)), rtol=0, atol=1e-10 * M)
-    assert res.diagnostics.rolled.sum() == 0
+    assert res.stats("diagnostics").rolled.sum() == 0
 
 
 # 7. property-based: every invariant of SPEC section 3 on random small piles
@@ -185,9 +185,9 @@ def test_paper_depth_pile_keeps_its_balances():
     """Two piles at the paper's depth (8000 rows, float64): the floor carries N W and every site balances
     to round-off, as at 100 rows (test_deep_pile_balance_does_not_grow)."""
     res = gw.simulate(gw.parse_scene('name = "deep"\nrows = 8000\nruns = 2\nseed = 3\n'))
-    assert res.floor.balance_max < 1e-14
-    assert res.diagnostics.site_balance_max < 1e-13
-    assert res.diagnostics.residual_max <= 1e-12
+    assert res.stats("floor").balance_max < 1e-14
+    assert res.stats("diagnostics").site_balance_max < 1e-13
+    assert res.stats("diagnostics").residual_max <= 1e-12
 
 
 def _ulp_response(tables: str, rows: int) -> np.ndarray:

@@ -42,8 +42,8 @@ def single():
 def test_stress_windows_match_numpy_on_the_same_pile(single):
     scene, res = single
     rows, t1, t2, H = pile_arrays(scene, 4, res)
-    n = scene.window
-    mean = res.stress.m.mean()
+    n = scene.option("window")
+    mean = res.stats("stress").m.mean()
     for d, depth in enumerate(scene.measured_depths):
         row = rows[depth - 1]
         a1, a2 = t1[depth - 1, row.k + H], t2[depth - 1, row.k + H]
@@ -53,7 +53,7 @@ def test_stress_windows_match_numpy_on_the_same_pile(single):
                           row.f1 * c1 * s1 - row.f2 * c2 * s2], -1) / n
         w = np.floor((row.k + n) / (2 * n)).astype(int)
         for wi in np.unique(w):
-            j = int(np.flatnonzero(res.stress.x == wi * n)[0])
+            j = int(np.flatnonzero(res.stats("stress").x == wi * n)[0])
             np.testing.assert_allclose(mean[d, j], terms[w == wi].sum(axis=0), rtol=1e-12, atol=1e-12)
         # windows hold n sites each, except at the pile's edges
         counts = np.bincount(w - w.min())
@@ -63,7 +63,7 @@ def test_stress_windows_match_numpy_on_the_same_pile(single):
 def test_force_sums_and_chains_match_numpy_on_the_same_pile(single):
     scene, res = single
     rows, *_ = pile_arrays(scene, 4, res)
-    m = res.forces.sums.mean()
+    m = res.stats("forces").sums.mean()
     for d, depth in enumerate(scene.measured_depths):
         r = depth - 1
         row = rows[r]
@@ -75,13 +75,13 @@ def test_force_sums_and_chains_match_numpy_on_the_same_pile(single):
         np.testing.assert_allclose(m[d], expect, rtol=1e-12)
         # the histogram holds the other sites, bin for bin as the host mirror of the kernel's bins
         carried = V[V - 1.0 > 1e-12 * row.V.max()]
-        want = np.bincount(hist_bins_numpy(carried, res.forces.v_scale[d]), minlength=HIST_SLOTS)
-        np.testing.assert_array_equal(res.forces.hist[d], want)
-        assert res.forces.arch[d] == len(V) - len(carried)
-    chains = res.chains.m.mean()
+        want = np.bincount(hist_bins_numpy(carried, res.stats("forces").v_scale[d]), minlength=HIST_SLOTS)
+        np.testing.assert_array_equal(res.stats("forces").hist[d], want)
+        assert res.stats("forces").arch[d] == len(V) - len(carried)
+    chains = res.stats("chains").m.mean()
     for r, row in enumerate(rows):
         f = np.concatenate([row.f1, row.f2])
-        thr = scene.chain_factor * f.mean()
+        thr = scene.option("chain_factor") * f.mean()
         strong = (row.f1 > thr).astype(int) + (row.f2 > thr)
         assert chains[r, 0] == strong.sum()
         assert chains[r, 1] == strong[np.abs(row.k) <= r].sum()

@@ -45,7 +45,7 @@ def test_mohr_coulomb_is_violated_in_the_outer_region(pile400):
     """The outer region's MC ratio (weighted mean over its windows) lies above sin^2(alpha) by more than
     3 standard errors (its own and alpha's), and so does every outer window, within one of its errors."""
     res, v = pile400
-    x, M = res.stress.x, res.scene.rows
+    x, M = res.stats("stress").x, res.scene.rows
     mc, se = v["mc_ratio"].data[-1], v["mc_ratio_se"].data[-1]
     a = math.radians(res.alpha_deg)
     s2 = math.sin(a) ** 2
@@ -71,7 +71,7 @@ def test_sigma_yy_is_flat_over_the_central_part_of_the_inner_region(pile400):
     """Over |x| <= 0.8 M/2 at depth 400: within the reference's spread (3.8% on 256 piles) plus three
     window errors of this 16-pile run."""
     res, v = pile400
-    x, M = res.stress.x, res.scene.rows
+    x, M = res.stats("stress").x, res.scene.rows
     syy, se = v["sigma_yy"].data[-1], v["sigma_yy_se"].data[-1]
     c = np.abs(x) <= 0.8 * M / 2
     dev = np.abs(syy[c] / syy[c].mean() - 1).max()

@@ -108,7 +108,7 @@ def test_grains_and_bonds_per_row_follow_the_pile(recorded):
         # bond colours are the ramp of force / row mean, f1 then f2 at each site
         mean = (row.f1.sum() + row.f2.sum()) / (2 * len(row.k))
         rel = np.stack([row.f1, row.f2], 1).ravel() / mean
-        want = force_colors(rel, scene.chain_factor)
+        want = force_colors(rel, scene.option("chain_factor"))
         got = np.array([[(c >> 24) & 255, (c >> 16) & 255, (c >> 8) & 255, c & 255] for c in colors[r]])
         np.testing.assert_array_equal(got, want)
 
@@ -119,7 +119,7 @@ def test_chains_are_exactly_the_bonds_over_threshold(recorded):
     chains = by_row(chunks["/piles/0/chains"], "LineStrips2D:strips")
     for r, row in enumerate(res.networks[0]):
         mean = (row.f1.sum() + row.f2.sum()) / (2 * len(row.k))
-        thr = scene.chain_factor * mean
+        thr = scene.option("chain_factor") * mean
         want = sorted([(k / 2, -0.5) for k in row.k[row.f1 > thr]] + [(k / 2, 0.5) for k in row.k[row.f2 > thr]])
         got = sorted((round(s[0][0], 4), round(s[1][0] - s[0][0], 4)) for s in chains.get(r, []))
         assert got == [(round(x, 4), round(d, 4)) for x, d in want], f"row {r}"

@@ -31,7 +31,7 @@ def test_perfect_lattice_carries_the_force_along_its_two_diagonals(theta):
     v = res.variables()
     x = res.stats.x
     cot = 1 / math.tan(math.radians(theta))
-    for j, F in enumerate(s.response_forces):
+    for j, F in enumerate(s.option("response.forces")):
         for d, depth in enumerate(s.measured_depths):
             t = depth - 1
             want_v = np.zeros_like(x)
@@ -75,7 +75,7 @@ def test_rollover_model_keeps_force_balance_for_a_tilted_force():
     s = layer_scene(runs=6, angle=30.0)
     v = simulate_response(s).variables()
     assert float(v["response_balance_max"].data) < 1e-9
-    F = np.array(s.response_forces)[:, None]
+    F = np.array(s.option("response.forces"))[:, None]
     np.testing.assert_allclose(v["response_total_fx"].data, F * 0.5 * np.ones(3), rtol=1e-9)
     np.testing.assert_allclose(v["response_total_fy"].data, F * math.sqrt(3) / 2 * np.ones(3), rtol=1e-9)
     # the rollover makes it nonlinear: a four times larger force is not four times the response

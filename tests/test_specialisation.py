@@ -39,7 +39,7 @@ def test_perfect_lattice_kernel_draws_no_random_numbers():
 
 def test_unrequested_observables_are_not_written():
     full = generated_source(Plan())
-    bare = generated_source(Plan(floor=False, diagnostics=False))
+    bare = generated_source(with_flags(Plan(), floor=False, diagnostics=False))
     # the buffers stay in the Outputs struct, but no store to them is generated (Warp writes each
     # statement it generates code for as a comment above that code)
     for store in ("out.floor.fx[c.row.p, c.s] =", "out.floor.v[c.row.p, c.s] =",

@@ -76,6 +76,10 @@ class Launch:
         object.__setattr__(self, "strategy", Strategy(self.strategy))
 
 
+# the observables a Plan builds in when it is not told (every scene's defaults, and the default Plan())
+DEFAULT_OBSERVABLES = frozenset({"widths", "floor", "diagnostics"})
+
+
 @dataclass(frozen=True)
 class Plan:
     model: str = "vector"           # "vector" (Narayan's model) | "q" (the scalar q-model)
@@ -85,15 +89,10 @@ class Plan:
     rollover: bool = True           # the rollover fixpoint; off: linear model, bonds may pull
     weight: bool = True             # grains weigh W
     top_load: str = "none"          # layer only: "none" | "uniform" | "point"
-    widths: bool = True             # per-row widths w(r)
-    floor: bool = True              # bottom-row floor forces
-    diagnostics: bool = True        # rolling sites and fixpoint iterations per row, largest residual
     network: bool = False           # every row's forces, for small piles and for solve_pile
-    stress: bool = False            # coarse-grained stress in windows, at the measured depths
-    forces: bool = False            # P(f) histogram, arching and adjacent-load sums, at the measured depths
-    chains: bool = False            # force chains per row (bonds above c x their row's mean)
-    response: bool = False          # an extra force on one site (scaled per pile entry); loads kept at the depths
-    extra: frozenset = frozenset()  # the flags of registered observables that have no field here, turned on
+    # the flags (Observable.flag) of the registered observables built in; the registry's order, not
+    # this set's, orders their hooks
+    observables: frozenset = DEFAULT_OBSERVABLES
 
     def __post_init__(self):
         enums = {"model": Model, "geometry": Geometry, "precision": Precision, "field": Field, "top_load": TopLoad}
@@ -102,20 +101,27 @@ class Plan:
             if value not in set(enum):
                 raise ValueError(f"Plan.{name} must be one of {tuple(e.value for e in enum)}, got {value!r}")
             object.__setattr__(self, name, enum(value))
+        object.__setattr__(self, "observables", frozenset(self.observables))
         if self.top_load != "none" and self.geometry != "layer":
             raise ValueError("a top load needs the layer geometry")
-        if self.model == "q" and (self.rollover or self.stress or self.field == "array"):
-            raise ValueError("the q-model has no rollover, no stress tensor and no angle field")
+        if self.model == "q" and (self.rollover or self.field == "array"):
+            raise ValueError("the q-model has no rollover and no angle field")
+
+    def has(self, flag: str) -> bool:
+        return flag in self.observables
 
 
 def with_flags(plan: Plan, **flags: bool) -> Plan:
-    """The plan with observables' flags set: a Plan field, or a name in Plan.extra."""
-    fields = {k: v for k, v in flags.items() if k in Plan.__dataclass_fields__}
-    extra = set(plan.extra)
+    """The plan with these observables' flags set on (True) or off (False), the others as they were."""
+    on = set(plan.observables)
     for k, v in flags.items():
-        if k not in fields:
-            (extra.add if v else extra.discard)(k)
-    return replace(plan, **fields, extra=frozenset(extra))
+        (on.add if v else on.discard)(k)
+    return replace(plan, observables=frozenset(on))
+
+
+def only(plan: Plan, flags) -> Plan:
+    """The plan with exactly these observables on."""
+    return replace(plan, observables=frozenset(flags))
 
 
 @dataclass(frozen=True)
@@ -132,14 +138,16 @@ class Params:
     layer_width: int = 0                     # sites per row of a layer
     top_load: float = 0.0                    # force on each top site (uniform) or on one (point)
     top_load_site: int = 0
-    depths: tuple[int, ...] = ()             # row indices where stress and P(f) are measured
-    window: int = 20                         # sites per stress window
-    chain_factor: float = 4.0                # chains: bonds above chain_factor x their row's mean
-    force_row: int = -1                      # response: the row of the site that gets the extra force
-    force_k: int = 0                         # its k (x = k / 2)
-    force_ux: float = 0.0                    # the force's direction: (sin phi, cos phi), phi from the vertical
-    force_uy: float = 1.0
-    extras: tuple = ()                       # ((key, value), ...): registered observables' scene keys
+    depths: tuple[int, ...] = ()             # row indices where the measured observables measure
+    # ((key, value), ...): the observables' parameters (their scene keys, and what a workflow adds,
+    # such as the response's force); an observable reads its own with `option`
+    options: tuple = ()
+
+    def option(self, key: str, default=None):
+        for k, v in self.options:
+            if k == key:
+                return v
+        return default
 
 
 def slots_per_row(geometry: str, rows: int, layer_width: int = 0) -> int:

@@ -117,13 +117,15 @@ def blueprint(piles: list[int], scene=None):
                                  end=rrb.TimeRangeBoundary.cursor_relative())]
     pile_views = [rrb.Spatial2DView(name=f"pile {p} (apex up; red: force chains)", origin=f"piles/{p}",
                                     time_ranges=grow) for p in piles]
-    series = ["ensemble/lambda"] + (["ensemble/rolling_fraction"] if scene is None or scene.diagnostics else [])
+    plan = scene.plan() if scene is not None else None
+    has = lambda flag: plan is None or plan.has(flag)  # noqa: E731
+    series = ["ensemble/lambda"] + (["ensemble/rolling_fraction"] if has("diagnostics") else [])
     profiles = []
-    if scene is None or scene.floor:
+    if has("floor"):
         profiles.append(rrb.Spatial2DView(name="floor forces f_y, f_x vs x (up = positive)", origin="ensemble/floor"))
-    if scene is None or scene.stress:
+    if has("stress"):
         profiles.append(rrb.Spatial2DView(name="stress vs x (up = positive)", origin="ensemble/stress"))
-    if scene is None or scene.force_distribution:
+    if has("force_distribution"):
         profiles.append(rrb.Spatial2DView(name="log10 P(f) vs 10 f", origin="ensemble/pf"))
     right = [rrb.TimeSeriesView(name="lambda(r) and rolling fraction", origin="ensemble", contents=series)]
     shares = [2]
@@ -172,7 +174,7 @@ class Recorder:
 
         remove_stale_temps(self.path)
         self.h = math.tan(scene.theta_mean) / 2
-        self.c = scene.chain_factor
+        self.c = scene.option("chain_factor")
         self.sites = {p: 0 for p in self.piles}
         self.full_rows = {p: 0 for p in self.piles}
         self.rows_seen = {p: 0 for p in self.piles}
@@ -405,16 +407,17 @@ class Recorder:
                 self.rec.log(f"{parent}/zero", rr.LineStrips2D([[[float(x[ok].min()), 0.0], [float(x[ok].max()), 0.0]]],
                                                               colors=[(150, 150, 150)], radii=-0.75), static=True)
 
-        if result.floor is not None:
-            x = result.floor.x
+        if result.stats("floor") is not None:
+            x = result.stats("floor").x
             curve("ensemble/floor/f_y", x, v["floor_fy"].data, (31, 119, 180))
             curve("ensemble/floor/f_x", x, v["floor_fx"].data, (255, 127, 14))
-        if result.stress is not None:
-            x = result.stress.x
+        if result.stats("stress") is not None:
+            x = result.stats("stress").x
             for name, col in (("sigma_yy", (31, 119, 180)), ("sigma_xx", (255, 127, 14)), ("sigma_xy", (44, 160, 44))):
                 curve(f"ensemble/stress/{name}", x, v[name].data[-1], col)
-        if result.forces is not None:
-            f = 0.5 * (result.forces.LINEAR_EDGES[1:] + result.forces.LINEAR_EDGES[:-1])
+        forces = result.stats("forces")
+        if forces is not None:
+            f = 0.5 * (forces.LINEAR_EDGES[1:] + forces.LINEAR_EDGES[:-1])
             for d, depth in enumerate(result.scene.measured_depths):
                 P = v["pf_linear"].data[d]
                 with np.errstate(divide="ignore"):

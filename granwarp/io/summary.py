@@ -16,6 +16,7 @@ import numpy as np
 
 from ..core.files import atomic_path
 from ..core.version import __version__
+from ..observables import REGISTRY
 from ..scene import scene_to_toml
 from ..stats.variables import Var, cf_attrs
 
@@ -35,8 +36,6 @@ _COORDS = {
 
 def result_coords(result) -> dict[str, np.ndarray]:
     """Coordinate values of every dimension the result's variables use (each observable gives its own)."""
-    from ..observables import REGISTRY
-
     coords = {"row": np.arange(result.scene.rows)}
     for o in REGISTRY:
         if o.name in result.observables:
@@ -114,7 +113,7 @@ def provenance(result, command_line: str | None = None) -> dict:
         "wall_time_s": np.float64(result.wall_time),
         "kernel_build_time_s": np.float64(result.build_time),
         "theta_mean_rad": np.float64(s.theta_mean),
-        "chain_factor": np.float64(s.chain_factor),
+        **{k: v for o in REGISTRY for k, v in o.summary_attrs(s).items()},
         "command_line": command_line if command_line is not None else " ".join(sys.argv),
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
     }

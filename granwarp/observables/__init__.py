@@ -1,7 +1,8 @@
 """The observables: one module each, listed once here.
 
-A module holds everything about its observable (base.Observable says what): the Plan flag that
-builds it in, its device struct and `@wp.func` hooks (both strategies call them through device.py),
+A module holds everything about its observable (base.Observable says what): its flag in
+Plan.observables, its scene keys (read, checked and written back generically) and parameters, its
+summary attributes, its device struct and `@wp.func` hooks (both strategies call them through device.py),
 its host buffers and read-back, its mergeable accumulator and the variables it writes. Adding one is
 its module and one line of REGISTRY (README, "How it works"). Registry order is the order of the
 hooks in a kernel and of the variables in a summary.
@@ -28,8 +29,15 @@ REGISTRY: tuple[Observable, ...] = (
     FabricObservable(),
 )
 
+
+
+def paper_observables(model: str, geometry: str) -> dict[str, bool]:
+    """flag -> on, for the paper's observables (Observable.paper): on where the model and geometry allow."""
+    return {o.flag: o.refusal(model, geometry) is None for o in REGISTRY if o.paper}
+
+
 __all__ = [
-    "REGISTRY", "Observable", "mohr_coulomb", "stress_ratio",
+    "REGISTRY", "paper_observables", "Observable", "mohr_coulomb", "stress_ratio",
     "mean_field_tail_slope", "WidthStats", "FloorStats", "DiagnosticStats", "StressStats", "ForceStats",
     "ChainStats", "FabricStats",
 ]

@@ -1,7 +1,7 @@
 """What every observable is built from: the Observable interface, exact moments, the delta method.
 
 An observable (one module of this package, listed once in `REGISTRY`, __init__.py) says
-- which Plan flag builds it into a kernel, and whether it runs on every row or only on the rows it
+- which flag of Plan.observables builds it into a kernel, its scene keys and parameters, and whether it runs on every row or only on the rows it
   measures (then the other rows get a kernel without it, engine.row_plans);
 - its device side: a Warp struct of its parameters and outputs (a field of buffers.Outputs) and the
   `@wp.func` hooks both strategies call (device.py says when, and how per-row sums are reduced);
@@ -43,18 +43,24 @@ class Observable:
         seg_of(c, m, out) -> int, seg_add(c, w, m, st, out): a pass over segments w of the row, each
             summing its sites (those of [j0, j1) with seg_of == w) in site order: deterministic in
             both strategies, one thread per segment.
+    Scene and plan (nothing outside this package names an observable's keys):
+    - scene_keys, refusal(model, geometry): its [observables] keys and what they allow, the one named
+      `flag` its switch; Scene.options holds their values, Scene.plan() turns the flag into
+      Plan.observables and Scene.params() passes every key on in Params.options (`option` reads one);
+    - summary_attrs(scene): file attributes describing its parameters (io/summary.py).
     Host:
     - allocate(b, used): an instance of data_type, its arrays sized for batch b (engine.BatchSetup), or
       (1, ...) placeholders where the plan does not use it (the code that would touch them is compiled out);
     - read(data, b): its outputs as NumPy arrays (BatchOutput.data[name]);
-    - accumulator(scene): the mergeable accumulator simulate() keeps (Result.observables[name]) or None;
+    - accumulator(scene): the mergeable accumulator the ensemble runner keeps (Result.stats(name)) or None;
       it has add(batch_output), merge(other) and variables();
     - coords(acc, scene): values of the dimensions its variables use, other than row (io.py);
     - figures(): its figures for `granwarp report`, each drawn where a summary has what it needs.
     """
 
     name: str = ""
-    flag: str = ""              # the Plan field that builds it in
+    flag: str = ""              # its name in Plan.observables, which builds it in
+    needs: tuple = ()           # the flags of the observables whose read-back its accumulator reads
     measured: bool = False      # runs only on its special rows (the other rows' kernel leaves it out)
     uses_depths: bool = False   # reads Model.depth_slot (the measured depths)
     n_sums: int = 0
@@ -63,25 +69,70 @@ class Observable:
     segmented: bool = False
     reads_row_forces: bool = False   # reads st.F1, st.F2 after the site pass (site2, segments)
 
-    # [observables] keys of an observable that has no Scene field of its own: key -> (default, type,
-    # rule or None, what is allowed); the one named `flag` turns it on (Scene.extras, Plan.extra)
+    # its [observables] keys: key -> (default, type, rule or None, what is allowed); the key named `flag`,
+    # where it has one, turns it on from a scene (Scene.options, Plan.observables); the others are its
+    # parameters, which reach the device side through Params.options (`option`)
     scene_keys: dict = {}
-    # the built-in observables' keys are Scene fields: `keys` names them, `scene_fields(c, ctx)` reads
-    # and checks them (c: the scene's checker, c.get(key, default, type, rule, allowed); ctx: the
-    # scene's model, geometry, and the problems list for checks across keys) and `scene_dict(scene)`
-    # writes them back
-    keys: tuple = ()
+    written: bool = False       # scene_to_dict writes its keys at their defaults too (else only those set)
+    # a scene section of its own (such as [response]) and its keys, specified as scene_keys are; their
+    # values are Scene.options' "section.key"
+    section: str = ""
+    section_keys: dict = {}
+    paper: bool = False         # one of the paper's observables, which `granwarp compare` runs side by side
 
-    def scene_fields(self, c, ctx) -> dict:
-        return {}
+    def refusal(self, model: str, geometry: str) -> str | None:
+        """Why a scene of this model and geometry cannot have it (None: it can); such a scene has it off."""
+        return None
+
+    def default(self, key: str, model: str, geometry: str):
+        if key == self.flag and self.refusal(model, geometry):
+            return False
+        if key in self.scene_keys:
+            return self.scene_keys[key][0]
+        return self.section_keys[key.removeprefix(self.section + ".")][0]
+
+    def scene_values(self, c, ctx) -> dict:
+        """Its keys read from a scene and checked (c: the scene's checker, c.get(key, default, type, rule,
+        allowed); ctx: the scene's model and geometry, and its problems list for checks across keys)."""
+        out = {}
+        for key, (_, kind, rule, allowed) in self.scene_keys.items():
+            value = c.get(f"observables.{key}", self.default(key, ctx.model, ctx.geometry), kind, rule, allowed)
+            refused = self.refusal(ctx.model, ctx.geometry) if key == self.flag else None
+            if refused and value:
+                ctx.problems.append(f"observables.{key}: {refused}")
+            out[key] = value
+        return out
 
     def scene_dict(self, scene) -> dict:
+        """Its keys as scene_to_dict writes them: every one if `written`, else those that differ from
+        their defaults (so that a scene that does not use it keeps its text and its result_key)."""
+        out = {}
+        for key in self.scene_keys:
+            value = scene.option(key)
+            if self.written or value != self.default(key, scene.model, scene.geometry):
+                out[key] = value
+        return out
+
+    def section_values(self, c, ctx) -> dict:
+        """Its own section's keys ("section.key" -> value), read once the scene's other sections are
+        (ctx: their keys, such as rows, depths and layer_width; data, the scene's table; problems)."""
+        return {f"{self.section}.{k}": c.get(f"{self.section}.{k}", default, kind, rule, allowed)
+                for k, (default, kind, rule, allowed) in self.section_keys.items()}
+
+    def section_dict(self, scene) -> dict:
+        """Its own section as scene_to_dict writes it ({}: the scene has none)."""
+        return {k: scene.option(f"{self.section}.{k}") for k in self.section_keys}
+
+    def summary_attrs(self, scene) -> dict:
+        """Attributes of a summary file that describe its parameters (written whether it ran or not)."""
         return {}
 
+    def option(self, params, key: str):
+        """Its parameter `key` for a batch: from Params.options, else its scene default."""
+        return params.option(key, self.scene_keys[key][0])
+
     def enabled(self, plan) -> bool:
-        if self.flag in type(plan).__dataclass_fields__:
-            return bool(getattr(plan, self.flag))
-        return self.flag in plan.extra
+        return plan.has(self.flag)
 
     def special_rows(self, params) -> set[int]:
         return set()

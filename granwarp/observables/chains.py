@@ -22,19 +22,17 @@ from .base import Observable
 class ChainsObservable(Observable):
     name = "chains"
 
-    keys = ("chains", "chain_factor")
+    flag = "chains"
+    scene_keys = {"chains": (False, bool, None, "true or false"),
+                  "chain_factor": (4.0, float, lambda v: math.isfinite(v) and v > 0, "a finite number > 0")}
+    written = True
+    paper = True
 
-    def scene_fields(self, c, ctx):
-        return {"chains": c.get("observables.chains", False, bool, None, "true or false"),
-                "chain_factor": c.get("observables.chain_factor", 4.0, float, lambda v: math.isfinite(v) and v > 0,
-                                      "a finite number > 0")}
-
-    def scene_dict(self, scene):
-        return {"chains": scene.chains, "chain_factor": scene.chain_factor}
+    def summary_attrs(self, scene):
+        return {"chain_factor": np.float64(scene.option("chain_factor"))}
 
     def figures(self):
         return [(fig_pile, ("net_row", "net_k", "net_f1", "net_f2", "net_pile"))]
-    flag = "chains"
     n_sums2 = 2          # strong bonds of the row, of its inner sites
     reads_row_forces = True
 
@@ -67,7 +65,7 @@ class ChainsObservable(Observable):
 
     def allocate(self, b, used):
         d = _data_type(b.T)()
-        d.factor = b.T(b.params.chain_factor)
+        d.factor = b.T(self.option(b.params, "chain_factor"))
         d.counts = b.empty((b.P, b.M, 2), wp.int32, used)
         return d
 
@@ -75,7 +73,7 @@ class ChainsObservable(Observable):
         return {"counts": data.counts.numpy()}
 
     def accumulator(self, scene):
-        return ChainStats(scene.rows, scene.chain_factor, scene.geometry)
+        return ChainStats(scene.rows, scene.option("chain_factor"), scene.geometry)
 
 
 @functools.cache

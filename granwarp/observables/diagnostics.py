@@ -24,13 +24,9 @@ class DiagnosticsObservable(Observable):
     n_sums = 1          # sites that roll
     n_maxs = 1          # the largest site balance error
 
-    keys = ("diagnostics",)
-
-    def scene_fields(self, c, ctx):
-        return {"diagnostics": c.get("observables.diagnostics", True, bool, None, "true or false")}
-
-    def scene_dict(self, scene):
-        return {"diagnostics": scene.diagnostics}
+    scene_keys = {"diagnostics": (True, bool, None, "true or false")}
+    written = True
+    paper = True
 
     def data_type(self, T):
         return _data_type()

@@ -22,17 +22,13 @@ from .base import Observable
 class FloorObservable(Observable):
     name = "floor"
 
-    keys = ("floor",)
-
-    def scene_fields(self, c, ctx):
-        return {"floor": c.get("observables.floor", True, bool, None, "true or false")}
-
-    def scene_dict(self, scene):
-        return {"floor": scene.floor}
+    flag = "floor"
+    scene_keys = {"floor": (True, bool, None, "true or false")}
+    written = True
+    paper = True
 
     def figures(self):
         return [(fig_floor, ("floor_fx", "floor_fy", "x"))]
-    flag = "floor"
     measured = True
 
     def special_rows(self, params):

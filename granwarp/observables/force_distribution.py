@@ -68,19 +68,14 @@ def hist_edges() -> np.ndarray:
 class ForcesObservable(Observable):
     name = "forces"
 
-    keys = ("force_distribution", "tail_from")
-
-    def scene_fields(self, c, ctx):
-        return {"force_distribution": c.get("observables.force_distribution", False, bool, None, "true or false"),
-                "tail_from": c.get("observables.tail_from", 1.5, float, lambda v: math.isfinite(v) and 0 < v < 10,
-                                   "a number between 0 and 10")}
-
-    def scene_dict(self, scene):
-        return {"force_distribution": scene.force_distribution, "tail_from": scene.tail_from}
+    flag = "force_distribution"
+    scene_keys = {"force_distribution": (False, bool, None, "true or false"),
+                  "tail_from": (1.5, float, lambda v: math.isfinite(v) and 0 < v < 10, "a number between 0 and 10")}
+    written = True
+    paper = True
 
     def figures(self):
         return [(fig_pf, ("pf_linear", "pf_log", "depth"))]
-    flag = "forces"
     measured = True
     uses_depths = True
     n_sums = FORCE_SUMS
@@ -136,7 +131,7 @@ class ForcesObservable(Observable):
     def accumulator(self, scene):
         plan, params = scene.plan(), scene.params()
         return ForceStats(scene.measured_depths, [v_scale_for(plan, params, r) for r in params.depths],
-                          scene.tail_from, scene.weight if scene.weight_effect else 0.0)
+                          scene.option("tail_from"), scene.weight if scene.weight_effect else 0.0)
 
     def coords(self, acc, scene):
         lin, log = acc.LINEAR_EDGES, acc.LOG_EDGES

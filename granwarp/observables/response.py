@@ -28,7 +28,7 @@ from types import SimpleNamespace
 import numpy as np
 import warp as wp
 
-from ..core.plan import ERR_FORCE_SITE
+from ..core.plan import ERR_FORCE_SITE, slots_per_row
 from ..stats.exact import row_sums
 from ..stats.moments import Moments, VectorMoments, delta_method
 from ..stats.variables import Var, cf_attrs
@@ -40,11 +40,38 @@ EDGE_BAND = 0.4      # the outer band of the light cone |x - x0| <= t / 2 where 
 class ResponseObservable(Observable):
     name = "response"
     flag = "response"
+    needs = ("diagnostics",)     # its statistics read the rolling counts (whether rolling changed)
     measured = True
     uses_depths = True
+    section = "response"
+    section_keys = {
+        "forces": ((), list, lambda v: 1 <= len(v) <= 8 and all(
+            isinstance(f, (int, float)) and not isinstance(f, bool) and math.isfinite(f) and f > 0 for f in v),
+            "a list of 1 to 8 finite numbers > 0 (force magnitudes in units of W)"),
+        "angle_deg": (0.0, float, lambda v: math.isfinite(v) and -90 < v < 90,
+                      "a number of degrees strictly between -90 and 90 (from the vertical)"),
+        "depth": (1, int, lambda v: v >= 1, "an integer >= 1 (rows from the top)"),
+        "x": (0.0, float, lambda v: math.isfinite(v) and (2 * v) == int(2 * v), "a multiple of 0.5 (a site's x = k / 2)"),
+    }
+
+    def section_values(self, c, ctx):
+        problems = ctx.problems
+        got = super().section_values(c, ctx)
+        forces, angle, depth, x = (got[f"response.{k}"] for k in ("forces", "angle_deg", "depth", "x"))
+        if "response" in ctx.data and "forces" not in (ctx.data.get("response") or {}):
+            problems.append("response.forces: missing (a list of force magnitudes > 0, in units of W)")
+        if ctx.model == "q" and angle != 0.0:
+            problems.append("response.angle_deg: the q-model is scalar: only a vertical force (0)")
+        if forces and ctx.rows is not None:
+            problems += _placement_problems(ctx, depth, x)
+        return {**got, "response.forces": tuple(float(f) for f in forces)}
+
+    def section_dict(self, scene):
+        d = super().section_dict(scene)
+        return {**d, "forces": list(d["forces"])} if d["forces"] else {}
 
     def special_rows(self, params):
-        return set(params.depths) | {params.force_row}
+        return set(params.depths) | {params.option("force_row", -1)}
 
     def data_type(self, T):
         return _data_type(T)
@@ -81,8 +108,9 @@ class ResponseObservable(Observable):
 
     def allocate(self, b, used):
         d = _data_type(b.T)()
-        d.row, d.k = b.params.force_row, b.params.force_k
-        d.ux, d.uy = b.T(b.params.force_ux), b.T(b.params.force_uy)
+        opt = b.params.option
+        d.row, d.k = opt("force_row", -1), opt("force_k", 0)
+        d.ux, d.uy = b.T(opt("force_ux", 0.0)), b.T(opt("force_uy", 1.0))
         if used:
             if b.force_scale is None or len(b.force_scale) != b.P:
                 raise ValueError("a response plan needs force_scale, one per pile entry")
@@ -95,6 +123,35 @@ class ResponseObservable(Observable):
 
     def read(self, data, b):
         return {"V": data.V.numpy(), "Ax": data.Ax.numpy()}
+
+    def accumulator(self, scene):
+        cap0 = slots_per_row(scene.geometry, scene.rows, scene.layer_width)
+        opt = scene.option
+        return ResponseStats(opt("response.forces"), scene.measured_depths, opt("response.depth"), opt("response.x"),
+                             opt("response.angle_deg"), -cap0 if scene.geometry == "pile" else 0, 1)
+
+
+def _placement_problems(ctx, depth: int, x: float) -> list[str]:
+    """Where the force may act: above the bottom row and every measured depth, on a site of its row."""
+    problems = []
+    rows, is_layer, width = ctx.rows, ctx.geometry == "layer", ctx.layer_width
+    r = depth - 1
+    k = int(2 * x)
+    measured = ctx.depths or [rows]
+    if depth >= rows:
+        problems.append(f"response.depth: must be above the bottom row, in 1 .. {rows - 1}, got {depth}")
+    elif any(d <= depth for d in measured):
+        problems.append(f"observables.depths: the response is measured below its force: every depth must "
+                        f"exceed response.depth ({depth}), got {measured!r}")
+    if (k - r) % 2:
+        problems.append(f"response.x: row {depth} has sites at x = {'integers' if r % 2 == 0 else 'half-integers'}"
+                        f" (k = 2 x has the parity of depth - 1), got {x!r}")
+    elif is_layer and width >= 3 and not 0 <= k < 2 * width:
+        problems.append(f"response.x: must be in 0 .. {width - 0.5} (the layer's width), got {x!r}")
+    elif not is_layer and abs(k) > r:
+        problems.append(f"response.x: row {depth} of a pile has sites at |x| <= {r / 2:g} (its inner region, "
+                        f"which every pile has), got {x!r}")
+    return problems
 
 
 @functools.cache
@@ -163,8 +220,9 @@ class ResponseStats:
                 m.pad(2, before, after)
             self.k_lo -= before
 
-    def add(self, out, J: int) -> None:
+    def add(self, out) -> None:
         """out: a batch of (J + 1) x P entries, the unperturbed piles first, then each force's."""
+        J = len(self.forces)
         P = len(out.pile_ids) // (J + 1)
         cap = out.capacity
         D = len(self.depths)

@@ -25,22 +25,18 @@ from .base import Observable
 class StressObservable(Observable):
     name = "stress"
 
-    keys = ("stress", "window")
+    flag = "stress"
+    scene_keys = {"stress": (False, bool, None, "true or false"),
+                  "window": (20, int, lambda v: v >= 1, "an integer >= 1 (sites per window)")}
+    written = True
+    paper = True
 
-    def scene_fields(self, c, ctx):
-        stress = c.get("observables.stress", False, bool, None, "true or false")
-        if stress and ctx.model == "q":
-            ctx.problems.append("observables.stress: the q-model is scalar and has no stress tensor (use model = 'vector')")
-        window = c.get("observables.window", 20, int, lambda v: v >= 1, "an integer >= 1 (sites per window)")
-        return {"stress": stress, "window": window}
-
-    def scene_dict(self, scene):
-        return {"stress": scene.stress, "window": scene.window}
+    def refusal(self, model, geometry):
+        return "the q-model is scalar and has no stress tensor (use model = 'vector')" if model == "q" else None
 
     def figures(self):
         return [(fig_stress, ("sigma_xx", "sigma_yy", "sigma_xy", "stress_ratio", "window", "depth")),
                 (fig_mc, ("mc_ratio", "window", "depth"))]
-    flag = "stress"
     measured = True
     uses_depths = True
     segmented = True
@@ -90,9 +86,8 @@ class StressObservable(Observable):
 
         return SimpleNamespace(seg_bounds=seg_bounds, seg_sites=seg_sites, seg_of=seg_of, seg_add=seg_add)
 
-    @staticmethod
-    def windows(b):
-        n_win = max(1, b.params.window)
+    def windows(self, b):
+        n_win = max(1, self.option(b.params, "window"))
         if b.plan.geometry == "layer":
             return n_win, 0, b.params.layer_width // n_win + 2
         w0 = b.cap // (2 * n_win) + 2
@@ -109,7 +104,7 @@ class StressObservable(Observable):
         return {"sums": data.sums.numpy(), "w0": data.w0, "window": data.window}
 
     def accumulator(self, scene):
-        return StressStats(scene.measured_depths, scene.window)
+        return StressStats(scene.measured_depths, scene.option("window"))
 
     def coords(self, acc, scene):
         return {"depth": np.array(scene.measured_depths), "window": acc.x}

@@ -19,21 +19,19 @@ from .base import Observable
 class WidthsObservable(Observable):
     name = "widths"
 
-    keys = ("widths",)
+    flag = "widths"
+    scene_keys = {"widths": (True, bool, None, "true or false")}
+    written = True
+    paper = True
 
-    def scene_fields(self, c, ctx):
-        layer = ctx.geometry == "layer"
-        widths = c.get("observables.widths", not layer, bool, None, "true or false")
-        if widths and layer:
-            ctx.problems.append("observables.widths: only for geometry = 'pile' (a layer's rows have a fixed width)")
-        return {"widths": widths}
+    def refusal(self, model, geometry):
+        return "only for geometry = 'pile' (a layer's rows have a fixed width)" if geometry == "layer" else None
 
     def scene_dict(self, scene):
-        return {"widths": scene.widths} if scene.geometry == "pile" else {}
+        return super().scene_dict(scene) if scene.geometry == "pile" else {}
 
     def figures(self):
         return [(fig_lambda, ("lambda_row", "lambda", "alpha_deg"))]
-    flag = "widths"
 
     def accumulator(self, scene):
         return WidthStats(scene.rows, scene.theta_mean)

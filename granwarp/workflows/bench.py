@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import GranwarpError
+from ..observables import paper_observables
 from ..scene import parse_scene
 from .simulate import simulate
 
@@ -52,10 +53,12 @@ def parse_workload(wl: str) -> tuple[int, int]:
 
 
 def bench_scene(rows: int, runs: int, precision: str = "float64", backend: str = "cpu", observables: bool = False):
-    obs = "[observables]\nstress = true\nforce_distribution = true\nchains = true\n" if observables else \
-        "[observables]\nfloor = false\ndiagnostics = false\n"
-    return parse_scene(f'name = "bench"\nrows = {rows}\nruns = {runs}\nseed = 20261213\n'
-                       f'[run]\nprecision = "{precision}"\nbackend = "{backend}"\n' + obs)
+    """The benchmark's scene: with observables, every one of the paper's (the reproduction's); without,
+    none but the widths (which every kernel writes anyway)."""
+    s = parse_scene(f'name = "bench"\nrows = {rows}\nruns = {runs}\nseed = 20261213\n'
+                    f'[run]\nprecision = "{precision}"\nbackend = "{backend}"\n'
+                    '[observables]\nfloor = false\ndiagnostics = false\n')
+    return s.with_observables(**paper_observables(s.model, s.geometry)) if observables else s
 
 
 def load_peers(folder: str | Path | None = None):

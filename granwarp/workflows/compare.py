@@ -14,6 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..observables import paper_observables
 from ..scene import Scene
 from ..stats.variables import Var, cf_attrs
 from .fpa import fit_bcc, fit_osl, wedge_for_lattice, wedge_mc
@@ -24,10 +25,15 @@ _RENAME_DIMS = {"x": "q_x"}
 
 def comparison_scenes(scene: Scene) -> tuple[Scene, Scene]:
     """The scene as the vector model with the observables the comparison needs, and its q-model twin."""
-    pile = scene.geometry == "pile"
-    vec = replace(scene, model="vector", stress=pile, force_distribution=True, chains=True, widths=pile)
-    q = replace(vec, model="q", stress=False, name=f"{scene.name}-q")
+    vec = _paper_observables(replace(scene, model="vector"))
+    q = _paper_observables(replace(vec, model="q", name=f"{scene.name}-q"))
     return vec, q
+
+
+def _paper_observables(scene: Scene) -> Scene:
+    """The scene with every one of the paper's observables (Observable.paper) that its model and
+    geometry allow, the others as they were."""
+    return scene.with_observables(**paper_observables(scene.model, scene.geometry))
 
 
 def principal_angle_deg(sxx, syy, sxy) -> np.ndarray:
@@ -43,16 +49,16 @@ def compare(scene: Scene, progress=None) -> tuple[Result, Result, dict[str, Var]
     for name, var in q.variables().items():
         extra[f"q_{name}"] = Var(tuple(_RENAME_DIMS.get(d, d) for d in var.dims), var.data,
                                  {**var.attrs, "long_name": "q-model: " + var.attrs.get("long_name", name)})
-    coords = {"q_x": q.floor.x} if q.floor is not None else {}
+    coords = {"q_x": q.stats("floor").x} if q.stats("floor") is not None else {}
     attrs = {}
-    if vec.stress is not None and vec.widths is not None:
+    if vec.stats("stress") is not None and vec.stats("widths") is not None:
         v = vec.variables()
-        x = vec.stress.x
+        x = vec.stats("stress").x
         d = -1
         syy, sxx, sxy = v["sigma_yy"].data[d], v["sigma_xx"].data[d], v["sigma_xy"].data[d]
         alpha = math.radians(vec.alpha_deg)
         depth = vec_scene.measured_depths[d]
-        integral = float(np.nansum(syy) * vec_scene.window)
+        integral = float(np.nansum(syy) * vec_scene.option("window"))
         fyy, fxx, fxy = wedge_for_lattice(x, depth, vec_scene.theta_mean, alpha, integral)
         H = depth * math.tan(vec_scene.theta_mean) / 2
         W = ("window",)

@@ -1,24 +1,22 @@
 """`granwarp response`: every pile solved with and without a point force, the response at its depths.
 
 The observable (device hooks and accumulator) is observables/response.py; this is the workflow around it:
-the plan and parameters of a scene's [response], the run over the scene's piles, the file and the figure.
+the plan and parameters of a scene's [response] (a Hook on the ensemble runner), the file and the figure.
 """
 
 from __future__ import annotations
 
 import math
-import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..core import plotting
 from ..core.errors import GranwarpError
-from ..core.plan import slots_per_row
-from ..observables.response import ResponseStats
+from ..core.plan import only
+from ..engine.ensemble import Hook, run_ensemble
+from ..observables.response import ResponseObservable, ResponseStats
 from ..scene import Scene, load_scene
-from ..stats.exact import exact_device
 from ..stats.variables import Var, cf_attrs
 
 DEFAULT_RESPONSE_SCENE = "response-vector"
@@ -46,14 +44,32 @@ class ResponseResult:
         }
 
 
+class ResponseHook(Hook):
+    """The runner's batches for a scene's [response]: every pile as J + 1 entries (unperturbed, then one
+    per force), the response and what it needs the only observables on, and the force's row, site and
+    direction in the parameters, measured at every measured depth."""
+
+    def __init__(self, scene: Scene):
+        self.forces = np.concatenate([[0.0], scene.option("response.forces")])
+        self.copies = len(self.forces)
+
+    def plan(self, scene, plan):
+        return only(plan, {ResponseObservable.flag, *ResponseObservable.needs})
+
+    def params(self, scene, params):
+        phi = math.radians(scene.option("response.angle_deg"))
+        force = (("force_row", scene.option("response.depth") - 1), ("force_k", int(round(2 * scene.option("response.x")))),
+                 ("force_ux", math.sin(phi)), ("force_uy", math.cos(phi)))
+        return replace(params, depths=tuple(d - 1 for d in scene.measured_depths), options=params.options + force)
+
+    def batch_args(self, scene, piles):
+        return {"force_scale": np.repeat(self.forces, len(piles))}
+
+
 def response_plan(scene: Scene):
-    plan = replace(scene.plan(), response=True, diagnostics=True, floor=False, stress=False, forces=False,
-                   chains=False)
-    params = replace(scene.params(), depths=tuple(d - 1 for d in scene.measured_depths),
-                     force_row=scene.response_depth - 1, force_k=int(round(2 * scene.response_x)),
-                     force_ux=math.sin(math.radians(scene.response_angle_deg)),
-                     force_uy=math.cos(math.radians(scene.response_angle_deg)))
-    return plan, params
+    """The plan and parameters of a scene's response run."""
+    hook = ResponseHook(scene)
+    return hook.plan(scene, scene.plan()), hook.params(scene, scene.params())
 
 
 def simulate_response(scene: Scene | str | None = None, *, progress=None, workers: int | None = None,
@@ -61,55 +77,15 @@ def simulate_response(scene: Scene | str | None = None, *, progress=None, worker
     """Run a scene's [response]: every pile unperturbed and with each force, the response at its depths.
 
     progress(done, total) in pile-rows of the unperturbed piles; overrides as simulate's."""
-    from ..engine.batch import prepare, run_batch
-    from ..workflows.simulate import auto_batch, check_memory, device_for, workers_for
-
     if not isinstance(scene, Scene):
         scene = load_scene(scene or DEFAULT_RESPONSE_SCENE)
     if overrides:
         scene = scene.with_overrides(**overrides)
-    if not scene.response_forces:
+    if not scene.option("response.forces"):
         raise GranwarpError(f"scene {scene.name!r} has no [response] section (response.forces, angle_deg, depth, x)")
-    J = len(scene.response_forces)
-    device = device_for(scene.backend)
-    n_workers = workers_for(scene, device, workers)
-    check_memory(replace(scene, runs=scene.runs * (J + 1)), device, n_workers)
-    plan, params = response_plan(scene)
-    build = prepare(plan, device, scene.launch)
-    batch = max(1, auto_batch(scene, n_workers) // (J + 1)) if not scene.batch else scene.batch
-    ids = np.arange(scene.runs)
-    groups = [ids[i:i + batch] for i in range(0, len(ids), batch)]
-    scale = np.concatenate([[0.0], scene.response_forces])
-    cap0 = slots_per_row(scene.geometry, scene.rows, scene.layer_width)
-    stats = ResponseStats(scene.response_forces, scene.measured_depths, scene.response_depth, scene.response_x,
-                          scene.response_angle_deg, -cap0 if scene.geometry == "pile" else 0, 1)
-    done = 0
-
-    def run_group(g):
-        entries = np.tile(g, J + 1)
-        return run_batch(plan, params, entries, device=device, launch=scene.launch, capacity=scene.capacity or None,
-                         force_scale=np.repeat(scale, len(g)))
-
-    t0 = time.perf_counter()
-    sites = 0
-
-    def collect(out):
-        nonlocal done, sites
-        stats.add(out, J)
-        sites += int(out.widths.sum())
-        done += len(out.pile_ids) // (J + 1)
-        if progress:
-            progress(done * scene.rows, scene.runs * scene.rows)
-
-    with exact_device(device if device.startswith("cuda") else "cpu"):
-        if n_workers <= 1 or len(groups) <= 1:
-            for g in groups:
-                collect(run_group(g))
-        else:
-            with ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="granwarp-response") as pool:
-                for out in pool.map(run_group, groups):
-                    collect(out)
-    return ResponseResult(scene, stats, scene.runs, sites, time.perf_counter() - t0, device, build)
+    res = run_ensemble(scene, progress=progress, workers=workers, hook=ResponseHook(scene))
+    return ResponseResult(scene, res.stats("response"), res.n_piles, res.sites, res.wall_time, res.device,
+                          res.build_time)
 
 
 def write_response(path, result: ResponseResult, command_line: str | None = None):
@@ -120,10 +96,10 @@ def write_response(path, result: ResponseResult, command_line: str | None = None
               for name, (values, a) in result.coords().items()}
     attrs = provenance(result, command_line)
     attrs["title"] = f"granwarp response of scene {result.scene.name}"
-    attrs.update({"response_forces": np.asarray(result.scene.response_forces),
-                  "response_angle_deg": np.float64(result.scene.response_angle_deg),
-                  "response_depth": np.int64(result.scene.response_depth),
-                  "response_x": np.float64(result.scene.response_x)})
+    attrs.update({"response_forces": np.asarray(result.scene.option("response.forces")),
+                  "response_angle_deg": np.float64(result.scene.option("response.angle_deg")),
+                  "response_depth": np.int64(result.scene.option("response.depth")),
+                  "response_x": np.float64(result.scene.option("response.x"))})
     return write_datasets(path, coords, result.variables(), attrs)
 
 

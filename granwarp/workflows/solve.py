@@ -2,44 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from ..core.errors import GranwarpError
 from ..core.plan import Params, Plan
 from ..engine.batch import run_batch
+from ..engine.networks import RowForces, network_rows
 
-
-@dataclass(frozen=True)
-class RowForces:
-    """One solved row: sites k, their load (Ax, -V), bond forces f1, f2 and pushes R, L."""
-
-    k: np.ndarray
-    V: np.ndarray
-    Ax: np.ndarray
-    f1: np.ndarray
-    f2: np.ndarray
-    R: np.ndarray
-    L: np.ndarray
-    iterations: int = -1       # rollover fixpoint sweep pairs this row took (-1: not recorded)
-
-
-def network_rows(out, pile: int = 0, first_row: int = 0) -> list[RowForces]:
-    """Split a batch's full network (Plan.network) into the rows of one pile of the batch; the arrays
-    hold rows first_row, first_row + 1, ... (a part streamed during the run starts past 0)."""
-    rows = []
-    net = out.network
-    iters = out.data.get("diagnostics", {}).get("iterations")
-    for i in range(net["s0"].shape[1]):
-        n = int(out.widths[pile, i])
-        s = int(net["s0"][pile, i]) + np.arange(n)
-        rows.append(RowForces(
-            k=out.slot_k(s, first_row + i),
-            **{name: net[name][pile, i, :n].astype(np.float64) for name in ("V", "Ax", "f1", "f2", "R", "L")},
-            iterations=int(iters[pile, first_row + i]) if iters is not None and iters.shape[1] > first_row + i else -1,
-        ))
-    return rows
+__all__ = ["RowForces", "network_rows", "solve_pile"]
 
 
 def solve_pile(
@@ -73,8 +43,8 @@ def solve_pile(
         raise GranwarpError(f"weight must be a finite number > 0, got {weight!r}")
     if tolerance is None:
         tolerance = 1e-12 if precision == "float64" else 1e-5
-    plan = Plan(field="array", precision=precision, rollover=rollover, widths=True, floor=False,
-                diagnostics=True, network=True)
+    plan = Plan(field="array", precision=precision, rollover=rollover, observables={"widths", "diagnostics"},
+                network=True)
     params = Params(rows=M, weight=float(weight), tolerance=float(tolerance), max_iterations=int(max_iterations))
     out = run_batch(plan, params, np.array([0]), device=device, capacity=K + 1, field=(t1, t2))
     return network_rows(out)

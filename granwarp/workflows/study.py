@@ -32,19 +32,19 @@ def scalar(result: Result, name: str) -> tuple[float, float]:
     """(value, standard error) of a scalar observable; see the module docstring."""
     s = result.scene
     if name == "lambda":
-        if result.widths is None:
+        if result.stats("widths") is None:
             raise GranwarpError("observable 'lambda' needs observables.widths (a pile)")
-        return result.widths.lambda_
+        return result.stats("widths").lambda_
     if name in ("sigma_yy", "mc_outer"):
-        if result.stress is None:
+        st = result.stats("stress")
+        if st is None:
             raise GranwarpError(f"observable {name!r} needs observables.stress = true")
-        st = result.stress
         depth = s.measured_depths[-1]
         x = st.x
         m = st.m.mean()[-1]
         cov = st.m.cov_of_mean()[-1]
         if name == "sigma_yy":
-            sel = np.abs(x) <= depth / 2 - s.window
+            sel = np.abs(x) <= depth / 2 - s.option("window")
             if not sel.any():
                 raise GranwarpError("observable 'sigma_yy': no window lies inside the inner region")
             # the mean over windows is linear in the window means: its variance sums their covariances
@@ -52,17 +52,18 @@ def scalar(result: Result, name: str) -> tuple[float, float]:
             vals, var = m[sel, 1], np.diagonal(cov[sel], axis1=-2, axis2=-1)[:, 1]
             return float(vals.mean()), float(math.sqrt(var.sum()) / sel.sum())
         mc, mc_se = st.mc()
-        sel = (np.abs(x) >= depth / 2 + s.window) & np.isfinite(mc[-1])
+        sel = (np.abs(x) >= depth / 2 + s.option("window")) & np.isfinite(mc[-1])
         if not sel.any():
             raise GranwarpError("observable 'mc_outer': no window lies in the outer region")
         return float(mc[-1][sel].mean()), float(math.sqrt(np.sum(mc_se[-1][sel] ** 2)) / sel.sum())
     if name in ("tail_slope", "v_mean"):
-        if result.forces is None:
+        forces = result.stats("forces")
+        if forces is None:
             raise GranwarpError(f"observable {name!r} needs observables.force_distribution = true")
         if name == "tail_slope":
-            sl, se, _ = result.forces.tail_slope()
+            sl, se, _ = forces.tail_slope()
             return float(sl[-1]), float(se[-1])
-        m, se = result.forces.mean_v()
+        m, se = forces.mean_v()
         return float(m[-1]), float(se[-1])
     raise GranwarpError(f"--observable: {name!r} is not one of {', '.join(OBSERVABLES)}")
 
@@ -191,8 +192,8 @@ def accuracy_study(scene: Scene, sizes=(8, 16, 32, 64), tolerances=(1e-12, 1e-9,
     prec = {"piles": n_prec, "speedup": f64.wall_time / f32.wall_time,
             "bond_force_deviation": bond, "rows_alike": same_rows,
             "rows_compared": sum(len(v) for v in f64.networks.values()),
-            "floor_balance_float32": f32.floor.balance_max if f32.floor else float("nan"),
-            "floor_balance_float64": f64.floor.balance_max if f64.floor else float("nan")}
+            "floor_balance_float32": f32.stats("floor").balance_max if f32.stats("floor") else float("nan"),
+            "floor_balance_float64": f64.stats("floor").balance_max if f64.stats("floor") else float("nan")}
     for name in names:
         a, c = scalar(f64, name)[0], scalar(f32, name)[0]
         prec[name] = abs(c - a) / abs(a) if a else float("nan")
@@ -204,7 +205,7 @@ def accuracy_study(scene: Scene, sizes=(8, 16, 32, 64), tolerances=(1e-12, 1e-9,
     for tol in sorted(tolerances):
         s = replace(base, tolerance=float(tol))
         res = simulate(s, piles=range(n_tol), workers=1)
-        d = res.diagnostics
+        d = res.stats("diagnostics")
         entry = {"tolerance": float(tol), "seconds": res.wall_time,
                  "iterations_mean": float(d.iters.mean().mean()) if d else float("nan")}
         if ref is None:
@@ -228,7 +229,7 @@ def accuracy_study(scene: Scene, sizes=(8, 16, 32, 64), tolerances=(1e-12, 1e-9,
                 entry[name] = scalar(res, name)
             except GranwarpError:
                 pass
-        if "mc_outer" in entry and res.widths is not None:
+        if "mc_outer" in entry and res.stats("widths") is not None:
             s2 = math.sin(math.radians(res.alpha_deg)) ** 2
             entry["mc_excess"] = (entry["mc_outer"][0] - s2, entry["mc_outer"][1])
         depth_rows.append(entry)

@@ -14,7 +14,7 @@ out = {"scene": "pile-400", "piles": "16..271", "command": "python tests/data/me
        "tail_slope": float(v["tail_slope"].data[-1]), "tail_slope_se": float(v["tail_slope_se"].data[-1]),
        "alpha_deg": float(v["alpha_deg"].data), "alpha_deg_se": float(v["alpha_deg_se"].data),
        "lambda": float(v["lambda"].data), "lambda_se": float(v["lambda_se"].data)}
-x = res.stress.x; M = 400
+x = res.stats("stress").x; M = 400
 syy, se = v["sigma_yy"].data[-1], v["sigma_yy_se"].data[-1]
 for q in (0.8, 1.0):
     m = np.abs(x) <= (q * M / 2 if q < 1 else M / 2 - 20)

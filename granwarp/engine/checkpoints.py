@@ -1,0 +1,126 @@
+"""Checkpoints of an ensemble: finished shards of piles saved atomically, each folder owned by one run.
+
+A folder holds a fingerprint of what decides the result (the scene less where its outputs go, and the
+shard layout) and one pickled result per finished shard. The same run started again loads them and
+solves only the rest; another run's folder, or a damaged fingerprint, is refused with the folder named.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import pickle
+import shutil
+from pathlib import Path
+
+from ..core.errors import GranwarpError
+from ..core.files import atomic_path
+from ..scene import Scene, result_key, scene_to_toml
+
+# the format of the pickled accumulators: checkpoints of another format are refused, not half-read
+ACCUMULATOR_FORMAT = 2      # 2: exact sums (exact.ExactSum)
+
+
+def fingerprint(scene: Scene, ranges) -> str:
+    # what decides the result (not where it is written, nor how output.dir is spelled), and the layout
+    text = result_key(scene) + json.dumps(ranges) + f"|format={ACCUMULATOR_FORMAT}"
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def local_fingerprint(scene: Scene, size: int) -> str:
+    # not runs: a later run may add piles
+    text = result_key(scene, runs=False) + f"|shard={size}|format={ACCUMULATOR_FORMAT}"
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def claim_folder(folder: Path, key: str, payload: dict, mismatch: str) -> None:
+    """A checkpoint folder belongs to one fingerprint: refuse another's, or a damaged fingerprint, with
+    the folder named; claim a new folder."""
+    meta = folder / "fingerprint.json"
+    if meta.exists():
+        try:
+            have = json.loads(meta.read_text())["fingerprint"]
+        except (ValueError, KeyError, TypeError):
+            raise GranwarpError(f"{meta}: not a granwarp checkpoint fingerprint (empty or damaged); "
+                                f"remove {folder} to start over") from None
+        if have != key:
+            raise GranwarpError(f"{folder}: {mismatch} (fingerprint {have}, this run {key}); remove the folder "
+                                f"to start over, or run the scene that made them")
+    else:
+        folder.mkdir(parents=True, exist_ok=True)
+        with atomic_path(meta) as tmp:
+            tmp.write_text(json.dumps({"fingerprint": key, **payload}))
+
+
+def _load(path: Path):
+    if not path.exists():
+        return None
+    try:
+        with open(path, "rb") as f:
+            return pickle.load(f)
+    except Exception:   # a damaged (truncated) shard is solved again
+        return None
+
+
+def _save(path: Path, payload) -> None:
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            pickle.dump(payload, f, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+class Checkpoints:
+    """A fixed shard layout's checkpoints (the Ray path): shard i as shard-<i>.pkl."""
+
+    def __init__(self, folder: Path, scene: Scene, ranges):
+        self.folder = Path(folder)
+        self.key = fingerprint(scene, ranges)
+        claim_folder(self.folder, self.key, {"scene_toml": scene_to_toml(scene), "shards": ranges},
+                     "these checkpoints were made for a different scene or shard layout, or by an older granwarp")
+
+    def path(self, i: int) -> Path:
+        return self.folder / f"shard-{i:05d}.pkl"
+
+    def load(self, i: int):
+        return _load(self.path(i))
+
+    def save(self, i: int, payload) -> None:
+        _save(self.path(i), payload)
+
+    def remove(self) -> None:
+        shutil.rmtree(self.folder, ignore_errors=True)
+        try:
+            self.folder.parent.rmdir()   # <scene>.shards, once its last run is gone
+        except OSError:
+            pass
+
+
+class PileCheckpoints:
+    """A plain run's checkpoints: shards of `size` consecutive piles, each saved once solved and named
+    by its pile range, under <output.dir>/<scene>.shards/local/. The fingerprint leaves out `runs`, so
+    the same scene run again with more piles reuses every finished shard."""
+
+    def __init__(self, folder: Path, scene: Scene, size: int):
+        self.folder = Path(folder)
+        self.size = size
+        self.key = local_fingerprint(scene, size)
+        claim_folder(self.folder, self.key, {"shard_piles": size, "scene_toml": scene_to_toml(scene)},
+                     "these checkpoints were made for a different scene (or another --shard-piles, or by an older granwarp)")
+
+    def path(self, lo: int, hi: int) -> Path:
+        return self.folder / f"piles-{lo:08d}-{hi:08d}.pkl"
+
+    def load(self, lo: int, hi: int, scene: Scene):
+        res = _load(self.path(lo, hi))
+        if res is not None:
+            res.scene = scene
+        return res
+
+    def save(self, lo: int, hi: int, res) -> None:
+        _save(self.path(lo, hi), res)
+
+    def finished(self) -> list[tuple[int, int]]:
+        out = []
+        for p in sorted(self.folder.glob("piles-*-*.pkl")):
+            lo, hi = (int(x) for x in p.stem.split("-")[1:])
+            out.append((lo, hi))
+        return out

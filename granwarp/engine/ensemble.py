@@ -1,0 +1,373 @@
+"""The ensemble runner: a scene's piles in batches on worker threads, merged into one Result.
+
+Every way granwarp runs an ensemble goes through here: `simulate`, the response to a point force, the
+accuracy study and the comparison (through simulate), the checkpointed run (`run_checkpointed`, shards
+saved as they finish) and the Ray path (engine/ray.py, whose tasks run `run_ensemble` on their shards).
+The runner owns the batches, the worker threads, progress, interrupts, networks and recordings, and
+the merge; a workflow that needs other kernels or batches passes a `Hook` (its plan and parameters,
+and what each batch is given) instead of a loop of its own.
+
+Accumulators hold exact sums over piles (stats/exact.py) and batches are merged in batch order, so a
+result does not depend on the batch size, the number of workers or the shard layout.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..core.errors import GranwarpError
+from ..core.plan import Params, Plan, slots_per_row
+from ..core.runtime import init_warp
+from ..observables import REGISTRY
+from ..scene import Scene
+from ..stats.exact import exact_device
+from ..stats.variables import Var
+from .batch import BatchOutput, prepare, run_batch
+from .checkpoints import PileCheckpoints
+from .networks import RowForces, network_rows
+
+
+@dataclass
+class Result:
+    """What a run gives back: the scene, merged accumulators, and (on request) full networks."""
+
+    scene: Scene
+    n_piles: int
+    sites: int                                # site solves, buttresses included
+    wall_time: float
+    device: str
+    observables: dict = field(default_factory=dict)     # observable name -> its accumulator
+    networks: dict[int, list[RowForces]] = field(default_factory=dict)   # pile index -> rows
+    build_time: float = 0.0                   # seconds spent building kernels (not in wall_time)
+
+    def stats(self, name: str):
+        """The accumulator of observable `name` (Observable.name), or None where the run did not have it."""
+        return self.observables.get(name)
+
+    @property
+    def lambda_(self) -> float:
+        w = self.stats("widths")
+        return w.lambda_[0] if w else math.nan
+
+    @property
+    def alpha_deg(self) -> float:
+        w = self.stats("widths")
+        return w.alpha_deg[0] if w else math.nan
+
+    @property
+    def sites_per_second(self) -> float:
+        return self.sites / self.wall_time if self.wall_time > 0 else math.nan
+
+    def variables(self) -> dict[str, Var]:
+        out: dict[str, Var] = {}
+        for acc in self.observables.values():
+            out.update(acc.variables())
+        return out
+
+    def merge(self, other: "Result") -> "Result":
+        """Combine two results of the same scene over disjoint piles."""
+        if other.scene != self.scene:
+            raise GranwarpError("can only merge results of the same scene")
+        obs = {k: v.merge(other.observables[k]) for k, v in self.observables.items()}
+        return Result(self.scene, self.n_piles + other.n_piles, self.sites + other.sites,
+                      self.wall_time + other.wall_time, self.device, obs, {**self.networks, **other.networks},
+                      self.build_time + other.build_time)
+
+
+class Hook:
+    """What a workflow changes in the runner's batches (the default changes nothing): the plan and
+    parameters the kernels get, how many entries each pile has in a batch (every entry a solution of
+    the same pile, on the same random field) and the per-entry arguments of run_batch."""
+
+    copies: int = 1
+
+    def plan(self, scene: Scene, plan: Plan) -> Plan:
+        return plan
+
+    def params(self, scene: Scene, params: Params) -> Params:
+        return params
+
+    def batch_args(self, scene: Scene, piles: np.ndarray) -> dict:
+        return {}
+
+
+PLAIN = Hook()
+
+
+# ---- batches, memory, workers, device --------------------------------------------------------------
+
+def _per_pile_bytes(scene: Scene) -> int:
+    width = slots_per_row(scene.geometry, scene.rows, scene.layer_width)
+    per_pile = width * 8 * (4 + 8) + scene.rows * 12
+    if scene.backend == "cuda":
+        per_pile += width * 8 * 2 + scene.rows * 8  # the block strategy's row forces, per-row outputs
+    return per_pile
+
+
+def auto_batch(scene: Scene, workers: int = 1) -> int:
+    """Piles per launch: enough to amortise a launch, few enough to bound memory (~256 MiB of buffers),
+    and on the CPU small enough that every worker gets batches."""
+    if scene.batch:
+        return scene.batch
+    per_pile = _per_pile_bytes(scene)
+    if scene.backend == "cuda":
+        return int(max(1, min(scene.runs, (8 << 30) // per_pile, 4096)))
+    share = -(-scene.runs // max(1, workers))    # ceil(runs / workers)
+    return int(max(1, min(share, (256 << 20) // per_pile, 8)))
+
+
+def memory_needed(scene: Scene, n_workers: int) -> int:
+    """Bytes a run holds at once, roughly: the row buffers of the batches in flight (auto_batch's
+    per-pile estimate), their per-row outputs, and the accumulators (per row and per floor slot)."""
+    width = slots_per_row(scene.geometry, scene.rows, scene.layer_width)
+    per_pile = _per_pile_bytes(scene)
+    batch = auto_batch(scene, n_workers)
+    in_flight = batch * (n_workers if scene.backend == "cpu" else 1)
+    outputs = in_flight * scene.rows * (4 * 3 + 8 * 2)
+    accumulators = scene.rows * 8 * 12 + width * 8 * 12
+    pile_lists = scene.runs * 8 * 3          # the pile indices and their batches, as int64 arrays
+    return int(in_flight * per_pile + outputs + accumulators + pile_lists)
+
+
+def memory_available(device: str) -> int | None:
+    """Bytes free for a run: the host's MemAvailable, or the CUDA device's free memory."""
+    if device != "cpu":
+        import warp as wp
+
+        try:
+            return int(wp.get_device(device).free_memory)
+        except Exception:
+            return None
+    try:
+        for line in open("/proc/meminfo"):
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
+def check_memory(scene: Scene, device: str, n_workers: int) -> None:
+    need, have = memory_needed(scene, n_workers), memory_available(device)
+    if have is not None and need > 0.8 * have:
+        where = "on the GPU" if device != "cpu" else "on this machine"
+        raise GranwarpError(
+            f"this run needs about {need / 2**30:.1f} GiB of memory ({scene.rows} rows, rows up to "
+            f"{slots_per_row(scene.geometry, scene.rows, scene.layer_width):,} slots wide, "
+            f"{auto_batch(scene, n_workers)} piles per batch x {n_workers} worker(s), {scene.runs:,} piles); "
+            f"{have / 2**30:.1f} GiB are "
+            f"available {where}. Use fewer rows or piles, or a smaller run.batch")
+
+
+def workers_for(scene: Scene, device: str, workers: int | None) -> int:
+    # Warp's cooperative CPU blocks (the block strategy on the CPU) are not safe to launch from two
+    # threads at once: that strategy runs on one worker here (it is for checking the CUDA kernel)
+    if device != "cpu" or scene.resolved_strategy == "block":
+        return 1
+    n = workers if workers is not None else scene.workers
+    return n if n > 0 else (os.cpu_count() or 1)
+
+
+def device_for(backend: str) -> str:
+    init_warp()
+    import warp as wp
+
+    if backend == "cuda":
+        if not wp.is_cuda_available():
+            raise GranwarpError("run.backend = 'cuda' but no CUDA device is available here (use 'cpu')")
+        return "cuda:0"
+    return "cpu"
+
+
+def accumulators(scene: Scene, plan: Plan) -> dict:
+    """The accumulator of every observable the plan builds in, in registry order."""
+    acc = {}
+    for o in REGISTRY:
+        if o.enabled(plan):
+            a = o.accumulator(scene)
+            if a is not None:
+                acc[o.name] = a
+    return acc
+
+
+# ---- the run -----------------------------------------------------------------------------------
+
+def _pile_ids(scene: Scene, piles) -> np.ndarray:
+    ids = np.arange(scene.runs) if piles is None else np.asarray(list(piles), dtype=np.int64)
+    if ids.ndim != 1 or len(ids) == 0 or ids.min() < 0 or ids.max() >= 2**31:
+        raise GranwarpError("piles must be a non-empty list of pile indices in 0 .. 2**31 - 1")
+    return ids
+
+
+def run_ensemble(
+    scene: Scene,
+    *,
+    piles: np.ndarray | list[int] | range | None = None,
+    networks: int | list[int] = 0,
+    progress: Callable[[int, int], None] | None = None,
+    recorder=None,
+    workers: int | None = None,
+    hook: Hook = PLAIN,
+) -> Result:
+    """Run a scene's piles and return their merged observables (see granwarp.simulate for the
+    arguments); `hook` changes the kernels' plan and parameters and what each batch is given."""
+    device = device_for(scene.backend)
+    n_workers = workers_for(scene, device, workers)
+    # before the pile list exists: 10**9 piles are 8 GB of indices alone
+    n = scene.runs if piles is None else max(1, len(piles))
+    check_memory(scene if (piles is None and hook.copies == 1) else replace(scene, runs=n * hook.copies),
+                 device, n_workers)
+    ids = _pile_ids(scene, piles)
+    if isinstance(networks, int):
+        networks = max(networks, scene.network_piles)
+    keep = set(ids[:networks].tolist()) if isinstance(networks, int) else set(networks)
+    recorded = set(recorder.piles) if recorder is not None else set()
+    if recorded - set(ids.tolist()):
+        raise GranwarpError(f"recorded piles {sorted(recorded - set(ids.tolist()))} are not in this run")
+    if (keep or recorded) and hook.copies != 1:
+        raise GranwarpError("networks and recordings are of plain runs (one solution per pile)")
+    plan = hook.plan(scene, scene.plan())
+    params = hook.params(scene, scene.params())
+    acc = accumulators(scene, plan)
+    batch = auto_batch(scene, n_workers)
+    if hook.copies > 1 and not scene.batch:
+        batch = max(1, batch // hook.copies)
+    net_piles = keep | recorded
+    build_time = prepare(plan, device, scene.launch)
+    if net_piles:
+        build_time += prepare(replace(plan, network=True), device, scene.launch)
+    t0 = time.perf_counter()
+    net_group = np.array([p for p in ids.tolist() if p in net_piles], dtype=np.int64)
+    groups = [net_group] if len(net_group) else []
+    rest = ids[~np.isin(ids, net_group)]
+    groups += [rest[i:i + batch] for i in range(0, len(rest), batch)]
+    run = _Runner(scene, plan, params, hook, device, len(ids), progress, net_group, keep, recorder)
+    with exact_device(device if device.startswith("cuda") else "cpu"):
+        _run_groups(groups, run.group, lambda out: run.collect(out, acc), n_workers)
+    wall = time.perf_counter() - t0
+    return Result(scene, len(ids), run.sites, wall, device, acc, run.nets, build_time)
+
+
+class _Runner:
+    """One run's batches: what each is launched with, its progress and networks, and their collection."""
+
+    def __init__(self, scene, plan, params, hook, device, n_piles, progress, net_group, keep, recorder):
+        self.scene, self.plan, self.params, self.hook, self.device = scene, plan, params, hook, device
+        self.progress, self.net_group, self.keep, self.recorder = progress, net_group, keep, recorder
+        self.total = n_piles * scene.rows
+        self.done = 0
+        self.chunk = max(1, scene.rows // 20) if progress else None
+        self.lock = threading.Lock()
+        self.nets: dict[int, list[RowForces]] = {}
+        self.sites = 0
+
+    def stream(self, r0: int, r1: int, part: BatchOutput) -> None:
+        # a batch whose row buffers had to grow is rerun from row 0: its rows repeat, identical
+        for i, pid in enumerate(self.net_group.tolist()):
+            rows = network_rows(part, i, first_row=r0)
+            if pid in self.keep:
+                have = self.nets.setdefault(pid, [])
+                have.extend(rows[max(0, len(have) - r0):])
+            if self.recorder is not None and pid in self.recorder.piles:
+                self.recorder.rows(pid, r0, rows)
+
+    def group(self, gi: int, group: np.ndarray) -> BatchOutput:
+        scene = self.scene
+        want_net = gi == 0 and len(self.net_group) > 0
+        gplan = replace(self.plan, network=True) if want_net else self.plan
+        gchunk = self.chunk
+        if want_net:
+            # stream the network in chunks small enough to bound its buffers (~256 MiB)
+            per_row = len(group) * slots_per_row(scene.geometry, scene.rows, scene.layer_width) * 6 * 8
+            gchunk = max(1, min(self.chunk or scene.rows, (256 << 20) // per_row))
+
+        def on_rows(r: int, n=len(group)) -> None:
+            with self.lock:
+                self.done += r * n
+                self.progress(self.done, self.total)
+
+        entries = np.tile(group, self.hook.copies) if self.hook.copies > 1 else group
+        return run_batch(
+            gplan, self.params, entries, device=self.device, launch=scene.launch,
+            capacity=scene.capacity or None, chunk_rows=gchunk,
+            on_rows=on_rows if self.progress else None, on_network_rows=self.stream if want_net else None,
+            **self.hook.batch_args(scene, group),
+        )
+
+    def collect(self, out: BatchOutput, acc: dict) -> None:
+        self.sites += int(out.widths.sum())
+        for a in acc.values():
+            a.add(out)
+
+
+def _run_groups(groups, run_group, collect, n_workers) -> None:
+    if n_workers <= 1 or len(groups) <= 1:
+        for gi, group in enumerate(groups):
+            collect(run_group(gi, group))
+    else:
+        # Warp releases the GIL during a CPU launch, so batches run in parallel on threads; outputs are
+        # merged in batch order, so the result does not depend on the number of workers
+        with ThreadPoolExecutor(max_workers=n_workers, thread_name_prefix="granwarp") as pool:
+            futures = [pool.submit(run_group, gi, g) for gi, g in enumerate(groups)]
+            try:
+                for f in futures:
+                    collect(f.result())
+            except BaseException:
+                for f in futures:
+                    f.cancel()
+                raise
+
+
+# ---- checkpointed runs in one process -----------------------------------------------------------
+
+def default_shard_piles(scene: Scene) -> int:
+    workers = workers_for(scene, "cuda" if scene.backend == "cuda" else "cpu", None)
+    return max(1, auto_batch(scene, workers) * workers)
+
+
+def run_checkpointed(scene: Scene, *, folder: Path | None = None, shard_piles: int | None = None,
+                     progress=None, log=print, hook: Hook = PLAIN):
+    """Run a scene in one process, shard by shard, saving each finished shard (PileCheckpoints); an
+    interrupted run started again resumes from the finished shards. Returns (Result, checkpoints,
+    number of shards that were loaded rather than solved). The merged result is the same as a run
+    over the same shards without checkpoints."""
+    size = shard_piles or default_shard_piles(scene)
+    if size < 1:
+        raise GranwarpError(f"--shard-piles: must be >= 1, got {size}")
+    folder = folder or Path(scene.output_dir) / f"{scene.name}.shards" / "local"
+    ck = PileCheckpoints(folder, scene, size)
+    ranges = [(a, min(a + size, scene.runs)) for a in range(0, scene.runs, size)]
+    keep = list(range(min(scene.network_piles, scene.runs)))
+    total, loaded, t0 = None, 0, time.perf_counter()
+    for i, (lo, hi) in enumerate(ranges):
+        res = ck.load(lo, hi, scene)
+        if res is not None:
+            loaded += 1
+        else:
+            tick = None
+            if progress is not None:
+                tick = lambda done, _n, lo=lo: progress(lo * scene.rows + done, scene.runs * scene.rows)  # noqa: E731
+            res = run_ensemble(scene, piles=range(lo, hi), networks=[p for p in keep if lo <= p < hi],
+                               progress=tick, hook=hook)
+            ck.save(lo, hi, res)
+            log(f"shard {i + 1}/{len(ranges)} (piles {lo}..{hi - 1}) saved, {time.perf_counter() - t0:.0f} s")
+        if progress is not None:
+            progress(hi * scene.rows, scene.runs * scene.rows)
+        total = res if total is None else total.merge(res)
+    return total, ck, loaded
+
+
+def run_shard(scene: Scene, lo: int, hi: int, hook: Hook = PLAIN) -> Result:
+    """Piles lo .. hi - 1 of a scene on one worker (a Ray task: Ray runs the shards in parallel). The
+    scene's network_piles are its first piles, not each shard's first: a shard keeps those it holds."""
+    keep = [p for p in range(min(scene.network_piles, scene.runs)) if lo <= p < hi]
+    return run_ensemble(scene, piles=range(lo, hi), networks=keep, workers=1, hook=hook)
