@@ -103,15 +103,12 @@ def _mapping(P, BD: int):
         barrier_max(zero)
         return zero, zero, int(1)
 
-    @wp.func
-    def lead(lane: int) -> bool:
-        return lane == 0
 
     @wp.func
     def barrier():
         barrier_max(zero)
 
-    return make_fixpoint(P, residual, sweep, lead, barrier)
+    return make_fixpoint(P, residual, sweep, barrier)
 
 
 def _bonds_down(P, plan, BD: int):

@@ -2,13 +2,12 @@
 
 Until the row is solved: take the SPEC residual of the row; if it is within tolerance, an open end that
 still pushes outward above tolerance gets a buttress site and the row is solved again; otherwise sweep.
-`make_fixpoint(P, residual, sweep, lead, barrier)` builds the loop from a strategy's mapping (P:
-row_step.row_phases):
+`make_fixpoint(P, residual, sweep, barrier)` builds the loop from a strategy's mapping (P:
+row_step.row_phases); lane 0 of a pile writes its shared values (errors, a buttress site):
 
 - residual(p, lane, s0, n, cur, full, loc, chk, st) -> (residual, nonfinite): the row's residual, reduced
   over the pile's threads; full = 0 lets a strategy reuse (loc, chk), what its last sweep measured;
 - sweep(p, lane, s0, n, cur, st) -> (loc, chk, full): one sweep pair over the row;
-- lead(lane): whether this thread writes a pile's shared values (errors, a buttress site);
 - barrier(): all threads of a pile meet (the thread strategy: nothing to do).
 """
 
@@ -17,7 +16,7 @@ import warp as wp
 from ..core.plan import ERR_NONFINITE, ERR_NOT_CONVERGED
 
 
-def make_fixpoint(P, residual, sweep, lead, barrier):
+def make_fixpoint(P, residual, sweep, barrier):
     T, zero, periodic, rs, fail = P.T, P.zero, P.periodic, P.rs, P.fail
 
     @wp.func
@@ -37,7 +36,7 @@ def make_fixpoint(P, residual, sweep, lead, barrier):
             if bad != 0:
                 status = 2
                 ok = 0
-                if lead(lane):
+                if lane == 0:
                     fail(st, p, r, ERR_NONFINITE)
             elif res <= tolv:
                 rel_res = wp.float64(res / vmax)
@@ -48,10 +47,10 @@ def make_fixpoint(P, residual, sweep, lead, barrier):
                     if code != 0:
                         status = 2
                         ok = 0
-                        if lead(lane):
+                        if lane == 0:
                             fail(st, p, r, code)
                     elif grow != 0:
-                        if lead(lane):
+                        if lane == 0:
                             rs.add_site(p, cur, sb, W, a1, a2, st)
                         n = n + 1
                         if grow < 0:
@@ -62,7 +61,7 @@ def make_fixpoint(P, residual, sweep, lead, barrier):
             elif iters >= m.max_iter:
                 status = 2
                 ok = 0
-                if lead(lane):
+                if lane == 0:
                     fail(st, p, r, ERR_NOT_CONVERGED)
                     st.err_value[p] = wp.float64(res / vmax)
             else:
@@ -70,7 +69,7 @@ def make_fixpoint(P, residual, sweep, lead, barrier):
                 iters = iters + 1
         if wp.static(not periodic):
             # what is left of an outward push at an open end is round-off: the bonds carry it
-            if ok == 1 and lead(lane):
+            if ok == 1 and lane == 0:
                 st.R[p, s0 + n - 1] = zero
                 st.L[p, s0] = zero
         barrier()

@@ -32,25 +32,20 @@ def _neighbours(T, periodic: bool):
     @wp.func
     def push_left_of(p: int, t: int, s0: int, n: int, R: wp.array2d(dtype=T)) -> T:
         # R of the site left of contact t's left site (0 where there is none)
-        if t < 0:
+        if wp.static(periodic):
+            return R[p, s0 + left_of(t, n)]
+        if t < 1:
             return zero
-        am = left_of(t, n)
-        if am < 0:
-            return zero
-        return R[p, s0 + am]
+        return R[p, s0 + t - 1]
 
     @wp.func
     def push_right_of(p: int, t: int, s0: int, n: int, L: wp.array2d(dtype=T)) -> T:
         # L of the site right of contact t's right site (0 where there is none)
-        b = t + 1
         if wp.static(periodic):
-            b = (t + 1) % n
-        if b >= n:
+            return L[p, s0 + right_of((t + 1) % n, n)]
+        if t + 2 >= n:
             return zero
-        bp = right_of(b, n)
-        if bp < 0:
-            return zero
-        return L[p, s0 + bp]
+        return L[p, s0 + t + 2]
 
     return push_left_of, push_right_of
 
@@ -162,12 +157,14 @@ def _residual(T, periodic: bool):
     ) -> T:
         # Gx_j = Ax_j + R_{j-1} - L_{j+1}
         g = Ax[p, base + s0 + j]
-        jl = left_of(j, n)
-        if jl >= 0:
-            g = g + R[p, s0 + jl]
-        jr = right_of(j, n)
-        if jr >= 0:
-            g = g - L[p, s0 + jr]
+        if wp.static(periodic):
+            g = g + R[p, s0 + left_of(j, n)]
+            g = g - L[p, s0 + right_of(j, n)]
+        else:
+            if j > 0:
+                g = g + R[p, s0 + j - 1]
+            if j + 1 < n:
+                g = g - L[p, s0 + j + 1]
         return g
 
     @wp.func

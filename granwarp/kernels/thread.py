@@ -58,15 +58,12 @@ def _mapping(P):
             full = 0
         return loc, chk, full
 
-    @wp.func
-    def lead(lane: int) -> bool:
-        return True
 
     @wp.func
     def barrier():
         pass
 
-    return make_fixpoint(P, residual, sweep, lead, barrier)
+    return make_fixpoint(P, residual, sweep, barrier)
 
 
 def _bonds_down(P, plan):
