@@ -438,17 +438,17 @@ def response(
 
     s = _load_or_fail(scene or DEFAULT_RESPONSE_SCENE, runs=runs, rows=rows, seed=seed, backend=backend,
                       output_dir=str(out) if out is not None else None)
-    if not s.option("response.forces"):
+    forces = s.option("response.forces")
+    if not forces:
         _fail(f"scene {s.name!r} has no [response] section (response.forces, angle_deg, depth, x; "
               f"see `granwarp scenes --show {DEFAULT_RESPONSE_SCENE}`)")
     _check_out_dir(Path(s.output_dir))
     target = Path(s.output_dir) / f"{s.name}-response.h5"
     if target.exists() and target.is_dir():
         _fail(f"--out: {target} is a folder, not a file path")
-    J = len(s.option("response.forces"))
     if not quiet:
-        typer.echo(f"response: {s.runs} piles x {s.rows} rows, each solved {J + 1} times (dF = 0, "
-                   f"{', '.join(f'{f:g}' for f in s.option('response.forces'))})", err=True)
+        typer.echo(f"response: {s.runs} piles x {s.rows} rows, each solved {len(forces) + 1} times (dF = 0, "
+                   f"{', '.join(f'{f:g}' for f in forces)})", err=True)
     res = _run_with_progress(lambda progress: simulate_response(s, progress=progress), s.runs * s.rows, quiet)
     try:
         write_response(target, res, command_line=shlex.join(["granwarp", "response", *sys.argv[2:]]))
