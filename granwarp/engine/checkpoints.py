@@ -17,8 +17,8 @@ from ..core.errors import GranwarpError
 from ..core.files import atomic_path
 from ..scene import Scene, result_key, scene_to_toml
 
-# the format of the pickled accumulators: checkpoints of another format are refused, not half-read
-ACCUMULATOR_FORMAT = 2      # 2: exact sums (exact.ExactSum)
+# the format of the pickled results: checkpoints of another format are refused, not half-read
+ACCUMULATOR_FORMAT = 3      # 2: exact sums (exact.ExactSum); 3: the scene's observable keys in Scene.options
 
 
 def fingerprint(scene: Scene, ranges) -> str:

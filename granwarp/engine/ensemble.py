@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+import warp as wp
 
 from ..core.errors import GranwarpError
 from ..core.plan import Params, Plan, slots_per_row
@@ -141,8 +142,6 @@ def memory_needed(scene: Scene, n_workers: int) -> int:
 def memory_available(device: str) -> int | None:
     """Bytes free for a run: the host's MemAvailable, or the CUDA device's free memory."""
     if device != "cpu":
-        import warp as wp
-
         try:
             return int(wp.get_device(device).free_memory)
         except Exception:
@@ -179,8 +178,6 @@ def workers_for(scene: Scene, device: str, workers: int | None) -> int:
 
 def device_for(backend: str) -> str:
     init_warp()
-    import warp as wp
-
     if backend == "cuda":
         if not wp.is_cuda_available():
             raise GranwarpError("run.backend = 'cuda' but no CUDA device is available here (use 'cpu')")
@@ -237,6 +234,10 @@ def run_ensemble(
         raise GranwarpError("networks and recordings are of plain runs (one solution per pile)")
     plan = hook.plan(scene, scene.plan())
     params = hook.params(scene, scene.params())
+    for o in REGISTRY:
+        refused = o.refusal(plan.model, plan.geometry) if o.enabled(plan) else None
+        if refused:
+            raise GranwarpError(f"observables.{o.flag}: {refused}")
     acc = accumulators(scene, plan)
     batch = auto_batch(scene, n_workers)
     if hook.copies > 1 and not scene.batch:

@@ -13,6 +13,7 @@ import numpy as np
 
 from ..core import plotting
 from ..core.errors import GranwarpError
+from ..observables import REGISTRY, ForceStats
 
 
 def load_summary(path) -> dict:
@@ -44,8 +45,6 @@ def legacy_pf(v: dict) -> bool:
     vb = np.asarray(v.get("v_bin", []))
     if len(vb) < 2 or not np.isclose(vb[0], 0.5 / 256):
         return False
-    from granwarp.observables import ForceStats
-
     hist = np.asarray(v["v_histogram"], dtype=np.float64)
     nb = hist.shape[1] - 1
     for name, edges in (("pf_linear", ForceStats.LINEAR_EDGES), ("pf_log", ForceStats.LOG_EDGES)):
@@ -60,8 +59,6 @@ def legacy_pf(v: dict) -> bool:
 
 def figures() -> list:
     """(figure function, the variables it needs) of every registered observable, in registry order."""
-    from ..observables import REGISTRY
-
     return [f for o in REGISTRY for f in o.figures()]
 
 

@@ -15,9 +15,11 @@ from ..core import plotting
 from ..core.errors import GranwarpError
 from ..core.plan import only
 from ..engine.ensemble import Hook, run_ensemble
+from ..io.summary import provenance, write_datasets
 from ..observables.response import ResponseObservable, ResponseStats
 from ..scene import Scene, load_scene
 from ..stats.variables import Var, cf_attrs
+from .report import load_summary
 
 DEFAULT_RESPONSE_SCENE = "response-vector"
 
@@ -90,8 +92,6 @@ def simulate_response(scene: Scene | str | None = None, *, progress=None, worker
 
 def write_response(path, result: ResponseResult, command_line: str | None = None):
     """<name>-response.h5: the response variables on (force, depth, x), netCDF-4 compatible, atomically."""
-    from ..io.summary import provenance, write_datasets
-
     coords = {name: (values, a.get("granwarp_unit", a["units"]), a["long_name"].split(" [in units")[0])
               for name, (values, a) in result.coords().items()}
     attrs = provenance(result, command_line)
@@ -108,8 +108,6 @@ def response_figure(path, out_path):
     (smallest force), (b) its width against depth below the force, log-log, with the fitted exponent and
     the diffusive (1/2) and propagative (1) slopes, (c) the two peaks' positions against depth, (d) dV / dF
     at the deepest depth for every force (where the linear regime ends)."""
-    from .report import load_summary
-
     plt = plotting.pyplot()
     loaded = load_summary(path)
     v, attrs = loaded["vars"], loaded["attrs"]

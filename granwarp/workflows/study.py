@@ -17,12 +17,15 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
 from ..core import plotting
 from ..core.errors import GranwarpError
-from ..scene import Scene
+from ..io.summary import write_datasets
+from ..scene import Scene, scene_to_toml
+from ..stats.variables import Var, cf_attrs
 from .simulate import Result, auto_batch, simulate
 
 OBSERVABLES = ("lambda", "sigma_yy", "mc_outer", "tail_slope", "v_mean")
@@ -269,12 +272,6 @@ def study_table(st: Study) -> str:
 
 def write_study(st: Study, out_dir) -> tuple[list, list[str]]:
     """<out_dir>/<scene>-accuracy.h5 and, with matplotlib, <out_dir>/<scene>-accuracy.png."""
-    from pathlib import Path
-
-    from ..io.summary import write_datasets
-    from ..scene import scene_to_toml
-    from ..stats.variables import Var, cf_attrs
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     names = st.observables
