@@ -131,11 +131,11 @@ def _bonds_down(P, plan, BD: int):
                 ul = (ul + n) % n
                 ur = ur % n
             if ul >= s0 and ul < s0 + n:
-                c1, s1, c2, s2 = P.rs.bond_trig(p, ul, st)
+                c2, s2 = P.rs.bond2_trig(p, ul, st)
                 V = V + st.F2[p, ul] * s2
                 Ax = Ax + st.F2[p, ul] * c2
             if ur >= s0 and ur < s0 + n:
-                c1, s1, c2, s2 = P.rs.bond_trig(p, ur, st)
+                c1, s1 = P.rs.bond1_trig(p, ur, st)
                 V = V + st.F1[p, ur] * s1
                 Ax = Ax - st.F1[p, ur] * c1
             st.V[p, nxt + sn] = V

@@ -10,7 +10,7 @@ both strategies call:
 - add_site: writes that site, loaded by its own weight only;
 - settled_loads: after the fixpoint, a site's V, the net horizontal load its bonds carry (what it
   received, less the pushes it gives), and its pushes R, L;
-- bond_trig: cos and sin of a site's two bond angles. With cache_trig, setup_site stores them and
+- bond_trig: cos and sin of a site's two bond angles (bond1_trig, bond2_trig: of one). With cache_trig, setup_site stores them and
   bond_trig loads them (the thread strategy: the CPU saves four sines and cosines a site); without,
   setup_site stores the angles and bond_trig takes cos and sin again (the block strategy's default: two
   more arrays cost a CUDA kernel registers). The same values either way.
@@ -33,6 +33,8 @@ class RowSetup(NamedTuple):
     add_site: object
     settled_loads: object
     bond_trig: object
+    bond1_trig: object
+    bond2_trig: object
 
 
 @functools.cache
@@ -121,4 +123,19 @@ def row_setup(T, periodic: bool, field_mode: str, rollover: bool, observables: t
         x2 = st.t2[p, s]
         return wp.cos(x1), wp.sin(x1), wp.cos(x2), wp.sin(x2)
 
-    return RowSetup(setup_site, outward_site, add_site, settled_loads, bond_trig)
+    @wp.func
+    def bond1_trig(p: int, s: int, st: State):
+        # cos and sin of the left-down bond only (a site's upper-right descendant receives along it)
+        if wp.static(cache_trig):
+            return st.c1[p, s], st.s1[p, s]
+        x1 = st.t1[p, s]
+        return wp.cos(x1), wp.sin(x1)
+
+    @wp.func
+    def bond2_trig(p: int, s: int, st: State):
+        if wp.static(cache_trig):
+            return st.c2[p, s], st.s2[p, s]
+        x2 = st.t2[p, s]
+        return wp.cos(x2), wp.sin(x2)
+
+    return RowSetup(setup_site, outward_site, add_site, settled_loads, bond_trig, bond1_trig, bond2_trig)
