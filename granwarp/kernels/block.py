@@ -30,6 +30,7 @@ from .row_step import row_phases
 from .site import push_residual
 
 CACHES_TRIG = False
+RESIDENT_THREADS = 384
 
 
 def _reductions(T):
@@ -214,8 +215,11 @@ def block_kernel(plan: Plan, observables: tuple, block_dim: int, max_registers: 
     barrier_max, barrier_sum_i, _ = _reductions(P.T)
     fixpoint = _mapping(P, BD)
     bonds_down = _bonds_down(P, plan, BD)
-    # max_registers caps registers per thread on CUDA (occupancy against spills); 0: nvcc's choice
-    opts = {"cuda_max_registers": max_registers} if max_registers else {}
+    # on CUDA the kernel keeps RESIDENT_THREADS of an SM's threads resident (3 blocks of 128: at most 168
+    # registers a thread), which ptxas meets with a few spills at the kernel's entry, outside every loop
+    # (benchmarks/kernel_registers.py); max_registers > 0 caps the registers instead
+    opts = ({"cuda_max_registers": max_registers} if max_registers
+            else {"launch_bounds": (block_dim, max(1, RESIDENT_THREADS // block_dim))})
 
     @wp.kernel(module="unique", enable_backward=False, **opts)
     def block_sweep(r_begin: int, r_end: int, m: P.Model, st: P.State, out: P.Outputs, net: P.Network):

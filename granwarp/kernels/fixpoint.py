@@ -27,7 +27,7 @@ def make_fixpoint(P, residual, sweep, barrier):
         if ok == 0:
             status = 2
         iters = int(0)
-        rel_res = wp.float64(0.0)
+        res = zero
         full = int(1)
         loc = zero
         chk = zero
@@ -39,7 +39,6 @@ def make_fixpoint(P, residual, sweep, barrier):
                 if lane == 0:
                     fail(st, p, r, ERR_NONFINITE)
             elif res <= tolv:
-                rel_res = wp.float64(res / vmax)
                 status = 1
                 if wp.static(not periodic):
                     # buttresses: an end that pushes outward above tolerance gets a neighbour
@@ -63,7 +62,6 @@ def make_fixpoint(P, residual, sweep, barrier):
                 ok = 0
                 if lane == 0:
                     fail(st, p, r, ERR_NOT_CONVERGED)
-                    st.err_value[p] = wp.float64(res / vmax)
             else:
                 loc, chk, full = sweep(p, lane, s0, n, cur, st)
                 iters = iters + 1
@@ -73,6 +71,11 @@ def make_fixpoint(P, residual, sweep, barrier):
                 st.R[p, s0 + n - 1] = zero
                 st.L[p, s0] = zero
         barrier()
+        # the residual relative to the row's largest V, divided once, out of the loop: of the solved row,
+        # or of the row that did not converge (its error's value)
+        rel_res = wp.float64(res / vmax)
+        if status == 2 and lane == 0 and st.err_code[p] == ERR_NOT_CONVERGED:
+            st.err_value[p] = rel_res
         return ok, iters, rel_res, s0, n
 
     return fixpoint
