@@ -76,9 +76,12 @@ def claims(path: str) -> list[str]:
                        f"mean {np.mean(mc[outer]):.3f} (largest {np.max(mc[outer]):.3f}); it crosses sin^2(alpha) "
                        f"at x = {cross:.0f} (M/2 = {depth / 2:.0f})")
     if "tail_slope" in v:
+        # P(f < 0.1) is a probability: the first linear bin's density times its width (0.1), so the
+        # arching point mass (f = W / <V>, inside [0, 0.1) at these depths) is included
+        lo, hi = (v["f_linear_bounds"][0] if "f_linear_bounds" in v else (0.0, 2 * float(v["f_linear"][0])))
         for d, depth in enumerate(v["depth"]):
             out.append(f"{tag}: depth {int(depth)}: P(f) tail slope {v['tail_slope'][d]:.3f} +- "
-                       f"{v['tail_slope_se'][d]:.3f}; P(f < 0.1) = {v['pf_linear'][d][0]:.3f}; "
+                       f"{v['tail_slope_se'][d]:.3f}; P(f < {hi:g}) = {v['pf_linear'][d][0] * (hi - lo):.4f} (a probability); "
                        f"P(V = W) = {v['arching_weight'][d]:.4f} +- {v['arching_weight_se'][d]:.4f}; "
                        f"adjacent correlation {v['adjacent_correlation'][d]:+.3f} +- "
                        f"{v['adjacent_correlation_se'][d]:.3f}")
