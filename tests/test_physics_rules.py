@@ -1,0 +1,90 @@
+"""Physics checks that single out one rule each (issue 29's mutation audit): the chain threshold and the
+two bonds' rollover capacities. Each compares granwarp with an answer it did not compute: a closed form
+or the SPEC's own equations and the independent NumPy reference (tests/reference.py).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+import granwarp as gw
+from reference import reference_pile
+
+ROWS = 60
+
+
+def perfect_chain_count(r: int, c: float) -> int | None:
+    """Chain bonds of row r of the perfect lattice at threshold c, in closed form (SPEC section 6):
+    site j = 0..r of row r has f2 = (j+1) W/(2 sin theta), f1 = (r-j+1) W/(2 sin theta), so the row's
+    mean bond force is (r+2) W/(4 sin theta) and a bond is a chain bond when its j+1 (or r-j+1)
+    exceeds c (r+2)/2; the two bonds give the same count. None where a bond sits within 1e-6 of the
+    threshold (round-off would decide)."""
+    thr = c * (r + 2) / 2
+    n = np.arange(1, r + 2)
+    if np.any(np.abs(n - thr) < 1e-6):
+        return None
+    return 2 * int(np.sum(n > thr))
+
+
+@pytest.mark.parametrize("c", [1.3, 1.55, 1.8])
+def test_perfect_lattice_chains_follow_the_closed_form(c):
+    """The threshold is c x the row's mean bond force: on the perfect lattice the count per row is known
+    exactly (it is 0 for c >= 2, so thresholds below 2 are the ones that see a wrong factor)."""
+    s = gw.parse_scene(f'name = "chains"\nrows = {ROWS}\nruns = 1\n[angles]\nmin_deg = 50.0\nmax_deg = 50.0\n'
+                       f'[observables]\nchains = true\nchain_factor = {c}\n')
+    v = gw.simulate(s).variables()
+    got, inner = v["chain_bonds"].data, v["chain_bonds_inner"].data
+    checked = 0
+    for r in range(ROWS):
+        want = perfect_chain_count(r, c)
+        if want is None:
+            continue
+        checked += 1
+        assert got[r] == want, f"row {r}: {got[r]} chain bonds at c = {c}, closed form {want}"
+        assert inner[r] == want          # no buttresses on the perfect lattice: every site is inner
+    assert checked > ROWS // 2
+    assert sum(perfect_chain_count(r, c) or 0 for r in range(ROWS)) > 100   # the case has chains to count
+
+
+def skewed_angles(rng, rows, width, lo1, hi1, lo2, hi2):
+    """theta1 and theta2 from different ranges, so that the left bond's capacity V cot theta1 and the right
+    bond's V cot theta2 differ at every site (by a factor of 2 to 4 here)."""
+    t1 = rng.uniform(math.radians(lo1), math.radians(hi1), (rows, width))
+    t2 = rng.uniform(math.radians(lo2), math.radians(hi2), (rows, width))
+    return t1, t2
+
+
+@pytest.mark.parametrize("flip", [False, True])
+def test_each_push_is_limited_by_its_own_bonds_capacity(flip):
+    """SPEC section 3: R_i = max(0, Gx_i - V_i cot theta2_i) and L_i = max(0, -Gx_i - V_i cot theta1_i):
+    a site rolls right when the x-load exceeds what its right-down bond can hold (cot theta2), left when
+    it exceeds its left-down bond's (cot theta1). Checked on granwarp's solved rows against those equations
+    with the angles given, and against the independent reference, on piles whose two bond angles come from
+    different ranges (and mirrored), where exchanging the capacities changes which sites roll."""
+    rng = np.random.default_rng(29 + flip)
+    rows, H = 30, 240
+    a, b = skewed_angles(rng, rows, 2 * H + 1, 20.0, 35.0, 50.0, 70.0)
+    t1, t2 = (b, a) if flip else (a, b)
+    ours = gw.solve_pile(t1, t2)
+    ref = reference_pile(t1, t2)
+    rolled_r = rolled_l = 0
+    for r, (row, rr) in enumerate(zip(ours, ref)):
+        a1, a2 = t1[r, row.k + H], t2[r, row.k + H]
+        Gx = row.Ax + np.concatenate([[0.0], row.R[:-1]]) - np.concatenate([row.L[1:], [0.0]])
+        tol = 1e-10 * row.V.max()
+        want_R = np.maximum(0.0, Gx - row.V / np.tan(a2))
+        want_L = np.maximum(0.0, -Gx - row.V / np.tan(a1))
+        assert np.abs(row.R - want_R).max() < tol, f"row {r}: R against max(0, Gx - V cot theta2)"
+        assert np.abs(row.L - want_L).max() < tol, f"row {r}: L against max(0, -Gx - V cot theta1)"
+        rolled_r += int((row.R > tol).sum())
+        rolled_l += int((row.L > tol).sum())
+        assert np.array_equal(row.k, rr["k"]), f"row {r}: the pile's width differs from the reference"
+        scale = rr["V"].max()
+        for name in ("V", "Ax", "f1", "f2", "R", "L"):
+            err = np.abs(getattr(row, name) - rr[name]).max() / scale
+            assert err < 1e-9, f"row {r} {name}: relative difference {err:.2e} from the reference"
+    # many sites roll towards the steep bond's side (right unflipped, left flipped): with both cases each
+    # capacity decides the rolling of dozens of sites
+    assert max(rolled_r, rolled_l) > 40 and min(rolled_r, rolled_l) >= 1, (rolled_r, rolled_l)
+    assert (rolled_l > rolled_r) == flip
