@@ -27,7 +27,15 @@ import sys
 
 import numpy as np
 
-from granwarp.report import load_summary
+
+
+def load_summary(path) -> dict:
+    """Variables and attributes of a summary file (h5py only, no granwarp internals)."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        return {"vars": {k: f[k][()] for k in f.keys()},
+                "attrs": {k: (x.decode() if isinstance(x, bytes) else x) for k, x in f.attrs.items()}}
 
 PEAKS = (("stress_ratio", 1, 0.10, "Fig. 5 (b)"), ("mc_ratio", 1, 0.10, "Fig. 6"),
          ("sigma_xy", -1, 0.15, "Fig. 5 (a), |sigma_xy| / depth"))

@@ -133,10 +133,10 @@ def fit(out: Path, summary: str | None, seed: int = 0) -> None:
               f"(inflation {jse[1] / naive[1]:.2f}, {jse[2] / naive[2]:.2f}); z(b) = {coef[1] / jse[1]:+.2f}, "
               f"z(c) = {coef[2] / jse[2]:+.2f} (jackknife)")
     if summary:
-        from granwarp.report import load_summary
+        import h5py
 
-        s = load_summary(summary)
-        v = s["vars"]
+        with h5py.File(summary, "r") as f:
+            v = {k: f[k][()] for k in f.keys()}
         inf = inflation[max(inflation)]
         print(f"\n{summary}: the same fits, errors inflated by the 2000-row jackknife's factors "
               f"({inf[1]:.2f} for b, {inf[2]:.2f} for c; an extrapolation: the file has no per-pile data)")
