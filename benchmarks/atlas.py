@@ -214,6 +214,31 @@ def table(runs, key, fmt, markdown=False) -> list[str]:
     return lines
 
 
+SUMMARY = [("lambda", "{:.4f}"), ("alpha_deg", "{:.2f}"), ("buttress_over_depth", "{:.3f}"), ("flat_0.8", "{:.3f}"),
+           ("flat_1", "{:.3f}"), ("sxy_r2", "{:.4f}"), ("ratio_rise", "{:.3f}"), ("mc_excess", "{:+.3f}"),
+           ("tail_slope", "{:.2f}"), ("tail_curvature", "{:.2f}"), ("p_below_0.1", "{:.4f}"), ("arching", "{:.4f}"),
+           ("adjacent", "{:+.3f}"), ("chain_inner", "{:.3f}"), ("inner_sites", "{:.3f}")]
+
+
+def summary(runs, depth) -> list[str]:
+    """One markdown table: every range's quantities at one depth (the numbers of REPRODUCTION.md)."""
+    head = ["range (deg)", "piles", "lambda", "alpha", "b/depth", "sigma_yy dev 0.8h", "dev h-20", "sigma_xy R^2",
+            "ratio rise", "MC - sin^2", "tail slope", "tail curv.", "P(f<0.1)", "P(V=W)", "adjacent",
+            "chains inner", "sites inner"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in runs:
+        cells = [f"[{r['lo']:g}, {r['hi']:g}]", str(r["piles"])]
+        for key, fmt in SUMMARY:
+            val, err = r["q"][depth].get(key, (np.nan, np.nan))
+            if not np.isfinite(val):
+                cells.append("-")
+                continue
+            e = fmt.replace("+", "").format(err) if err and np.isfinite(err) else ""
+            cells.append(fmt.format(val) + (f" +- {e}" if e and float(e) != 0 else ""))
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
 def figure(runs, key, title, out: Path) -> Path:
     import matplotlib
 
@@ -259,11 +284,16 @@ def main() -> None:
     ap.add_argument("dir", nargs="?", default="recordings/atlas")
     ap.add_argument("--figures", default=None, help="write one PNG per quantity here")
     ap.add_argument("--table", action="store_true", help="markdown tables")
+    ap.add_argument("--summary", type=int, default=None, metavar="DEPTH",
+                    help="print only one markdown table of every quantity at this depth")
     a = ap.parse_args()
     files = sorted(Path(a.dir).glob("atlas-*.h5"))
     runs = sorted((measure(f) for f in files), key=lambda r: (abs(r["mean"] - 45) > 1e-9, r["mean"], r["width"]))
     print(f"{len(runs)} ranges from {a.dir}: " + ", ".join(f"{r['name']} [{r['lo']:g}, {r['hi']:g}] {r['piles']} piles"
                                                            for r in runs))
+    if a.summary:
+        print("\n".join(summary(runs, a.summary)))
+        return
     for key, title, fmt in QUANTITIES:
         print(f"\n{title}" if not a.table else f"\n**{title}**\n")
         print("\n".join(table(runs, key, fmt, a.table)))
