@@ -22,7 +22,8 @@ off-centre ones are open markers labelled by their range. Errors are one standar
   depth) less its value on the axis (|x| <= 2% of depth), and the curvature c of a + c (x/depth)^2 on
   |x| <= depth/4 (weighted fit; windows independent).
 - the Mohr-Coulomb excess in the outer region (|x| > h + 20): the weighted mean of the MC ratio there
-  less sin^2(alpha), its error from the windows' errors and alpha's; and the share of outer windows above.
+  less sin^2(alpha), its error from the windows' errors and alpha's; the share of outer windows above;
+  and where MC first exceeds sin^2(alpha) going out from the axis, in units of h (error: half a window).
 - P(f): the tail slope (MLE over f > 1.5, error s/sqrt(n)); the tail's curvature, the local log-slope
   of P(f) on [2.5, 3.5] over that on [1.5, 2.5], less 1 (0 for a straight exponential; error by
   propagating the bins' Poisson errors through the two fits); P(f < 0.1) as a probability (the first
@@ -154,6 +155,11 @@ def measure(path: Path) -> dict:
             row["mc_above"] = (float(np.mean(mc[o] > s2)), 0.0)
         else:
             row["mc_excess"] = row["mc_above"] = (np.nan, np.nan)
+        pos = (x > 0) & np.isfinite(mc)
+        above = mc[pos] > s2
+        # where MC first exceeds sin^2(alpha) going out from the axis, in units of h (1: the inner/outer
+        # boundary); 0 if it is above on the axis already, NaN if never; error: one window
+        row["mc_cross"] = ((float(x[pos][np.argmax(above)] / h) if above.any() else np.nan), 10 / h)
         if not perfect:
             row["tail_slope"] = (v["tail_slope"][d], v["tail_slope_se"][d])
             f, Pf, Pse = v["f_linear"], v["pf_linear"][d], v["pf_linear_se"][d]
@@ -188,6 +194,7 @@ QUANTITIES = [
     ("ratio_curv", "sigma_xx/sigma_yy: curvature c of a + c (x/depth)^2", "{:.3f}"),
     ("mc_excess", "MC ratio - sin^2(alpha), outer region", "{:.3f}"),
     ("mc_above", "share of outer windows with MC > sin^2(alpha)", "{:.2f}"),
+    ("mc_cross", "where MC first exceeds sin^2(alpha), |x| / h", "{:.2f}"),
     ("tail_slope", "P(f) tail slope (f > 1.5)", "{:.3f}"),
     ("tail_curvature", "P(f) tail curvature: slope[2.5,3.5]/slope[1.5,2.5] - 1", "{:.3f}"),
     ("p_below_0.1", "P(f < 0.1) (probability)", "{:.4f}"),
@@ -215,7 +222,7 @@ def table(runs, key, fmt, markdown=False) -> list[str]:
 
 
 SUMMARY = [("lambda", "{:.4f}"), ("alpha_deg", "{:.2f}"), ("buttress_over_depth", "{:.3f}"), ("flat_0.8", "{:.3f}"),
-           ("flat_1", "{:.3f}"), ("sxy_r2", "{:.4f}"), ("ratio_rise", "{:.3f}"), ("mc_excess", "{:+.3f}"),
+           ("flat_1", "{:.3f}"), ("sxy_r2", "{:.4f}"), ("ratio_rise", "{:.3f}"), ("mc_excess", "{:+.3f}"), ("mc_cross", "{:.2f}"),
            ("tail_slope", "{:.2f}"), ("tail_curvature", "{:.2f}"), ("p_below_0.1", "{:.4f}"), ("arching", "{:.4f}"),
            ("adjacent", "{:+.3f}"), ("chain_inner", "{:.3f}"), ("inner_sites", "{:.3f}")]
 
@@ -223,7 +230,7 @@ SUMMARY = [("lambda", "{:.4f}"), ("alpha_deg", "{:.2f}"), ("buttress_over_depth"
 def summary(runs, depth) -> list[str]:
     """One markdown table: every range's quantities at one depth (the numbers of REPRODUCTION.md)."""
     head = ["range (deg)", "piles", "lambda", "alpha", "b/depth", "sigma_yy dev 0.8h", "dev h-20", "sigma_xy R^2",
-            "ratio rise", "MC - sin^2", "tail slope", "tail curv.", "P(f<0.1)", "P(V=W)", "adjacent",
+            "ratio rise", "MC - sin^2", "MC crossing", "tail slope", "tail curv.", "P(f<0.1)", "P(V=W)", "adjacent",
             "chains inner", "sites inner"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in runs:
