@@ -25,7 +25,7 @@ def layer_scene(extra="", model="vector", width=64, rows=24, runs=4, depths="[5,
 def test_perfect_lattice_carries_the_force_along_its_two_diagonals(theta):
     """No disorder, no rollover triggered: a vertical dF splits into its two bonds and each half goes
     straight down its diagonal (a site loaded along a bond passes it on along the same direction):
-    after t rows, two peaks at x0 +- t/2, each dV = dF/2 and dAx = -+ dF / (2 tan theta), nothing else."""
+    after t rows, two peaks at x0 +- t/2, each dV = dF/2 and dAx = +- dF / (2 tan theta) (in the order of x0 +- t/2), nothing else."""
     s = layer_scene(angles=f"min_deg = {theta}\nmax_deg = {theta}", runs=2)
     res = simulate_response(s)
     v = res.variables()
