@@ -26,7 +26,9 @@ off-centre ones are open markers labelled by their range. Errors are one standar
   and where MC first exceeds sin^2(alpha) going out from the axis, in units of h (error: half a window).
 - P(f): the tail slope (MLE over f > 1.5, error s/sqrt(n)); the tail's curvature, the local log-slope
   of P(f) on [2.5, 3.5] over that on [1.5, 2.5], less 1 (0 for a straight exponential; error by
-  propagating the bins' Poisson errors through the two fits); P(f < 0.1) as a probability (the first
+  propagating the bins' Poisson errors through the two fits), and the tail's bend, the maximum-likelihood
+  slope over f > 2.5 against that over f > 1.5, less 1 (0 for a straight exponential; less noisy than
+  the local slopes: each uses the whole tail beyond its cut); P(f < 0.1) as a probability (the first
   linear bin's density times its width 0.1; Poisson error), P(V = W) and the adjacent correlation
   (delta-method errors over piles).
 - chains: the share of chain bonds (bonds above 4x their row's mean force) emitted by inner sites,
@@ -73,6 +75,25 @@ def local_slope(f, P, se, lo, hi):
     cov = np.linalg.inv(X.T @ (X * (w ** 2)[:, None]))
     coef = cov @ (X.T @ (w ** 2 * y))
     return -coef[1], math.sqrt(cov[1, 1])
+
+
+def tail_bend(v, d, f0=1.5, f1=2.5):
+    """s(f > f1) / s(f > f0) - 1 from the linear bins: the maximum-likelihood slope of an exponential tail,
+    n / sum (f - f_cut), over f > f1 against over f > f0 (0 for a straight exponential tail; > 0 while
+    the tail still bends down). Error: the slopes are nested estimates, so var(s1 - s0) ~ var(s1) -
+    var(s0) (each s^2 / n), n from the file's count of tail sites."""
+    lo, hi = v["f_linear_bounds"][:, 0], v["f_linear_bounds"][:, 1]
+    P = v["pf_linear"][d] * (hi - lo)            # fraction of inner sites per bin
+    c = 0.5 * (lo + hi)
+    m0, m1 = lo >= f0 - 1e-9, lo >= f1 - 1e-9
+    if P[m1].sum() <= 0:
+        return np.nan, np.nan
+    s0 = P[m0].sum() / np.sum(P[m0] * (c[m0] - f0))
+    s1 = P[m1].sum() / np.sum(P[m1] * (c[m1] - f1))
+    n0 = float(v["tail_samples"][d])
+    n1 = n0 * P[m1].sum() / P[m0].sum()
+    b = s1 / s0
+    return b - 1, b * math.sqrt(max(1 / n1 - 1 / n0, 0))
 
 
 def redraw_spread(fn, y, se, n=200, seed=0):
@@ -166,6 +187,7 @@ def measure(path: Path) -> dict:
             s1, e1 = local_slope(f, Pf, Pse, 1.5, 2.5)
             s2_, e2 = local_slope(f, Pf, Pse, 2.5, 3.5)
             row["tail_curvature"] = (s2_ / s1 - 1, (s2_ / s1) * math.hypot(e1 / s1, e2 / s2_))
+            row["tail_bend"] = tail_bend(v, d)
             wbin = float(np.diff(v["f_linear_bounds"][0])[0])
             row["p_below_0.1"] = (Pf[0] * wbin, Pse[0] * wbin)
             row["arching"] = (v["arching_weight"][d], v["arching_weight_se"][d])
@@ -197,6 +219,7 @@ QUANTITIES = [
     ("mc_cross", "where MC first exceeds sin^2(alpha), |x| / h", "{:.2f}"),
     ("tail_slope", "P(f) tail slope (f > 1.5)", "{:.3f}"),
     ("tail_curvature", "P(f) tail curvature: slope[2.5,3.5]/slope[1.5,2.5] - 1", "{:.3f}"),
+    ("tail_bend", "P(f) tail bend: MLE slope over f > 2.5 / over f > 1.5 - 1", "{:.3f}"),
     ("p_below_0.1", "P(f < 0.1) (probability)", "{:.4f}"),
     ("arching", "P(V = W)", "{:.4f}"),
     ("adjacent", "adjacent correlation", "{:+.3f}"),
@@ -223,14 +246,14 @@ def table(runs, key, fmt, markdown=False) -> list[str]:
 
 SUMMARY = [("lambda", "{:.4f}"), ("alpha_deg", "{:.2f}"), ("buttress_over_depth", "{:.3f}"), ("flat_0.8", "{:.3f}"),
            ("flat_1", "{:.3f}"), ("sxy_r2", "{:.4f}"), ("ratio_rise", "{:.3f}"), ("mc_excess", "{:+.3f}"), ("mc_cross", "{:.2f}"),
-           ("tail_slope", "{:.2f}"), ("tail_curvature", "{:.2f}"), ("p_below_0.1", "{:.4f}"), ("arching", "{:.4f}"),
+           ("tail_slope", "{:.2f}"), ("tail_bend", "{:.2f}"), ("p_below_0.1", "{:.4f}"), ("arching", "{:.4f}"),
            ("adjacent", "{:+.3f}"), ("chain_inner", "{:.3f}"), ("inner_sites", "{:.3f}")]
 
 
 def summary(runs, depth) -> list[str]:
     """One markdown table: every range's quantities at one depth (the numbers of REPRODUCTION.md)."""
     head = ["range (deg)", "piles", "lambda", "alpha", "b/depth", "sigma_yy dev 0.8h", "dev h-20", "sigma_xy R^2",
-            "ratio rise", "MC - sin^2", "MC crossing", "tail slope", "tail curv.", "P(f<0.1)", "P(V=W)", "adjacent",
+            "ratio rise", "MC - sin^2", "MC crossing", "tail slope", "tail bend", "P(f<0.1)", "P(V=W)", "adjacent",
             "chains inner", "sites inner"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in runs:
