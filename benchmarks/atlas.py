@@ -33,7 +33,8 @@ off-centre ones are open markers labelled by their range. Errors are one standar
   (delta-method errors over piles).
 - chains: the share of chain bonds (bonds above 4x their row's mean force) emitted by inner sites,
   over the rows within 10% of each depth, against the inner region's share of those rows' sites; error
-  binomial over the chain bonds (their correlation within a pile is not accounted for).
+  binomial over the chain bonds (their correlation within a pile is not accounted for); and the ratio of
+  chain bonds per site inside to outside (1: spread evenly).
 
 The perfect lattice (width 0) has no disorder: one pile is every pile, no errors; its P(f) is a single
 point (f = 1), so its P(f) quantities are left out.
@@ -199,6 +200,11 @@ def measure(path: Path) -> dict:
         row["chain_inner"] = (fr, math.sqrt(fr * (1 - fr) / n_bonds) if n_bonds > 0 else np.nan)
         rows_in_band = np.arange(band.start, band.stop)
         row["inner_sites"] = (float(np.sum(rows_in_band + 1) / np.sum(v["width_mean"][band])), 0.0)
+        # chains per inner site against chains per outer site (1: spread evenly; inf: none outside)
+        fi, fs = row["chain_inner"][0], row["inner_sites"][0]
+        row["chain_outer_share"] = (1 - fi, row["chain_inner"][1])
+        row["chain_concentration"] = ((fi / fs) / ((1 - fi) / (1 - fs)) if 0 < fi < 1 and fs < 1 else np.nan,
+                                      np.nan)
         q[depth] = row
     return out
 
@@ -225,6 +231,8 @@ QUANTITIES = [
     ("adjacent", "adjacent correlation", "{:+.3f}"),
     ("chain_inner", "inner share of chain bonds (c = 4)", "{:.3f}"),
     ("inner_sites", "inner share of sites (the even spread)", "{:.3f}"),
+    ("chain_outer_share", "outer share of chain bonds (c = 4)", "{:.3f}"),
+    ("chain_concentration", "chain bonds per inner site / per outer site (c = 4)", "{:.1f}"),
 ]
 
 
@@ -247,14 +255,15 @@ def table(runs, key, fmt, markdown=False) -> list[str]:
 SUMMARY = [("lambda", "{:.4f}"), ("alpha_deg", "{:.2f}"), ("buttress_over_depth", "{:.3f}"), ("flat_0.8", "{:.3f}"),
            ("flat_1", "{:.3f}"), ("sxy_r2", "{:.4f}"), ("ratio_rise", "{:.3f}"), ("mc_excess", "{:+.3f}"), ("mc_cross", "{:.2f}"),
            ("tail_slope", "{:.2f}"), ("tail_bend", "{:.2f}"), ("p_below_0.1", "{:.4f}"), ("arching", "{:.4f}"),
-           ("adjacent", "{:+.3f}"), ("chain_inner", "{:.3f}"), ("inner_sites", "{:.3f}")]
+           ("adjacent", "{:+.3f}"), ("chain_inner", "{:.3f}"), ("inner_sites", "{:.3f}"),
+           ("chain_concentration", "{:.1f}")]
 
 
 def summary(runs, depth) -> list[str]:
     """One markdown table: every range's quantities at one depth (the numbers of REPRODUCTION.md)."""
     head = ["range (deg)", "piles", "lambda", "alpha", "b/depth", "sigma_yy dev 0.8h", "dev h-20", "sigma_xy R^2",
             "ratio rise", "MC - sin^2", "MC crossing", "tail slope", "tail bend", "P(f<0.1)", "P(V=W)", "adjacent",
-            "chains inner", "sites inner"]
+            "chains inner", "sites inner", "inner/outer chain density"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in runs:
         cells = [f"[{r['lo']:g}, {r['hi']:g}]", str(r["piles"])]
