@@ -29,7 +29,8 @@ off-centre ones are open markers labelled by their range. Errors are one standar
   propagating the bins' Poisson errors through the two fits), and the tail's bend, the maximum-likelihood
   slope over f > 2.5 against that over f > 1.5, less 1 (0 for a straight exponential; less noisy than
   the local slopes: each uses the whole tail beyond its cut); P(f < 0.1) as a probability (the first
-  linear bin's density times its width 0.1; Poisson error), P(V = W) and the adjacent correlation
+  linear bin's density times its width 0.1; Poisson error), the density P(f) at the smallest f of the
+  logarithmic bins (f in [0.020, 0.037), three bins pooled; Poisson errors), P(V = W) and the adjacent correlation
   (delta-method errors over piles).
 - chains: the share of chain bonds (bonds above 4x their row's mean force) emitted by inner sites,
   over the rows within 10% of each depth, against the inner region's share of those rows' sites; error
@@ -191,6 +192,10 @@ def measure(path: Path) -> dict:
             row["tail_bend"] = tail_bend(v, d)
             wbin = float(np.diff(v["f_linear_bounds"][0])[0])
             row["p_below_0.1"] = (Pf[0] * wbin, Pse[0] * wbin)
+            lb = v["f_log_bounds"][:3]
+            wl = lb[:, 1] - lb[:, 0]
+            row["pf_small"] = (float(np.sum(v["pf_log"][d][:3] * wl) / wl.sum()),
+                               float(np.sqrt(np.sum((v["pf_log_se"][d][:3] * wl) ** 2)) / wl.sum()))
             row["arching"] = (v["arching_weight"][d], v["arching_weight_se"][d])
             row["adjacent"] = (v["adjacent_correlation"][d], v["adjacent_correlation_se"][d])
         band = slice(max(0, int(r - 0.1 * depth)), r + 1)
@@ -227,6 +232,7 @@ QUANTITIES = [
     ("tail_curvature", "P(f) tail curvature: slope[2.5,3.5]/slope[1.5,2.5] - 1", "{:.3f}"),
     ("tail_bend", "P(f) tail bend: MLE slope over f > 2.5 / over f > 1.5 - 1", "{:.3f}"),
     ("p_below_0.1", "P(f < 0.1) (probability)", "{:.4f}"),
+    ("pf_small", "P(f) density at small f, f in [0.020, 0.037)", "{:.3f}"),
     ("arching", "P(V = W)", "{:.4f}"),
     ("adjacent", "adjacent correlation", "{:+.3f}"),
     ("chain_inner", "inner share of chain bonds (c = 4)", "{:.3f}"),
@@ -254,7 +260,7 @@ def table(runs, key, fmt, markdown=False) -> list[str]:
 
 SUMMARY = [("lambda", "{:.4f}"), ("alpha_deg", "{:.2f}"), ("buttress_over_depth", "{:.3f}"), ("flat_0.8", "{:.3f}"),
            ("flat_1", "{:.3f}"), ("sxy_r2", "{:.4f}"), ("ratio_rise", "{:.3f}"), ("mc_excess", "{:+.3f}"), ("mc_cross", "{:.2f}"),
-           ("tail_slope", "{:.2f}"), ("tail_bend", "{:.2f}"), ("p_below_0.1", "{:.4f}"), ("arching", "{:.4f}"),
+           ("tail_slope", "{:.2f}"), ("tail_bend", "{:.2f}"), ("p_below_0.1", "{:.4f}"), ("pf_small", "{:.3f}"), ("arching", "{:.4f}"),
            ("adjacent", "{:+.3f}"), ("chain_inner", "{:.3f}"), ("inner_sites", "{:.3f}"),
            ("chain_concentration", "{:.1f}")]
 
@@ -262,7 +268,7 @@ SUMMARY = [("lambda", "{:.4f}"), ("alpha_deg", "{:.2f}"), ("buttress_over_depth"
 def summary(runs, depth) -> list[str]:
     """One markdown table: every range's quantities at one depth (the numbers of REPRODUCTION.md)."""
     head = ["range (deg)", "piles", "lambda", "alpha", "b/depth", "sigma_yy dev 0.8h", "dev h-20", "sigma_xy R^2",
-            "ratio rise", "MC - sin^2", "MC crossing", "tail slope", "tail bend", "P(f<0.1)", "P(V=W)", "adjacent",
+            "ratio rise", "MC - sin^2", "MC crossing", "tail slope", "tail bend", "P(f<0.1)", "P(f) at f=0.02-0.037", "P(V=W)", "adjacent",
             "chains inner", "sites inner", "inner/outer chain density"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in runs:
