@@ -70,7 +70,9 @@ def main() -> None:
             f"{int(t[i])}-{int(t[i + 1])}: {ls[:, i].mean():+.2f} +- {ls[:, i].std(ddof=1):.2f}"
             for i in range(len(t) - 1)))
         fit = np.array([np.polyfit(np.log(t), np.log(ph[k, j]), 1)[0] for k in range(n)])
-        print(f"  one power law over t = {int(t[0])} .. {int(t[-1])}: exponent {fit.mean():+.3f} +- {fit.std(ddof=1):.3f}")
+        ex = np.array([di["response_peak_height_exponent"][j] for di in d], dtype=float)
+        print(f"  one power law over t = {int(t[0])} .. {int(t[-1])}: exponent {fit.mean():+.3f} +- {fit.std(ddof=1):.3f} "
+              f"(unweighted), the file's weighted fit {ex.mean():+.3f} +- {ex.std(ddof=1):.3f}")
     m, s = stat("response_nonlinearity")
     for j, F in enumerate(forces):
         if j == 0:
