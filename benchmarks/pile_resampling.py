@@ -56,7 +56,7 @@ def run(out: Path, piles: int) -> None:
             continue
         res = gw.simulate(scene, piles=[p], workers=1)
         v = res.variables()
-        x, depths = res.stress.x, np.asarray(scene.measured_depths)
+        x, depths = res.stats("stress").x, np.asarray(scene.measured_depths)
         keep = np.abs(x) <= depths.max() / 2
         np.savez(f.with_suffix(".tmp.npz"), x=x[keep], depth=depths,
                  sxx=v["sigma_xx"].data[:, keep], syy=v["sigma_yy"].data[:, keep])
