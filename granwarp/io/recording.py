@@ -30,6 +30,8 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import GranwarpError
+from ..core.files import remove_stale_temps
+from ..scene import scene_to_toml
 
 # a perceptual ramp (viridis, 6 stops) for bond force / row mean in [0, chain factor]
 _RAMP = np.array([[68, 1, 84], [65, 68, 135], [42, 120, 142], [34, 168, 132], [122, 209, 81], [253, 231, 37]], float)
@@ -170,8 +172,6 @@ class Recorder:
         self.max_sites = int(max_sites)
         self.finished = False
         self.commit_on_finish = True    # False: finish() leaves the file at self.tmp until commit()
-        from ..core.files import remove_stale_temps
-
         remove_stale_temps(self.path)
         self.h = math.tan(scene.theta_mean) / 2
         self.c = scene.option("chain_factor")
@@ -192,8 +192,6 @@ class Recorder:
                 archetype = rr.Points2D if entity in ("grains", "rolled") else (
                     rr.Arrows2D if entity == "floor" else rr.LineStrips2D)
                 self.rec.log(f"piles/{p}/{entity}", archetype.from_fields(draw_order=order), static=True)
-        from ..scene import scene_to_toml
-
         self.rec.log("scene", rr.TextDocument(f"```toml\n{scene_to_toml(scene)}```",
                                               media_type=rr.MediaType.MARKDOWN), static=True)
         self.seconds += time.perf_counter() - t0

@@ -19,6 +19,11 @@ import contextlib
 import threading
 
 import numpy as np
+import warp as wp
+
+from ..core.runtime import init_warp
+from ..kernels import exact as K
+from ..kernels.exact import HALF_SCALES
 
 _B = 32                          # bits per limb
 _MASK = np.uint64(0xFFFFFFFF)
@@ -103,11 +108,6 @@ class ExactSum:
 
     def _launch(self, flat: np.ndarray, ii=None, jj=None) -> None:
         """Cut flat (k, E) values, or the products of flat (k, E, d)'s components ii, jj, into limbs."""
-        import warp as wp
-
-        from ..core.runtime import init_warp
-        from ..kernels import exact as K
-
         init_warp()
         cpu = getattr(_where, "device", "cpu")
         n_el = int(np.prod(self.shape, dtype=np.int64))
@@ -283,9 +283,5 @@ _HALF: dict = {}
 
 def _half_scales(device: str = "cpu"):
     if device not in _HALF:
-        import warp as wp
-
-        from ..kernels.exact import HALF_SCALES
-
         _HALF[device] = wp.array(np.array(HALF_SCALES), dtype=wp.float64, device=device)
     return _HALF[device]
