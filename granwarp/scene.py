@@ -47,7 +47,7 @@ Schema (defaults in brackets):
     strategy = "auto"                 # "thread" (a thread per pile), "block" (a block of threads per pile,
                                       # parallel within rows), "auto": thread on cpu, block on cuda
     block_dim = 128                   # threads per pile for the block strategy
-    max_registers = 0                 # block strategy on CUDA: registers per thread cap; 0: the compiler's choice
+    max_registers = 0                 # block strategy on CUDA: registers per thread cap; 0: as few as keep 384 threads of an SM resident
 
     [output]
     dir = "recordings"                # where <name>.h5 (and <name>.rrd) go
