@@ -62,3 +62,44 @@ def test_checkpoints_of_an_older_accumulator_format_are_refused(tmp_path, monkey
     monkeypatch.undo()
     with pytest.raises(GranwarpError, match="older granwarp"):
         dist.run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)
+
+
+class _Planted:
+    """What a crafted shard would hold: unpickling it calls os.system (here: it writes a marker file)."""
+
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        import os
+
+        return os.system, (f"touch {self.marker}",)
+
+
+@pytest.mark.parametrize("cli", [False, True])
+def test_a_checkpoint_never_runs_code_when_it_is_loaded(tmp_path, cli):
+    import pickle
+    import subprocess
+    import sys
+
+    s = gw.parse_scene(SCENE).with_overrides(runs=4)
+    folder = tmp_path / "recordings" / "ck.shards" / "local"
+    dist.run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)
+    shard = folder / "piles-00000002-00000004.pkl"
+    assert shard.exists()
+    marker = tmp_path / "ran"
+    shard.write_bytes(pickle.dumps(_Planted(marker)))
+    if cli:
+        scene_file = tmp_path / "ck.toml"
+        scene_file.write_text(SCENE.replace("runs = 6", "runs = 4"))
+        p = subprocess.run([sys.executable, "-m", "granwarp.cli.main", "simulate", str(scene_file), "--out",
+                            str(tmp_path / "recordings"), "--checkpoint", "--shard-piles", "2", "-q"],
+                           capture_output=True, text=True)
+        assert p.returncode == 2, p.stderr
+        assert "not a granwarp checkpoint" in p.stderr and "Traceback" not in p.stderr
+        assert not (tmp_path / "recordings" / "ck.h5").exists()
+    else:
+        with pytest.raises(GranwarpError, match=r"piles-00000002-00000004.pkl: not a granwarp checkpoint "
+                                                r"\(it names posix.system"):
+            dist.run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)
+    assert not marker.exists(), "loading the checkpoint ran the code it names"

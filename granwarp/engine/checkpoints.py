@@ -3,6 +3,8 @@
 A folder holds a fingerprint of what decides the result (the scene less where its outputs go, and the
 shard layout) and one pickled result per finished shard. The same run started again loads them and
 solves only the rest; another run's folder, or a damaged fingerprint, is refused with the folder named.
+Loading a shard never runs code: it may name only granwarp's result and accumulator classes and the
+NumPy pieces of an array (`_ShardUnpickler`), and a file that names anything else is refused by name.
 """
 
 from __future__ import annotations
@@ -52,12 +54,42 @@ def claim_folder(folder: Path, key: str, payload: dict, mismatch: str) -> None:
             tmp.write_text(json.dumps({"fingerprint": key, **payload}))
 
 
+# what a shard's pickle may name: a pickle calls what it names, so a shared or planted file could run any
+# function it names; these are the classes a result is made of, and what NumPy rebuilds an array with
+_SHARD_CLASSES = {
+    ("granwarp.engine.ensemble", "Result"), ("granwarp.engine.networks", "RowForces"), ("granwarp.scene", "Scene"),
+    ("granwarp.stats.exact", "ExactSum"), ("granwarp.stats.moments", "Moments"),
+    ("granwarp.stats.moments", "VectorMoments"),
+    *(("granwarp.observables." + m, c) for m, c in (
+        ("widths", "WidthStats"), ("floor", "FloorStats"), ("diagnostics", "DiagnosticStats"),
+        ("stress", "StressStats"), ("force_distribution", "ForceStats"), ("chains", "ChainStats"),
+        ("response", "ResponseStats"), ("fabric", "FabricStats"))),
+    *((numpy, name) for numpy in ("numpy", "numpy.core.numeric", "numpy._core.numeric", "numpy.core.multiarray",
+                                  "numpy._core.multiarray") for name in ("dtype", "ndarray", "_frombuffer",
+                                                                         "_reconstruct", "scalar")),
+}
+
+
+class _NotAShard(Exception):
+    pass
+
+
+class _ShardUnpickler(pickle.Unpickler):
+    def find_class(self, module, name):
+        if (module, name) not in _SHARD_CLASSES:
+            raise _NotAShard(f"{module}.{name}")
+        return super().find_class(module, name)
+
+
 def _load(path: Path):
     if not path.exists():
         return None
     try:
         with open(path, "rb") as f:
-            return pickle.load(f)
+            return _ShardUnpickler(f).load()
+    except _NotAShard as e:
+        raise GranwarpError(f"{path}: not a granwarp checkpoint (it names {e}, which no checkpoint holds, and "
+                            f"was not loaded); remove it to solve that shard again") from None
     except Exception:   # a damaged (truncated) shard is solved again
         return None
 
