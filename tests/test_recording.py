@@ -306,3 +306,28 @@ def test_runs_without_a_recording_make_no_recording_files(tmp_path, extra, reaso
                                  "--out", str(tmp_path / "p"), "-q", *extra])
     assert r.exit_code == 2 and f"--live: {reason} write no recording" in r.stderr
     assert not (tmp_path / "p").exists()
+
+
+def test_a_planted_link_is_never_written_through(tmp_path):
+    """The recording's temporary is a new file with a name no one can plant beforehand, and the finished
+    recording replaces a link at its name rather than writing into what the link points to."""
+    import os
+
+    from rerun.chunk import RrdReader
+
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    other = tmp_path / "other.txt"
+    other.write_text("keep me too")
+    out = tmp_path / "out"
+    out.mkdir()
+    # the temporary's old, predictable name, and the recording's own name, both links to files of the user
+    (out / f".rec.rrd.{os.getpid()}.tmp").symlink_to(victim)
+    (out / "rec.rrd").symlink_to(other)
+    scene = gw.parse_scene('name = "rec"\nrows = 20\nruns = 2\n')
+    rec = Recorder(scene, out / "rec.rrd", piles=[0])
+    assert not rec.tmp.is_symlink() and rec.tmp.name != f".rec.rrd.{os.getpid()}.tmp"
+    rec.finish(gw.simulate(scene, recorder=rec))
+    assert victim.read_text() == "keep me" and other.read_text() == "keep me too"
+    assert not (out / "rec.rrd").is_symlink()
+    assert len(RrdReader(out / "rec.rrd").blueprints()) == 1

@@ -14,6 +14,15 @@ def _umask() -> int:
     return mask
 
 
+def temp_beside(path: Path) -> Path:
+    """A new, empty temporary file beside `path`, `.<name>.<pid>.<random>.tmp`, made with O_EXCL (never
+    a name planted beforehand, nor a link followed), with the mode a new file gets."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    os.chmod(tmp, 0o666 & ~_umask())
+    return Path(tmp)
+
+
 @contextmanager
 def atomic_path(path: str | os.PathLike):
     """Yield a temporary path beside `path`; on success it replaces `path` in one rename, on any

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import GranwarpError
-from ..core.files import remove_stale_temps
+from ..core.files import remove_stale_temps, temp_beside
 from ..scene import scene_to_toml
 
 # a perceptual ramp (viridis, 6 stops) for bond force / row mean in [0, chain factor]
@@ -167,12 +167,12 @@ class Recorder:
         self.scene = scene
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
+        remove_stale_temps(self.path)
+        self.tmp = temp_beside(self.path)
         self.piles = list(piles)
         self.max_sites = int(max_sites)
         self.finished = False
         self.commit_on_finish = True    # False: finish() leaves the file at self.tmp until commit()
-        remove_stale_temps(self.path)
         self.h = math.tan(scene.theta_mean) / 2
         self.c = scene.option("chain_factor")
         self.sites = {p: 0 for p in self.piles}
