@@ -88,7 +88,10 @@ def test_a_checkpoint_never_runs_code_when_it_is_loaded(tmp_path, cli):
     shard = folder / "piles-00000002-00000004.pkl"
     assert shard.exists()
     marker = tmp_path / "ran"
-    shard.write_bytes(pickle.dumps(_Planted(marker)))
+    # a crafted shard with a first line that holds (the folder's fingerprint is no secret)
+    ck = checkpoints.PileCheckpoints(folder, s, 2)
+    ck.save(2, 4, _Planted(marker))
+    assert not marker.exists()
     if cli:
         scene_file = tmp_path / "ck.toml"
         scene_file.write_text(SCENE.replace("runs = 6", "runs = 4"))
@@ -103,3 +106,37 @@ def test_a_checkpoint_never_runs_code_when_it_is_loaded(tmp_path, cli):
                                                 r"\(it names posix.system"):
             dist.run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)
     assert not marker.exists(), "loading the checkpoint ran the code it names"
+
+
+def _checkpointed(tmp_path, **over):
+    s = gw.parse_scene(SCENE).with_overrides(runs=4, **over)
+    folder = tmp_path / "ck"
+    res, _, _ = dist.run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)
+    return s, folder, res
+
+
+def test_a_shard_flipped_or_of_another_run_is_refused_by_name_and_a_truncated_one_solved_again(tmp_path):
+    s, folder, first = _checkpointed(tmp_path)
+    shard = folder / "piles-00000002-00000004.pkl"
+    good = shard.read_bytes()
+    # one flipped bit in the pickled result
+    flipped = bytearray(good)
+    flipped[-40] ^= 0x04
+    shard.write_bytes(bytes(flipped))
+    with pytest.raises(GranwarpError, match=r"piles-00000002-00000004.pkl: its contents do not match the checksum"):
+        dist.run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)
+    # the same piles' shard of another seed's run, copied in
+    other = tmp_path / "other"
+    _, ofolder, _ = _checkpointed(other, seed=99)
+    shard.write_bytes((ofolder / "piles-00000002-00000004.pkl").read_bytes())
+    with pytest.raises(GranwarpError, match=r"piles-00000002-00000004.pkl: a shard of another run"):
+        dist.run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)
+    # this run's shard of piles 0..1 put in the place of piles 2..3
+    shard.write_bytes((folder / "piles-00000000-00000002.pkl").read_bytes())
+    with pytest.raises(GranwarpError, match=r"a shard of another run .*shard \[0, 2\]"):
+        dist.run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)
+    # truncated (a run killed while the file system had only part of it): solved again, the same result
+    shard.write_bytes(good[: len(good) // 2])
+    again, _, loaded = dist.run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)
+    assert loaded == 1
+    assert_same_summary(again, first)

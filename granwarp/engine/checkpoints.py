@@ -3,13 +3,17 @@
 A folder holds a fingerprint of what decides the result (the scene less where its outputs go, and the
 shard layout) and one pickled result per finished shard. The same run started again loads them and
 solves only the rest; another run's folder, or a damaged fingerprint, is refused with the folder named.
-Loading a shard never runs code: it may name only granwarp's result and accumulator classes and the
-NumPy pieces of an array (`_ShardUnpickler`), and a file that names anything else is refused by name.
+Each shard file says what it is: a first line holding the folder's fingerprint, its piles (or shard
+number), its length and the SHA-256 of the rest, so that a shard of another run copied in, or a flipped
+bit, is refused by name, while a truncated one is solved again. Loading a shard never runs code: it may
+name only granwarp's result and accumulator classes and the NumPy pieces of an array
+(`_ShardUnpickler`), and a file that names anything else is refused by name.
 """
 
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import pickle
 import shutil
@@ -20,7 +24,7 @@ from ..core.files import atomic_path
 from ..scene import Scene, result_key, scene_to_toml
 
 # the format of the pickled results: checkpoints of another format are refused, not half-read
-ACCUMULATOR_FORMAT = 3      # 2: exact sums (exact.ExactSum); 3: the scene's observable keys in Scene.options
+ACCUMULATOR_FORMAT = 4      # 3: the scene's observable keys in Scene.options; 4: each shard says what it is
 
 
 def fingerprint(scene: Scene, ranges) -> str:
@@ -81,23 +85,45 @@ class _ShardUnpickler(pickle.Unpickler):
         return super().find_class(module, name)
 
 
-def _load(path: Path):
+_MAGIC = b"granwarp-shard "
+
+
+def _load(path: Path, key: str, shard):
     if not path.exists():
         return None
+    raw = path.read_bytes()
+    head, sep, data = raw.partition(b"\n")
     try:
-        with open(path, "rb") as f:
-            return _ShardUnpickler(f).load()
+        if not head.startswith(_MAGIC) or not sep:
+            raise ValueError
+        meta = json.loads(head[len(_MAGIC):])
+        size, digest = int(meta["bytes"]), str(meta["sha256"])
+    except (ValueError, KeyError, TypeError):
+        return None     # not even a whole first line: a damaged (truncated) shard is solved again
+    if len(data) < size:
+        return None     # truncated: solved again
+    if len(data) != size or hashlib.sha256(data).hexdigest() != digest:
+        raise GranwarpError(f"{path}: its contents do not match the checksum it was saved with (a damaged or "
+                            f"altered file); remove it to solve that shard again")
+    if meta.get("fingerprint") != key or meta.get("shard") != shard:
+        raise GranwarpError(f"{path}: a shard of another run (fingerprint {meta.get('fingerprint')}, shard "
+                            f"{meta.get('shard')}; this folder's are {key}, {shard}); remove it to solve that "
+                            f"shard again")
+    try:
+        return _ShardUnpickler(io.BytesIO(data)).load()
     except _NotAShard as e:
         raise GranwarpError(f"{path}: not a granwarp checkpoint (it names {e}, which no checkpoint holds, and "
                             f"was not loaded); remove it to solve that shard again") from None
-    except Exception:   # a damaged (truncated) shard is solved again
+    except Exception:   # a damaged shard whose checksum still held (saved damaged) is solved again
         return None
 
 
-def _save(path: Path, payload) -> None:
+def _save(path: Path, payload, key: str, shard) -> None:
+    data = pickle.dumps(payload, protocol=pickle.HIGHEST_PROTOCOL)
+    meta = {"fingerprint": key, "shard": shard, "bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
-            pickle.dump(payload, f, protocol=pickle.HIGHEST_PROTOCOL)
+            f.write(_MAGIC + json.dumps(meta).encode() + b"\n" + data)
 
 
 class Checkpoints:
@@ -113,10 +139,10 @@ class Checkpoints:
         return self.folder / f"shard-{i:05d}.pkl"
 
     def load(self, i: int):
-        return _load(self.path(i))
+        return _load(self.path(i), self.key, i)
 
     def save(self, i: int, payload) -> None:
-        _save(self.path(i), payload)
+        _save(self.path(i), payload, self.key, i)
 
     def remove(self) -> None:
         shutil.rmtree(self.folder, ignore_errors=True)
@@ -142,13 +168,13 @@ class PileCheckpoints:
         return self.folder / f"piles-{lo:08d}-{hi:08d}.pkl"
 
     def load(self, lo: int, hi: int, scene: Scene):
-        res = _load(self.path(lo, hi))
+        res = _load(self.path(lo, hi), self.key, [lo, hi])
         if res is not None:
             res.scene = scene
         return res
 
     def save(self, lo: int, hi: int, res) -> None:
-        _save(self.path(lo, hi), res)
+        _save(self.path(lo, hi), res, self.key, [lo, hi])
 
     def finished(self) -> list[tuple[int, int]]:
         out = []
