@@ -553,6 +553,8 @@ def bench(
         _fail(f"--precision: must be float64 or float32, got {bad[0]!r}")
     if backend not in ("cpu", "cuda"):
         _fail(f"--backend: must be cpu or cuda, got {backend!r}")
+    if out is not None and (out.is_dir() or (out.exists() and not out.is_file())):
+        _fail(f"--out: {out} is a folder (or not a plain file); give a file for the table")
     try:
         device = device_for(backend)
         bad_peer = [p for p in peer if p not in ("numba", "numba-gw", "numpy")]
@@ -583,6 +585,8 @@ def report(
     from granwarp.core.errors import GranwarpError
     from granwarp.workflows.report import report as draw
 
+    if out is not None and out.exists() and not out.is_dir():
+        _fail(f"--out: {out} is a file; give a folder for the figures")
     try:
         written, skipped = draw(result, out)
     except GranwarpError as e:

@@ -58,6 +58,12 @@ def test_report_cli_and_its_errors(summary, tmp_path):
     assert r.exit_code == 2 and "not a granwarp HDF5 summary" in r.stderr
     r = CliRunner().invoke(app, ["report", str(tmp_path / "missing.h5")])
     assert r.exit_code == 2 and "no such summary file" in r.stderr
+    # --out an existing file (README.md, say): one line naming it, before any figure is drawn
+    existing = tmp_path / "README.md"
+    existing.write_text("keep me")
+    r = CliRunner().invoke(app, ["report", str(summary), "--out", str(existing)])
+    assert r.exit_code == 2 and f"--out: {existing} is a file" in r.stderr and "Traceback" not in r.stderr
+    assert existing.read_text() == "keep me"
 
 
 def test_report_without_matplotlib_says_how_to_install(summary, monkeypatch):

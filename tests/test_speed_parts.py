@@ -29,6 +29,9 @@ def test_bench_command_times_granwarp_and_checks_peers(tmp_path):
     assert r.exit_code == 2 and "--workload: 'lots' is not ROWSxPILES" in r.stderr
     r = CliRunner().invoke(app, ["bench", "--precision", "float16"])
     assert r.exit_code == 2 and "--precision" in r.stderr
+    # --out a folder: refused before the bench runs (no table printed), not after it with a traceback
+    r = CliRunner().invoke(app, ["bench", "-w", "40x3", "--repeats", "1", "--no-peers", "--out", str(tmp_path)])
+    assert r.exit_code == 2 and f"--out: {tmp_path} is a folder" in r.stderr and "granwarp" not in r.stdout
 
 
 def test_numpy_peer_gives_granwarp_forces():
