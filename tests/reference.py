@@ -49,13 +49,17 @@ def _solve_row(ks, Ax, V, c1, c2, periodic, tol, max_sweeps):
     raise RuntimeError("reference row did not converge")
 
 
-def reference_pile(theta1, theta2, *, weight=1.0, rollover=True, tol=1e-13, max_sweeps=200_000):
-    """Rows of a pile from angle arrays (M, K), column k + K // 2: list of dicts k, V, Ax, f1, f2, R, L."""
+def reference_pile(theta1, theta2, *, weight=1.0, rollover=True, tol=1e-13, max_sweeps=200_000, force=None):
+    """Rows of a pile from angle arrays (M, K), column k + K // 2: list of dicts k, V, Ax, f1, f2, R, L.
+    force = (row, k, dFx, dFy) adds (dFx, dFy) to that site's (Ax, V) before its row is solved."""
     M, K = theta1.shape
     H = K // 2
     loads = {0: (0.0, weight)}
     out = []
     for r in range(M):
+        if force is not None and force[0] == r:
+            ax, vv = loads[force[1]]
+            loads[force[1]] = (ax + force[2], vv + force[3])
         ks = sorted(loads)
         while True:
             Ax = [loads[k][0] for k in ks]

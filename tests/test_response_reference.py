@@ -20,7 +20,7 @@ import math
 import numpy as np
 
 import granwarp as gw
-from reference import _solve_row
+from reference import reference_pile
 
 ROWS, RUNS, FORCE_DEPTH, FORCE_X = 28, 4, 5, 1.0
 DEPTHS = (12, 28)
@@ -32,48 +32,8 @@ def reference_loads(theta1, theta2, force=None, weight=1.0, tol=1e-13):
     """Per row, {k: (Ax, V)} of the loads each site receives (before pushes), from angle arrays (M, K),
     column k + K // 2. force = (row, k, dFx, dFy) adds (dFx, dFy) to that site's (Ax, V) before its row
     is solved (dFy > 0 pushes down)."""
-    M, K = theta1.shape
-    H = K // 2
-    loads = {0: (0.0, weight)}
-    out = []
-    for r in range(M):
-        if force is not None and force[0] == r:
-            ax, vv = loads[force[1]]
-            loads[force[1]] = (ax + force[2], vv + force[3])
-        ks = sorted(loads)
-        while True:
-            Ax = [loads[k][0] for k in ks]
-            V = [loads[k][1] for k in ks]
-            t1 = [theta1[r, k + H] for k in ks]
-            t2 = [theta2[r, k + H] for k in ks]
-            c1 = [1 / math.tan(t) for t in t1]
-            c2 = [1 / math.tan(t) for t in t2]
-            R, L, G = _solve_row(ks, Ax, V, c1, c2, False, tol, 200_000)
-            thr = 1e-12 * max(V)
-            if R[-1] > thr:
-                loads[ks[-1] + 2] = (0.0, weight)
-            elif L[0] > thr:
-                loads[ks[0] - 2] = (0.0, weight)
-            else:
-                break
-            ks = sorted(loads)
-        R[-1] = 0.0
-        L[0] = 0.0
-        out.append({k: loads[k] for k in ks})
-        nxt = {}
-        for i, k in enumerate(ks):
-            gx = G[i] - R[i] + L[i]
-            s = math.sin(t1[i] + t2[i])
-            f1 = (V[i] * math.cos(t2[i]) - gx * math.sin(t2[i])) / s
-            f2 = (V[i] * math.cos(t1[i]) + gx * math.sin(t1[i])) / s
-            for kk in (k - 1, k + 1):
-                nxt.setdefault(kk, [0.0, weight])
-            nxt[k - 1][0] -= f1 * math.cos(t1[i])
-            nxt[k - 1][1] += f1 * math.sin(t1[i])
-            nxt[k + 1][0] += f2 * math.cos(t2[i])
-            nxt[k + 1][1] += f2 * math.sin(t2[i])
-        loads = {k: tuple(v) for k, v in nxt.items()}
-    return out
+    rows = reference_pile(theta1, theta2, weight=weight, tol=tol, force=force)
+    return [{int(k): (float(ax), float(v)) for k, ax, v in zip(row["k"], row["Ax"], row["V"])} for row in rows]
 
 
 def test_response_on_random_fields_matches_the_reference():
