@@ -78,12 +78,20 @@ from typing import Any
 
 from .core.errors import GranwarpError, SceneError
 from .core.plan import Launch, Params, Plan
+from .core.text import STORED, cut, shown, storable_problem
 from .observables import REGISTRY
 from .observables.stress import layer_window_problem
 
 DEFAULT_SCENE = "pile-400"
 ANGLE_MARGIN_DEG = 1e-3  # bond angles kept this far from horizontal and vertical
 WEIGHT_RANGE = {"float64": (1e-100, 1e100), "float32": (1e-12, 1e12)}
+# what a scene file may hold: granwarp stores its text in every summary (scene_source_toml), so at most
+# STORED characters; a sweep of at most MAX_SWEEP_RUNS sub-runs (each one a run and a group of its file,
+# and each combination is checked before the first pile); keys nested at most MAX_KEY_DEPTH deep (a
+# scene nests two: the TOML parser's time grows as the square of a dotted key's depth)
+MAX_SWEEP_RUNS = 1000
+MAX_KEY_DEPTH = 32
+PATH_LIMIT = 4096  # characters of output.dir (Linux's PATH_MAX)
 
 # a file-name stem: no hidden files (leading dot), no trailing newline (\Z, not $), short enough for the
 # longest file granwarp derives from it (<name>-response-report/, .<name>.rrd.<pid>.tmp) within 255 bytes
@@ -436,7 +444,17 @@ class _Checker:
             if not section and isinstance(value, dict):  # a table meant for a table key
                 close = [f"[{c}]" for c in _close(name, _SECTIONS) if c != name]
                 hint = f" (did you mean {' or '.join(close)}?)" if close else ""
-            self.problems.append(f"{key}: must be {allowed}, got {value!r}{hint}")
+            self.problems.append(f"{key}: must be {allowed}, got {shown(value)}{hint}")
+            return default
+        return value
+
+    def text(self, key: str, default: str, limit: int, rule=None, allowed: str = "a string") -> str:
+        """A string the scene carries into its files (as HDF5 attributes): checked here for what they can
+        store (core.text.storable_problem), so that no run is solved and then lost at its write."""
+        value = self.get(key, default, str, rule, allowed)
+        problem = storable_problem(value, limit)
+        if problem:
+            self.problems.append(f"{key}: {problem}, got {shown(value)}")
             return default
         return value
 
@@ -449,19 +467,19 @@ def _unknown_keys(data: dict) -> list[str]:
             if not isinstance(value, dict):
                 close = [c for c in _close(key, _TOP) if c != key]  # a value meant for a key, not a table
                 hint = f" (did you mean {' or '.join(repr(c) for c in close)}?)" if close else ""
-                problems.append(f"{key}: must be a table ([{key}]), got {value!r}{hint}")
+                problems.append(f"{key}: must be a table ([{key}]), got {shown(value)}{hint}")
                 continue
             if sections[key] is None:
                 continue
             for sub in value:
                 if sub not in sections[key]:
                     problems.append(
-                        f"{key}.{sub}: unknown key ({_did_you_mean(sub, sections[key])}allowed: "
+                        f"{key}.{cut(sub)}: unknown key ({_did_you_mean(sub, sections[key])}allowed: "
                         f"{', '.join(sorted(sections[key]))})"
                     )
         elif key not in _TOP:
             problems.append(
-                f"{key}: unknown key ({_did_you_mean(key, _TOP | set(sections))}allowed: "
+                f"{cut(key)}: unknown key ({_did_you_mean(key, _TOP | set(sections))}allowed: "
                 f"{', '.join(sorted(_TOP | set(sections)))})"
             )
     return problems
@@ -496,7 +514,7 @@ def _read_top(c: _Checker, data: dict, problems: list) -> dict:
     top = dict(
         name=name,
         rows=rows,
-        description=c.get("description", "", str, None, "a string"),
+        description=c.text("description", "", STORED, None, "a string"),
         geometry=c.get("geometry", "pile", str, lambda v: v in ("pile", "layer"), "'pile' or 'layer'"),
         model=c.get("model", "vector", str, lambda v: v in ("vector", "q"), "'vector' or 'q'"),
         runs=c.get(
@@ -562,7 +580,7 @@ def _read_observables(c: _Checker, model: str, geometry: str, rows, problems: li
         "a non-empty list of integers >= 1 (rows from the top, 1 .. rows)",
     )
     if rows is not None and any(d > rows for d in depths):
-        problems.append(f"observables.depths: every depth must be in 1 .. {rows} (rows), got {depths!r}")
+        problems.append(f"observables.depths: every depth must be in 1 .. {rows} (rows), got {shown(depths)}")
     network_piles = c.get("observables.network_piles", 0, int, lambda v: v >= 0, "an integer >= 0")
     return dict(depths=depths, network_piles=network_piles, options=tuple(values.items()))
 
@@ -617,7 +635,7 @@ def _read_run(c: _Checker, model: str, problems: list) -> dict:
             lambda v: 1 <= v <= 2**31 - 1,
             "an integer >= 1 and at most 2**31 - 1 (the kernels count in 32 bits)",
         ),
-        output_dir=c.get("output.dir", "recordings", str, lambda v: v.strip() != "", "a non-empty path"),
+        output_dir=c.text("output.dir", "recordings", PATH_LIMIT, lambda v: v.strip() != "", "a non-empty path"),
         hdf5=c.get("output.hdf5", True, bool, None, "true or false"),
         recording=c.get("recording.enabled", False, bool, None, "true or false"),
         recording_piles=c.get("recording.piles", 1, int, pos_int, "an integer >= 1"),
@@ -641,11 +659,19 @@ def _read_sweep(data: dict, problems: list) -> tuple:
     sweep = []
     for key, values in (data.get("sweep") or {}).items() if isinstance(data.get("sweep"), dict) else []:
         if key not in _SWEEPABLE:
-            problems.append(f"sweep.{key}: not a key that can be swept (allowed: {', '.join(sorted(_SWEEPABLE))})")
+            problems.append(f"sweep.{cut(key)}: not a key that can be swept (allowed: {', '.join(sorted(_SWEEPABLE))})")
         elif not isinstance(values, list) or not values:
-            problems.append(f"sweep.{key}: must be a non-empty list of values, got {values!r}")
+            problems.append(f"sweep.{key}: must be a non-empty list of values, got {shown(values)}")
         else:
             sweep.append((key, tuple(values)))
+    runs = math.prod(len(v) for _, v in sweep)
+    if runs > MAX_SWEEP_RUNS:
+        sizes = " x ".join(str(len(v)) for _, v in sweep)
+        problems.append(
+            f"sweep: {runs} combinations ({sizes} values of {len(sweep)} keys); a sweep runs at most "
+            f"{MAX_SWEEP_RUNS} (split it into several scenes)"
+        )
+        return ()
     return tuple(sweep)
 
 
@@ -679,12 +705,50 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
     return Scene(**{**sc, "depths": tuple(sorted(set(sc["depths"])))}, sweep=sweep, text=text)
 
 
+def _key_depth(text: str) -> int:
+    """The most parts of one dotted TOML key in `text` (a.b.c: 3), found in one pass over it: dots outside
+    strings and comments, not between two digits (a float's), counted from the last '=', ',', bracket or
+    line end."""
+    deepest = dots = 0
+    i, n = 0, len(text)
+    while i < n:
+        ch = text[i]
+        if ch in "\"'":
+            quote = text[i : i + 3] if text[i : i + 3] in ('"""', "'''") else ch
+            i += len(quote)
+            while i < n and not text.startswith(quote, i):
+                i += 2 if ch == '"' and text[i] == "\\" else 1
+            i += len(quote)
+            continue
+        if ch == "#":
+            i = text.find("\n", i)
+            i = n if i < 0 else i
+            continue
+        if ch in "=,[]{}\n":
+            dots = 0
+        elif ch == "." and not (0 < i < n - 1 and text[i - 1].isdigit() and text[i + 1].isdigit()):
+            dots += 1
+            deepest = max(deepest, dots)
+        i += 1
+    return deepest + 1
+
+
 def parse_scene(text: str, source: str = "scene") -> Scene:
+    problem = storable_problem(text, STORED)
+    if problem is None and _key_depth(text) > MAX_KEY_DEPTH:
+        problem = f"nests a key more than {MAX_KEY_DEPTH} levels deep (a scene's keys nest two)"
+    if problem:
+        raise SceneError([f"not a scene: its text {problem}"], source)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise SceneError([f"not valid TOML ({e})"], source) from None
-    return scene_from_dict(data, source=source, text=text)
+    except RecursionError:
+        raise SceneError(["not a scene: its TOML nests arrays or tables too deeply to read"], source) from None
+    try:
+        return scene_from_dict(data, source=source, text=text)
+    except RecursionError:
+        raise SceneError(["not a scene: its values nest too deeply to check"], source) from None
 
 
 RESULT_SUFFIXES = (".h5", ".hdf5", ".nc", ".rrd")  # what granwarp writes: results, never scenes
@@ -731,9 +795,13 @@ def load_scene(name_or_path: str | Path | None = None) -> Scene:
         if not p.is_file():
             raise SceneError([f"no such scene file (built-in scenes: {', '.join(builtin_scene_names())})"], str(p))
         try:
+            if p.stat().st_size > 4 * STORED:  # checked before reading: STORED characters of UTF-8 at most
+                raise SceneError(
+                    [f"not a scene: {p.stat().st_size} bytes (a scene holds at most {STORED} characters)"], str(p)
+                )
             text = p.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as e:
-            raise SceneError([f"cannot read the file ({e})"], str(p)) from None
+            raise SceneError([f"cannot read the file ({cut(e)})"], str(p)) from None
         return parse_scene(text, source=str(p))
     names = builtin_scene_names()
     if str(name_or_path) not in names:

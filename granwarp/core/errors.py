@@ -10,10 +10,14 @@ class GranwarpError(Exception):
 class SceneError(GranwarpError, ValueError):
     """A scene (file, dict or override) is invalid; `problems` lists one message per problem."""
 
+    SHOWN = 20  # problems the message lists (a file of thousands of bad keys: the first, and how many more)
+
     def __init__(self, problems: list[str], source: str = "scene"):
         self.problems = list(problems)
         self.source = source
-        super().__init__("; ".join(f"{source}: {p}" for p in self.problems))
+        more = len(self.problems) - self.SHOWN
+        shown = [f"{source}: {p}" for p in self.problems[: self.SHOWN]]
+        super().__init__("; ".join(shown + ([f"and {more} more problems"] if more > 0 else [])))
 
     def __reduce__(self):  # pickled whole (a Ray task's error reaches the driver so)
         return type(self), (self.problems, self.source)

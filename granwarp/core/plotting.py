@@ -8,6 +8,7 @@ import numpy as np
 
 from .errors import GranwarpError
 from .files import atomic_path
+from .text import cut
 
 PLOT_HINT = "granwarp report needs matplotlib: pip install 'granwarp[plot]' (or pip install matplotlib)"
 FORMATS = ("png", "pdf", "svg")
@@ -75,7 +76,9 @@ def save(fig, path: Path, fmt: str = "png") -> Path:
 
 
 def title(attrs) -> str:
-    return f"{attrs['scene_name']}: {attrs['piles']} piles x {attrs['rows']} rows"
+    """A figure's title from a file's attributes, each cut (a file may hold a name of megabytes, which
+    matplotlib would lay out for minutes)."""
+    return f"{cut(attrs.get('scene_name', '?'))}: {cut(attrs.get('piles', '?'))} piles x {cut(attrs.get('rows', '?'))} rows"
 
 
 def layer_width(attrs) -> int:

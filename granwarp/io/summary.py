@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import GranwarpError
-from ..core.files import atomic_path, finish_commits, sha256_of
+from ..core.files import atomic_path, finish_commits
+from ..core.text import STORED, cut, shown
 from ..engine.dataset import (
     Table,
     coord_attrs,
@@ -160,21 +161,42 @@ def datasets_table(coords: dict[str, tuple[np.ndarray, str, str]], variables: di
     return t
 
 
+# attributes granwarp writes that its readers take as numbers or as text: a file whose attribute is of
+# another type is refused by name, not met as a traceback in a figure
+NUMBER_ATTRS = frozenset(
+    "piles rows seed sites_solved wall_time_s kernel_build_time_s theta_mean_rad layer_width chain_factor "
+    "fpa_phi_deg fpa_depth_rows response_depth response_x response_angle_deg float32_speedup float32_piles "
+    "float32_bond_force_deviation seconds_per_pile".split()
+)
+TEXT_ATTRS = frozenset(
+    "scene_name scene_toml granwarp_file sweep_groups title geometry recording recording_sha256".split()
+)
+RECORDING_HASH_LIMIT = (
+    1 << 30
+)  # bytes of a recording report hashes (about 3 s at 400 MB/s); a larger one is named, not hashed
+
+
 def load_summary(path, group: str | None = None) -> dict:
     """Variables and attributes of a granwarp file (or of one group of a sweep), as NumPy arrays (no
-    xarray needed)."""
+    xarray needed). The file is read as untrusted: a group that is not there, a variable that is not
+    numbers or text, an attribute of the wrong type is a GranwarpError naming the file and it; text
+    attributes are cut to core.text.STORED characters (figures and messages cut them further)."""
     import h5py
 
     path = Path(path)
     if not path.is_file():
         raise GranwarpError(f"{path}: no such summary file")
+    where = f"{path}" if group is None else f"{path}, group {cut(group)!r}"
     try:
         with h5py.File(path, "r") as f:
-            g = f[group] if group is not None else f
-            data = {name: g[name][()] for name in g.keys() if isinstance(g[name], h5py.Dataset)}
-            attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in g.attrs.items()}
-    except OSError as e:
-        raise GranwarpError(f"{path}: not a granwarp HDF5 summary ({e})") from None
+            g = f if group is None else _member(f, group, where)
+            if not isinstance(g, h5py.Group):
+                raise GranwarpError(f"{path}: no group {cut(group)!r} (its sweep_groups attribute names it)")
+            members = {name: _member(g, name, where) for name in g.keys()}
+            data = {n: _variable(where, n, m) for n, m in members.items() if isinstance(m, h5py.Dataset)}
+            attrs = {k: _attribute(where, k, v) for k, v in g.attrs.items()}
+    except (OSError, KeyError, TypeError, ValueError, RuntimeError) as e:
+        raise GranwarpError(f"{where}: not a granwarp HDF5 summary ({cut(e)})") from None
     if "scene_name" not in attrs:
         raise GranwarpError(f"{path}: not a granwarp HDF5 summary (no scene_name attribute)")
     if "v_histogram" in data and legacy_pf(data):
@@ -185,10 +207,68 @@ def load_summary(path, group: str | None = None) -> dict:
     return {"vars": data, "attrs": attrs}
 
 
+def _member(group, name: str, where: str):
+    """group[name] (None: not there), each step of the name checked before it is followed: a link to
+    another HDF5 file (which h5py would open, a pipe or a device as well) is refused."""
+    import h5py
+
+    for part in [p for p in name.split("/") if p] or ["."]:
+        link = group.get(part, getlink=True) if part != "." else None
+        if isinstance(link, h5py.ExternalLink):
+            raise GranwarpError(
+                f"{where}: {cut(name)!r} links to another file ({cut(link.filename)}); granwarp's files hold no such links"
+            )
+        group = group.get(part) if part != "." else group
+        if group is None:
+            return None
+    return group
+
+
+def no_external_links(f, path) -> None:
+    """Refuse a file (an open h5py File) that links anywhere outside itself, before a reader follows one."""
+    import h5py
+
+    def visit(name, link):
+        if isinstance(link, h5py.ExternalLink):
+            raise GranwarpError(
+                f"{path}: {cut(name)!r} links to another file ({cut(link.filename)}); granwarp's files hold no such links"
+            )
+
+    f.visititems_links(visit)
+
+
+def _variable(where: str, name: str, ds) -> np.ndarray:
+    """A dataset's values: numbers (integers, floats, booleans) or text (decoded bytes, each cut)."""
+    kind = ds.dtype.kind
+    if kind in "fiub":
+        return ds[()]
+    if kind in "SO" and (kind == "S" or ds.dtype.metadata and ds.dtype.metadata.get("vlen") in (str, bytes)):
+        values = np.asarray(ds[()], dtype=object)
+        return np.vectorize(lambda x: cut(x, STORED), otypes=[object])(values) if values.size else values
+    raise GranwarpError(f"{where}: variable {cut(name)!r} holds {ds.dtype} values (granwarp writes numbers and text)")
+
+
+def _attribute(where: str, key: str, value):
+    """An attribute's value, text decoded and cut; one that granwarp reads as a number or as text and is
+    neither is refused."""
+    if isinstance(value, bytes):
+        value = value.decode("utf-8", "replace")
+    if isinstance(value, str):
+        value = cut(value, STORED)
+    if key in NUMBER_ATTRS and not (np.ndim(value) == 0 and np.asarray(value).dtype.kind in "iuf"):
+        raise GranwarpError(f"{where}: attribute {key} must be a number, got {shown(value)}")
+    if key in TEXT_ATTRS and not isinstance(value, str):
+        raise GranwarpError(f"{where}: attribute {key} must be text, got {shown(value)}")
+    return value
+
+
 def recording_mismatch(path: str | os.PathLike) -> str | None:
     """Why the recording beside the summary at `path` is not the one written with it (None: it is,
     or the summary names none). A commit of the pair that a killed run left half done is finished
-    first (core.files.finish_commits)."""
+    first (core.files.finish_commits). The recording is the file of that name in the summary's own
+    folder: an attribute that is not a plain file name (a path, "..") is not followed, a link or
+    anything but a regular file is not read, and one over RECORDING_HASH_LIMIT bytes is not hashed;
+    each is said instead."""
     import h5py
 
     path = Path(path)
@@ -197,12 +277,37 @@ def recording_mismatch(path: str | os.PathLike) -> str | None:
         name, digest = f.attrs.get("recording"), f.attrs.get("recording_sha256")
     if name is None or digest is None:
         return None
-    name = name.decode() if isinstance(name, bytes) else str(name)
-    digest = digest.decode() if isinstance(digest, bytes) else str(digest)
-    rrd = path.parent / name
-    if not rrd.is_file():
+    name = name.decode("utf-8", "replace") if isinstance(name, bytes) else str(name)
+    digest = digest.decode("utf-8", "replace") if isinstance(digest, bytes) else str(digest)
+    if name in ("", ".", "..") or len(name) > 255 or any(c in name for c in "/\\\x00"):
+        return f"{path}: its recording attribute {shown(name)} is not a file name; no recording is checked"
+    return _recording_problem(path, path.parent / name, digest)
+
+
+def _recording_problem(path: Path, rrd: Path, digest: str) -> str | None:
+    """Whether `rrd` (opened without following a link, and without waiting on a pipe) has `digest`."""
+    import hashlib
+    import stat
+
+    try:
+        fd = os.open(rrd, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    except FileNotFoundError:
         return f"{rrd}: the recording written with {path.name} is not beside it"
-    if sha256_of(rrd) != digest:
+    except OSError as e:
+        return f"{rrd}: the recording written with {path.name} cannot be read ({e.strerror}); it is not checked"
+    with os.fdopen(fd, "rb") as f:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            return f"{rrd} is not a regular file; it is not checked against {path.name}"
+        if st.st_size > RECORDING_HASH_LIMIT:
+            return (
+                f"{rrd} is {st.st_size} bytes, over the {RECORDING_HASH_LIMIT} report hashes; it is not checked "
+                f"against {path.name} (compare `sha256sum {rrd.name}` with its recording_sha256 attribute)"
+            )
+        h = hashlib.sha256()
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    if h.hexdigest() != digest:
         return f"{rrd} is not the recording written with {path.name} (its sha256 differs: another run's)"
     return None
 
@@ -230,32 +335,60 @@ def legacy_pf(v: dict) -> bool:
 def open_result(path: str | os.PathLike):
     """Any file granwarp writes as one xarray Dataset, read into memory (the file is closed again): a
     summary, response, study or comparison as it is; a sweep's sub-runs along its `sweep` dimension
-    (joined on their coordinates: values a sub-run does not have are NaN)."""
+    (joined on their coordinates: values a sub-run does not have are NaN). A file that is not one
+    granwarp wrote, or is damaged (links out of itself, a sweep group it names but lacks, variables
+    xarray cannot join) is a GranwarpError naming the file and what is wrong."""
     xr = import_xarray()
     path = Path(path)
     if not path.is_file():
         raise GranwarpError(f"{path}: no such file")
+    groups = _sweep_groups(path)
     try:
         with xr.open_dataset(path, engine="h5netcdf") as root:
             root = root.load()
-    except (OSError, ValueError) as e:
-        raise GranwarpError(f"{path}: not a granwarp HDF5 file ({e})") from None
-    if "sweep_groups" not in root.attrs:
-        return root
-    parts = []
-    for group in str(root.attrs["sweep_groups"]).split(", "):
-        with xr.open_dataset(path, engine="h5netcdf", group=group) as ds:
-            parts.append(ds.load())
-    joined = xr.concat(
-        parts,
-        dim="sweep",
-        join="outer",
-        combine_attrs="drop_conflicts",
-        data_vars="all",
-        coords="minimal",
-        compat="override",
-    )
-    return joined.assign_coords({n: root[n] for n in root.coords}).assign_attrs(root.attrs)
+        if groups is None:
+            return root
+        parts = []
+        for group in groups:
+            with xr.open_dataset(path, engine="h5netcdf", group=group) as ds:
+                parts.append(ds.load())
+        joined = xr.concat(
+            parts,
+            dim="sweep",
+            join="outer",
+            combine_attrs="drop_conflicts",
+            data_vars="all",
+            coords="minimal",
+            compat="override",
+        )
+        return joined.assign_coords({n: root[n] for n in root.coords}).assign_attrs(root.attrs)
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, IndexError) as e:
+        raise GranwarpError(f"{path}: not a granwarp HDF5 file, or a damaged one ({_why(e)})") from None
+
+
+def _sweep_groups(path: Path) -> list[str] | None:
+    """The groups a sweep file names in its sweep_groups attribute, each checked to be there (None: not
+    a sweep); the whole file checked for links out of itself first."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            no_external_links(f, path)
+            names = f.attrs.get("sweep_groups")
+            if names is None:
+                return None
+            names = _attribute(str(path), "sweep_groups", names).split(", ")
+            for name in names:
+                if not isinstance(_member(f, name, str(path)), h5py.Group):
+                    raise GranwarpError(f"{path}: no group {cut(name)!r} (its sweep_groups attribute names it)")
+            return names
+    except (OSError, KeyError, TypeError, ValueError, RuntimeError) as e:
+        raise GranwarpError(f"{path}: not a granwarp HDF5 file ({_why(e)})") from None
+
+
+def _why(e: Exception) -> str:
+    """An exception in a few words for a one-line message: its type and its text, cut."""
+    return cut(f"{type(e).__name__}: {e}" if not isinstance(e, OSError) else e)
 
 
 __all__ = [

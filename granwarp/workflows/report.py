@@ -7,12 +7,14 @@ Each figure is drawn only when the summary holds what it needs; matplotlib is an
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
 from ..core import plotting
 from ..core.errors import GranwarpError
+from ..core.text import cut
 from ..io.summary import legacy_pf, load_summary
 from ..observables import REGISTRY
 
@@ -42,7 +44,7 @@ def file_kind(attrs: dict, v: dict) -> str:
     return "summary"
 
 
-def _draw(figures, summary, out: Path, fmt: str = "png") -> tuple[list[Path], list[str]]:
+def _draw(figures, summary, out: Path, fmt: str = "png", where="") -> tuple[list[Path], list[str]]:
     v, attrs = summary["vars"], summary["attrs"]
     todo = [(fig, needs) for fig, needs in figures if all(n in v for n in needs)]
     skipped = [fig.__name__[4:] for fig, needs in figures if (fig, needs) not in todo]
@@ -52,49 +54,95 @@ def _draw(figures, summary, out: Path, fmt: str = "png") -> tuple[list[Path], li
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for fig, _ in todo:
-        written.append(fig(plt, v, attrs, out, fmt))
+        with _drawing(where, fig.__name__[4:], written):
+            written.append(fig(plt, v, attrs, out, fmt))
         plt.close("all")
     return written, skipped
+
+
+# what a figure meets in a file it does not fit (a variable missing, of another shape or type): the
+# file's fault, said in one line, never a traceback
+DATA_ERRORS = (KeyError, IndexError, ValueError, TypeError, AttributeError, ZeroDivisionError, OverflowError)
+
+
+@contextmanager
+def _drawing(where, figure: str, written: list):
+    """Drawing `figure` from the file `where`: a GranwarpError, or an error of the file's data, becomes one
+    GranwarpError naming the file, the figure and what is wrong (and the figures drawn before it)."""
+    try:
+        yield
+    except (GranwarpError, *DATA_ERRORS) as e:
+        if isinstance(e, GranwarpError) and str(e).startswith(str(where)):
+            raise
+        n = len(written)
+        done = f"; {n} figure{'s' * (n > 1)} drawn before it {'are' if n > 1 else 'is'} in {written[0].parent}"
+        raise GranwarpError(f"{where}: cannot draw {figure}: {_what(e)}{done if n else ''}") from None
+
+
+def _what(e: Exception) -> str:
+    if isinstance(e, GranwarpError):
+        return cut(e)
+    if isinstance(e, KeyError):
+        return f"the file has no {cut(e.args[0] if e.args else '')!r}, which it needs"
+    return f"the file's data do not fit it ({type(e).__name__}: {cut(e)})"
 
 
 def report(path, out_dir=None, fmt: str = "png") -> tuple[list[Path], list[str]]:
     """Draw every figure the file at `path` supports into out_dir (default: <stem>-report beside it), as
     PNG, PDF or SVG (`fmt`):
-    a summary's figures, each sub-run's of a sweep (in a folder per sub-run), a response's, a study's or
+    a summary's figures, each sub-run's of a sweep (in a folder per sub-run, sweep_000, sweep_001, ...
+    by its place in the sweep: no name read from the file is a path), a response's, a study's or
     a comparison's. Returns (written files, names of figures skipped for lack of data); a file with
-    nothing to draw is a GranwarpError, and no folder is made."""
+    nothing to draw is a GranwarpError, and no folder is made; so is a file whose data a figure cannot
+    use, in one line naming the file and the figure."""
     plotting.check_format(fmt)
     summary = load_summary(path)
     out = Path(out_dir) if out_dir is not None else plotting.figure_folder(path)
     kind = file_kind(summary["attrs"], summary["vars"])
     if kind == "sweep":
-        names = str(summary["attrs"]["sweep_groups"]).split(", ")
-        groups = [load_summary(path, name) for name in names]
-        written, skipped = [], []
-        for name, g in zip(names, groups):
-            w, s = _draw(figures(), g, out / name, fmt)
-            written += w
-            skipped += [f"{name}/{n}" for n in s]
-        if all("lambda" in g["vars"] for g in groups):
-            written.append(fig_sweep(plotting.pyplot(), summary, groups, out, fmt))
+        written, skipped = _draw_sweep(path, summary, out, fmt)
     elif kind == "response":
         from .response import response_figure
 
         plotting.pyplot()
-        written, skipped = [response_figure(path, out / "response.png", fmt)], []
+        with _drawing(path, "response", []):
+            written, skipped = [response_figure(path, out / "response.png", fmt)], []
     elif kind == "study":
         from .study import load_study, study_figure
 
         plotting.pyplot()
-        written, skipped = [study_figure(load_study(summary["vars"], summary["attrs"]), out / "accuracy.png", fmt)], []
+        with _drawing(path, "accuracy", []):
+            st = load_study(summary["vars"], summary["attrs"])
+            written, skipped = [study_figure(st, out / "accuracy.png", fmt)], []
     else:
-        written, skipped = _draw(COMPARE_FIGURES if kind == "compare" else figures(), summary, out, fmt)
+        written, skipped = _draw(COMPARE_FIGURES if kind == "compare" else figures(), summary, out, fmt, path)
     if not written:
         raise GranwarpError(
             f"{path}: a {kind} file with nothing granwarp report can draw (it draws the files of "
             f"simulate, sweeps, response, study and compare; skipped for lack of data: "
             f"{', '.join(skipped) or 'everything'})"
         )
+    return written, skipped
+
+
+def sub_run_folder(index: int) -> str:
+    """The folder of a sweep's sub-run `index` among the figures: its place in the sweep, as granwarp names
+    its groups (the names a file gives its groups are never used as paths)."""
+    return f"sweep_{index:03d}"
+
+
+def _draw_sweep(path, summary, out: Path, fmt: str) -> tuple[list[Path], list[str]]:
+    names = summary["attrs"].get("sweep_groups", "").split(", ")
+    groups = [load_summary(path, name) for name in names]
+    written, skipped = [], []
+    for i, g in enumerate(groups):
+        folder = sub_run_folder(i)
+        w, s = _draw(figures(), g, out / folder, fmt, f"{path}, group {cut(names[i])!r}")
+        written += w
+        skipped += [f"{folder}/{n}" for n in s]
+    if all("lambda" in g["vars"] for g in groups):
+        with _drawing(path, "sweep", written):
+            written.append(fig_sweep(plotting.pyplot(), summary, groups, out, fmt))
     return written, skipped
 
 
@@ -116,13 +164,13 @@ def fig_sweep(plt, root: dict, groups: list[dict], out: Path, fmt: str = "png") 
         ax.set_xticks(at, labels, rotation=30, ha="right", fontsize=8)
         ax.set_xlabel("sub-run")
         ax.set_ylabel(lab)
-    fig.suptitle(f"sweep of scene {root['attrs']['scene_name']}: {len(groups)} sub-runs")
+    fig.suptitle(f"sweep of scene {cut(root['attrs']['scene_name'])}: {len(groups)} sub-runs")
     out.mkdir(parents=True, exist_ok=True)
     return plotting.save(fig, out / "sweep.png", fmt)
 
 
 def _text(value) -> str:
-    return value.decode() if isinstance(value, bytes) else f"{value:g}" if isinstance(value, float) else str(value)
+    return cut(value) if isinstance(value, (bytes, str)) else f"{value:g}" if isinstance(value, float) else cut(value)
 
 
 def _model(v: dict, name: str) -> int | None:

@@ -14,6 +14,7 @@ import numpy as np
 from ..core import plotting
 from ..core.errors import GranwarpError
 from ..core.plan import only
+from ..core.text import cut
 from ..engine.batch import run_batch
 from ..engine.ensemble import Hook, device_for, run_ensemble
 from ..engine.networks import network_rows
@@ -185,7 +186,7 @@ def response_figure(path, out_path, fmt: str = "png"):
     _heights(axs[0, 2], v, d0)
     _peaks(axs[1, 0], v, x0, d0, j0)
     _linearity(axs[1, 1], axs[1, 2], v, x0, d0)
-    s = attrs.get("scene_name", "")
+    s = cut(attrs.get("scene_name", ""))
     fig.suptitle(
         f"response to a point force: scene {s}, {attrs.get('piles', '?')} piles, "
         rf"force at depth {d0}, $x_0$ = {x0:g}, angle {float(attrs.get('response_angle_deg', 0)):g} deg",
