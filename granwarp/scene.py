@@ -6,7 +6,7 @@ A Scene turns into a `Plan` (what the kernels are built with) and `Params` (runt
 Schema (defaults in brackets):
 
     name = "pile-400"                 # required: letters, digits, '-', '_', '.'
-    description = ""                  # free text
+    description = ""                  # free text (stored in the summary: at most 65536 characters, no NUL)
     model = "vector"                  # "vector" (Narayan's model) | "q" (the scalar q-model, docs/model.md section 6)
     geometry = "pile"                 # "pile" | "layer"
     rows = 400                        # required, >= 1
@@ -329,7 +329,7 @@ def _sweep_problems(data: dict, sweep) -> list[str]:
             scene_from_dict(d, source="sweep")
         except SceneError as e:
             for p in e.problems:
-                msg = f"sweep {dict(zip(keys, values))}: {p}"
+                msg = f"sweep {shown(dict(zip(keys, values)))}: {p}"
                 if p not in seen:
                     seen.add(p)
                     problems.append(msg)
@@ -514,7 +514,7 @@ def _read_top(c: _Checker, data: dict, problems: list) -> dict:
     top = dict(
         name=name,
         rows=rows,
-        description=c.text("description", "", STORED, None, "a string"),
+        description=c.text("description", "", STORED, None, f"a string (at most {STORED} characters, no NUL)"),
         geometry=c.get("geometry", "pile", str, lambda v: v in ("pile", "layer"), "'pile' or 'layer'"),
         model=c.get("model", "vector", str, lambda v: v in ("vector", "q"), "'vector' or 'q'"),
         runs=c.get(
@@ -647,7 +647,9 @@ def _read_run(c: _Checker, model: str, problems: list) -> dict:
 def _read_sections(c: _Checker, data: dict, sc: dict, problems: list) -> dict:
     """The registered observables' own sections ([response]), read once every other section is known
     (sc: the scene's keys so far), into Scene.options as "section.key"."""
-    ctx = SimpleNamespace(**sc, data=data, problems=problems)
+    # a section that is not a table is a problem already (_unknown_keys): its observable reads none
+    tables = {k: v for k, v in data.items() if k not in _SECTIONS or isinstance(v, dict)}
+    ctx = SimpleNamespace(**sc, data=tables, problems=problems)
     values = {}
     for o in REGISTRY:
         if o.section:

@@ -228,13 +228,12 @@ def no_external_links(f, path) -> None:
     """Refuse a file (an open h5py File) that links anywhere outside itself, before a reader follows one."""
     import h5py
 
-    def visit(name, link):
-        if isinstance(link, h5py.ExternalLink):
-            raise GranwarpError(
-                f"{path}: {cut(name)!r} links to another file ({cut(link.filename)}); granwarp's files hold no such links"
-            )
-
-    f.visititems_links(visit)
+    # the visit stops at the first link out (a visitor's value; an exception raised inside it upsets h5py)
+    out = f.visititems_links(lambda name, link: (name, link.filename) if isinstance(link, h5py.ExternalLink) else None)
+    if out is not None:
+        raise GranwarpError(
+            f"{path}: {cut(out[0])!r} links to another file ({cut(out[1])}); granwarp's files hold no such links"
+        )
 
 
 def _variable(where: str, name: str, ds) -> np.ndarray:
@@ -286,6 +285,7 @@ def recording_mismatch(path: str | os.PathLike) -> str | None:
 
 def _recording_problem(path: Path, rrd: Path, digest: str) -> str | None:
     """Whether `rrd` (opened without following a link, and without waiting on a pipe) has `digest`."""
+    import errno
     import hashlib
     import stat
 
@@ -294,7 +294,9 @@ def _recording_problem(path: Path, rrd: Path, digest: str) -> str | None:
     except FileNotFoundError:
         return f"{rrd}: the recording written with {path.name} is not beside it"
     except OSError as e:
-        return f"{rrd}: the recording written with {path.name} cannot be read ({e.strerror}); it is not checked"
+        if e.errno != errno.ELOOP:
+            return f"{rrd}: the recording written with {path.name} cannot be read ({e.strerror}); it is not checked"
+        return f"{rrd} is a link; it is not followed, and not checked against {path.name}"
     with os.fdopen(fd, "rb") as f:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):

@@ -75,8 +75,12 @@ def _drawing(where, figure: str, written: list):
         if isinstance(e, GranwarpError) and str(e).startswith(str(where)):
             raise
         n = len(written)
-        done = f"; {n} figure{'s' * (n > 1)} drawn before it {'are' if n > 1 else 'is'} in {written[0].parent}"
-        raise GranwarpError(f"{where}: cannot draw {figure}: {_what(e)}{done if n else ''}") from None
+        done = (
+            f"; {n} figure{'s' * (n > 1)} drawn before it {'are' if n > 1 else 'is'} in {written[0].parent}"
+            if n
+            else ""
+        )
+        raise GranwarpError(f"{where}: cannot draw {figure}: {_what(e)}{done}") from None
 
 
 def _what(e: Exception) -> str:
