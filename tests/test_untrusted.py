@@ -176,9 +176,16 @@ def test_a_huge_scene_name_in_a_summary_is_cut_before_drawing(summary, tmp_path)
     assert (out / "lambda.png").is_file() and max(map(len, (p.stdout + p.stderr).splitlines())) < LONGEST_LINE
 
 
-def test_long_text_read_from_a_summary_is_cut():
+def test_long_text_read_from_a_summary_is_cut(summary, tmp_path):
     from granwarp.core.plotting import title
+    from granwarp.io.summary import load_summary
 
+    def change(f):
+        f.attrs["scene_name"] = "n" * (STORED + 10)
+        f["model"] = np.array(["m" * (STORED + 10)], dtype=object)
+
+    loaded = load_summary(crafted(summary, tmp_path / "c.h5", change))
+    assert loaded["attrs"]["scene_name"] == "n" * STORED + "..." and loaded["vars"]["model"][0] == "m" * STORED + "..."
     t = title({"scene_name": "x" * 100_000, "piles": "y" * 100_000, "rows": 3})
     assert len(t) < 3 * SHOWN + 50 and "x" * SHOWN + "..." in t
 
@@ -219,6 +226,10 @@ def test_report_on_a_crafted_summary_is_one_line(summary, tmp_path, case):
 
 
 CRAFTED_SWEEPS = {
+    "more groups than a sweep has": (
+        lambda f: f.attrs.__setitem__("sweep_groups", ", ".join(["sweep_000"] * (MAX_SWEEP_RUNS + 1))),
+        f"names {MAX_SWEEP_RUNS + 1} sweep groups; a granwarp sweep has at most {MAX_SWEEP_RUNS}",
+    ),
     "a group it names but lacks": (lambda f: f.attrs.__setitem__("sweep_groups", "sweep_000, gone"), "no group 'gone'"),
     "sweep_groups not text": (
         lambda f: f.attrs.__setitem__("sweep_groups", np.int64(5)),
@@ -240,9 +251,10 @@ def test_report_and_open_result_on_a_crafted_sweep_are_one_line(sweep, tmp_path,
             f.attrs["sweep_groups"] = "sweep_000, sweep_001, sweep_002"
     r = CliRunner().invoke(app, ["report", str(path), "--out", str(tmp_path / "figs")])
     assert want in one_line(r, path)
-    with pytest.raises(GranwarpError, match="links to another file|" + want) as e:
-        gw.open_result(path)
-    assert str(path) in str(e.value) and "\n" not in str(e.value)
+    if case != "more groups than a sweep has":
+        with pytest.raises(GranwarpError, match="links to another file|" + want) as e:
+            gw.open_result(path)
+        assert str(path) in str(e.value) and "\n" not in str(e.value)
 
 
 def test_open_result_on_a_damaged_file_is_one_line(summary, tmp_path):
@@ -413,3 +425,10 @@ def test_any_value_in_any_key_of_any_builtin_scene_is_a_scene_error():
             assert len(str(e)) < 10 * LONGEST_LINE, (key, len(str(e)))
         except Exception as e:  # noqa: BLE001 (what the test looks for: anything but a SceneError)
             pytest.fail(f"{key} = {odd!r:.50}: {type(e).__name__}: {e}")
+
+
+def test_a_key_with_a_line_break_is_named_on_one_line(tmp_path):
+    scene = tmp_path / "break.toml"
+    scene.write_text(SMALL.format(name="break") + '"bad\\nkey" = 1\n')
+    r = CliRunner().invoke(app, ["simulate", str(scene), "--out", str(tmp_path / "o")])
+    assert "bad\\nkey: unknown key" in one_line(r, scene)

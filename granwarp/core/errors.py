@@ -16,7 +16,8 @@ class SceneError(GranwarpError, ValueError):
         self.problems = list(problems)
         self.source = source
         more = len(self.problems) - self.SHOWN
-        shown = [f"{source}: {p}" for p in self.problems[: self.SHOWN]]
+        # one line: a key of the file may hold a line break (a quoted TOML key)
+        shown = [f"{source}: {p}".replace("\n", "\\n") for p in self.problems[: self.SHOWN]]
         super().__init__("; ".join(shown + ([f"and {more} more problems"] if more > 0 else [])))
 
     def __reduce__(self):  # pickled whole (a Ray task's error reaches the driver so)

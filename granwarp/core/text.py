@@ -21,6 +21,11 @@ def cut(text, limit: int = SHOWN) -> str:
     return text if len(text) <= limit else text[:limit] + "..."
 
 
+def line(text, limit: int = SHOWN) -> str:
+    """`text` cut (as `cut`) and kept to one line of a message: its line breaks written as \\n."""
+    return cut(text, limit).replace("\r", "\\r").replace("\n", "\\n")
+
+
 def shown(value, limit: int = SHOWN) -> str:
     """repr(value) for a message, cut to `limit` characters; a string longer than a message can hold is
     cut before its repr is made, and a value nested too deeply for repr says so."""

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..core.errors import GranwarpError
 from ..core.files import atomic_path, finish_commits
-from ..core.text import STORED, cut, shown
+from ..core.text import STORED, cut, line, shown
 from ..engine.dataset import (
     Table,
     coord_attrs,
@@ -196,7 +196,7 @@ def load_summary(path, group: str | None = None) -> dict:
             data = {n: _variable(where, n, m) for n, m in members.items() if isinstance(m, h5py.Dataset)}
             attrs = {k: _attribute(where, k, v) for k, v in g.attrs.items()}
     except (OSError, KeyError, TypeError, ValueError, RuntimeError) as e:
-        raise GranwarpError(f"{where}: not a granwarp HDF5 summary ({cut(e)})") from None
+        raise GranwarpError(f"{where}: not a granwarp HDF5 summary ({line(e)})") from None
     if "scene_name" not in attrs:
         raise GranwarpError(f"{path}: not a granwarp HDF5 summary (no scene_name attribute)")
     if "v_histogram" in data and legacy_pf(data):
@@ -238,10 +238,12 @@ def no_external_links(f, path) -> None:
 
 def _variable(where: str, name: str, ds) -> np.ndarray:
     """A dataset's values: numbers (integers, floats, booleans) or text (decoded bytes, each cut)."""
+    import h5py
+
     kind = ds.dtype.kind
     if kind in "fiub":
         return ds[()]
-    if kind in "SO" and (kind == "S" or ds.dtype.metadata and ds.dtype.metadata.get("vlen") in (str, bytes)):
+    if h5py.check_string_dtype(ds.dtype) is not None:
         values = np.asarray(ds[()], dtype=object)
         return np.vectorize(lambda x: cut(x, STORED), otypes=[object])(values) if values.size else values
     raise GranwarpError(f"{where}: variable {cut(name)!r} holds {ds.dtype} values (granwarp writes numbers and text)")
@@ -390,7 +392,7 @@ def _sweep_groups(path: Path) -> list[str] | None:
 
 def _why(e: Exception) -> str:
     """An exception in a few words for a one-line message: its type and its text, cut."""
-    return cut(f"{type(e).__name__}: {e}" if not isinstance(e, OSError) else e)
+    return line(f"{type(e).__name__}: {e}" if not isinstance(e, OSError) else e)
 
 
 __all__ = [

@@ -14,9 +14,10 @@ import numpy as np
 
 from ..core import plotting
 from ..core.errors import GranwarpError
-from ..core.text import cut
+from ..core.text import SHOWN, cut, line
 from ..io.summary import legacy_pf, load_summary
 from ..observables import REGISTRY
+from ..scene import MAX_SWEEP_RUNS
 
 __all__ = ["compare_report", "figures", "legacy_pf", "load_summary", "report"]
 
@@ -44,7 +45,7 @@ def file_kind(attrs: dict, v: dict) -> str:
     return "summary"
 
 
-def _draw(figures, summary, out: Path, fmt: str = "png", where="") -> tuple[list[Path], list[str]]:
+def _draw(figures, summary, out: Path, fmt: str, where) -> tuple[list[Path], list[str]]:
     v, attrs = summary["vars"], summary["attrs"]
     todo = [(fig, needs) for fig, needs in figures if all(n in v for n in needs)]
     skipped = [fig.__name__[4:] for fig, needs in figures if (fig, needs) not in todo]
@@ -85,10 +86,10 @@ def _drawing(where, figure: str, written: list):
 
 def _what(e: Exception) -> str:
     if isinstance(e, GranwarpError):
-        return cut(e)
+        return line(e, 2 * SHOWN)
     if isinstance(e, KeyError):
         return f"the file has no {cut(e.args[0] if e.args else '')!r}, which it needs"
-    return f"the file's data do not fit it ({type(e).__name__}: {cut(e)})"
+    return f"the file's data do not fit it ({type(e).__name__}: {line(e)})"
 
 
 def report(path, out_dir=None, fmt: str = "png") -> tuple[list[Path], list[str]]:
@@ -137,6 +138,8 @@ def sub_run_folder(index: int) -> str:
 
 def _draw_sweep(path, summary, out: Path, fmt: str) -> tuple[list[Path], list[str]]:
     names = summary["attrs"].get("sweep_groups", "").split(", ")
+    if len(names) > MAX_SWEEP_RUNS:
+        raise GranwarpError(f"{path}: names {len(names)} sweep groups; a granwarp sweep has at most {MAX_SWEEP_RUNS}")
     groups = [load_summary(path, name) for name in names]
     written, skipped = [], []
     for i, g in enumerate(groups):
