@@ -86,9 +86,10 @@ DEFAULT_SCENE = "pile-400"
 ANGLE_MARGIN_DEG = 1e-3  # bond angles kept this far from horizontal and vertical
 WEIGHT_RANGE = {"float64": (1e-100, 1e100), "float32": (1e-12, 1e12)}
 # what a scene file may hold: granwarp stores its text in every summary (scene_source_toml), so at most
-# STORED characters; a sweep of at most MAX_SWEEP_RUNS sub-runs (each one a run and a group of its file,
+# SCENE_TEXT characters (a list of 12,000 depths takes 73,000); a sweep of at most MAX_SWEEP_RUNS sub-runs (each one a run and a group of its file,
 # and each combination is checked before the first pile); keys nested at most MAX_KEY_DEPTH deep (a
 # scene nests two: the TOML parser's time grows as the square of a dotted key's depth)
+SCENE_TEXT = 1 << 20
 MAX_SWEEP_RUNS = 1000
 MAX_KEY_DEPTH = 32
 PATH_LIMIT = 4096  # characters of output.dir (Linux's PATH_MAX)
@@ -462,6 +463,10 @@ class _Checker:
 def _unknown_keys(data: dict) -> list[str]:
     problems = []
     sections = {**_SECTIONS, "observables": _SECTIONS["observables"] | {k for k in _OWNER if "." not in k}}
+
+    def hint(word, allowed) -> str:  # for the problems a message shows: 100,000 keys take no minute
+        return _did_you_mean(word, allowed) if len(problems) < SceneError.SHOWN else ""
+
     for key, value in data.items():
         if key in sections:
             if not isinstance(value, dict):
@@ -474,12 +479,12 @@ def _unknown_keys(data: dict) -> list[str]:
             for sub in value:
                 if sub not in sections[key]:
                     problems.append(
-                        f"{key}.{cut(sub)}: unknown key ({_did_you_mean(sub, sections[key])}allowed: "
+                        f"{key}.{cut(sub)}: unknown key ({hint(sub, sections[key])}allowed: "
                         f"{', '.join(sorted(sections[key]))})"
                     )
         elif key not in _TOP:
             problems.append(
-                f"{cut(key)}: unknown key ({_did_you_mean(key, _TOP | set(sections))}allowed: "
+                f"{cut(key)}: unknown key ({hint(key, _TOP | set(sections))}allowed: "
                 f"{', '.join(sorted(_TOP | set(sections)))})"
             )
     return problems
@@ -736,7 +741,7 @@ def _key_depth(text: str) -> int:
 
 
 def parse_scene(text: str, source: str = "scene") -> Scene:
-    problem = storable_problem(text, STORED)
+    problem = storable_problem(text, SCENE_TEXT)
     if problem is None and _key_depth(text) > MAX_KEY_DEPTH:
         problem = f"nests a key more than {MAX_KEY_DEPTH} levels deep (a scene's keys nest two)"
     if problem:
@@ -797,9 +802,9 @@ def load_scene(name_or_path: str | Path | None = None) -> Scene:
         if not p.is_file():
             raise SceneError([f"no such scene file (built-in scenes: {', '.join(builtin_scene_names())})"], str(p))
         try:
-            if p.stat().st_size > 4 * STORED:  # checked before reading: STORED characters of UTF-8 at most
+            if p.stat().st_size > 4 * SCENE_TEXT:  # before reading: SCENE_TEXT characters of UTF-8 at most
                 raise SceneError(
-                    [f"not a scene: {p.stat().st_size} bytes (a scene holds at most {STORED} characters)"], str(p)
+                    [f"not a scene: {p.stat().st_size} bytes (a scene holds at most {SCENE_TEXT} characters)"], str(p)
                 )
             text = p.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as e:

@@ -18,9 +18,9 @@ from typer.testing import CliRunner
 import granwarp as gw
 from granwarp.cli.main import app
 from granwarp.core.errors import GranwarpError, SceneError
-from granwarp.core.text import SHOWN, STORED
+from granwarp.core.text import KEPT, SHOWN, STORED
 from granwarp.io.summary import RECORDING_HASH_LIMIT, recording_mismatch
-from granwarp.scene import MAX_KEY_DEPTH, MAX_SWEEP_RUNS, scene_from_dict
+from granwarp.scene import MAX_KEY_DEPTH, MAX_SWEEP_RUNS, SCENE_TEXT, scene_from_dict
 
 SMALL = 'name = "{name}"\nrows = 20\nruns = 2\n'
 LONGEST_LINE = 2 * SHOWN + 600  # a message: its own words, and at most a cut value or two
@@ -181,11 +181,11 @@ def test_long_text_read_from_a_summary_is_cut(summary, tmp_path):
     from granwarp.io.summary import load_summary
 
     def change(f):
-        f.attrs["scene_name"] = "n" * (STORED + 10)
-        f["model"] = np.array(["m" * (STORED + 10)], dtype=object)
+        f.attrs["scene_name"] = "n" * (KEPT + 10)
+        f["model"] = np.array(["m" * (KEPT + 10)], dtype=object)
 
     loaded = load_summary(crafted(summary, tmp_path / "c.h5", change))
-    assert loaded["attrs"]["scene_name"] == "n" * STORED + "..." and loaded["vars"]["model"][0] == "m" * STORED + "..."
+    assert loaded["attrs"]["scene_name"] == "n" * KEPT + "..." and loaded["vars"]["model"][0] == "m" * KEPT + "..."
     t = title({"scene_name": "x" * 100_000, "piles": "y" * 100_000, "rows": 3})
     assert len(t) < 3 * SHOWN + 50 and "x" * SHOWN + "..." in t
 
@@ -372,9 +372,18 @@ def test_dots_in_strings_numbers_and_comments_are_no_nesting():
 
 def test_a_scene_file_too_large_is_refused_before_it_is_read(tmp_path):
     p = tmp_path / "big.toml"
-    p.write_text(SMALL.format(name="big") + ("# a comment line\n" * 20_000))
-    with pytest.raises(SceneError, match=f"a scene holds at most {STORED} characters"):
+    p.write_text(SMALL.format(name="big") + ("# a comment line\n" * (4 * SCENE_TEXT // 17 + 1)))
+    with pytest.raises(SceneError, match=f"bytes \\(a scene holds at most {SCENE_TEXT} characters\\)"):
         gw.load_scene(p)
+
+
+def test_a_scene_text_over_the_limit_is_refused_and_a_long_one_under_it_read():
+    with pytest.raises(SceneError, match=f"its text is {SCENE_TEXT + 1} characters long; at most {SCENE_TEXT}"):
+        gw.parse_scene("#" * (SCENE_TEXT + 1))
+    # 12,000 depths: 73,000 characters of a real scene
+    depths = ", ".join(map(str, range(1, 12_001)))
+    s = gw.parse_scene(f'name = "deep"\nrows = 12000\n[observables]\ndepths = [{depths}]\n')
+    assert len(s.depths) == 12_000
 
 
 # ---- messages cut the values they echo ------------------------------------------------------------

@@ -9,8 +9,8 @@ such value is shown through `cut` or `shown`.
 from __future__ import annotations
 
 SHOWN = 200  # characters of a value from a file that a message or a figure shows (then "...")
-STORED = 65_536  # characters of one string a scene carries into a file's attributes (HDF5 stores more,
-# netCDF readers and the summary's own attributes are sized for text of this order)
+STORED = 65_536  # characters of one free-text value a scene carries into a file's attributes (description)
+KEPT = 1 << 22  # characters of one string read from a file that a reader keeps (a scene's text is less)
 
 
 def cut(text, limit: int = SHOWN) -> str:

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..core.errors import GranwarpError
 from ..core.files import atomic_path, finish_commits
-from ..core.text import STORED, cut, line, shown
+from ..core.text import KEPT, cut, line, shown
 from ..engine.dataset import (
     Table,
     coord_attrs,
@@ -171,16 +171,15 @@ NUMBER_ATTRS = frozenset(
 TEXT_ATTRS = frozenset(
     "scene_name scene_toml granwarp_file sweep_groups title geometry recording recording_sha256".split()
 )
-RECORDING_HASH_LIMIT = (
-    1 << 30
-)  # bytes of a recording report hashes (about 3 s at 400 MB/s); a larger one is named, not hashed
+# bytes of a recording that report hashes (about 3 s at 400 MB/s); a larger one is named, not hashed
+RECORDING_HASH_LIMIT = 1 << 30
 
 
 def load_summary(path, group: str | None = None) -> dict:
     """Variables and attributes of a granwarp file (or of one group of a sweep), as NumPy arrays (no
     xarray needed). The file is read as untrusted: a group that is not there, a variable that is not
     numbers or text, an attribute of the wrong type is a GranwarpError naming the file and it; text
-    attributes are cut to core.text.STORED characters (figures and messages cut them further)."""
+    attributes are cut to core.text.KEPT characters (figures and messages cut them further)."""
     import h5py
 
     path = Path(path)
@@ -245,7 +244,7 @@ def _variable(where: str, name: str, ds) -> np.ndarray:
         return ds[()]
     if h5py.check_string_dtype(ds.dtype) is not None:
         values = np.asarray(ds[()], dtype=object)
-        return np.vectorize(lambda x: cut(x, STORED), otypes=[object])(values) if values.size else values
+        return np.vectorize(lambda x: cut(x, KEPT), otypes=[object])(values) if values.size else values
     raise GranwarpError(f"{where}: variable {cut(name)!r} holds {ds.dtype} values (granwarp writes numbers and text)")
 
 
@@ -255,7 +254,7 @@ def _attribute(where: str, key: str, value):
     if isinstance(value, bytes):
         value = value.decode("utf-8", "replace")
     if isinstance(value, str):
-        value = cut(value, STORED)
+        value = cut(value, KEPT)
     if key in NUMBER_ATTRS and not (np.ndim(value) == 0 and np.asarray(value).dtype.kind in "iuf"):
         raise GranwarpError(f"{where}: attribute {key} must be a number, got {shown(value)}")
     if key in TEXT_ATTRS and not isinstance(value, str):
