@@ -21,7 +21,8 @@ import math
 
 import numpy as np
 
-from granwarp.core.random_field import _GOLD, _M, K_OFFSET, angles_numpy
+from granwarp.core.random_field import _GOLD, _M, K_OFFSET
+from granwarp.model import angles_numpy
 
 # ---- Numba -------------------------------------------------------------------------------------
 

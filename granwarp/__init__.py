@@ -11,7 +11,7 @@ Public API:
     open_result                         -- any file granwarp writes as one xarray Dataset
     define_units                        -- granwarp's units (grain_weight, grain_diameter) in a pint registry
     simulate_response, write_response   -- the response to a point force (docs/response.md)
-    angles_numpy, pile_field            -- the random field, on the host, bit for bit as the kernels draw it
+    angles_numpy, pile_field            -- an angle field, on the host, bit for bit as the kernels draw it
     SceneError, SolverError, GranwarpError, OutputError
 """
 
@@ -24,8 +24,8 @@ _WHERE = {
     "GranwarpError": ".core.errors",
     "SceneError": ".core.errors",
     "SolverError": ".core.errors",
-    "angles_numpy": ".core.random_field",
-    "pile_field": ".core.random_field",
+    "angles_numpy": ".model",
+    "pile_field": ".model",
     "__version__": ".core.version",
     "open_result": ".io.summary",
     "write_summary": ".io.summary",
@@ -93,9 +93,9 @@ def __dir__() -> list[str]:
 
 if TYPE_CHECKING:
     from .core.errors import GranwarpError, OutputError, SceneError, SolverError
-    from .core.random_field import angles_numpy, pile_field
     from .core.version import __version__
     from .io.summary import open_result, write_summary
+    from .model import angles_numpy, pile_field
     from .scene import DEFAULT_SCENE, Scene, builtin_scene_names, load_scene, parse_scene
     from .stats.variables import define_units
     from .workflows.response import simulate_response, write_response

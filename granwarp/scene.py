@@ -17,6 +17,11 @@ Schema (defaults in brackets):
     [angles]                          # bond angles below the horizontal, degrees
     min_deg = 30.0                    # 0 < min_deg <= max_deg < 90 [30]
     max_deg = 60.0                    # [60]
+    field = "independent"             # the angle field (model/): "independent" (uniform on min_deg .. max_deg)
+                                      # | "displaced" (from displaced grains; min_deg = max_deg sets their mean)
+    displacement = 0.0                # displaced field: each grain's displacement amplitude a, in grain
+                                      # diameters, 0 <= a < min(1/2, h)/2 with h = tan(mean)/2 [0]
+                                      # (and each registered model component's keys, model/, in their sections)
 
     [layer]                           # geometry = "layer" only
     width = 64                        # sites per row, >= 3 (required for a layer)
@@ -78,6 +83,8 @@ from typing import Any
 
 from .core.errors import GranwarpError, SceneError
 from .core.plan import Launch, Params, Plan
+from .model import SELECTORS, ComponentKind, choose
+from .model import scene_keys as model_keys
 from .observables import REGISTRY
 from .observables.stress import layer_window_problem
 
@@ -112,11 +119,25 @@ _SWEEPABLE = {
     "solver.tolerance",
     "run.precision",
     "observables.window",
-}
+}  # and every registered model component's keys (model_keys)
 _TOP = {"name", "description", "model", "geometry", "rows", "runs", "seed", "weight"}
 # each registered observable's [observables] key -> the observable that owns it
 _OWNER = {k: o for o in REGISTRY for k in [*o.scene_keys, *(f"{o.section}.{k}" for k in o.section_keys)]}
 _SECTIONS.update({o.section: set(o.section_keys) for o in REGISTRY if o.section})
+
+
+def _sections() -> dict:
+    """The scene's sections and their keys, with the registered model components' keys (read at each
+    call: a component may be registered after this module is imported)."""
+    out = {k: (set(v) if v is not None else None) for k, v in _SECTIONS.items()}
+    for key in model_keys():
+        section, _, name = key.partition(".")
+        out.setdefault(section, set()).add(name)
+    return out
+
+
+def _sweepable() -> set:
+    return _SWEEPABLE | set(model_keys())
 
 
 @dataclass(frozen=True)
@@ -160,6 +181,9 @@ class Scene:
     # the keys of their own sections as "section.key" (Observable.section_keys); a key left out has its
     # default
     options: tuple = ()
+    # ((key, value), ...): the registered model components' keys ("angles.field", "angles.displacement", ...;
+    # model.scene_keys) that the scene sets; a key left out has its default
+    components: tuple = ()
     text: str = field(default="", compare=False)  # the TOML it came from, for provenance
 
     @property
@@ -204,12 +228,29 @@ class Scene:
             )
         return _OWNER[key].default(key, self.model, self.geometry)
 
+    def component(self, key: str):
+        """A registered model component's key ("angles.field", "angles.displacement"): its value, or its default."""
+        keys = model_keys()
+        if key not in keys:
+            raise GranwarpError(
+                f"component: {key!r} is not a registered model component's key ({_did_you_mean(key, keys)}allowed: "
+                f"{', '.join(sorted(keys))})"
+            )
+        return dict(self.components).get(key, keys[key][0])
+
+    def chosen(self) -> dict:
+        """kind -> the model component this scene runs with (model.choose)."""
+        return choose({k: self.component(k) for k in model_keys()}, self.disorder)[0]
+
     def plan(self) -> Plan:
+        parts = self.chosen()
         return Plan(
             model=self.model,
             geometry=self.geometry,
             precision=self.precision,
-            field_mode="hash" if self.disorder else "constant",
+            field_mode=parts[ComponentKind.FIELD].name,
+            contact=parts[ComponentKind.CONTACT].name,
+            rollover_rule=parts[ComponentKind.ROLLOVER].name,
             rollover=self.rollover and self.model == "vector",
             weight=self.weight_effect,
             top_load=self.layer_load if self.geometry == "layer" else "none",
@@ -237,7 +278,7 @@ class Scene:
             top_load=self.layer_load_value,
             top_load_site=self.layer_load_site,
             depths=tuple(d - 1 for d in self.measured_depths) if measures else (),
-            options=tuple((k, self.option(k)) for k in _OWNER),
+            options=tuple((k, self.option(k)) for k in _OWNER) + tuple((k, self.component(k)) for k in model_keys()),
         )
 
     def with_observables(self, **values) -> Scene:
@@ -381,6 +422,13 @@ def scene_to_dict(s: Scene) -> dict:
     for o in REGISTRY:
         if o.section and o.section_dict(s):
             d[o.section] = o.section_dict(s)
+    # a model component's key only where it differs from its default: a scene of today's model keeps its
+    # text, result_key and checkpoint fingerprints
+    for key, (default, *_) in model_keys().items():
+        value = s.component(key)
+        if value != default:
+            section, _, name = key.partition(".")
+            d.setdefault(section, {})[name] = value
     if s.sweep:
         d["sweep"] = {k: list(v) for k, v in s.sweep}
     if s.depths:
@@ -434,7 +482,7 @@ class _Checker:
         if not ok_type or (rule is not None and not rule(value)):
             hint = ""
             if not section and isinstance(value, dict):  # a table meant for a table key
-                close = [f"[{c}]" for c in _close(name, _SECTIONS) if c != name]
+                close = [f"[{c}]" for c in _close(name, _sections()) if c != name]
                 hint = f" (did you mean {' or '.join(close)}?)" if close else ""
             self.problems.append(f"{key}: must be {allowed}, got {value!r}{hint}")
             return default
@@ -443,7 +491,8 @@ class _Checker:
 
 def _unknown_keys(data: dict) -> list[str]:
     problems = []
-    sections = {**_SECTIONS, "observables": _SECTIONS["observables"] | {k for k in _OWNER if "." not in k}}
+    sections = _sections()
+    sections["observables"] |= {k for k in _OWNER if "." not in k}
     for key, value in data.items():
         if key in sections:
             if not isinstance(value, dict):
@@ -637,11 +686,29 @@ def _read_sections(c: _Checker, data: dict, sc: dict, problems: list) -> dict:
     return values
 
 
+def _read_components(c: _Checker, data: dict, sc: dict, problems: list) -> tuple:
+    """The registered model components' keys (model.scene_keys), read and checked; the chosen components'
+    own checks across keys and their refusals of the scene's model and geometry. Returns the keys the
+    scene sets, as Scene.components."""
+    keys = model_keys()
+    values = {k: c.get(k, default, kind, rule, allowed) for k, (default, kind, rule, allowed) in keys.items()}
+    chosen, why = choose(values, sc["disorder"])
+    problems += why
+    ctx = SimpleNamespace(**sc, data=data)
+    for kind, part in chosen.items():
+        refused = part.refusal(sc["model"], sc["geometry"])
+        if refused:
+            key = SELECTORS.get(kind) or next(iter(part.scene_keys), kind)
+            problems.append(f"{key}: {refused}")
+        problems += part.problems(values, ctx)
+    return tuple((k, v) for k, v in values.items() if v != keys[k][0])
+
+
 def _read_sweep(data: dict, problems: list) -> tuple:
     sweep = []
     for key, values in (data.get("sweep") or {}).items() if isinstance(data.get("sweep"), dict) else []:
-        if key not in _SWEEPABLE:
-            problems.append(f"sweep.{key}: not a key that can be swept (allowed: {', '.join(sorted(_SWEEPABLE))})")
+        if key not in _sweepable():
+            problems.append(f"sweep.{key}: not a key that can be swept (allowed: {', '.join(sorted(_sweepable()))})")
         elif not isinstance(values, list) or not values:
             problems.append(f"sweep.{key}: must be a non-empty list of values, got {values!r}")
         else:
@@ -667,6 +734,7 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
             f"underflow or overflow), got {sc['weight']!r}"
         )
     sc["options"] += tuple(_read_sections(c, data, sc, problems).items())
+    sc["components"] = _read_components(c, data, sc, problems)
     opts = dict(sc["options"])
     if sc["geometry"] == "layer" and opts.get("stress") and layer_window_problem(sc["layer_width"], opts["window"]):
         problems.append(layer_window_problem(sc["layer_width"], opts["window"]))

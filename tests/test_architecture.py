@@ -1,6 +1,6 @@
 """The package's house: layers that import only the layers below them, no import circle, short functions.
 
-The layers, from the ground up (docs/architecture.md): core, kernels (device code), stats (exact sums and
+The layers, from the ground up (docs/architecture.md): core, model (the model's components), kernels (device code), stats (exact sums and
 moments), observables, scene, engine, io, workflows, the public face (granwarp/__init__.py), cli. Every import is read from the source (lazy ones
 inside functions too), so a shortcut that runs back up a floor fails here.
 """
@@ -9,7 +9,7 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-LAYERS = ["core", "kernels", "stats", "observables", "scene", "engine", "io", "workflows", "granwarp", "cli"]
+LAYERS = ["core", "model", "kernels", "stats", "observables", "scene", "engine", "io", "workflows", "granwarp", "cli"]
 LONGEST_FUNCTION = 120
 
 
@@ -90,7 +90,8 @@ def test_kernels_import_no_host_layer_and_no_numpy():
     g = graph()
     for m, targets in g.items():
         if m.startswith("granwarp.kernels"):
-            assert all(t.split(".")[1] in ("core", "kernels") for t in targets), (m, targets)
+            # the model's components give the kernels their device functions (their host twins stay in model/)
+            assert all(t.split(".")[1] in ("core", "model", "kernels") for t in targets), (m, targets)
             tree = ast.parse(modules()[m].read_text())
             names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
             names |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import granwarp as gw
-from granwarp.core.plan import Launch, Params, Plan
+from granwarp.core.plan import FieldMode, Launch, Params, Plan
 from granwarp.engine.batch import run_batch
 from granwarp.workflows.solve import network_rows
 
@@ -81,7 +81,7 @@ def test_block_strategy_on_a_layer_and_the_slow_field():
     from pathlib import Path
 
     data = np.load(Path(__file__).parent / "data" / "slow_pushes.npz")
-    plan = Plan(field_mode="array", observables={"widths", "diagnostics"}, network=True)
+    plan = Plan(field_mode=FieldMode.ARRAY, observables={"widths", "diagnostics"}, network=True)
     params = Params(rows=data["theta1"].shape[0])
     angles = (data["theta1"], data["theta2"])
     x = run_batch(plan, params, np.array([0]), capacity=data["theta1"].shape[1] + 1, angles=angles)
@@ -102,10 +102,13 @@ def test_block_strategy_reports_unconverged_rows():
 def _lane_run_kernel(periodic):
     import warp as wp
 
+    from granwarp.core.plan import ContactMode
     from granwarp.kernels.row_solver import make_row_solver
-    from granwarp.kernels.site import push_residual
+    from granwarp.model import ComponentKind, component
 
-    sv = make_row_solver(wp.float64, periodic)
+    contact = component(ComponentKind.CONTACT, ContactMode.HORIZONTAL)
+    push_residual = contact.funcs(wp.float64, periodic).push_residual
+    sv = make_row_solver(wp.float64, periodic, contact)
     zero = wp.float64(0.0)
 
     @wp.func

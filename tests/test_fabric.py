@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import granwarp as gw
-from granwarp.core.random_field import angles_numpy
+from granwarp.model import angles_numpy
 from granwarp.scene import scene_to_toml
 
 from conftest import assert_same_summary

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 import granwarp as gw
-from granwarp.core.random_field import angles_numpy, pile_field, site_key_numpy, site_uniform_numpy
+from granwarp.core.random_field import site_key_numpy, site_uniform_numpy
+from granwarp.model import angles_numpy, pile_field
 
 SCENE = """
 name = "small"

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import granwarp as gw
-from granwarp.core.random_field import pile_field
+from granwarp.model import pile_field
 from granwarp.observables import ForceStats, mean_field_tail_slope, mohr_coulomb, stress_ratio
 from granwarp.observables.force_distribution import HIST_SLOTS, hist_bins_numpy
 from granwarp.stats.moments import VectorMoments, delta_method

@@ -6,7 +6,7 @@ import os
 import pytest
 import warp as wp
 
-from granwarp.core.plan import Plan, with_flags
+from granwarp.core.plan import FieldMode, Plan, with_flags
 from granwarp.engine.batch import prepare
 from granwarp.kernels.thread import thread_kernel
 from granwarp.observables import REGISTRY
@@ -33,7 +33,7 @@ def test_no_rollover_kernel_has_no_fixpoint_loop():
 
 def test_perfect_lattice_kernel_draws_no_random_numbers():
     assert "site_uniform" in generated_source(Plan())
-    src = generated_source(Plan(field_mode="constant"))
+    src = generated_source(Plan(field_mode=FieldMode.CONSTANT))
     assert "site_uniform" not in src and "site_key" not in src
 
 

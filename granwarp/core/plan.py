@@ -27,9 +27,20 @@ class Precision(StrEnum):
 
 
 class FieldMode(StrEnum):
-    HASH = "hash"  # the random field
+    """The registered angle fields of the package (model/; a variant registered from outside has its own name)."""
+
+    INDEPENDENT = "independent"  # independent uniform angles (SPEC section 2)
     CONSTANT = "constant"  # the perfect lattice
     ARRAY = "array"  # angles given by the caller
+    DISPLACED = "displaced"  # angles from randomly displaced grains
+
+
+class ContactMode(StrEnum):
+    HORIZONTAL = "horizontal"  # the horizontal link of SPEC section 3
+
+
+class RolloverMode(StrEnum):
+    STANDARD = "standard"  # the rollover rule of SPEC section 3
 
 
 class TopLoad(StrEnum):
@@ -84,7 +95,10 @@ class Plan:
     model: str = "vector"  # "vector" (Narayan's model) | "q" (the scalar q-model)
     geometry: str = "pile"  # "pile" (open rows that grow buttresses) | "layer" (periodic strip)
     precision: str = "float64"  # "float64" | "float32"
-    field_mode: str = "hash"  # "hash" (random field), "constant" (perfect lattice), "array" (given angles)
+    # the model's components (model/): a registered angle field, contact law and rollover rule by name
+    field_mode: str = FieldMode.INDEPENDENT
+    contact: str = ContactMode.HORIZONTAL
+    rollover_rule: str = RolloverMode.STANDARD
     rollover: bool = True  # the rollover fixpoint; off: linear model, bonds may pull
     weight: bool = True  # grains weigh W
     top_load: str = "none"  # layer only: "none" | "uniform" | "point"
@@ -98,7 +112,6 @@ class Plan:
             "model": ModelKind,
             "geometry": Geometry,
             "precision": Precision,
-            "field_mode": FieldMode,
             "top_load": TopLoad,
         }
         for name, enum in enums.items():
@@ -106,11 +119,18 @@ class Plan:
             if value not in set(enum):
                 raise ValueError(f"Plan.{name} must be one of {tuple(e.value for e in enum)}, got {value!r}")
             object.__setattr__(self, name, enum(value))
+        # a component's name: the package's own as its enum member, one registered from outside as given
+        # (model.parts_of checks that it is registered and that the model takes it)
+        for name, enum in {"field_mode": FieldMode, "contact": ContactMode, "rollover_rule": RolloverMode}.items():
+            value = getattr(self, name)
+            if not isinstance(value, str) or not value:
+                raise ValueError(f"Plan.{name} must be a registered component's name, got {value!r}")
+            object.__setattr__(self, name, enum(value) if value in set(enum) else str(value))
         object.__setattr__(self, "observables", frozenset(self.observables))
-        if self.top_load != "none" and self.geometry != "layer":
+        if self.top_load != TopLoad.NONE and self.geometry != Geometry.LAYER:
             raise ValueError("a top load needs the layer geometry")
-        if self.model == "q" and (self.rollover or self.field_mode == "array"):
-            raise ValueError("the q-model has no rollover and no angle field")
+        if self.model == ModelKind.Q and self.rollover:
+            raise ValueError("the q-model has no rollover")
 
     def has(self, flag: str) -> bool:
         return flag in self.observables

@@ -1,8 +1,9 @@
-"""The random field of SPEC section 2: its constants, and its host twin in NumPy.
+"""The site hash of SPEC section 2: its constants and streams, and its host twin in NumPy.
 
-The device functions (kernels/field.py) hash (seed, pile, r, k) into a site's key and draw uniforms from
-it; `angles_numpy` and `pile_field` do the same on the host, bit for bit, so that tests can build the
-field of a pile independently and feed it to `solve_pile`.
+The device functions (model/hash.py) hash (seed, pile, r, k) into a site's key and draw uniforms from
+it on numbered streams; `site_key_numpy` and `site_uniform_numpy` do the same on the host, bit for bit.
+The angle fields (model/) draw from them, and their host twins (`granwarp.model.pile_field`) let tests
+build the field of a pile independently and feed it to `solve_pile`.
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ K_OFFSET = 1 << 30
 STREAM_THETA1 = 0
 STREAM_THETA2 = 1
 STREAM_Q = 2
+STREAM_XI_X = 3  # the displaced field: a grain's displacement along x and y
+STREAM_XI_Y = 4
 
 _M = 0x45D9F3B  # multiplier of the 32-bit integer hash (below 2**31: Warp types it as int32 otherwise)
 _GOLD = 0x3C6EF372
@@ -41,19 +44,3 @@ def site_uniform_numpy(key: np.ndarray, stream: int) -> np.ndarray:
         a = _mix_np(key + np.uint32(2 * stream + 1) * np.uint32(_GOLD))
         b = _mix_np(key + np.uint32(2 * stream + 2) * np.uint32(_GOLD))
     return ((a >> np.uint32(5)).astype(np.float64) * 67108864.0 + (b >> np.uint32(6))) * 1.1102230246251565e-16
-
-
-def angles_numpy(seed: int, pile, r, k, theta_min: float, theta_max: float) -> tuple[np.ndarray, np.ndarray]:
-    """theta1, theta2 (radians) of sites (r, k) of a pile, exactly as the kernels draw them."""
-    key = site_key_numpy(seed, pile, r, k)
-    span = theta_max - theta_min
-    return (
-        theta_min + span * site_uniform_numpy(key, STREAM_THETA1),
-        theta_min + span * site_uniform_numpy(key, STREAM_THETA2),
-    )
-
-
-def pile_field(seed: int, pile: int, rows: int, half_width: int, theta_min: float, theta_max: float):
-    """theta1, theta2 of shape (rows, 2*half_width+1), column k + half_width, for `solve_pile`."""
-    r, k = np.meshgrid(np.arange(rows), np.arange(-half_width, half_width + 1), indexing="ij")
-    return angles_numpy(seed, pile, r, k, theta_min, theta_max)

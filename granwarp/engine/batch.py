@@ -33,6 +33,7 @@ from ..core.runtime import init_warp
 from ..kernels.buffers import buffer_types, dtype_of
 from ..kernels.row_step import init_kernel
 from ..kernels.strategies import strategy as strategy_of
+from ..model import parts_of
 from ..observables import REGISTRY
 
 
@@ -232,17 +233,14 @@ def _model(bt, setup: BatchSetup, pile_ids, angles, depth_slot):
     m = bt.Model()
     m.n_rows, m.cap = setup.M, cap
     m.seed = wp.uint32(params.seed & 0xFFFFFFFF)
-    m.theta_min, m.theta_span = wp.float64(params.theta_min), wp.float64(params.theta_max - params.theta_min)
     m.weight, m.tol, m.max_iter = T(params.weight), T(params.tolerance), int(params.max_iterations)
     m.layer_width, m.top_load, m.top_site = params.layer_width, T(params.top_load), params.top_load_site
     m.pile_ids = wp.array(np.asarray(pile_ids, dtype=np.int32), dtype=wp.int32, device=device)
-    if setup.plan.field_mode == "array":
-        m.field1 = wp.array(np.ascontiguousarray(angles[0], dtype=np.float64), dtype=wp.float64, device=device)
-        m.field2 = wp.array(np.ascontiguousarray(angles[1], dtype=np.float64), dtype=wp.float64, device=device)
-        m.field_half = angles[0].shape[1] // 2
-    else:
-        m.field1 = m.field2 = setup.empty((1, 1), wp.float64)
-        m.field_half = 0
+    # each model component's own struct, set from the batch's parameters (the array field: the given angles)
+    for c in parts_of(setup.plan):
+        t = c.data_type(T)
+        if t is not None:
+            setattr(m, str(c.kind), c.fill(t(), params, angles, device, setup.empty))
     m.depth_slot = wp.array(depth_slot, dtype=wp.int32, device=device)
     return m
 
@@ -281,7 +279,7 @@ def _run_batch(
     setup, depth_slot = _setup(plan, params, pile_ids, device, cap, force_scale)
     P, M, T, empty = setup.P, setup.M, setup.T, setup.empty
     strat = strategy_of(launch)
-    bt = buffer_types(T, REGISTRY)
+    bt = buffer_types(T, REGISTRY, parts_of(plan))
     st = _state(bt, setup, strat)
     m = _model(bt, setup, pile_ids, angles, depth_slot)
     out_b = bt.Outputs()

@@ -11,7 +11,7 @@ strategy's own:
 - the fixpoint (fixpoint.py): each lane owns a contiguous run of contacts and, per sweep, holds the two
   pushes just outside its run at a snapshot (read before the residual's reduction, which is the barrier
   between those reads and the sweep's writes), then solves its run with a forward and a backward sweep of
-  exact contact solves (site.contact_pushes, as the thread strategy), the row solver's runs (run_forward,
+  exact contact solves (the contact law's contact_pushes, as the thread strategy), the row solver's runs (run_forward,
   run_backward: what contacts share carried in registers); one barrier ends the sweep. The residual is a
   block-wide max (one reduction, which also carries whether the row is finite): after a sweep, of what
   each lane's backward run measured on the sites it left final and of the one site at the left end of its
@@ -37,7 +37,6 @@ import warp as wp
 from ..core.plan import ERR_CAPACITY, ERR_FIELD, ERR_NONFINITE, Plan
 from .fixpoint import make_fixpoint
 from .row_step import row_phases
-from .site import push_residual
 
 CACHES_TRIG = False
 RESIDENT_THREADS = 384
@@ -104,6 +103,7 @@ def _reductions(T):
 
 def _mapping(P, BD: int, CNT: bool):
     T, zero, periodic, solver = P.T, P.zero, P.periodic, P.solver
+    push_residual = P.contact.push_residual
     barrier_max, barrier_sum_i, _ = _reductions(T)
     tick = _tick(P)
     r_left, l_right = solver.push_left_of, solver.push_right_of

@@ -1,9 +1,11 @@
 """The arrays a batch of piles runs on, grouped as Warp structs (mujoco_warp's Model / Data split).
 
-`buffer_types(T, observables)` returns, for the kernels' float type T and the registry of observables:
+`buffer_types(T, observables, parts)` returns, for the kernels' float type T, the registry of observables
+and the plan's model components (model.parts_of):
 
-- Model: what a launch reads and never writes (the batch's pile indices, the angle law and seed, the
-  tolerances, the given angle field, the measured depths);
+- Model: what a launch reads and never writes (the batch's pile indices, the seed, the tolerances, the
+  measured depths, and one field per model component with a device part: `Model.field`, the angle
+  field's own struct of parameters);
 - State: a pile's row buffers, carried between row-chunk launches (loads of this row and the next in
   two halves, the angles, the bonds' x capacities, the pushes, the bond forces of the row, the row's
   span, the error slot);
@@ -30,6 +32,13 @@ def dtype_of(plan):
     return _DTYPES[plan.precision]
 
 
+def _struct(name: str, T, fields: dict, parts: tuple):
+    tag = "_".join([T.__name__, *(str(c.name) for c in parts)])
+    return wp.struct(
+        type(name, (), {"__annotations__": fields, "__module__": __name__, "__qualname__": f"{name}_{tag}"})
+    )
+
+
 class BufferTypes(NamedTuple):
     Model: type
     State: type
@@ -39,25 +48,27 @@ class BufferTypes(NamedTuple):
 
 
 @functools.cache
-def buffer_types(T, observables: tuple) -> BufferTypes:
-    @wp.struct
-    class Model:
-        n_rows: int
-        cap: int  # slots per row buffer
-        seed: wp.uint32
-        theta_min: wp.float64
-        theta_span: wp.float64
-        weight: T
-        tol: T
-        max_iter: int
-        layer_width: int
-        top_load: T
-        top_site: int
-        pile_ids: wp.array(dtype=wp.int32)
-        field1: wp.array2d(dtype=wp.float64)  # a given angle field (field mode "array")
-        field2: wp.array2d(dtype=wp.float64)
-        field_half: int
-        depth_slot: wp.array(dtype=wp.int32)  # row -> index of its measured depth, or -1
+def buffer_types(T, observables: tuple, parts: tuple) -> BufferTypes:
+    # what every plan's Model has, then each model component's own struct (Model.field, ...; model/),
+    # as the observables have theirs in Outputs
+    model_fields = {
+        "n_rows": int,
+        "cap": int,  # slots per row buffer
+        "seed": wp.uint32,
+        "weight": T,
+        "tol": T,
+        "max_iter": int,
+        "layer_width": int,
+        "top_load": T,
+        "top_site": int,
+        "pile_ids": wp.array(dtype=wp.int32),
+        "depth_slot": wp.array(dtype=wp.int32),  # row -> index of its measured depth, or -1
+    }
+    for c in parts:
+        t = c.data_type(T)
+        if t is not None:
+            model_fields[str(c.kind)] = t
+    Model = _struct("Model", T, model_fields, parts)
 
     @wp.struct
     class State:
@@ -89,11 +100,7 @@ def buffer_types(T, observables: tuple) -> BufferTypes:
         t = o.data_type(T)
         if t is not None:
             fields[o.name] = t
-    Outputs = wp.struct(
-        type(
-            "Outputs", (), {"__annotations__": fields, "__module__": __name__, "__qualname__": f"Outputs_{T.__name__}"}
-        )
-    )
+    Outputs = _struct("Outputs", T, fields, ())
 
     @wp.struct
     class Network:

@@ -1,8 +1,8 @@
-"""The lattice as Warp functions: slots of a row buffer, neighbours, and the angles of a site.
+"""The lattice as Warp functions: slots of a row buffer, neighbours, and the inner region.
 
-`lattice_funcs(periodic, field_mode)` returns a Lattice (slot_k, left_of, right_of, draw_angles, is_inner) for a geometry
-(pile: an open line; layer: a ring) and a field source ("hash": the random field of field.py,
-"constant": theta_min everywhere, "array": angles given by the caller). Every strategy uses these.
+`lattice_funcs(periodic)` returns a Lattice (slot_k, left_of, right_of, is_inner) for a geometry (pile:
+an open line; layer: a ring). Every strategy uses these; a site's angles come from the plan's angle
+field (model/, `parts_of(plan).field`).
 """
 
 import functools
@@ -10,20 +10,16 @@ from typing import NamedTuple
 
 import warp as wp
 
-from ..core.random_field import STREAM_THETA1, STREAM_THETA2
-from .field import site_key, site_uniform
-
 
 class Lattice(NamedTuple):
     slot_k: object
     left_of: object
     right_of: object
-    draw_angles: object
     is_inner: object
 
 
 @functools.cache
-def lattice_funcs(periodic: bool, field_mode: str):
+def lattice_funcs(periodic: bool):
     @wp.func
     def slot_k(s: int, par: int, cap: int) -> int:
         # lattice k of slot s in a row of parity par (SPEC section 1: k = r mod 2)
@@ -47,35 +43,6 @@ def lattice_funcs(periodic: bool, field_mode: str):
         return -1
 
     @wp.func
-    def draw_angles(
-        pid: int,
-        r: int,
-        k: int,
-        seed: wp.uint32,
-        theta_min: wp.float64,
-        theta_span: wp.float64,
-        field1: wp.array2d(dtype=wp.float64),
-        field2: wp.array2d(dtype=wp.float64),
-        field_half: int,
-    ):
-        # returns (theta1, theta2, ok); ok = 0 where a given field does not cover the site
-        a1 = theta_min
-        a2 = theta_min
-        ok = int(1)
-        if wp.static(field_mode == "hash"):
-            key = site_key(seed, pid, r, k)
-            a1 = theta_min + theta_span * site_uniform(key, STREAM_THETA1)
-            a2 = theta_min + theta_span * site_uniform(key, STREAM_THETA2)
-        if wp.static(field_mode == "array"):
-            col = k + field_half
-            if col >= 0 and col < field1.shape[1] and r < field1.shape[0]:
-                a1 = field1[r, col]
-                a2 = field2[r, col]
-            else:
-                ok = 0
-        return a1, a2, ok
-
-    @wp.func
     def is_inner(k: int, r: int) -> int:
         # the inner region of a pile's row r is |x| <= r/2, i.e. |k| <= r; a layer is all inner
         if wp.static(periodic):
@@ -84,4 +51,4 @@ def lattice_funcs(periodic: bool, field_mode: str):
             return 0
         return 1
 
-    return Lattice(slot_k, left_of, right_of, draw_angles, is_inner)
+    return Lattice(slot_k, left_of, right_of, is_inner)

@@ -21,6 +21,8 @@ from types import SimpleNamespace
 
 import warp as wp
 
+from ..core.plan import Geometry, ModelKind
+from ..model import parts_of
 from .buffers import buffer_types
 from .lattice import lattice_funcs
 from .row_setup import row_setup
@@ -211,15 +213,16 @@ def _fold_segments(hs, site_context, RowCtx, Model, State, Outputs):
 
 @functools.cache
 def _site_builders(plan, T, observables: tuple, cache_trig: bool) -> SimpleNamespace:
-    bt = buffer_types(T, observables)
+    parts = parts_of(plan)
+    bt = buffer_types(T, observables, parts)
     Model, State = bt.Model, bt.State
     ctx = contexts(T)
     RowCtx, SiteCtx = ctx.RowCtx, ctx.SiteCtx
-    periodic = plan.geometry == "layer"
-    lat = lattice_funcs(periodic, plan.field_mode)
+    periodic = plan.geometry == Geometry.LAYER
+    lat = lattice_funcs(periodic)
     slot_k, is_inner = lat.slot_k, lat.is_inner
-    rs = row_setup(T, periodic, plan.field_mode, plan.rollover, observables, cache_trig)
-    q_model = plan.model == "q"
+    rs = row_setup(T, periodic, parts, plan.rollover, observables, cache_trig)
+    q_model = plan.model == ModelKind.Q
 
     @wp.func
     def row_ctx(
@@ -308,7 +311,7 @@ def _site_builders(plan, T, observables: tuple, cache_trig: bool) -> SimpleNames
 def observers(plan, T, observables: tuple, cache_trig: bool = True) -> SimpleNamespace:
     """The plan's observables (those of `observables` it enables), composed into the functions a strategy
     calls (see the module's text)."""
-    bt = buffer_types(T, observables)
+    bt = buffer_types(T, observables, parts_of(plan))
     Model, State, Outputs = bt.Model, bt.State, bt.Outputs
     ctx = contexts(T)
     RowCtx, SiteCtx = ctx.RowCtx, ctx.SiteCtx

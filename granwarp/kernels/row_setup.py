@@ -1,10 +1,11 @@
 """A row's sites around the fixpoint: their setup, the buttresses grown at the ends, the settled loads.
 
-`row_setup(T, periodic, field_mode, rollover, observables, cache_trig)` returns (a RowSetup, by name) the functions
-both strategies call:
+`row_setup(T, periodic, parts, rollover, observables, cache_trig)` returns (a RowSetup, by name) the functions
+both strategies call (parts: the plan's model components, model.parts_of):
 
 - setup_site: a site's bond angles and the x capacities of its bonds (hi: what its right bond can
-  take from the right, lo: its left bond from the left), pushes zeroed; returns (hi, lo);
+  take from the right, lo: its left bond from the left: the rollover rule's `capacity`), pushes zeroed;
+  returns (hi, lo);
 - outward_site: after a converged fixpoint, whether an end of the row still pushes outward above
   tolerance, and if so the slot and angles of the new end site (or the error that stops the pile);
 - add_site: writes that site, loaded by its own weight only;
@@ -38,13 +39,14 @@ class RowSetup(NamedTuple):
 
 
 @functools.cache
-def row_setup(T, periodic: bool, field_mode: str, rollover: bool, observables: tuple, cache_trig: bool):
+def row_setup(T, periodic: bool, parts: tuple, rollover: bool, observables: tuple, cache_trig: bool):
     zero = T(0.0)
-    lat = lattice_funcs(periodic, field_mode)
-    slot_k, draw_angles = lat.slot_k, lat.draw_angles
-    bt = buffer_types(T, observables)
+    slot_k = lattice_funcs(periodic).slot_k
+    draw_angles = parts.field.funcs(T, periodic).draw_angles
+    capacity = parts.rollover.funcs(T, periodic).capacity
+    bt = buffer_types(T, observables, parts)
     Model, State = bt.Model, bt.State
-    solver = make_row_solver(T, periodic)
+    solver = make_row_solver(T, periodic, parts.contact)
 
     @wp.func
     def setup_site(p: int, s: int, V: T, a1: wp.float64, a2: wp.float64, st: State):
@@ -62,14 +64,14 @@ def row_setup(T, periodic: bool, field_mode: str, rollover: bool, observables: t
             st.c2[p, s] = c2
             st.s2[p, s] = s2
             if wp.static(rollover):
-                hi = V * c2 / s2
-                lo = V * c1 / s1
+                hi = capacity(V, c2, s2)
+                lo = capacity(V, c1, s1)
         else:
             st.t1[p, s] = x1
             st.t2[p, s] = x2
             if wp.static(rollover):
-                hi = V * wp.cos(x2) / wp.sin(x2)
-                lo = V * wp.cos(x1) / wp.sin(x1)
+                hi = capacity(V, wp.cos(x2), wp.sin(x2))
+                lo = capacity(V, wp.cos(x1), wp.sin(x1))
         if wp.static(rollover):
             st.hi[p, s] = hi
             st.lo[p, s] = lo
@@ -96,9 +98,7 @@ def row_setup(T, periodic: bool, field_mode: str, rollover: bool, observables: t
                 code = ERR_CAPACITY
             else:
                 good = int(0)
-                a1, a2, good = draw_angles(
-                    pid, r, slot_k(sb, par, m.cap), m.seed, m.theta_min, m.theta_span, m.field1, m.field2, m.field_half
-                )
+                a1, a2, good = draw_angles(m.field, m.seed, pid, r, slot_k(sb, par, m.cap))
                 if good == 0:
                     code = ERR_FIELD
         return code, grow, sb, a1, a2

@@ -2,13 +2,13 @@
 
 A row's sites sit in consecutive slots [s0, s0 + n) of per-pile buffers. The fixpoint is found by
 Gauss-Seidel sweeps over *contacts* (pairs of neighbours), alternating left-to-right and
-right-to-left; each contact is solved exactly with its outer neighbours held (site.contact_pushes).
+right-to-left; each contact is solved exactly with its outer neighbours held (the contact law's contact_pushes, model/contact.py).
 A sweep in one direction carries a push along the whole row at once, the reverse sweep carries the
 answer back, and the pair solve removes the slow mode of nearly cancelling pushes, so rows converge
-in a few sweeps. Convergence is judged on the SPEC's own equations (site.push_residual), never on
+in a few sweeps. Convergence is judged on the SPEC's own equations (its push_residual), never on
 the size of the last update.
 
-`make_row_solver(T, periodic)` returns the functions for one precision and geometry: on a line
+`make_row_solver(T, periodic, contact)` returns the functions for one precision, geometry and contact law: on a line
 (pile) the end sites have no outer neighbour; on a ring (periodic layer) pushes wrap around. They are
 built in four groups: the neighbours' pushes, the contact solve, the residual, and the sweeps (a sweep
 pair over the whole row, and a lane's run of contacts with its outer pushes held at a snapshot).
@@ -19,13 +19,12 @@ import functools
 import warp as wp
 
 from .lattice import lattice_funcs
-from .site import contact_pushes, push_residual
 
 
 @functools.cache
 def _neighbours(T, periodic: bool):
     zero = T(0.0)
-    lat = lattice_funcs(periodic, "constant")
+    lat = lattice_funcs(periodic)
     left_of, right_of = lat.left_of, lat.right_of
 
     @wp.func
@@ -50,8 +49,9 @@ def _neighbours(T, periodic: bool):
 
 
 @functools.cache
-def _contacts(T, periodic: bool):
+def _contacts(T, periodic: bool, contact):
     zero = T(0.0)
+    contact_pushes = contact.funcs(T, periodic).contact_pushes
     push_left_of, push_right_of = _neighbours(T, periodic)
 
     @wp.func
@@ -168,9 +168,10 @@ def _contacts(T, periodic: bool):
 
 
 @functools.cache
-def _residual(T, periodic: bool):
+def _residual(T, periodic: bool, contact):
     zero = T(0.0)
-    lat = lattice_funcs(periodic, "constant")
+    push_residual = contact.funcs(T, periodic).push_residual
+    lat = lattice_funcs(periodic)
     left_of, right_of = lat.left_of, lat.right_of
 
     @wp.func
@@ -223,10 +224,11 @@ def _residual(T, periodic: bool):
 
 
 @functools.cache
-def _runs(T, periodic: bool):
+def _runs(T, periodic: bool, contact):
     zero = T(0.0)
+    push_residual = contact.funcs(T, periodic).push_residual
     push_left_of, push_right_of = _neighbours(T, periodic)
-    pair_pushes, left_site, right_site, _, _, solve_contact = _contacts(T, periodic)
+    pair_pushes, left_site, right_site, _, _, solve_contact = _contacts(T, periodic, contact)
 
     @wp.func
     def sweep_pair(
@@ -366,11 +368,11 @@ def _runs(T, periodic: bool):
 
 
 @functools.cache
-def make_row_solver(T, periodic: bool):
+def make_row_solver(T, periodic: bool, contact):
     push_left_of, push_right_of = _neighbours(T, periodic)
-    _, _, _, contact_values, update_contact, _ = _contacts(T, periodic)
-    received_x, row_residual = _residual(T, periodic)
-    sweep_pair, run_forward, run_backward = _runs(T, periodic)
+    _, _, _, contact_values, update_contact, _ = _contacts(T, periodic, contact)
+    received_x, row_residual = _residual(T, periodic, contact)
+    sweep_pair, run_forward, run_backward = _runs(T, periodic, contact)
     return _RowSolver(
         sweep_pair,
         row_residual,

@@ -24,21 +24,22 @@ from types import SimpleNamespace
 
 import warp as wp
 
-from ..core.plan import Plan
-from ..core.random_field import STREAM_Q
+from ..core.plan import Geometry, ModelKind, Plan, TopLoad
+from ..model import parts_of
 from .buffers import buffer_types, dtype_of
-from .field import site_key, site_uniform
 from .lattice import lattice_funcs
 from .observers import observers
 from .row_setup import row_setup
 from .row_solver import make_row_solver
-from .site import bond_forces, push_residual
+from .site import bond_forces
 
 
-def _setup_sites(plan: Plan, T, periodic: bool, lat, rs, Model, State):
-    q_model = plan.model == "q"
+def _setup_sites(plan: Plan, T, periodic: bool, lat, rs, parts, Model, State):
+    q_model = plan.model == ModelKind.Q
     zero = T(0.0)
     slot_k = lat.slot_k
+    draw_angles = parts.field.funcs(T, periodic).draw_angles
+    push_residual = parts.contact.funcs(T, periodic).push_residual
 
     @wp.func
     def setup_sites(
@@ -54,9 +55,7 @@ def _setup_sites(plan: Plan, T, periodic: bool, lat, rs, Model, State):
             if wp.static(q_model):
                 local_max = wp.max(local_max, st.V[p, cur + s])
             else:
-                a1, a2, good = lat.draw_angles(
-                    pid, r, slot_k(s, par, m.cap), m.seed, m.theta_min, m.theta_span, m.field1, m.field2, m.field_half
-                )
+                a1, a2, good = draw_angles(m.field, m.seed, pid, r, slot_k(s, par, m.cap))
                 if good == 0:
                     bad = 1
                 V = st.V[p, cur + s]
@@ -84,22 +83,24 @@ def _setup_sites(plan: Plan, T, periodic: bool, lat, rs, Model, State):
 @functools.cache
 def row_phases(plan: Plan, observables: tuple, cache_trig: bool) -> SimpleNamespace:
     T = dtype_of(plan)
-    periodic = plan.geometry == "layer"
-    q_model = plan.model == "q"
+    periodic = plan.geometry == Geometry.LAYER
+    q_model = plan.model == ModelKind.Q
     zero = T(0.0)
-    bt = buffer_types(T, observables)
+    parts = parts_of(plan)
+    bt = buffer_types(T, observables, parts)
     Model, State, Outputs, Network = bt.Model, bt.State, bt.Outputs, bt.Network
-    lat = lattice_funcs(periodic, plan.field_mode)
-    rs = row_setup(T, periodic, plan.field_mode, plan.rollover, observables, cache_trig)
+    lat = lattice_funcs(periodic)
+    rs = row_setup(T, periodic, parts, plan.rollover, observables, cache_trig)
     obs = observers(plan, T, observables, cache_trig)
     slot_k = lat.slot_k
+    field = parts.field.funcs(T, periodic)
 
     @wp.func
     def fail(st: State, p: int, r: int, code: int):
         st.err_code[p] = code
         st.err_row[p] = r
 
-    setup_sites = _setup_sites(plan, T, periodic, lat, rs, Model, State)
+    setup_sites = _setup_sites(plan, T, periodic, lat, rs, parts, Model, State)
 
     @wp.func
     def site_bonds(p: int, pid: int, r: int, par: int, j: int, s0: int, n: int, cur: int, m: Model, st: State):
@@ -113,10 +114,9 @@ def row_phases(plan: Plan, observables: tuple, cache_trig: bool) -> SimpleNamesp
         f2 = zero
         if wp.static(q_model):
             # the scalar q-model (SPEC section 6): a fraction q of the load goes down-left, 1 - q
-            # down-right, as vertical "bonds"; q is keyed like the angles
-            q = T(0.5)
-            if wp.static(plan.field_mode == "hash"):
-                q = T(site_uniform(site_key(m.seed, pid, r, slot_k(s, par, m.cap)), STREAM_Q))
+            # down-right, as vertical "bonds"; q comes from the angle field (a field that gives none is
+            # refused with the q-model: model.parts_of)
+            q = T(field.draw_q(m.field, m.seed, pid, r, slot_k(s, par, m.cap)))
             f1 = q * V
             f2 = V - f1
         else:
@@ -206,7 +206,9 @@ def row_phases(plan: Plan, observables: tuple, cache_trig: bool) -> SimpleNamesp
         lat=lat,
         rs=rs,
         store_network=bt.store_network,
-        solver=make_row_solver(T, periodic),
+        parts=parts,
+        contact=parts.contact.funcs(T, periodic),
+        solver=make_row_solver(T, periodic, parts.contact),
         obs=obs,
         fail=fail,
         setup_sites=setup_sites,
@@ -240,9 +242,9 @@ def init_kernel(plan: Plan, observables: tuple, cache_trig: bool):
             st.n[p] = m.layer_width
             for j in range(m.layer_width):
                 V = W
-                if wp.static(plan.top_load == "uniform"):
+                if wp.static(plan.top_load == TopLoad.UNIFORM):
                     V = V + m.top_load
-                if wp.static(plan.top_load == "point"):
+                if wp.static(plan.top_load == TopLoad.POINT):
                     if j == m.top_site:
                         V = V + m.top_load
                 st.V[p, j] = V

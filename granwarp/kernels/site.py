@@ -1,8 +1,9 @@
-"""Site physics of SPEC section 3, written once as generic Warp functions.
+"""Site physics of SPEC section 3, written once as generic Warp functions: a site's bond forces and
+its stress.
 
 Every kernel (strategy, precision, geometry) calls these; they differ only in how they map sites
-to threads. Compression is positive; a site's load is (Ax, -V); R and L are its pushes on its right
-and left neighbours.
+to threads. Compression is positive; a site's load is (Ax, -V). The contact between neighbours (how
+R and L are solved and judged) is a model component (model/contact.py).
 """
 
 from __future__ import annotations
@@ -22,39 +23,6 @@ def bond_forces(V: Any, gx: Any, c1: Any, s1: Any, c2: Any, s2: Any):
     f1 = (V * c2 - gx * s2) / s12
     f2 = (V * c1 + gx * s1) / s12
     return f1, f2
-
-
-@wp.func
-def contact_pushes(u: Any, v: Any):
-    """Exact solution of one contact (i, i+1) with its outer neighbours held fixed.
-
-    u is the push site i would exert rightward if i+1 did not push back (Ax_i + R_{i-1} - V_i cot theta2_i),
-    v the push site i+1 would exert leftward if i did not (-Ax_{i+1} + L_{i+2} - V_{i+1} cot theta1_{i+1}).
-    Of R_i = max(0, u - L_{i+1}) and L_{i+1} = max(0, v - R_i) the only solution keeps the larger
-    demand and drops the other. Solving the pair at once removes the slow flip-flop that plain
-    site-by-site iteration shows when the two demands nearly cancel.
-    """
-    zero = type(u)(0.0)
-    R = zero
-    L = zero
-    if u >= v:
-        R = wp.max(zero, u)
-    else:
-        L = wp.max(zero, v)
-    return R, L
-
-
-@wp.func
-def push_residual(R: Any, L: Any, Gx: Any, hi: Any, lo: Any):
-    """How far (R, L) are from the rollover equations, given the received load Gx.
-
-    hi = V cot theta2 and lo = V cot theta1 are the largest x-loads the two bonds can carry
-    without tension, to the right and to the left.
-    """
-    zero = type(R)(0.0)
-    dr = wp.abs(R - wp.max(zero, Gx - hi))
-    dl = wp.abs(L - wp.max(zero, -Gx - lo))
-    return wp.max(dr, dl)
 
 
 @wp.func

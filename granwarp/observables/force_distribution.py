@@ -15,7 +15,7 @@ import numpy as np
 import warp as wp
 
 from ..core import plotting
-from ..core.plan import v_scale_for
+from ..core.plan import Geometry, v_scale_for
 from ..kernels.lattice import lattice_funcs
 from ..stats.moments import VectorMoments, delta_method
 from ..stats.variables import Var, cf_attrs
@@ -88,7 +88,7 @@ class ForcesObservable(Observable):
         return _data_type()
 
     def hooks(self, T, plan, at):
-        lat = lattice_funcs(plan.geometry == "layer", plan.field_mode)
+        lat = lattice_funcs(plan.geometry == Geometry.LAYER)
         o = at.s
 
         @wp.func

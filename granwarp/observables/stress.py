@@ -15,6 +15,7 @@ import warp as wp
 
 from ..core import plotting
 from ..core.errors import GranwarpError
+from ..core.plan import Geometry
 from ..kernels.lattice import lattice_funcs
 from ..kernels.site import site_stress
 from ..stats.moments import VectorMoments, delta_method
@@ -54,7 +55,7 @@ class StressObservable(Observable):
         return _data_type()
 
     def hooks(self, T, plan, at):
-        slot_k = lattice_funcs(plan.geometry == "layer", plan.field_mode).slot_k
+        slot_k = lattice_funcs(plan.geometry == Geometry.LAYER).slot_k
 
         @wp.func
         def window_of(k: int, out: at.Outputs) -> int:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.errors import GranwarpError
-from ..core.plan import Params, Plan
+from ..core.plan import FieldMode, Params, Plan
 from ..engine.batch import run_batch
 from ..engine.networks import RowForces, network_rows
 
@@ -45,7 +45,11 @@ def solve_pile(
     if tolerance is None:
         tolerance = 1e-12 if precision == "float64" else 1e-5
     plan = Plan(
-        field_mode="array", precision=precision, rollover=rollover, observables={"widths", "diagnostics"}, network=True
+        field_mode=FieldMode.ARRAY,
+        precision=precision,
+        rollover=rollover,
+        observables={"widths", "diagnostics"},
+        network=True,
     )
     params = Params(rows=M, weight=float(weight), tolerance=float(tolerance), max_iterations=int(max_iterations))
     out = run_batch(plan, params, np.array([0]), device=device, capacity=K + 1, angles=(t1, t2))

@@ -1,7 +1,7 @@
-"""The random field of SPEC section 2 on the device: bond angles as a pure function of (seed, pile, r, k).
+"""The site hash on the device: uniforms as a pure function of (seed, pile, r, k, stream).
 
-The field is a counter-based hash, not a stateful generator, so a site's angles do not depend on
-the order in which sites, rows or piles are visited: the same pile comes out of any backend,
+It is a counter-based hash, not a stateful generator, so what an angle field draws at a site does not
+depend on the order in which sites, rows or piles are visited: the same pile comes out of any backend,
 strategy, batch or shard. Its constants and its host twin (bit for bit) are core/random_field.py.
 """
 
