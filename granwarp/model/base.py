@@ -68,7 +68,7 @@ class Component:
         return SimpleNamespace()
 
     def __repr__(self) -> str:
-        return f"<{self.kind} component {self.name!r}>"
+        return f"<{self.kind} component {str(self.name)!r}>"
 
 
 class AngleField(Component):
@@ -87,11 +87,11 @@ class AngleField(Component):
 
     def refusal(self, model: str, geometry: str) -> str | None:
         if model == "q" and not self.gives_q:
-            return f"the {self.name!r} angle field gives no q, so it cannot drive the q-model (model = 'q')"
+            return f"the {str(self.name)!r} angle field gives no q, so it cannot drive the q-model (model = 'q')"
         return None
 
     def numpy(self, seed: int, pile, r, k, params):
-        raise NotImplementedError(f"the {self.name!r} angle field has no host twin")
+        raise NotImplementedError(f"the {str(self.name)!r} angle field has no host twin")
 
 
 class ContactLaw(Component):

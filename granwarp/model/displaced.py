@@ -88,9 +88,6 @@ class DisplacedField(AngleField):
         )
     }
 
-    def chosen(self, values: dict) -> bool:
-        return values.get("angles.field") == self.name
-
     def problems(self, values: dict, ctx) -> list[str]:
         out = []
         a = values.get(DISPLACEMENT, 0.0)
