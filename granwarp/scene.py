@@ -461,7 +461,8 @@ def scene_to_toml(s: Scene) -> str:
     lines = [f"{k} = {val(v)}" for k, v in d.items() if not isinstance(v, dict)]
     for k, v in d.items():
         if isinstance(v, dict):
-            lines += ["", f"[{k}]"] + [f"{kk} = {val(vv)}" for kk, vv in v.items()]
+            # a dotted key ([sweep]'s "angles.max_deg") is quoted, or TOML would read it as a table
+            lines += ["", f"[{k}]"] + [f"{val(kk) if '.' in kk else kk} = {val(vv)}" for kk, vv in v.items()]
     return "\n".join(lines) + "\n"
 
 

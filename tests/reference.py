@@ -113,3 +113,54 @@ def reference_pile(theta1, theta2, *, weight=1.0, rollover=True, tol=1e-13, max_
             nxt[k + 1][1] += f2[i] * math.sin(t2[i])
         loads = {k: tuple(v) for k, v in nxt.items()}
     return out
+
+
+# ---- the displaced angle field (docs/model.md, "Angles from displaced grains"), from its equations ----
+
+_MASK = 0xFFFFFFFF
+_HASH_M = 0x45D9F3B
+_HASH_GOLD = 0x3C6EF372
+
+
+def _mix(h: int) -> int:
+    h = (((h >> 16) ^ h) * _HASH_M) & _MASK
+    h = (((h >> 16) ^ h) * _HASH_M) & _MASK
+    return (h >> 16) ^ h
+
+
+def _site_uniform(seed: int, pile: int, r: int, k: int, stream: int) -> float:
+    """The site hash of the angle fields in plain integers: uniform on [0, 1) with 53 bits."""
+    h = _mix((seed ^ _HASH_GOLD) & _MASK)
+    h = _mix(h ^ (pile & _MASK))
+    h = _mix(h ^ (r & _MASK))
+    key = _mix(h ^ ((k + (1 << 30)) & _MASK))
+    a = _mix((key + (2 * stream + 1) * _HASH_GOLD) & _MASK)
+    b = _mix((key + (2 * stream + 2) * _HASH_GOLD) & _MASK)
+    return ((a >> 5) * 67108864 + (b >> 6)) / 2.0**53
+
+
+def displaced_field(seed: int, pile: int, rows: int, half_width: int, theta_mean: float, a: float):
+    """theta1, theta2 (rows, 2 half_width + 1) of a pile from its grains' positions: grain (r, k) at
+    (k/2 + a xi_x, -r h + a xi_y), xi on [-1, 1) from streams 3 (x) and 4 (y), h = tan(theta_mean)/2;
+    each bond's angle is that of the segment from the grain to its descendant."""
+    h = math.tan(theta_mean) / 2
+    pos = {}
+
+    def at(r, k):
+        if (r, k) not in pos:
+            xi_x = 2 * _site_uniform(seed, pile, r, k, 3) - 1
+            xi_y = 2 * _site_uniform(seed, pile, r, k, 4) - 1
+            pos[r, k] = (k / 2 + a * xi_x, -r * h + a * xi_y)
+        return pos[r, k]
+
+    K = 2 * half_width + 1
+    t1, t2 = np.zeros((rows, K)), np.zeros((rows, K))
+    for r in range(rows):
+        for c in range(K):
+            k = c - half_width
+            x, y = at(r, k)
+            xl, yl = at(r + 1, k - 1)
+            xr, yr = at(r + 1, k + 1)
+            t1[r, c] = math.atan2(y - yl, x - xl)
+            t2[r, c] = math.atan2(y - yr, xr - x)
+    return t1, t2

@@ -57,6 +57,11 @@ def test_the_model_is_described_in_the_repository():
         keys = [k for k in o.scene_keys] + [f"response.{k}" for k in o.section_keys]
         for k in keys:
             assert f"`{k}`" in model or f"`{k} = " in model, (o.name, k)
+    # and every model component's keys
+    from granwarp import model as components
+
+    for k in components.scene_keys():
+        assert f"`{k}`" in model or f"`{k} = " in model, k
 
 
 # ---- the documentation site, and the examples of its pages and of README ------------------------------
@@ -278,7 +283,7 @@ def test_site_builds_with_warnings_as_errors(tmp_path):
 
     walk(_cli(), ["granwarp"])
     scenes = _page_text(out / "scenes.html")
-    keys = {*S._TOP, *(k for ks in S._SECTIONS.values() if ks for k in ks), *(k.rpartition(".")[2] for k in S._OWNER)}
+    keys = {*S._TOP, *(k for ks in S._sections().values() if ks for k in ks), *(k.rpartition(".")[2] for k in S._OWNER)}
     missing = [k for k in sorted(keys) if not re.search(rf"\b{re.escape(k)}\b", scenes)]
     assert not missing, missing
     for name in S.builtin_scene_names():

@@ -175,6 +175,9 @@ def scene_keys() -> list[tuple[str, str, object, str, str]]:
             owner[f"observables.{k}"] = o
         for k in o.section_keys:
             owner[f"{o.section}.{k}"] = o
+    from granwarp import model
+
+    components = {k: c for c in model.REGISTRY for k in c.scene_keys}
     rows = []
     for key, (kind, default, allowed) in calls.items():
         meaning = schema.get(key, "")
@@ -184,6 +187,9 @@ def scene_keys() -> list[tuple[str, str, object, str, str]]:
                 meaning = f"switches on the {o.name} observable ([model](model.md), section 5)"
             else:
                 meaning = f"a parameter of the {o.name} observable ([model](model.md), section 5)"
+        if not meaning and key in components:
+            c = components[key]
+            meaning = f"a parameter of the {c.name} {c.kind} component ([model](model.md))"
         if not meaning:
             logger.warning(
                 f"scene key {key!r} is read by granwarp/scene.py but its docstring's schema does not describe it",
@@ -240,7 +246,7 @@ def scene_keys_md() -> str:
     out.append(
         'Any of these keys (dotted, as `"angles.max_deg"`) mapped to a list of values; every '
         "combination is a sub-run. The keys that can be swept: "
-        + ", ".join(_code(k) for k in sorted(S._SWEEPABLE))
+        + ", ".join(_code(k) for k in sorted(S._sweepable()))
         + ".\n"
     )
     return "\n".join(out) + "\n"
@@ -420,7 +426,7 @@ def modules_md() -> str:
         *pkgutil.walk_packages(granwarp.cli.__path__, "granwarp.cli."),
     ]
     out = []
-    layers = ["core", "kernels", "stats", "observables", "scene", "scenes", "engine", "io", "workflows", "cli"]
+    layers = ["core", "model", "kernels", "stats", "observables", "scene", "scenes", "engine", "io", "workflows", "cli"]
 
     def order(name: str):
         part = name.split(".")[1]

@@ -97,18 +97,13 @@ class DisplacedField(AngleField):
                 f"{DISPLACEMENT}: must be below min(1/2, h)/2 = {bound:.6g} with h = tan(theta_mean)/2 "
                 f"(so that every bond angle stays inside 0 .. 90 degrees), got {a!r}"
             )
-        angles = ctx.data.get("angles", {}) if isinstance(ctx.data.get("angles"), dict) else {}
-        if ("min_deg" in angles or "max_deg" in angles) and ctx.theta_min_deg != ctx.theta_max_deg:
+        # the angles come from the positions: a spread other than the defaults' (which a scene written
+        # back by scene_to_dict gives explicitly) is refused, min_deg = max_deg gives the mean
+        if ctx.theta_min_deg != ctx.theta_max_deg and (ctx.theta_min_deg, ctx.theta_max_deg) != (30.0, 60.0):
             out.append(
                 "angles.min_deg, angles.max_deg: with angles.field = 'displaced' the angles come from grain "
                 "positions and only their mean sets the lattice; give min_deg = max_deg (the mean), or leave "
                 "both out (mean 45 degrees)"
-            )
-        effects = ctx.data.get("effects", {}) if isinstance(ctx.data.get("effects"), dict) else {}
-        if "disorder" in effects:
-            out.append(
-                "effects.disorder: not used with angles.field = 'displaced' (its disorder is "
-                "angles.displacement; 0 gives the perfect lattice)"
             )
         return out
 
