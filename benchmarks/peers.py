@@ -3,7 +3,7 @@
 - `numba_piles`: one pile per call of an @njit function: the SPEC's site-by-site Gauss-Seidel in
   alternating directions, buttresses, the same random field (the hash ported to Numba).
 - `numba_gw_piles`: granwarp's own algorithm ported to Numba (the fair peer): Gauss-Seidel over
-  contacts, each contact solved exactly (site.contact_pushes), sweep pairs in alternating directions,
+  contacts, each contact solved exactly (model.contact.contact_pushes), sweep pairs in alternating directions,
   convergence judged on the SPEC's residual (row_solver.py; taken by the backward sweep as it goes, the
   whole row read only at a row's start and after a buttress grows), each site's cos and sin taken once,
   the same formulas and order as the thread strategy, so that a timing against it says how much of
@@ -28,7 +28,7 @@ from granwarp.model import angles_numpy
 
 
 def _numba_angles(nb):
-    """The random field's hash in Numba (field.py), bit for bit: angles(seed, pile, r, k, tmin, span)."""
+    """The random field's hash in Numba (model/hash.py), bit for bit: angles(seed, pile, r, k, tmin, span)."""
 
     @nb.njit(inline="always")
     def mix(h):

@@ -5,8 +5,8 @@ angle field (angle_field.py: today's independent, constant and given fields; dis
 law (contact.py), the rollover rule (rollover.py). A Plan names one of each (Plan.field_mode,
 Plan.contact, Plan.rollover_rule); `parts_of(plan)` gives the kernels their instances, and scene.py
 reads, checks and writes back their keys generically. Adding a variant is its class and one line of
-REGISTRY, or `register(MyField())` from outside the package (docs/contributing.md, "Adding a model
-component").
+REGISTRY, or `register(ToyField())` from outside the package as tests/toy_field.py does
+(docs/contributing.md, "Adding a model component").
 """
 
 from __future__ import annotations
