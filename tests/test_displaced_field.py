@@ -15,6 +15,7 @@ import granwarp as gw
 from granwarp import model
 from granwarp.cli.main import app
 from granwarp.core.plan import FieldMode, Params
+from granwarp.engine.ray import sweep_scenes
 from granwarp.scene import scene_to_toml
 
 from reference import displaced_field
@@ -202,5 +203,8 @@ def test_displacement_is_kept_by_the_scene_and_sweepable():
     again = gw.parse_scene(scene_to_toml(scene))
     assert again.component("angles.displacement") == 0.1 and again.plan().field_mode == FieldMode.DISPLACED
     assert scene.with_overrides(rows=7).component("angles.field") == "displaced"
+    subs = [sub for _, sub, _ in sweep_scenes(scene)]
+    assert [sub.component("angles.displacement") for sub in subs] == [0.0, 0.1]
+    assert subs[0].params().option("angles.displacement") == 0.0
     with pytest.raises(gw.SceneError, match=r"sweep .*angles\.displacement: must be below"):
         gw.parse_scene(SCENE.format(rows=5, runs=1, a=0.1) + '[sweep]\n"angles.displacement" = [0.1, 0.3]\n')

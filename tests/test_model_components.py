@@ -74,3 +74,13 @@ def test_the_q_model_takes_q_from_its_field():
     bottom = q.networks[0][-1]
     frac = bottom.f1 / bottom.V
     assert np.all((frac >= 0) & (frac < 1)) and np.std(frac) > 0.1  # q uniform on [0, 1), not 1/2
+
+
+def test_a_field_the_plan_does_not_name_is_not_in_its_code():
+    # catches a component built into every kernel (a runtime branch instead of a build-time choice)
+    from test_specialisation import generated_source
+
+    default = generated_source(Plan())
+    displaced = generated_source(Plan(field_mode=FieldMode.DISPLACED))
+    assert "IndependentField" in default and "DisplacedField" not in default
+    assert "DisplacedField" in displaced and "IndependentField" not in displaced
