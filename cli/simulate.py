@@ -363,7 +363,8 @@ def _distributed(s, use_ray: bool, address, shards, target: Path, command_line: 
             typer.echo(f"  ray: {len(json.loads(prov['ray_shards']))} shards on {prov['ray_workers']}")
     for ck in checkpoints:
         if ck is not None:
-            ck.remove()
+            for note in ck.remove():
+                typer.echo(f"  {note}", err=True)
 
 
 def _run_sub_runs(s, use_ray: bool, address, shards) -> tuple[list, dict, list]:

@@ -66,7 +66,7 @@ def test_checkpoints_of_an_older_accumulator_format_are_refused(tmp_path, monkey
 
 
 class _Planted:
-    """What a crafted shard would hold: unpickling it calls os.system (here: it writes a marker file)."""
+    """What a crafted pickle would hold: unpickling it calls os.system (here: it writes a marker file)."""
 
     def __init__(self, marker):
         self.marker = marker
@@ -77,20 +77,33 @@ class _Planted:
         return os.system, (f"touch {self.marker}",)
 
 
+def _pickled_shard(path, payload, key, shard):
+    """A shard as granwarp wrote them before shards were data: a first line (fingerprint, piles, length,
+    sha256) and a pickle."""
+    import hashlib
+    import json
+    import pickle
+
+    data = pickle.dumps(payload)
+    meta = {"fingerprint": key, "shard": shard, "bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+    path.write_bytes(b"granwarp-shard " + json.dumps(meta).encode() + b"\n" + data)
+
+
 @pytest.mark.parametrize("cli", [False, True])
-def test_a_checkpoint_never_runs_code_when_it_is_loaded(tmp_path, cli):
+@pytest.mark.parametrize("name", ["piles-00000002-00000004.shard", "piles-00000002-00000004.pkl"])
+def test_a_pickle_is_never_loaded_as_a_checkpoint(tmp_path, cli, name):
     import subprocess
     import sys
 
     s = gw.parse_scene(SCENE).with_overrides(runs=4)
     folder = tmp_path / "recordings" / "ck.shards" / "local"
-    dist.run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)
-    shard = folder / "piles-00000002-00000004.pkl"
+    _, ck, _ = dist.run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)
+    shard = folder / "piles-00000002-00000004.shard"
     assert shard.exists()
+    shard.unlink()
     marker = tmp_path / "ran"
-    # a crafted shard with a first line that holds (the folder's fingerprint is no secret)
-    ck = checkpoints.PileCheckpoints(folder, s, 2)
-    ck.save(2, 4, _Planted(marker))
+    # a crafted pickle with a first line that holds (the folder's fingerprint is no secret)
+    _pickled_shard(folder / name, _Planted(marker), ck.key, [2, 4])
     assert not marker.exists()
     if cli:
         scene_file = tmp_path / "ck.toml"
@@ -113,14 +126,11 @@ def test_a_checkpoint_never_runs_code_when_it_is_loaded(tmp_path, cli):
             text=True,
         )
         assert p.returncode == 2, p.stderr
-        assert "not a granwarp checkpoint" in p.stderr and "Traceback" not in p.stderr
+        assert f"{name}: a pickled shard of an older granwarp, not read" in p.stderr, p.stderr
+        assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
         assert not (tmp_path / "recordings" / "ck.h5").exists()
     else:
-        with pytest.raises(
-            GranwarpError,
-            match=r"piles-00000002-00000004.pkl: not a granwarp checkpoint "
-            r"\(it names posix.system",
-        ):
+        with pytest.raises(GranwarpError, match=name.replace(".", r"\.") + ": a pickled shard of an older granwarp"):
             dist.run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)
     assert not marker.exists(), "loading the checkpoint ran the code it names"
 
@@ -134,22 +144,22 @@ def _checkpointed(tmp_path, **over):
 
 def test_a_shard_flipped_or_of_another_run_is_refused_by_name_and_a_truncated_one_solved_again(tmp_path):
     s, folder, first = _checkpointed(tmp_path)
-    shard = folder / "piles-00000002-00000004.pkl"
+    shard = folder / "piles-00000002-00000004.shard"
     good = shard.read_bytes()
     # one flipped bit in the pickled result
     flipped = bytearray(good)
     flipped[-40] ^= 0x04
     shard.write_bytes(bytes(flipped))
-    with pytest.raises(GranwarpError, match=r"piles-00000002-00000004.pkl: its contents do not match the checksum"):
+    with pytest.raises(GranwarpError, match=r"piles-00000002-00000004.shard: its contents do not match the checksum"):
         dist.run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)
     # the same piles' shard of another seed's run, copied in
     other = tmp_path / "other"
     _, ofolder, _ = _checkpointed(other, seed=99)
-    shard.write_bytes((ofolder / "piles-00000002-00000004.pkl").read_bytes())
-    with pytest.raises(GranwarpError, match=r"piles-00000002-00000004.pkl: a shard of another run"):
+    shard.write_bytes((ofolder / "piles-00000002-00000004.shard").read_bytes())
+    with pytest.raises(GranwarpError, match=r"piles-00000002-00000004.shard: a shard of another run"):
         dist.run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)
     # this run's shard of piles 0..1 put in the place of piles 2..3
-    shard.write_bytes((folder / "piles-00000000-00000002.pkl").read_bytes())
+    shard.write_bytes((folder / "piles-00000000-00000002.shard").read_bytes())
     with pytest.raises(GranwarpError, match=r"a shard of another run .*shard \[0, 2\]"):
         dist.run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)
     # truncated (a run killed while the file system had only part of it): solved again, the same result

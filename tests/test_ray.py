@@ -45,7 +45,7 @@ def test_shards_merge_to_the_single_process_result(tmp_path):
         assert_same(res, single)
         assert len(eval(prov["ray_shards"])) == len(ray_shards(scene, shards))
         assert prov["ray_workers"]
-        ck.remove()
+        assert ck.remove() == []
         assert not (tmp_path / str(shards) / "rayrun.shards").exists()
 
 
@@ -53,7 +53,7 @@ def test_kill_and_resume_gives_the_uninterrupted_result(tmp_path):
     scene = gw.parse_scene(SCENE)
     with pytest.raises(KeyboardInterrupt):
         run_on_ray([("run", scene)], checkpoint_root=tmp_path, stop_after=1)
-    saved = list((tmp_path / "rayrun.shards" / "run").glob("shard-*.pkl"))
+    saved = list((tmp_path / "rayrun.shards" / "run").glob("shard-*.shard"))
     assert 1 <= len(saved) < 3
     logs = []
     [(label, res, prov, ck)] = run_on_ray([("run", scene)], checkpoint_root=tmp_path, log=logs.append)
@@ -74,7 +74,7 @@ def test_stale_checkpoints_are_refused_before_ray_starts_and_damaged_shards_reso
     other_dir = scene.with_overrides(output_dir="./" + scene.output_dir)
     assert dist.fingerprint(other_dir, ray_shards(other_dir, 3)) == ck.key
     # a truncated shard is solved again, not a traceback
-    shard = sorted(ck.folder.glob("shard-*.pkl"))[0]
+    shard = sorted(ck.folder.glob("shard-*.shard"))[0]
     shard.write_bytes(shard.read_bytes()[:20])
     [(_, again, _, _)] = run_on_ray([("run", scene)], shards=3, checkpoint_root=tmp_path)
     assert_same(again, first)
@@ -112,6 +112,27 @@ def test_sweep_on_ray_writes_one_group_per_combination(tmp_path):
     assert not (tmp_path / "rayrun.shards").exists()
 
 
+@pytest.mark.parametrize("made_by", ["user", "granwarp"])
+def test_a_successful_ray_run_removes_its_shards_and_nothing_else(tmp_path, made_by):
+    """The user's file in <scene>.shards/run/ (a folder the user made, or one granwarp made and the user
+    wrote into) survives, and the run says it kept the folder; granwarp's own shards are gone."""
+    from granwarp.cli.main import app
+
+    scene = tmp_path / "s.toml"
+    scene.write_text(SCENE)
+    folder = tmp_path / "rayrun.shards" / "run"
+    if made_by == "granwarp":  # an interrupted run made the folder; the user wrote into it since
+        with pytest.raises(KeyboardInterrupt):
+            run_on_ray([("run", gw.parse_scene(SCENE))], checkpoint_root=tmp_path, stop_after=1)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "notes.txt").write_text("mine")
+    r = CliRunner().invoke(app, ["simulate", str(scene), "--out", str(tmp_path), "--ray", "-q"])
+    assert r.exit_code == 0, r.output
+    assert (folder / "notes.txt").read_text() == "mine"
+    assert sorted(p.name for p in folder.iterdir() if p.name != ".granwarp-folder") == ["notes.txt"]
+    assert f"kept {folder}: it holds what granwarp did not make (notes.txt)" in r.stderr, r.stderr
+
+
 def test_without_ray_the_cli_says_how_to_install(tmp_path, monkeypatch):
     from granwarp.cli.main import app
 
@@ -143,4 +164,4 @@ def test_ray_shards_keep_only_the_scenes_network_piles(tmp_path):
     assert sorted(single.networks) == [0]
     for a, b in zip(res.networks[0], single.networks[0]):
         np.testing.assert_array_equal(a.V, b.V)
-    ck.remove()
+    assert ck.remove() == []

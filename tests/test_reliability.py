@@ -334,27 +334,38 @@ def test_shard_temporaries_of_a_killed_run_are_removed_when_the_folder_is_claime
 
     s = gw.parse_scene(_TINY)
     folder = tmp_path / "local"
-    PileCheckpoints(folder, s, 2)
-    dead = folder / ".piles-00000000-00000002.pkl.999999999.abc123.tmp"  # no such pid
+    PileCheckpoints(folder, s, 2, None)
+    dead = folder / ".piles-00000000-00000002.shard.999999999.abc123.tmp"  # no such pid
     dead.write_bytes(b"half a shard")
-    alive = folder / f".piles-00000002-00000004.pkl.{os.getpid()}.def456.tmp"
+    alive = folder / f".piles-00000002-00000004.shard.{os.getpid()}.def456.tmp"
     alive.write_bytes(b"being written")
-    PileCheckpoints(folder, s, 2)
-    assert not dead.exists() and alive.exists()
+    theirs = folder / ".notes.999999999.abc123.tmp"  # a temporary name, but not of a shard
+    theirs.write_bytes(b"a user's")
+    PileCheckpoints(folder, s, 2, None)
+    assert not dead.exists() and alive.exists() and theirs.exists()
 
 
 def test_a_shard_that_holds_something_else_than_a_result_is_refused_by_name(tmp_path):
-    """A well-formed shard file (header, checksum, allowed classes) whose payload is not a result."""
+    """A well-formed shard file (header, checksum, an npz archive) whose payload is not a result."""
+    import io
+    import zipfile
+
     from granwarp.core.errors import GranwarpError
     from granwarp.engine import checkpoints
     from granwarp.engine.ensemble import run_checkpointed
 
     s = gw.parse_scene(_TINY)
     folder = tmp_path / "local"
-    ck = checkpoints.PileCheckpoints(folder, s, 2)
-    checkpoints._save(ck.path(0, 2), {"a": 1}, ck.key, [0, 2])
+    ck = checkpoints.PileCheckpoints(folder, s, 2, None)
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as z:
+        z.writestr("values.json", '{"a": 1}')
+    data = buf.getvalue()
+    meta = {"format": checkpoints.ACCUMULATOR_FORMAT, "fingerprint": ck.key, "shard": [0, 2], "bytes": len(data)}
+    meta["sha256"] = checkpoints._digest(ck.key, [0, 2], data)
+    ck.path(0, 2).write_bytes(b"granwarp-shard " + json.dumps(meta).encode() + b"\n" + data)
     with pytest.raises(
-        GranwarpError, match=r"piles-00000000-00000002\.pkl: not a granwarp checkpoint \(it holds a dict"
+        GranwarpError, match=r"piles-00000000-00000002\.shard: not a shard of this run: it has no value n_piles"
     ):
         run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)
 

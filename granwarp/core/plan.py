@@ -162,6 +162,22 @@ def slots_per_row(geometry: str, rows: int, layer_width: int = 0) -> int:
     return 2 * rows + 32
 
 
+def widest_row(geometry: str, rows: int, layer_width: int = 0, capacity: int = 0) -> int:
+    """The most slots a run's row buffer can reach: its run.capacity where set, else slots_per_row
+    doubled (engine.batch.run_batch) until it passes growth_limit(rows)."""
+    if capacity or geometry == "layer":
+        return capacity or layer_width
+    cap = slots_per_row(geometry, rows)
+    while cap <= growth_limit(rows):
+        cap *= 2
+    return cap
+
+
+def growth_limit(rows: int) -> int:
+    """A row buffer that overflows is doubled while it is at most this wide (engine.batch.run_batch)."""
+    return 64 * rows + 64
+
+
 def row_capacity(plan: Plan, params: Params) -> int:
     return slots_per_row(plan.geometry, params.rows, params.layer_width)
 

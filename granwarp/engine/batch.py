@@ -25,6 +25,7 @@ from ..core.plan import (
     Launch,
     Params,
     Plan,
+    growth_limit,
     row_capacity,
     v_scale_for,
     with_flags,
@@ -204,7 +205,7 @@ def run_batch(
                 force_scale,
             )
         except SolverError as e:
-            if not (auto and e.reason.startswith("the row grew wider")) or cap > 64 * params.rows + 64:
+            if not (auto and e.reason.startswith("the row grew wider")) or cap > growth_limit(params.rows):
                 raise
             cap *= 2
 

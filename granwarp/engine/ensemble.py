@@ -26,7 +26,7 @@ import numpy as np
 import warp as wp
 
 from ..core.errors import GranwarpError
-from ..core.plan import Params, Plan, slots_per_row
+from ..core.plan import Params, Plan, slots_per_row, widest_row
 from ..core.runtime import init_warp
 from ..observables import REGISTRY
 from ..scene import Scene
@@ -36,6 +36,7 @@ from .batch import BatchOutput, prepare, run_batch
 from .checkpoints import PileCheckpoints
 from .dataset import result_coords, result_table
 from .networks import RowForces, network_rows
+from .shard_data import Expected
 
 
 @dataclass
@@ -50,6 +51,20 @@ class Result:
     observables: dict = field(default_factory=dict)  # observable name -> its accumulator
     networks: dict[int, list[RowForces]] = field(default_factory=dict)  # pile index -> rows
     build_time: float = 0.0  # seconds spent building kernels (not in wall_time)
+
+    @classmethod
+    def from_shard(cls, scene: Scene, shard) -> Result:
+        """The result a checkpoint's shard holds (engine.shard_data.Shard), of this scene."""
+        return cls(
+            scene,
+            shard.n_piles,
+            shard.sites,
+            shard.wall_time,
+            shard.device,
+            shard.observables,
+            shard.networks,
+            shard.build_time,
+        )
 
     def stats(self, name: str):
         """The accumulator of observable `name` (Observable.name), or None where the run did not have it."""
@@ -422,11 +437,26 @@ def default_shard_piles(scene: Scene) -> int:
     return max(1, auto_batch(replace(scene, runs=1 << 30), workers) * workers)
 
 
+def shard_expected(scene: Scene, plan: Plan, lo: int, hi: int, provenance: bool = False, copies: int = 1) -> Expected:
+    """What a checkpoint's shard of piles lo .. hi - 1 of this scene and plan holds (shard_data.py):
+    the accumulators of a fresh run, the scene's network piles among them, rows no wider than the run
+    can make them."""
+    return Expected(
+        (lo, hi),
+        scene.rows,
+        widest_row(scene.geometry, scene.rows, scene.layer_width, scene.capacity),
+        lambda: accumulators(scene, plan),
+        tuple(p for p in range(min(scene.network_piles, scene.runs)) if lo <= p < hi),
+        provenance,
+        copies,
+    )
+
+
 def resume_shards(runs: int, size: int, finished=()) -> list[tuple[int, int]]:
     """Piles 0 .. runs - 1 as shards of `size`, a finished shard (lo, hi) taken as it is wherever it
     starts a stretch and ends within runs: the short last shard of an earlier, smaller run is reused
     and the shards after it solved, rather than all solved again on a new grid."""
-    done = {lo: hi for lo, hi in finished if hi <= runs}
+    done = {lo: hi for lo, hi in finished if 0 <= lo < hi <= runs}
     starts = sorted(done)
     out, a = [], 0
     while a < runs:
@@ -457,16 +487,20 @@ def run_checkpointed(
     if size < 1:
         raise GranwarpError(f"--shard-piles: must be >= 1, got {size}")
     folder = folder or Path(scene.output_dir) / f"{scene.name}.shards" / "local"
+    plan = hook.plan(scene, scene.plan())
     try:
-        ck = PileCheckpoints(folder, scene, size)
+        ck = PileCheckpoints(
+            folder, scene, size, lambda lo, hi: shard_expected(scene, plan, lo, hi, copies=hook.copies)
+        )
+        ranges = resume_shards(scene.runs, size, ck.finished())
     except OSError as e:
         raise GranwarpError(f"--checkpoint: cannot write {folder}: {e.strerror or e}") from None
-    ranges = resume_shards(scene.runs, size, ck.finished())
     keep = list(range(min(scene.network_piles, scene.runs)))
     total, loaded, t0 = None, 0, time.perf_counter()
     for i, (lo, hi) in enumerate(ranges):
-        res = ck.load(lo, hi, scene)
-        if res is not None:
+        shard = ck.load(lo, hi, warn=log)
+        if shard is not None:
+            res = Result.from_shard(scene, shard)
             loaded += 1
         else:
             tick = None
@@ -479,11 +513,11 @@ def run_checkpointed(
                 ck.save(lo, hi, res)
             except OSError as e:
                 kept = len(ck.finished())
-                if not kept:
-                    ck.remove()  # no folder of checkpoints that holds none
+                notes = [] if kept else ck.remove()  # no folder of checkpoints that holds none
                 raise GranwarpError(
                     f"--checkpoint: cannot save {ck.path(lo, hi)}: {e.strerror or e} ("
                     + (f"{kept} finished shards are kept" if kept else "nothing was kept")
+                    + "".join(f"; {n}" for n in notes)
                     + ")"
                 ) from None
             log(f"shard {i + 1}/{len(ranges)} (piles {lo}..{hi - 1}) saved, {time.perf_counter() - t0:.0f} s")

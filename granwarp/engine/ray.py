@@ -7,8 +7,9 @@ result equals a single-process run of the scene (exactly per pile; the ensemble 
 
 Checkpoints: every finished shard is saved atomically under <output>/<scene>.shards/ together with a
 fingerprint of the scene and the shard layout; the same command started again loads the finished
-shards and runs only the rest; a changed scene is refused. The folder is removed once the summary is
-written.
+shards and runs only the rest; a changed scene is refused. Once the summary is written, the shards are
+removed, and the folders with them where granwarp made them and they hold nothing else
+(checkpoints.py).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from pathlib import Path
 from ..core.errors import GranwarpError
 from ..scene import Scene, scene_from_dict, scene_to_dict
 from .checkpoints import ACCUMULATOR_FORMAT, Checkpoints, fingerprint
-from .ensemble import auto_batch, run_shard
+from .ensemble import Result, auto_batch, run_shard, shard_expected
 
 __all__ = ["ACCUMULATOR_FORMAT", "Checkpoints", "fingerprint", "ray_shards", "run_on_ray", "sweep_scenes"]
 
@@ -93,7 +94,8 @@ def run_on_ray(
     for label, scene in scenes:
         ranges = ray_shards(scene, shards)
         folder = (checkpoint_root or Path(scene.output_dir)) / f"{scene.name}.shards" / label
-        claimed.append((label, scene, ranges, Checkpoints(folder, scene, ranges)))
+        expected = lambda lo, hi, scene=scene: shard_expected(scene, scene.plan(), lo, hi, provenance=True)  # noqa: E731
+        claimed.append((label, scene, ranges, Checkpoints(folder, scene, ranges, expected)))
     started_here = False
     if not ray.is_initialized():
         kw = {"include_dashboard": False, "log_to_driver": False, "ignore_reinit_error": True}
@@ -114,8 +116,11 @@ def _run(ray, claimed, log, stop_after, address):
     plans = []
     pending = {}
     for label, scene, ranges, ck in claimed:
-        done = {i: ck.load(i) for i in range(len(ranges))}
-        done = {i: v for i, v in done.items() if v is not None}
+        done = {}
+        for i in range(len(ranges)):
+            shard = ck.load(i, warn=log)
+            if shard is not None:
+                done[i] = (Result.from_shard(scene, shard), shard.provenance)
         if done:
             log(f"{label}: resuming, {len(done)} of {len(ranges)} shards already finished")
         opts = {"num_gpus": 1} if scene.backend == "cuda" else {"num_cpus": 1}
@@ -140,7 +145,7 @@ def _run(ray, claimed, log, stop_after, address):
             for r in pending:
                 ray.cancel(r, force=True)
             raise cause from None
-        ck.save(i, payload)
+        ck.save(i, *payload)
         done[i] = payload
         saved += 1
         log(

@@ -92,6 +92,8 @@ class ChainStats:
     """Force chains: bonds of row r whose force exceeds c times the mean bond force of row r."""
 
     name = "chains"
+    # what a checkpoint's shard saves (engine/shard_data.py); the other attributes come from the scene
+    state_fields = ("m", "sites", "inner_sites")
 
     def __init__(self, rows: int, factor: float, geometry: str = "pile"):
         self.factor = factor

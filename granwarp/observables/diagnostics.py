@@ -83,6 +83,8 @@ class DiagnosticStats:
     """Fraction of sites that roll per row, fixpoint sweep pairs per row, largest residual."""
 
     name = "diagnostics"
+    # what a checkpoint's shard saves (engine/shard_data.py); the other attributes come from the scene
+    state_fields = ("rolled", "sites", "iters", "iters_max", "residual_max", "site_balance_max")
 
     def __init__(self, rows: int):
         self.rolled = np.zeros(rows)

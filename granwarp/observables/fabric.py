@@ -96,6 +96,8 @@ class FabricStats:
     """Per row, over piles: the sums of the carrying bonds' n n and their count, and the row's bonds."""
 
     name = "fabric"
+    # what a checkpoint's shard saves (engine/shard_data.py); the other attributes come from the scene
+    state_fields = ("m",)
 
     def __init__(self, rows: int):
         self.m = VectorMoments.zeros(rows, 5)

@@ -86,6 +86,9 @@ class FloorStats:
     """
 
     name = "floor"
+    # what a checkpoint's shard saves (engine/shard_data.py); the other attributes come from the scene
+    state_fields = ("k_lo", "n_piles", "fx", "fy", "v_count", "balance_max")
+    spans = {"fx": 0, "fy": 0, "v_count": 0}  # axes that grow as piles come (a pile's span of x)
 
     def __init__(self, rows: int, weight: float, top_load: float = 0.0):
         self.parity = (rows - 1) % 2

@@ -187,6 +187,8 @@ class ForceStats:
     """
 
     name = "forces"
+    # what a checkpoint's shard saves (engine/shard_data.py); the other attributes come from the scene
+    state_fields = ("hist", "arch", "sums")
     LINEAR_EDGES = np.round(np.arange(0.0, 6.0 + 1e-9, 0.1), 10)
     LOG_EDGES = np.geomspace(0.02, 10.0, 31)
 

@@ -219,6 +219,20 @@ class ResponseStats:
     """Mergeable statistics of the response (exact sums: the same for any split of the piles)."""
 
     name = "response"
+    # what a checkpoint's shard saves (engine/shard_data.py); the other attributes come from the scene
+    state_fields = (
+        "k_lo",
+        "fy",
+        "fx",
+        "totals",
+        "shape_m",
+        "half_m",
+        "edge",
+        "changed",
+        "balance_max",
+        "n_piles",
+    )
+    spans = {"fy": 2, "fx": 2}  # axes that grow as piles come (a pile's span of x)
 
     def __init__(self, forces, depths, force_depth: int, x0: float, angle_deg: float, k_lo: int, nk: int):
         self.forces = np.asarray(forces, dtype=np.float64)

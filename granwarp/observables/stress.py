@@ -171,6 +171,9 @@ class StressStats:
     """
 
     name = "stress"
+    # what a checkpoint's shard saves (engine/shard_data.py); the other attributes come from the scene
+    state_fields = ("w_lo", "m")
+    spans = {"m": 1}  # axes that grow as piles come (a pile's span of x)
 
     def __init__(self, depths, window: int, period: int = 0):
         self.depths = tuple(depths)

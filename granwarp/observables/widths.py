@@ -41,6 +41,8 @@ class WidthStats:
     """w(r), lambda(r) = (r + 1) / <w(r)> and the angle of repose tan(alpha) = lambda(M-1) tan(theta_mean)."""
 
     name = "widths"
+    # what a checkpoint's shard saves (engine/shard_data.py); the other attributes come from the scene
+    state_fields = ("w",)
 
     def __init__(self, rows: int, theta_mean: float):
         self.theta_mean = theta_mean

@@ -27,6 +27,7 @@ from ..kernels.exact import HALF_SCALES
 
 _B = 32  # bits per limb
 _CALL = 1 << 20  # piles per launch: pieces are below 2^32, so a limb stays below 2^52 + 2^32
+MAX_LIMBS = 2 * K.K_SPAN + 8  # float64's span (K_SPAN limbs each side of 1) and the carries' margin
 
 
 _where = threading.local()
@@ -216,6 +217,32 @@ class ExactSum:
         self.special = np.pad(self.special, pad)
         self.limbs = np.pad(self.limbs, pad + [(0, 0)])
         self.shape = self.ints.shape
+
+    # ---- as plain arrays (a checkpoint's shard holds them: engine/shard_data.py) -------------------
+
+    def parts(self) -> dict:
+        """Its state as plain values: base (int) and the int64 limbs, int64 ints and float64 special."""
+        return {"base": int(self.base), "limbs": self.limbs, "ints": self.ints, "special": self.special}
+
+    @classmethod
+    def from_parts(cls, base: int, limbs: np.ndarray, ints: np.ndarray, special: np.ndarray) -> ExactSum:
+        """The sum that parts() gave, after checking that it is one: shapes that agree, limbs within
+        float64's span (K_SPAN) and carried (every limb but the top one in 0 .. 2^32 - 1). A ValueError
+        says what is wrong."""
+        if not (limbs.dtype == ints.dtype == np.int64 and special.dtype == np.float64):
+            raise ValueError("its sums are not int64 limbs, int64 integers and float64 values")
+        if limbs.shape[:-1] != ints.shape or special.shape != ints.shape or limbs.ndim != ints.ndim + 1:
+            raise ValueError(f"its limbs {limbs.shape}, integers {ints.shape} and values {special.shape} disagree")
+        nl = limbs.shape[-1]
+        if nl > MAX_LIMBS or not -2 * K.K_SPAN <= base <= 2 * K.K_SPAN - nl:
+            raise ValueError(f"{nl} limbs from limb {base}, beyond float64's span")
+        if nl > 1 and (limbs[..., :-1].min(initial=0) < 0 or limbs[..., :-1].max(initial=0) >> _B):
+            raise ValueError("its limbs are not carried (a limb below the top one outside 0 .. 2^32 - 1)")
+        if nl and np.abs(limbs[..., -1]).max(initial=0) >> 60:
+            raise ValueError("its top limb is beyond what any sum of float64 values reaches")
+        s = cls(ints.shape)
+        s.base, s.limbs, s.ints, s.special = int(base), limbs, ints, special
+        return s
 
     # ---- reading ---------------------------------------------------------------------------------
 
