@@ -329,7 +329,12 @@ def _checkpointed(s, shard_piles, quiet: bool, target: Path, command_line: str) 
     try:
         with bar or contextlib.nullcontext():
             result, ck, loaded = run_checkpointed(
-                s, folder=folder, shard_piles=shard_piles, progress=bar.update if bar else None, log=log
+                s,
+                folder=folder,
+                shard_piles=shard_piles,
+                progress=bar.update if bar else None,
+                log=log,
+                warn=lambda m: typer.echo(f"warning: {m}", err=True),
             )
     except GranwarpError as e:
         fail(str(e))

@@ -60,6 +60,11 @@ def local_fingerprint(scene: Scene, size: int) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def _no_link(path, flags: int) -> int:
+    # opened as it was checked: never through a link, and never blocking on a FIFO swapped in since
+    return os.open(path, flags | os.O_NOFOLLOW | os.O_NONBLOCK)
+
+
 def _kind(path: Path) -> str | None:
     """None for a regular file (not a link), else what it is; FileNotFoundError where nothing is."""
     mode = os.lstat(path).st_mode
@@ -76,18 +81,22 @@ def make_folders(folder: Path) -> None:
     while not os.path.lexists(p):
         missing.append(p)
         p = p.parent
-    for d in reversed(missing):
-        try:
-            os.mkdir(d)
-        except FileExistsError:
-            continue  # made meanwhile by someone else: not granwarp's
-        try:
+    made: list[Path] = []
+    try:
+        for d in reversed(missing):
+            try:
+                os.mkdir(d)
+            except FileExistsError:
+                continue  # made meanwhile by someone else: not granwarp's
+            made.append(d)
             fd = os.open(d / MARK, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644)
             with os.fdopen(fd, "w") as f:
                 f.write("made by granwarp for its checkpoints; removed with the folder\n")
-        except OSError:
+    except OSError:  # a full disk: none of the folders this call made stays
+        for d in reversed(made):
+            (d / MARK).unlink(missing_ok=True)
             os.rmdir(d)
-            raise
+        raise
 
 
 def _remove_stale_temps(folder: Path) -> None:
@@ -117,8 +126,10 @@ def _read_fingerprint(meta: Path, folder: Path) -> str:
         raise GranwarpError(f"{meta}: {kind}, not a granwarp checkpoint fingerprint; remove {folder} to start over")
     if os.path.getsize(meta) > _FINGERPRINT_BYTES:
         raise GranwarpError(damaged)
-    with open(meta, "rb", opener=lambda p, fl: os.open(p, fl | os.O_NOFOLLOW)) as f:
+    with open(meta, "rb", opener=_no_link) as f:
         try:
+            if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
+                raise ValueError
             have = json.loads(f.read(_FINGERPRINT_BYTES))["fingerprint"]
         except (ValueError, KeyError, TypeError, RecursionError):
             raise GranwarpError(damaged) from None
@@ -201,8 +212,11 @@ def _load(path: Path, key: str, shard, want: Expected, warn):
         return None
     if kind:
         raise GranwarpError(f"{path}: {kind}, not a shard granwarp wrote (shards are plain files); remove it")
-    with open(path, "rb", opener=lambda p, fl: os.open(p, fl | os.O_NOFOLLOW)) as f:
-        size = os.fstat(f.fileno()).st_size
+    with open(path, "rb", opener=_no_link) as f:
+        st = os.fstat(f.fileno())
+        if not stat.S_ISREG(st.st_mode):  # swapped in since the check above
+            raise GranwarpError(f"{path}: not a regular file, not a shard granwarp wrote; remove it")
+        size = st.st_size
         raw = f.read(_HEAD)
         got = _header(path, raw, key, shard, size, want.max_bytes())
         if got is None:

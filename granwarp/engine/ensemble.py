@@ -478,11 +478,12 @@ def run_checkpointed(
     progress=None,
     log=print,
     hook: Hook = PLAIN,
+    warn=None,
 ):
     """Run a scene in one process, shard by shard, saving each finished shard (PileCheckpoints); an
     interrupted run started again resumes from the finished shards. Returns (Result, checkpoints,
     number of shards that were loaded rather than solved). The merged result is the same as a run
-    over the same shards without checkpoints."""
+    over the same shards without checkpoints. warn(line): a truncated shard, solved again (default: log)."""
     size = shard_piles or default_shard_piles(scene)
     if size < 1:
         raise GranwarpError(f"--shard-piles: must be >= 1, got {size}")
@@ -498,7 +499,7 @@ def run_checkpointed(
     keep = list(range(min(scene.network_piles, scene.runs)))
     total, loaded, t0 = None, 0, time.perf_counter()
     for i, (lo, hi) in enumerate(ranges):
-        shard = ck.load(lo, hi, warn=log)
+        shard = ck.load(lo, hi, warn=warn or log)
         if shard is not None:
             res = Result.from_shard(scene, shard)
             loaded += 1

@@ -22,6 +22,7 @@ import io
 import json
 import math
 import re
+import struct
 import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -161,7 +162,17 @@ def decode(payload: bytes, want: Expected) -> Shard:
         out = _read(r, want)
     except ShardError:
         raise
-    except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, OSError, ValueError) as e:
+    except (
+        zipfile.BadZipFile,
+        zipfile.LargeZipFile,
+        EOFError,
+        OSError,
+        ValueError,
+        NotImplementedError,
+        RuntimeError,
+        struct.error,
+    ) as e:
+        # what zipfile raises for a damaged archive (an encrypted member, a bad local header, ...)
         raise ShardError(f"not an npz archive of a shard ({str(e)[:200]})") from None
     r.all_read()
     return out
