@@ -4,7 +4,7 @@ A checkpoint's shard (checkpoints.py) holds the result of piles lo .. hi - 1: it
 state of every accumulator (the fields its class names in `state_fields`; ExactSum, Moments and
 VectorMoments as int64 limbs, int64 integers, float64 values and their counts), the full networks of the
 scene's network piles among them and, for a Ray task, where it ran. `encode` writes them as an
-uncompressed zip of .npy arrays (NumPy's npz) and one `values.json`. `decode` reads back only what a
+uncompressed zip of .npy arrays (NumPy's npz) and one JSON member of the plain values. `decode` reads back only what a
 fresh result of the same plan (`Expected`) has: the same member names; each array's dtype and shape,
 read from its .npy header and checked against the plan before its data are read; values of the type and
 range expected. There is no pickle anywhere, and no object or structured dtype gets past the header
@@ -68,7 +68,7 @@ class Expected:
 
     def max_bytes(self) -> int:
         """The most bytes a shard of this plan can hold: its file is refused above that, unread."""
-        total, members = 1 << 20, 1  # values.json
+        total, members = 1 << 20, 1  # the JSON member of plain values
         for acc in self.accumulators().values():
             for f in type(acc).state_fields:
                 n, m = _bound(getattr(acc, f), getattr(acc, "spans", {}).get(f), self)
@@ -194,16 +194,12 @@ def _read(r: _Reader, want: Expected) -> Shard:
         spans = getattr(acc, "spans", {})
         for f in type(acc).state_fields:
             setattr(acc, f, _restore(getattr(acc, f), f"obs.{name}.{f}", r, want, spans.get(f)))
-        lengths = {f: _shape(getattr(acc, f))[axis] for f, axis in spans.items()}
+        lengths = {f: getattr(acc, f).shape[axis] for f, axis in spans.items()}
         if len(set(lengths.values())) > 1:
             raise ShardError(f"the spans of obs.{name} disagree ({lengths})")
         observables[name] = acc
     networks = {p: _network(r, f"net.{p}", want) for p in want.network_piles}
     return Shard(n_piles, sites, wall, device, observables, networks, build, prov)
-
-
-def _shape(obj) -> tuple:
-    return obj.shape
 
 
 def _dims(shape: tuple, span_axis: int | None, span: int) -> tuple:
