@@ -45,8 +45,23 @@ def fail(message: str) -> None:
     """One line on stderr and exit 2; an output's error (workflows.outputs: "out: ...") names the option."""
     if message.startswith("out: "):
         message = "--" + message
-    typer.echo(f"error: {message}", err=True)
+    typer.echo(f"error: {cut(message)}", err=True)
     raise typer.Exit(2)
+
+
+WORD_CHARS = 200  # a value echoed in a message is cut past this many characters
+LINE_CHARS = 2000  # and a message past this many
+
+
+def cut(message: str) -> str:
+    """`message` on one line with every word (a value it echoes: a name, a path) of more than WORD_CHARS
+    characters cut to that many and "...", and the whole cut to LINE_CHARS: a bad value of megabytes
+    gives a line that still names the key and what is allowed."""
+    words = [w if len(w) <= WORD_CHARS else w[:WORD_CHARS] + "..." for w in message.replace("\n", " ").split(" ")]
+    line = " ".join(words)
+    if len(line) > LINE_CHARS:
+        line = line[: LINE_CHARS // 2] + " ... " + line[-LINE_CHARS // 4 :]
+    return line
 
 
 @contextlib.contextmanager

@@ -173,7 +173,14 @@ def response(
     """The response to an extra force on one site: every pile solved with and without it (the same random
     field); write <out>/<scene>-response.h5 and its figure <out>/<scene>-response-report/response.png (or
     .pdf, .svg), and with --record the rerun recording <out>/<scene>-response.rrd."""
-    from granwarp.workflows.outputs import OutputError, locked, no_traces_on_failure, output_target, write_error
+    from granwarp.workflows.outputs import (
+        OutputError,
+        locked,
+        no_traces_on_failure,
+        output_target,
+        write_error,
+        write_then_commit,
+    )
     from granwarp.workflows.response import (
         DEFAULT_RESPONSE_SCENE,
         record_response,
@@ -209,10 +216,8 @@ def response(
                 err=True,
             )
         res = run_with_progress(lambda progress: simulate_response(s, progress=progress), s.runs * s.rows, quiet)
-        try:
-            write_response(target, res, command_line=shlex.join(["granwarp", "response", *sys.argv[2:]]))
-        except (OSError, RuntimeError) as e:
-            raise write_error(target, e) from None
+        line = shlex.join(["granwarp", "response", *sys.argv[2:]])
+        write_then_commit(target, lambda tmp: write_response(tmp, res, command_line=line))
         with written(
             target,
             rest=_not_drawn(target, "its figure is")

@@ -85,7 +85,9 @@ def _run() -> int:
         code = 2
     except cx.UsageError as e:
         where = e.ctx.command_path if e.ctx is not None else "granwarp"
-        typer.echo(f"error: {e.format_message()} (see `{where} --help`)", err=True)
+        from .app import cut
+
+        typer.echo(f"error: {cut(e.format_message())} (see `{where} --help`)", err=True)
         code = 2
     except typer.Abort:  # Click's word for an end of input outside a command
         typer.echo("interrupted: nothing written", err=True)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import GranwarpError
-from ..core.files import atomic_path, finish_commits, sha256_of
+from ..core.files import atomic_path, sha256_of
 from ..engine.dataset import (
     Table,
     coord_attrs,
@@ -187,12 +187,10 @@ def load_summary(path, group: str | None = None) -> dict:
 
 def recording_mismatch(path: str | os.PathLike) -> str | None:
     """Why the recording beside the summary at `path` is not the one written with it (None: it is,
-    or the summary names none). A commit of the pair that a killed run left half done is finished
-    first (core.files.finish_commits)."""
+    or the summary names none)."""
     import h5py
 
     path = Path(path)
-    finish_commits(path.parent)
     with h5py.File(path, "r") as f:
         name, digest = f.attrs.get("recording"), f.attrs.get("recording_sha256")
     if name is None or digest is None:

@@ -22,6 +22,7 @@ __all__ = [
     "OutputError",
     "check_out_dir",
     "check_recording_target",
+    "commit_files",
     "commit_pair",
     "locked",
     "no_traces_on_failure",
@@ -29,6 +30,7 @@ __all__ = [
     "save_summary",
     "summary_target",
     "write_error",
+    "write_then_commit",
 ]
 
 REPLACE_HINT = "pass --overwrite to replace it, or --out DIR to write elsewhere"
@@ -44,6 +46,15 @@ class Interrupted(KeyboardInterrupt):
 
 
 NOTHING_WRITTEN = "interrupted: nothing written (the previous files, if any, are unchanged)"
+
+# what the output check found that each target may become (absolute path -> the check's arguments): the
+# commit, under the lock, checks the target again with them (_recheck), so that a file written there
+# after the check (another run's, a user's) is not replaced; a target nobody checked is only created
+_CHECKED: dict[Path, tuple] = {}
+
+
+def _key(target: str | os.PathLike) -> Path:
+    return Path(os.path.abspath(target))
 
 
 @contextlib.contextmanager
@@ -104,8 +115,10 @@ def output_target(
     if target.is_dir():
         raise OutputError(f"out: {target} is a folder, not a file path")
     remove_stale_temps(target)
+    hint = REPLACE_FILE_HINT if out_is_file else REPLACE_HINT
     if not overwrite and (target.exists() or target.is_symlink()):
-        refuse_other_result(target, expected, runs, hint=REPLACE_FILE_HINT if out_is_file else REPLACE_HINT)
+        refuse_other_result(target, expected, runs, hint=hint)
+    _CHECKED[_key(target)] = ("file", overwrite, expected, runs, hint)
     return target
 
 
@@ -113,7 +126,10 @@ def check_recording_target(scene, no_recording: str | None, overwrite: bool, tar
     """<out>/<scene>.rrd is replaced only beside this run's own summary (or with overwrite): a recording
     alone says nothing of the run that made it."""
     rrd = Path(scene.output_dir) / f"{scene.name}.rrd"
-    if not scene.recording or no_recording or not (rrd.exists() or rrd.is_symlink()):
+    if not scene.recording or no_recording:
+        return
+    _CHECKED[_key(rrd)] = ("recording", overwrite, target if scene.hdf5 else None)
+    if not (rrd.exists() or rrd.is_symlink()):
         return
     if rrd.is_dir():
         raise OutputError(f"out: {rrd} is a folder, not a file path")
@@ -223,70 +239,150 @@ def _unwritable(target: Path, e: OSError) -> str:
     return f"cannot make {where}" if not where.exists() else f"cannot write in {where}"
 
 
-def save_summary(target: Path, result, command_line: str | None = None, on_error=None, **extra) -> Path:
-    """io.summary.write_summary, with a file that cannot be written an OutputError (after on_error())."""
+def save_summary(
+    target: Path, result, command_line: str | None = None, on_error=None, others: list = (), **extra
+) -> Path:
+    """io.summary.write_summary to a temporary beside `target`, then committed with `others` (finished
+    (temporary, target) pairs) by write_then_commit: checked again under the lock, an error or an
+    interrupt an OutputError or Interrupted (after on_error()) that says what is at each target."""
     from ..io.summary import write_summary
 
+    write_then_commit(
+        target, lambda tmp: write_summary(tmp, result, command_line=command_line, **extra), on_error, others
+    )
+    return target
+
+
+def write_then_commit(target: Path, write, on_error=None, others: list[tuple[Path, Path]] = ()) -> None:
+    """write(tmp) finishes the file under a new temporary name beside `target`; then it and `others`
+    (finished (temporary, target) pairs, beside it) are committed together (commit_files). An error or
+    an interrupt leaves every target as it was (on_error() runs first) and says so, file by file."""
+    from ..core.files import describe_states, file_states, remove_temp, temp_beside
+
+    targets = [target, *(t for _, t in others)]
+    tmp = None
     try:
-        return write_summary(target, result, command_line=command_line, **extra)
-    except OutputError:  # (write_summary's own one line)
+        try:
+            tmp = temp_beside(target)
+            write(tmp)
+        except KeyboardInterrupt:
+            raise Interrupted("interrupted while writing: " + describe_states(file_states(targets))) from None
+        except OutputError as e:  # (the writer's own line, which names the temporary)
+            raise OutputError(
+                f"{str(e).replace(str(tmp), str(target))}; {describe_states(file_states(targets))}"
+            ) from None
+        except (OSError, RuntimeError) as e:
+            raise OutputError(f"{write_error(target, e)}; {describe_states(file_states(targets))}") from None
+        commit_files([(tmp, target), *others])
+    except BaseException:
         if on_error:
             on_error()
         raise
-    except (OSError, RuntimeError) as e:
-        if on_error:
-            on_error()
-        raise write_error(target, e) from None
+    finally:
+        remove_temp(tmp)
+
+
+def commit_files(pairs: list[tuple[Path, Path]]) -> None:
+    """Finished temporaries renamed over their targets (core.files.commit_together), under the lock:
+    each target is checked again first (_recheck: a file written there since the output check, by a
+    user or another run, is refused as it would have been then), and SIGINT and SIGTERM are held back
+    while the renames run. Whatever stops it, the message says which target is new and which is the
+    previous file: an interrupt before the renames (Interrupted), a refusal or an error (OutputError;
+    an error undoes the renames done before it where the file system allows)."""
+    from ..core.files import CommitFailed, commit_together, describe_states, file_states
+
+    targets = [t for _, t in pairs]
+    states = None
+    try:
+        with signals_deferred():
+            before = file_states(targets)
+            try:
+                replace = [_recheck(t) for t in targets]
+            except OutputError as e:
+                states = before
+                raise OutputError(
+                    f"{e} (found at the commit: written since the check); {describe_states(before)}"
+                ) from None
+            try:
+                commit_together([(tmp, t, r) for (tmp, t), r in zip(pairs, replace)])
+            except CommitFailed as e:
+                states = e.states
+                raise OutputError(f"{write_error(e.failed, e.error)}; {describe_states(e.states, e.kept)}") from None
+            states = dict.fromkeys(targets, "new")
+    except KeyboardInterrupt:
+        raise Interrupted(interrupted_line(states or file_states(targets))) from None
+    for t in targets:
+        _CHECKED.pop(_key(t), None)
+
+
+def interrupted_line(states: dict[Path, str]) -> str:
+    """The line of an interrupt that came while these targets were committed (core.files.file_states)."""
+    from ..core.files import describe_states
+
+    if set(states.values()) == {"new"}:
+        names = " and ".join(str(t) for t in states)
+        return f"interrupted while writing: {names} {'are both' if len(states) > 1 else 'is'} written"
+    return "interrupted while writing: " + describe_states(states)
+
+
+def _recheck(target: Path) -> bool:
+    """The output check of `target` again, at the commit (output_target's, check_recording_target's):
+    whether the commit may replace what is there (False: nothing is there, and it only creates)."""
+    if os.path.isdir(target) and not os.path.islink(target):
+        raise OutputError(f"out: {target} is a folder, not a file path")
+    if not os.path.lexists(target):
+        return False
+    entry = _CHECKED.get(_key(target))
+    if entry is None:
+        raise OutputError(f"{target} exists and this run did not check it before it began; {REPLACE_HINT}")
+    kind, overwrite, *rest = entry
+    if overwrite:
+        return True
+    if kind == "file":
+        expected, runs, hint = rest
+        refuse_other_result(target, expected, runs, hint=hint)
+        return True
+    (summary,) = rest
+    if summary is not None and os.path.lexists(summary):  # rechecked before it: this run's own summary
+        return True
+    why = (
+        "no summary says whose recording it is"
+        if summary is None
+        else f"no {Path(summary).name} beside it says whose recording it is"
+    )
+    raise OutputError(f"{target} exists and {why}; {REPLACE_HINT}")
 
 
 def commit_pair(scene, result, recorder, target: Path, command_line: str | None = None) -> None:
-    """The run's two files land as a pair: both are finished under temporary names, the summary holds
-    the recording's name and sha256, and one journaled commit renames both (core.files.commit_together);
-    an error or an interrupt before the commit leaves the old pair, if any, as it was. Without a
-    recorder (or a summary) the one file is written alone."""
-    from ..core.files import commit_together, finish_commits, sha256_of, temp_beside
+    """The run's two files land as a pair: the recording is finished under its temporary name, the
+    summary written under one with the recording's name and sha256, and both committed together
+    (commit_files, the summary first); an error or an interrupt leaves the previous pair, if any, and
+    says what is where. Without a recorder (or a summary) the one file is committed alone."""
+    from ..core.files import sha256_of
 
     if not (scene.hdf5 and recorder):
-        try:
-            if scene.hdf5:
-                save_summary(target, result, command_line)
-            elif recorder:
-                recorder.commit()
-        except Interrupted:
-            raise
-        except KeyboardInterrupt:  # (each file is written under a temporary name and renamed)
-            raise Interrupted(NOTHING_WRITTEN) from None
+        if scene.hdf5:
+            save_summary(target, result, command_line)
+        elif recorder:
+            try:
+                commit_files([(recorder.tmp, recorder.path)])
+            except BaseException:
+                recorder.abort()
+                raise
         return
-    h5_tmp = ready = None
     try:
-        h5_tmp = temp_beside(target)
-        save_summary(
-            h5_tmp,
-            result,
-            command_line,
-            on_error=recorder.abort,
-            extra_attrs={"recording": recorder.path.name, "recording_sha256": sha256_of(recorder.tmp)},
-        )
-        ready = True
-        commit_together([(h5_tmp, target), (recorder.tmp, recorder.path)])
-        h5_tmp.unlink(missing_ok=True)
+        digest = sha256_of(recorder.tmp)
     except KeyboardInterrupt:
-        # the commit had begun (a journal to finish) or is done (the temporaries renamed): it is
-        # finished, not undone, and the message says what is on disk
-        if ready and (finish_commits(target.parent) or not (h5_tmp.exists() or recorder.tmp.exists())):
-            h5_tmp.unlink(missing_ok=True)
-            raise Interrupted(f"interrupted while writing: {target} and {recorder.path} are both written") from None
         recorder.abort()
-        if h5_tmp is not None:
-            h5_tmp.unlink(missing_ok=True)
-        raise Interrupted("interrupted while writing: " + NOTHING_WRITTEN[len("interrupted: ") :]) from None
-    except BaseException as e:
-        if h5_tmp is not None:
-            h5_tmp.unlink(missing_ok=True)
-        if isinstance(e, OSError):
-            recorder.abort()
-            raise write_error(Path(e.filename) if getattr(e, "filename", None) else target, e) from None
-        raise
+        raise Interrupted(NOTHING_WRITTEN) from None
+    save_summary(
+        target,
+        result,
+        command_line,
+        on_error=recorder.abort,
+        others=[(recorder.tmp, recorder.path)],
+        extra_attrs={"recording": recorder.path.name, "recording_sha256": digest},
+    )
 
 
 def check_out_dir(folder: str | os.PathLike) -> None:

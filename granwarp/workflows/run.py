@@ -29,6 +29,7 @@ from .outputs import (
     output_target,
     summary_target,
     write_error,
+    write_then_commit,
 )
 from .simulate import Result, simulate
 
@@ -87,17 +88,13 @@ def sweep(
 def write_sweep_runs(
     target: Path, sub_runs: list[SubRun], command_line: str | None = None, provenance: dict | None = None
 ) -> Path:
-    """The sweep file (io.summary.write_sweep) of these sub-runs; provenance: extra attributes per label."""
+    """The sweep file (io.summary.write_sweep) of these sub-runs, committed as every result is
+    (outputs.write_then_commit); provenance: extra attributes per label."""
     from ..io.summary import write_sweep
 
-    try:
-        return write_sweep(
-            target,
-            [(r.label, r.result, {**(provenance or {}).get(r.label, {}), **r.params}) for r in sub_runs],
-            command_line=command_line,
-        )
-    except (OSError, RuntimeError) as e:
-        raise write_error(target, e) from None
+    runs = [(r.label, r.result, {**(provenance or {}).get(r.label, {}), **r.params}) for r in sub_runs]
+    write_then_commit(target, lambda tmp: write_sweep(tmp, runs, command_line=command_line))
+    return target
 
 
 def save(
