@@ -97,6 +97,18 @@ def compare(
             _figures(target, lambda: compare_report(target, fmt=fmt)[0])
 
 
+def _remove_new(folder: Path, had: set | None) -> None:
+    """The files a command drew into `folder` (those not in `had`), and the folder if it made it."""
+    if folder.is_dir():
+        for p in set(folder.iterdir()) - (had or set()):
+            if p.is_file():
+                with contextlib.suppress(OSError):
+                    p.unlink()
+        if had is None:
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+
+
 def _not_drawn(target: Path, what: str) -> str:
     return f", {what} not (`granwarp report {target}` draws the figures)"
 
@@ -115,14 +127,16 @@ def _figures(target: Path, draw, figure: str = "figures") -> None:
     except GranwarpError as e:
         typer.echo(f"  {figure} skipped: {e}")
         return
-    except KeyboardInterrupt:
-        if folder.is_dir():
-            for p in set(folder.iterdir()) - (had or set()):
-                if p.is_file():
-                    p.unlink()
-            if had is None:
-                with contextlib.suppress(OSError):
-                    folder.rmdir()
+    except (KeyboardInterrupt, OSError) as e:
+        _remove_new(folder, had)
+        if isinstance(e, OSError):  # a full disk, a folder taken away: the file stays, and says so
+            from granwarp.workflows.outputs import write_error
+
+            why = str(write_error(folder, e)).split(": ", 1)[1]
+            fail(
+                f"cannot write the {figure} in {folder}: {why}; {target} is written, its {figure} "
+                f"{'are' if figure.endswith('s') else 'is'} not (`granwarp report {target}` draws them)"
+            )
         raise
     for p in drawn:
         typer.echo(f"  wrote {p}")

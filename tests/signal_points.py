@@ -5,8 +5,9 @@
 The signal is raised with signal.raise_signal, so that its handler runs right there, before the call
 returns: inside the import machinery, a weakref callback or a __del__ (where Python drops what a handler
 raises), the kernels' load, a row of a recorded pile, rerun's flush, the close of the recording, the
-summary's write, between the two renames of the pair's commit, once the files are written, at the lock's `with` exit or in its
-release, in an exit hook, or in Python's shutdown.
+summary's write, at the start of the pair's commit and at each of its renames (also with a full disk at
+the second), once the files are written, at the lock's `with` exit or in its release, in an exit hook,
+or in Python's shutdown.
 """
 
 import os
@@ -14,6 +15,7 @@ import signal
 import sys
 import threading
 import weakref
+from pathlib import Path
 
 POINT, SIGNAL, *ARGS = sys.argv[1:]
 SIG = getattr(signal, SIGNAL)
@@ -117,10 +119,30 @@ def setup() -> None:
         from granwarp.io import summary
 
         _wrap(summary, "write_table", before=fire)
-    elif POINT == "between-renames":
+    elif POINT == "commit-start":
+        # the pair's commit called, before it holds the signals back
+        from granwarp.workflows import outputs
+
+        _wrap(outputs, "commit_files", before=fire)
+    elif POINT in ("first-rename", "between-renames", "second-rename", "enospc-and-signal"):
+        # at a rename (or link) that puts a file of the pair in place: before the summary's, after it,
+        # after the recording's; or after the summary's with a full disk at the recording's
+        import errno
+
         from granwarp.core import files
 
-        real = files.os.replace
+        def put(how, src, dst, **k):
+            at = Path(dst).suffix if str(src).endswith(".tmp") and not str(dst).endswith(".tmp") else None
+            if POINT == "first-rename" and at == ".h5":
+                fire()
+            if POINT == "enospc-and-signal" and at == ".rrd":
+                raise OSError(errno.ENOSPC, "No space left on device", str(dst))
+            out = getattr(os, how)(src, dst, **k)
+            if (POINT in ("between-renames", "enospc-and-signal") and at == ".h5") or (
+                POINT == "second-rename" and at == ".rrd"
+            ):
+                fire()
+            return out
 
         class OsWithASignal:
             def __getattr__(self, name):
@@ -128,9 +150,11 @@ def setup() -> None:
 
             @staticmethod
             def replace(a, b):
-                real(a, b)
-                if str(b).endswith(".h5"):
-                    fire()
+                return put("replace", a, b)
+
+            @staticmethod
+            def link(a, b, **k):
+                return put("link", a, b, **k)
 
         files.os = OsWithASignal()
     elif POINT == "written":
@@ -139,8 +163,6 @@ def setup() -> None:
         _wrap(simulate, "print_summary", before=fire)
     elif POINT == "lock-release":
         # the lock's release, once the files are written and said (its unlink, before it removes the lock)
-        from pathlib import Path
-
         real_unlink = Path.unlink
 
         def unlink(self, *a, **k):

@@ -1,6 +1,6 @@
 """What a user can rely on when things go wrong: runs that cannot fit are refused before they start
-(also under an address-space limit), the summary and recording of a run land as a pair even when the
-process is killed between them, and a recording that cannot be closed does not hang the run."""
+(also under an address-space limit), output paths that cannot be made get one line, and a recording
+that cannot be closed does not hang the run (tests/test_output_safety.py: the pair's commit)."""
 
 import json
 import os
@@ -10,7 +10,6 @@ import sys
 import textwrap
 from pathlib import Path
 
-import h5py
 import pytest
 
 import granwarp as gw
@@ -97,65 +96,6 @@ def test_a_sweep_whose_later_combination_cannot_fit_is_refused_before_the_first(
     r = CliRunner().invoke(app, ["simulate", str(scene), "--out", str(tmp_path / "o"), "-q"])
     assert r.exit_code == 2 and "this run needs about" in r.output and "200000000 rows" in r.output, r.output
     assert solved == [] and not (tmp_path / "o" / "sw.h5").exists()
-
-
-_KILL_BETWEEN_RENAMES = textwrap.dedent("""
-    import os, signal, sys, types
-    import granwarp.core.files as F
-    real = os.replace
-    def replace(src, dst):
-        real(src, dst)
-        if str(dst).endswith(".h5") and os.path.basename(str(src)).startswith(".k.h5."):
-            os.kill(os.getpid(), signal.SIGKILL)     # the summary is in place, the recording not yet
-    F.os = types.SimpleNamespace(**{k: getattr(os, k) for k in dir(os) if not k.startswith("__")})
-    F.os.replace = replace
-    from granwarp.cli.main import main
-    sys.argv = ["granwarp", "simulate", sys.argv[1], "--out", sys.argv[2], "-q", "--seed", sys.argv[3], "--overwrite"]
-    main()
-""")
-
-
-def _pair_matches(folder: Path) -> bool:
-    from granwarp.core.files import sha256_of
-
-    with h5py.File(folder / "k.h5", "r") as f:
-        return f.attrs["recording"] == "k.rrd" and f.attrs["recording_sha256"] == sha256_of(folder / "k.rrd")
-
-
-def test_a_kill_between_the_two_renames_leaves_a_commit_that_is_finished_not_a_mismatched_pair(tmp_path):
-    scene = tmp_path / "k.toml"
-    scene.write_text('name = "k"\nrows = 20\nruns = 2\n[recording]\nenabled = true\n')
-    out = tmp_path / "out"
-    first = subprocess.run(
-        [sys.executable, "-m", "granwarp.cli.main", "simulate", str(scene), "--out", str(out), "-q"],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=300,
-    )
-    assert first.returncode == 0, first.stderr
-    assert _pair_matches(out)
-    old_rrd = (out / "k.rrd").read_bytes()
-    killed = subprocess.run(
-        [sys.executable, "-c", _KILL_BETWEEN_RENAMES, str(scene), str(out), "7"],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=300,
-    )
-    assert killed.returncode == -signal.SIGKILL, killed.stderr
-    # the kill came between the renames: the new summary beside the old recording, and the journal
-    assert (out / "k.rrd").read_bytes() == old_rrd and not _pair_matches(out)
-    assert (out / ".k.h5.commit").exists()
-    # the next run to the folder (here its first step, the stale-temporary sweep) finishes the commit
-    from granwarp.core.files import remove_stale_temps
-
-    remove_stale_temps(out / "k.h5")
-    assert _pair_matches(out) and (out / "k.rrd").read_bytes() != old_rrd
-    # left: the pair, and the killed run's lock (which the next run takes over)
-    assert sorted(p.name for p in out.iterdir() if p.name != ".k.h5.lock") == ["k.h5", "k.rrd"]
-    with h5py.File(out / "k.h5", "r") as f:
-        assert f.attrs["seed"] == 7
 
 
 def _cli(args):

@@ -5,7 +5,8 @@ output or the complete pair.
 Each point of a run is reached on purpose (tests/signal_points.py sends the signal from there), not
 by timing: the imports (also inside a weakref callback, where Python drops what a handler raises), the
 kernels' load, a row (also in a callback and in a __del__), rerun's flush and close, the summary's write,
-between the pair's two renames, and once the files are written. Then signals at moments spread over
+the start of the pair's commit and each of its renames (also over a previous pair, and with a full disk
+at the second), and once the files are written. Then signals at moments spread over
 a whole run, from the moment the handlers are in place (read from /proc: no sleep decides it).
 """
 
@@ -32,7 +33,9 @@ def _leftovers(folder: Path) -> list[str]:
     return sorted(p.name for p in folder.glob(".*")) if folder.is_dir() else []
 
 
-def _check(p_rc, err, cwd: Path, want_files: bool | None, piles: int = 4) -> None:
+def _check(p_rc, err, cwd: Path, want_files: bool | None, piles: int = 4, said: bool = True) -> None:
+    """Exit 130, one line, nothing left but the pair (or nothing); said: the line says which (where
+    the folder held no pair before)."""
     assert p_rc == 130, (p_rc, err)
     assert "Traceback" not in err and "Exception ignored" not in err, err
     lines = [line for line in err.strip().splitlines() if line]
@@ -44,7 +47,7 @@ def _check(p_rc, err, cwd: Path, want_files: bool | None, piles: int = 4) -> Non
         want_files = bool(files)
     if want_files:
         assert files == ["pile-400.h5", "pile-400.rrd"], files
-        assert "written" in lines[0] and "nothing" not in lines[0], lines[0]
+        assert not said or ("written" in lines[0] and "nothing" not in lines[0]), lines[0]
         from granwarp.io.summary import recording_mismatch
 
         assert recording_mismatch(out / "pile-400.h5") is None
@@ -65,7 +68,11 @@ POINTS = {  # point -> whether the pair is written when the signal comes there
     "flush": False,
     "close": False,
     "summary": False,
+    "commit-start": False,
+    "first-rename": True,  # (held back until the renames are done)
     "between-renames": True,
+    "second-rename": True,
+    "enospc-and-signal": False,  # (the summary's rename undone)
     "written": True,
     "lock-release": True,
     "exit-hook": True,
@@ -84,6 +91,41 @@ def test_a_signal_at_each_point_of_a_run_ends_it_the_same_way(tmp_path, point):
         timeout=300,
     )
     _check(p.returncode, p.stderr, tmp_path, POINTS[point], piles=1)
+
+
+RENAMES = ["commit-start", "first-rename", "between-renames", "second-rename", "enospc-and-signal"]
+
+
+@pytest.mark.parametrize("point", RENAMES)
+def test_a_signal_at_each_rename_over_a_previous_pair_says_which_pair_is_there(tmp_path, point):
+    # the previous pair (--seed 1), then a run that replaces it (--seed 2 --overwrite) signalled at the
+    # point: either the new pair or the previous one, and the line says which
+    first = subprocess.run(
+        [sys.executable, "-m", "granwarp.cli.main", *ONE_PILE, "--seed", "1"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert first.returncode == 0, first.stderr
+    old = {n: (tmp_path / OUT / n).read_bytes() for n in ("pile-400.h5", "pile-400.rrd")}
+    p = subprocess.run(
+        [sys.executable, str(HERE / "signal_points.py"), point, "SIGTERM", *ONE_PILE, "--seed", "2", "--overwrite"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    _check(p.returncode, p.stderr, tmp_path, True, piles=1, said=False)
+    h5, rrd = OUT / "pile-400.h5", OUT / "pile-400.rrd"
+    with h5py.File(tmp_path / h5) as f:
+        seed = int(f.attrs["seed"])
+    if POINTS[point]:
+        assert seed == 2 and f"{h5} and {rrd} are both written" in p.stderr, p.stderr
+    else:
+        assert {n: (tmp_path / OUT / n).read_bytes() for n in old} == old and seed == 1
+        want = f"nothing written: {h5} is the previous file, unchanged; {rrd} is the previous file, unchanged"
+        assert want in p.stderr, p.stderr
 
 
 @pytest.mark.parametrize("point", ["lock-release", "lock-exit"])

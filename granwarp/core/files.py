@@ -219,6 +219,7 @@ def _undo(placed: list[tuple[Path, int]], aside: dict, states: dict[Path, str]) 
         if b is not None:
             if states.get(target) == "new":
                 kept[target] = b
+                forget(b)  # the previous file itself now: no temporary to remove
             else:
                 remove_temp(b)
     return kept

@@ -257,23 +257,20 @@ def write_then_commit(target: Path, write, on_error=None, others: list[tuple[Pat
     """write(tmp) finishes the file under a new temporary name beside `target`; then it and `others`
     (finished (temporary, target) pairs, beside it) are committed together (commit_files). An error or
     an interrupt leaves every target as it was (on_error() runs first) and says so, file by file."""
-    from ..core.files import describe_states, file_states, remove_temp, temp_beside
+    from ..core.files import remove_temp, temp_beside
 
     targets = [target, *(t for _, t in others)]
     tmp = None
     try:
-        try:
+        with _interrupt_says_nothing_written(targets):
             tmp = temp_beside(target)
-            write(tmp)
-        except KeyboardInterrupt:
-            raise Interrupted("interrupted while writing: " + describe_states(file_states(targets))) from None
-        except OutputError as e:  # (the writer's own line, which names the temporary)
-            raise OutputError(
-                f"{str(e).replace(str(tmp), str(target))}; {describe_states(file_states(targets))}"
-            ) from None
-        except (OSError, RuntimeError) as e:
-            raise OutputError(f"{write_error(target, e)}; {describe_states(file_states(targets))}") from None
-        commit_files([(tmp, target), *others])
+            try:
+                write(tmp)
+            except OutputError as e:  # (the writer's own line, which names the temporary)
+                raise OutputError(f"{str(e).replace(str(tmp), str(target))}; {_nothing_written(targets)}") from None
+            except (OSError, RuntimeError) as e:
+                raise OutputError(f"{write_error(target, e)}; {_nothing_written(targets)}") from None
+            commit_files([(tmp, target), *others])
     except BaseException:
         if on_error:
             on_error()
@@ -282,13 +279,31 @@ def write_then_commit(target: Path, write, on_error=None, others: list[tuple[Pat
         remove_temp(tmp)
 
 
+def _nothing_written(targets: list[Path]) -> str:
+    from ..core.files import describe_states, file_states
+
+    return describe_states(file_states(targets))
+
+
+@contextlib.contextmanager
+def _interrupt_says_nothing_written(targets: list[Path]):
+    """An interrupt in the block before commit_files has begun its renames (where it raises
+    Interrupted itself) says that nothing is written, and what each target holds."""
+    try:
+        yield
+    except Interrupted:
+        raise
+    except KeyboardInterrupt:
+        raise Interrupted("interrupted while writing: " + _nothing_written(targets)) from None
+
+
 def commit_files(pairs: list[tuple[Path, Path]]) -> None:
     """Finished temporaries renamed over their targets (core.files.commit_together), under the lock:
     each target is checked again first (_recheck: a file written there since the output check, by a
     user or another run, is refused as it would have been then), and SIGINT and SIGTERM are held back
     while the renames run. Whatever stops it, the message says which target is new and which is the
-    previous file: an interrupt before the renames (Interrupted), a refusal or an error (OutputError;
-    an error undoes the renames done before it where the file system allows)."""
+    previous file: an interrupt (Interrupted), a refusal or an error (OutputError; an error undoes the
+    renames done before it where the file system allows)."""
     from ..core.files import CommitFailed, commit_together, describe_states, file_states
 
     targets = [t for _, t in pairs]
@@ -309,10 +324,10 @@ def commit_files(pairs: list[tuple[Path, Path]]) -> None:
                 states = e.states
                 raise OutputError(f"{write_error(e.failed, e.error)}; {describe_states(e.states, e.kept)}") from None
             states = dict.fromkeys(targets, "new")
+        for t in targets:
+            _CHECKED.pop(_key(t), None)
     except KeyboardInterrupt:
         raise Interrupted(interrupted_line(states or file_states(targets))) from None
-    for t in targets:
-        _CHECKED.pop(_key(t), None)
 
 
 def interrupted_line(states: dict[Path, str]) -> str:
@@ -365,7 +380,8 @@ def commit_pair(scene, result, recorder, target: Path, command_line: str | None 
             save_summary(target, result, command_line)
         elif recorder:
             try:
-                commit_files([(recorder.tmp, recorder.path)])
+                with _interrupt_says_nothing_written([recorder.path]):
+                    commit_files([(recorder.tmp, recorder.path)])
             except BaseException:
                 recorder.abort()
                 raise
