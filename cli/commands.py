@@ -97,16 +97,20 @@ def compare(
             _figures(target, lambda: compare_report(target, fmt=fmt)[0])
 
 
-def _remove_new(folder: Path, had: set | None) -> None:
-    """The files a command drew into `folder` (those not in `had`), and the folder if it made it."""
+def _remove_new(folder: Path, had: set | None) -> int:
+    """The files a command drew into `folder` (those not in `had`), and the folder if it made it;
+    returns how many files it removed."""
+    removed = 0
     if folder.is_dir():
         for p in set(folder.iterdir()) - (had or set()):
-            if p.is_file():
+            if p.is_file() and not p.is_symlink():
                 with contextlib.suppress(OSError):
                     p.unlink()
+                    removed += 1
         if had is None:
             with contextlib.suppress(OSError):
                 folder.rmdir()
+    return removed
 
 
 def _not_drawn(target: Path, what: str) -> str:
@@ -400,10 +404,9 @@ def bench(
         text = b.table(timings, f"{device} ({wp.get_device(device).name})")
         typer.echo(text)
         if out is not None:
-            from granwarp.core.files import atomic_path
+            from granwarp.workflows.outputs import write_then_commit
 
-            with atomic_path(out) as tmp:
-                tmp.write_text(text + "\n")
+            write_then_commit(out, lambda tmp: tmp.write_text(text + "\n"))
 
 
 def _numba_missing() -> bool:
@@ -447,12 +450,17 @@ def report(
             f"--out: {folder} already holds figures ({', '.join(old[:3])}{', ...' if len(old) > 3 else ''}); "
             f"pass --overwrite to replace them, or --out DIR to draw elsewhere"
         )
+    had = set(folder.iterdir()) if folder.is_dir() else None
     try:
         written, skipped = draw(result, out, fmt)
     except GranwarpError as e:
         fail(str(e))
-    except OSError as e:
-        fail(f"--out: cannot write the figures in {folder} ({e.strerror or e}); give a folder that can be written")
+    except OSError as e:  # a full disk, a read-only folder: none of the figures it added is left
+        removed = _remove_new(folder, had)
+        fail(
+            f"--out: cannot write the figures in {folder} ({e.strerror or e}); give a folder that can be "
+            f"written{' (the figures this run added are removed)' if removed else ''}"
+        )
     for p in written:
         typer.echo(f"wrote {p}")
     if skipped:

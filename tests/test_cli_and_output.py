@@ -258,9 +258,9 @@ def test_temporary_files_of_dead_runs_are_removed(tmp_path):
     from granwarp.core.files import remove_stale_temps
 
     target = tmp_path / "pile-300.h5"
-    dead = tmp_path / ".pile-300.h5.999999999.abc.tmp"  # no such process
-    alive = tmp_path / f".pile-300.h5.{os.getpid()}.abc.tmp"
-    rrd_dead = tmp_path / ".pile-300.rrd.999999999.tmp"
+    dead = tmp_path / ".pile-300.h5.999999.abcdefgh.tmp"  # no such process (temp_beside's pattern)
+    alive = tmp_path / f".pile-300.h5.{os.getpid()}.abcdefgh.tmp"
+    rrd_dead = tmp_path / ".pile-300.rrd.999999.a1b2c3d4.tmp"
     for p in (dead, alive, rrd_dead):
         p.write_text("x")
     assert remove_stale_temps(target) == [dead]

@@ -176,7 +176,7 @@ def test_two_runs_at_once_to_the_same_target_are_refused(tmp_path):
     line = refused(run("simulate", scene, "--no-record", "-q", "--out", out), "tiny.h5", "another granwarp run")
     assert str(os.getpid()) in line
     assert sorted(p.name for p in out.iterdir()) == [".tiny.h5.lock"]
-    lock.write_text("999999999")  # its process is gone: taken over, and removed at the end
+    lock.write_text("999999")  # its process is gone: taken over, and removed at the end
     assert run("simulate", scene, "--no-record", "-q", "--out", out).exit_code == 0
     assert sorted(p.name for p in out.iterdir()) == ["tiny.h5"]
 

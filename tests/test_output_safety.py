@@ -149,7 +149,7 @@ def _plant_temp(out: Path, name: str, how: str) -> Path:
 @pytest.mark.parametrize(
     "name, how",
     [
-        (".k.h5.99999999999999999999.abcdefgh.tmp", "file"),  # a pid no process has (main: OverflowError)
+        (".k.h5.99999999999999999999.abcdefgh.tmp", "file"),  # a pid no process can have
         (".k.h5.999999.abcdefgh.tmp", "another-users"),  # a dead pid, but not this user's file
         (".k.rrd.999999.abcdefgh.tmp", "link"),  # a dead pid, but a link (to the user's file)
         (".k.h5.999999.notgranwarps.tmp", "file"),  # not temp_beside's pattern
@@ -177,9 +177,9 @@ def test_a_dead_runs_own_temporary_is_removed(tmp_path, scene):
 @pytest.mark.parametrize(
     "what, want",
     [
-        ("huge", "holds '99999999999999999999', not a process id"),  # main: OverflowError traceback
+        ("huge", "holds '99999999999999999999', not a process id"),
         ("folder", "is a folder, not a lock"),
-        ("text", "holds 'not a pid', not a process id"),  # main: taken over (removed)
+        ("text", "holds 'not a pid', not a process id"),
         ("link", "is a link, not a lock"),
         ("another-users", "of another user, not a lock"),
     ],
@@ -441,6 +441,11 @@ def test_figures_on_a_full_disk_end_in_one_line_and_leave_none_of_the_set(tmp_pa
     line = _one_line(_cli(["compare", p, "--out", out, "-q"]), "no space left on", "k-compare.h5 is written")
     assert "granwarp report" in line
     assert sorted(q.name for q in out.iterdir()) == ["k-compare.h5"]
+    # report the same way: one line, and none of the figures it added
+    calls.clear()
+    figures = tmp_path / "figures"
+    _one_line(_cli(["report", out / "k-compare.h5", "--out", figures]), "No space left", "are removed")
+    assert len(calls) == 2 and not figures.exists()
 
 
 @pytest.mark.skipif(os.geteuid() != 0 or not shutil.which("mount"), reason="mounts a read-only tmpfs (root)")

@@ -275,9 +275,9 @@ def test_shard_temporaries_of_a_killed_run_are_removed_when_the_folder_is_claime
     s = gw.parse_scene(_TINY)
     folder = tmp_path / "local"
     PileCheckpoints(folder, s, 2)
-    dead = folder / ".piles-00000000-00000002.pkl.999999999.abc123.tmp"  # no such pid
+    dead = folder / ".piles-00000000-00000002.pkl.999999.abc123de.tmp"  # no such pid
     dead.write_bytes(b"half a shard")
-    alive = folder / f".piles-00000002-00000004.pkl.{os.getpid()}.def456.tmp"
+    alive = folder / f".piles-00000002-00000004.pkl.{os.getpid()}.def456gh.tmp"
     alive.write_bytes(b"being written")
     PileCheckpoints(folder, s, 2)
     assert not dead.exists() and alive.exists()
