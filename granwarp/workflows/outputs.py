@@ -1,7 +1,11 @@
 """What every run that writes can rely on, from the CLI and from Python alike: the output folder and file
-checked before any work, another run's result or another program's file refused, a lock against two
-runs writing one file, the summary and its recording committed as a pair, and nothing left behind by a
-run that fails or is interrupted.
+checked before any work and again at the commit under the lock, another run's result or another
+program's file refused, a lock against two runs writing one file, the summary and its recording
+committed as a pair, and nothing left behind by a run that fails or is interrupted.
+
+Whoever can write the output folder can make a run refuse, but not make it rename, replace or delete
+what it did not make: it reads no file of the folder to decide what to rename (no commit journal), it
+renames only its own temporaries (core.files), and it replaces only a target checked under the lock.
 
 A refusal is an OutputError: one line that names the path (and `out`, the option or argument that gave
 it) and what is allowed. An interrupt (Ctrl-C, or SIGTERM where the CLI turns it into one) that
