@@ -97,6 +97,22 @@ def compare(
             _figures(target, lambda: compare_report(target, fmt=fmt)[0])
 
 
+def _remove_new(folder: Path, had: set | None) -> int:
+    """The files a command drew into `folder` (those not in `had`), and the folder if it made it;
+    returns how many files it removed."""
+    removed = 0
+    if folder.is_dir():
+        for p in set(folder.iterdir()) - (had or set()):
+            if p.is_file() and not p.is_symlink():
+                with contextlib.suppress(OSError):
+                    p.unlink()
+                    removed += 1
+        if had is None:
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+    return removed
+
+
 def _not_drawn(target: Path, what: str) -> str:
     return f", {what} not (`granwarp report {target}` draws the figures)"
 
@@ -115,14 +131,16 @@ def _figures(target: Path, draw, figure: str = "figures") -> None:
     except GranwarpError as e:
         typer.echo(f"  {figure} skipped: {e}")
         return
-    except KeyboardInterrupt:
-        if folder.is_dir():
-            for p in set(folder.iterdir()) - (had or set()):
-                if p.is_file():
-                    p.unlink()
-            if had is None:
-                with contextlib.suppress(OSError):
-                    folder.rmdir()
+    except (KeyboardInterrupt, OSError) as e:
+        _remove_new(folder, had)
+        if isinstance(e, OSError):  # a full disk, a folder taken away: the file stays, and says so
+            from granwarp.workflows.outputs import write_error
+
+            why = str(write_error(folder, e)).split(": ", 1)[1]
+            fail(
+                f"cannot write the {figure} in {folder}: {why}; {target} is written, its {figure} "
+                f"{'are' if figure.endswith('s') else 'is'} not (`granwarp report {target}` draws them)"
+            )
         raise
     for p in drawn:
         typer.echo(f"  wrote {p}")
@@ -173,7 +191,14 @@ def response(
     """The response to an extra force on one site: every pile solved with and without it (the same random
     field); write <out>/<scene>-response.h5 and its figure <out>/<scene>-response-report/response.png (or
     .pdf, .svg), and with --record the rerun recording <out>/<scene>-response.rrd."""
-    from granwarp.workflows.outputs import OutputError, locked, no_traces_on_failure, output_target, write_error
+    from granwarp.workflows.outputs import (
+        OutputError,
+        locked,
+        no_traces_on_failure,
+        output_target,
+        write_error,
+        write_then_commit,
+    )
     from granwarp.workflows.response import (
         DEFAULT_RESPONSE_SCENE,
         record_response,
@@ -209,10 +234,8 @@ def response(
                 err=True,
             )
         res = run_with_progress(lambda progress: simulate_response(s, progress=progress), s.runs * s.rows, quiet)
-        try:
-            write_response(target, res, command_line=shlex.join(["granwarp", "response", *sys.argv[2:]]))
-        except (OSError, RuntimeError) as e:
-            raise write_error(target, e) from None
+        line = shlex.join(["granwarp", "response", *sys.argv[2:]])
+        write_then_commit(target, lambda tmp: write_response(tmp, res, command_line=line))
         with written(
             target,
             rest=_not_drawn(target, "its figure is")
@@ -381,10 +404,9 @@ def bench(
         text = b.table(timings, f"{device} ({wp.get_device(device).name})")
         typer.echo(text)
         if out is not None:
-            from granwarp.core.files import atomic_path
+            from granwarp.workflows.outputs import write_then_commit
 
-            with atomic_path(out) as tmp:
-                tmp.write_text(text + "\n")
+            write_then_commit(out, lambda tmp: tmp.write_text(text + "\n"))
 
 
 def _numba_missing() -> bool:
@@ -428,12 +450,17 @@ def report(
             f"--out: {folder} already holds figures ({', '.join(old[:3])}{', ...' if len(old) > 3 else ''}); "
             f"pass --overwrite to replace them, or --out DIR to draw elsewhere"
         )
+    had = set(folder.iterdir()) if folder.is_dir() else None
     try:
         written, skipped = draw(result, out, fmt)
     except GranwarpError as e:
         fail(str(e))
-    except OSError as e:
-        fail(f"--out: cannot write the figures in {folder} ({e.strerror or e}); give a folder that can be written")
+    except OSError as e:  # a full disk, a read-only folder: none of the figures it added is left
+        removed = _remove_new(folder, had)
+        fail(
+            f"--out: cannot write the figures in {folder} ({e.strerror or e}); give a folder that can be "
+            f"written{' (the figures this run added are removed)' if removed else ''}"
+        )
     for p in written:
         typer.echo(f"wrote {p}")
     if skipped:
