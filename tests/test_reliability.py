@@ -1,6 +1,6 @@
 """What a user can rely on when things go wrong: runs that cannot fit are refused before they start
-(also under an address-space limit), the summary and recording of a run land as a pair even when the
-process is killed between them, and a recording that cannot be closed does not hang the run."""
+(also under an address-space limit), output paths that cannot be made get one line, and a recording
+that cannot be closed does not hang the run (tests/test_output_safety.py: the pair's commit)."""
 
 import json
 import os
@@ -10,7 +10,6 @@ import sys
 import textwrap
 from pathlib import Path
 
-import h5py
 import pytest
 
 import granwarp as gw
@@ -97,65 +96,6 @@ def test_a_sweep_whose_later_combination_cannot_fit_is_refused_before_the_first(
     r = CliRunner().invoke(app, ["simulate", str(scene), "--out", str(tmp_path / "o"), "-q"])
     assert r.exit_code == 2 and "this run needs about" in r.output and "200000000 rows" in r.output, r.output
     assert solved == [] and not (tmp_path / "o" / "sw.h5").exists()
-
-
-_KILL_BETWEEN_RENAMES = textwrap.dedent("""
-    import os, signal, sys, types
-    import granwarp.core.files as F
-    real = os.replace
-    def replace(src, dst):
-        real(src, dst)
-        if str(dst).endswith(".h5") and os.path.basename(str(src)).startswith(".k.h5."):
-            os.kill(os.getpid(), signal.SIGKILL)     # the summary is in place, the recording not yet
-    F.os = types.SimpleNamespace(**{k: getattr(os, k) for k in dir(os) if not k.startswith("__")})
-    F.os.replace = replace
-    from granwarp.cli.main import main
-    sys.argv = ["granwarp", "simulate", sys.argv[1], "--out", sys.argv[2], "-q", "--seed", sys.argv[3], "--overwrite"]
-    main()
-""")
-
-
-def _pair_matches(folder: Path) -> bool:
-    from granwarp.core.files import sha256_of
-
-    with h5py.File(folder / "k.h5", "r") as f:
-        return f.attrs["recording"] == "k.rrd" and f.attrs["recording_sha256"] == sha256_of(folder / "k.rrd")
-
-
-def test_a_kill_between_the_two_renames_leaves_a_commit_that_is_finished_not_a_mismatched_pair(tmp_path):
-    scene = tmp_path / "k.toml"
-    scene.write_text('name = "k"\nrows = 20\nruns = 2\n[recording]\nenabled = true\n')
-    out = tmp_path / "out"
-    first = subprocess.run(
-        [sys.executable, "-m", "granwarp.cli.main", "simulate", str(scene), "--out", str(out), "-q"],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=300,
-    )
-    assert first.returncode == 0, first.stderr
-    assert _pair_matches(out)
-    old_rrd = (out / "k.rrd").read_bytes()
-    killed = subprocess.run(
-        [sys.executable, "-c", _KILL_BETWEEN_RENAMES, str(scene), str(out), "7"],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=300,
-    )
-    assert killed.returncode == -signal.SIGKILL, killed.stderr
-    # the kill came between the renames: the new summary beside the old recording, and the journal
-    assert (out / "k.rrd").read_bytes() == old_rrd and not _pair_matches(out)
-    assert (out / ".k.h5.commit").exists()
-    # the next run to the folder (here its first step, the stale-temporary sweep) finishes the commit
-    from granwarp.core.files import remove_stale_temps
-
-    remove_stale_temps(out / "k.h5")
-    assert _pair_matches(out) and (out / "k.rrd").read_bytes() != old_rrd
-    # left: the pair, and the killed run's lock (which the next run takes over)
-    assert sorted(p.name for p in out.iterdir() if p.name != ".k.h5.lock") == ["k.h5", "k.rrd"]
-    with h5py.File(out / "k.h5", "r") as f:
-        assert f.attrs["seed"] == 7
 
 
 def _cli(args):
@@ -334,27 +274,38 @@ def test_shard_temporaries_of_a_killed_run_are_removed_when_the_folder_is_claime
 
     s = gw.parse_scene(_TINY)
     folder = tmp_path / "local"
-    PileCheckpoints(folder, s, 2)
-    dead = folder / ".piles-00000000-00000002.pkl.999999999.abc123.tmp"  # no such pid
+    PileCheckpoints(folder, s, 2, None)
+    dead = folder / ".piles-00000000-00000002.shard.999999999.abc123.tmp"  # no such pid
     dead.write_bytes(b"half a shard")
-    alive = folder / f".piles-00000002-00000004.pkl.{os.getpid()}.def456.tmp"
+    alive = folder / f".piles-00000002-00000004.shard.{os.getpid()}.def456.tmp"
     alive.write_bytes(b"being written")
-    PileCheckpoints(folder, s, 2)
-    assert not dead.exists() and alive.exists()
+    theirs = folder / ".notes.999999999.abc123.tmp"  # a temporary name, but not of a shard
+    theirs.write_bytes(b"a user's")
+    PileCheckpoints(folder, s, 2, None)
+    assert not dead.exists() and alive.exists() and theirs.exists()
 
 
 def test_a_shard_that_holds_something_else_than_a_result_is_refused_by_name(tmp_path):
-    """A well-formed shard file (header, checksum, allowed classes) whose payload is not a result."""
+    """A well-formed shard file (header, checksum, an npz archive) whose payload is not a result."""
+    import io
+    import zipfile
+
     from granwarp.core.errors import GranwarpError
     from granwarp.engine import checkpoints
     from granwarp.engine.ensemble import run_checkpointed
 
     s = gw.parse_scene(_TINY)
     folder = tmp_path / "local"
-    ck = checkpoints.PileCheckpoints(folder, s, 2)
-    checkpoints._save(ck.path(0, 2), {"a": 1}, ck.key, [0, 2])
+    ck = checkpoints.PileCheckpoints(folder, s, 2, None)
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as z:
+        z.writestr("values.json", '{"a": 1}')
+    data = buf.getvalue()
+    meta = {"format": checkpoints.ACCUMULATOR_FORMAT, "fingerprint": ck.key, "shard": [0, 2], "bytes": len(data)}
+    meta["sha256"] = checkpoints._digest(ck.key, [0, 2], data)
+    ck.path(0, 2).write_bytes(b"granwarp-shard " + json.dumps(meta).encode() + b"\n" + data)
     with pytest.raises(
-        GranwarpError, match=r"piles-00000000-00000002\.pkl: not a granwarp checkpoint \(it holds a dict"
+        GranwarpError, match=r"piles-00000000-00000002\.shard: not a shard of this run: it has no value n_piles"
     ):
         run_checkpointed(s, folder=folder, shard_piles=2, log=lambda m: None)
 
