@@ -29,6 +29,9 @@ Schema (defaults in brackets):
     rollover = true                   # the rollover fixpoint; false: linear model, bonds may pull
     disorder = true                   # random angles; default: min_deg < max_deg
 
+    [rollover]                        # the rollover rule's variants (docs/model.md section 3)
+    reangle = 0.0                     # epsilon in [0, 1): a rolled grain's unbroken bond turns towards the vertical by this fraction of what is left to it [0: it keeps its angle]
+
     [observables]                     # each registered observable's keys (observables/, Observable.scene_keys:
                                       # the one named like its flag turns it on), and the keys they share:
     depths = [400]                    # rows (counted 1 .. rows) where the measured observables measure [rows]
@@ -92,6 +95,7 @@ _SECTIONS = {
     "angles": {"min_deg", "max_deg"},
     "layer": {"width", "load", "load_value", "load_site"},
     "effects": {"weight", "rollover", "disorder"},
+    "rollover": {"reangle"},
     "observables": {"depths", "network_piles"},  # and each registered observable's keys (_OWNER)
     "solver": {"tolerance", "max_iterations"},
     "run": {"backend", "precision", "batch", "capacity", "workers", "strategy", "block_dim", "max_registers"},
@@ -110,6 +114,7 @@ _SWEEPABLE = {
     "layer.width",
     "layer.load_value",
     "solver.tolerance",
+    "rollover.reangle",
     "run.precision",
     "observables.window",
 }
@@ -138,6 +143,7 @@ class Scene:
     weight_effect: bool = True
     rollover: bool = True
     disorder: bool = True
+    reangle: float = 0.0  # rollover.reangle: epsilon of the re-angling of rolled grains
     depths: tuple[int, ...] = ()  # () : the bottom row only
     network_piles: int = 0
     tolerance: float | None = None  # None: the precision's default
@@ -211,6 +217,7 @@ class Scene:
             precision=self.precision,
             field_mode="hash" if self.disorder else "constant",
             rollover=self.rollover and self.model == "vector",
+            reangle=self.reangle > 0,
             weight=self.weight_effect,
             top_load=self.layer_load if self.geometry == "layer" else "none",
             observables=frozenset(o.flag for o in REGISTRY if o.flag in o.scene_keys and self.option(o.flag)),
@@ -233,6 +240,7 @@ class Scene:
             weight=self.weight,
             tolerance=self.solver_tolerance,
             max_iterations=self.max_iterations,
+            reangle=self.reangle,
             layer_width=self.layer_width,
             top_load=self.layer_load_value,
             top_load_site=self.layer_load_site,
@@ -387,6 +395,8 @@ def scene_to_dict(s: Scene) -> dict:
         d["observables"]["depths"] = list(s.depths)
     if s.tolerance is not None:
         d["solver"]["tolerance"] = s.tolerance
+    if s.reangle:  # at its default left out, so that result keys and fingerprints stay as they were
+        d["rollover"] = {"reangle": s.reangle}
     if s.geometry == "layer":
         d["layer"] = {
             "width": s.layer_width,
@@ -547,6 +557,26 @@ def _read_effects(c: _Checker, tmin: float, tmax: float, load: str, problems: li
     return dict(weight_effect=weight_effect, rollover=rollover, disorder=disorder)
 
 
+def _read_rollover(c: _Checker, model: str, rollover: bool, problems: list) -> dict:
+    """[rollover]: the variants of the rollover rule."""
+    reangle = c.get(
+        "rollover.reangle",
+        0.0,
+        float,
+        lambda v: math.isfinite(v) and 0 <= v < 1,
+        "a fraction in [0, 1) (0: rolled grains keep their angles)",
+    )
+    if reangle > 0 and model == "q":
+        problems.append(
+            f"rollover.reangle: {reangle!r} needs model = 'vector' (the q-model has no rollover: nothing rolls)"
+        )
+    elif reangle > 0 and not rollover:
+        problems.append(
+            f"rollover.reangle: {reangle!r} needs effects.rollover = true (without the rollover nothing rolls)"
+        )
+    return dict(reangle=reangle)
+
+
 def _read_observables(c: _Checker, model: str, geometry: str, rows, problems: list) -> dict:
     """[observables]: each registered observable reads and checks its own keys (Observable.scene_values),
     then the keys they share."""
@@ -657,6 +687,7 @@ def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:
     sc = _read_top(c, data, problems)
     sc.update(_read_layer(c, data, sc["geometry"] == "layer", problems))
     sc.update(_read_effects(c, sc["theta_min_deg"], sc["theta_max_deg"], sc["layer_load"], problems))
+    sc.update(_read_rollover(c, sc["model"], sc["rollover"], problems))
     sc.update(_read_observables(c, sc["model"], sc["geometry"], sc["rows"], problems))
     sc.update(_read_run(c, sc["model"], problems))
     lo, hi = WEIGHT_RANGE[sc["precision"]]

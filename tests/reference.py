@@ -50,9 +50,20 @@ def _solve_row(ks, Ax, V, c1, c2, periodic, tol, max_sweeps):
     raise RuntimeError("reference row did not converge")
 
 
-def reference_pile(theta1, theta2, *, weight=1.0, rollover=True, tol=1e-13, max_sweeps=200_000, force=None):
-    """Rows of a pile from angle arrays (M, K), column k + K // 2: list of dicts k, V, Ax, f1, f2, R, L.
-    force = (row, k, dFx, dFy) adds (dFx, dFy) to that site's (Ax, V) before its row is solved."""
+def _turn(angle, eps):
+    # a rolled grain's unbroken bond, turned towards the vertical by the fraction eps of what is left
+    return angle + eps * (math.pi / 2 - angle)
+
+
+def reference_pile(
+    theta1, theta2, *, weight=1.0, rollover=True, tol=1e-13, max_sweeps=200_000, force=None, reangle=0.0
+):
+    """Rows of a pile from angle arrays (M, K), column k + K // 2: list of dicts k, V, Ax, f1, f2, R, L,
+    theta1, theta2 (the angles as solved), reangled (sites re-angled) and passes (re-angling passes).
+    force = (row, k, dFx, dFy) adds (dFx, dFy) to that site's (Ax, V) before its row is solved.
+    reangle = eps > 0: once a row with its buttresses is solved, every site that rolls (R or L above
+    1e-12 max V) and has not turned yet turns its remaining bond by eps towards the vertical, and the row
+    is solved again, until no new site rolls."""
     M, K = theta1.shape
     H = K // 2
     loads = {0: (0.0, weight)}
@@ -62,11 +73,17 @@ def reference_pile(theta1, theta2, *, weight=1.0, rollover=True, tol=1e-13, max_
             ax, vv = loads[force[1]]
             loads[force[1]] = (ax + force[2], vv + force[3])
         ks = sorted(loads)
+        ang1, ang2 = {}, {}  # this row's angles by k, as turned so far
+        turned = set()
+        passes = 0
         while True:
+            for k in ks:
+                ang1.setdefault(k, float(theta1[r, k + H]))
+                ang2.setdefault(k, float(theta2[r, k + H]))
             Ax = [loads[k][0] for k in ks]
             V = [loads[k][1] for k in ks]
-            t1 = [theta1[r, k + H] for k in ks]
-            t2 = [theta2[r, k + H] for k in ks]
+            t1 = [ang1[k] for k in ks]
+            t2 = [ang2[k] for k in ks]
             c1 = [1 / math.tan(t) for t in t1]
             c2 = [1 / math.tan(t) for t in t2]
             if rollover:
@@ -79,6 +96,16 @@ def reference_pile(theta1, theta2, *, weight=1.0, rollover=True, tol=1e-13, max_
                 if L[0] > thr:
                     loads[ks[0] - 2] = (0.0, weight)
                     ks = sorted(loads)
+                    continue
+                new = [i for i, k in enumerate(ks) if k not in turned and (R[i] > thr or L[i] > thr)]
+                if reangle > 0 and new:
+                    for i in new:
+                        if R[i] > thr:
+                            ang2[ks[i]] = _turn(ang2[ks[i]], reangle)
+                        else:
+                            ang1[ks[i]] = _turn(ang1[ks[i]], reangle)
+                        turned.add(ks[i])
+                    passes += 1
                     continue
                 R[-1] = 0.0
                 L[0] = 0.0
@@ -101,6 +128,10 @@ def reference_pile(theta1, theta2, *, weight=1.0, rollover=True, tol=1e-13, max_
                 f2=np.array(f2),
                 R=np.array(R),
                 L=np.array(L),
+                theta1=np.array(t1),
+                theta2=np.array(t2),
+                reangled=len(turned),
+                passes=passes,
             )
         )
         nxt = {}

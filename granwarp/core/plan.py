@@ -86,6 +86,7 @@ class Plan:
     precision: str = "float64"  # "float64" | "float32"
     field_mode: str = "hash"  # "hash" (random field), "constant" (perfect lattice), "array" (given angles)
     rollover: bool = True  # the rollover fixpoint; off: linear model, bonds may pull
+    reangle: bool = False  # rolled grains' unbroken bonds turn towards the vertical (Params.reangle)
     weight: bool = True  # grains weigh W
     top_load: str = "none"  # layer only: "none" | "uniform" | "point"
     network: bool = False  # every row's forces, for small piles and for solve_pile
@@ -111,6 +112,8 @@ class Plan:
             raise ValueError("a top load needs the layer geometry")
         if self.model == "q" and (self.rollover or self.field_mode == "array"):
             raise ValueError("the q-model has no rollover and no angle field")
+        if self.reangle and not (self.rollover and self.model == "vector"):
+            raise ValueError("re-angling rolled grains needs the vector model with the rollover")
 
     def has(self, flag: str) -> bool:
         return flag in self.observables
@@ -140,6 +143,7 @@ class Params:
     weight: float = 1.0
     tolerance: float = 1e-12
     max_iterations: int = 10_000
+    reangle: float = 0.0  # epsilon of the re-angling of rolled grains (used where Plan.reangle)
     layer_width: int = 0  # sites per row of a layer
     top_load: float = 0.0  # force on each top site (uniform) or on one (point)
     top_load_site: int = 0

@@ -215,7 +215,8 @@ def _state(bt, setup: BatchSetup, strat):
     st.V, st.Ax = empty((P, 2 * cap), T), empty((P, 2 * cap), T)
     st.hi, st.lo, st.R, st.L = (empty((P, cap), T) for _ in range(4))
     trig = strat.caches_trig
-    st.t1, st.t2 = (empty((P, cap), T, not trig) for _ in range(2))
+    # re-angling starts from the angles, so a strategy that keeps cos and sin keeps them too
+    st.t1, st.t2 = (empty((P, cap), T, not trig or plan.reangle) for _ in range(2))
     st.c1, st.s1, st.c2, st.s2 = (empty((P, cap), T, trig) for _ in range(4))
     # the row's bond forces, for a strategy that gathers them and for observables that read them after the
     # site pass
@@ -224,6 +225,7 @@ def _state(bt, setup: BatchSetup, strat):
     st.s0, st.n = empty(P, wp.int32), empty(P, wp.int32)
     st.err_code, st.err_row = empty(P, wp.int32), empty(P, wp.int32)
     st.err_value, st.res_max = empty(P, wp.float64), empty(P, wp.float64)
+    st.ra, st.ra_count = empty((P, cap), wp.int32, plan.reangle), empty((P, 2), wp.int32, plan.reangle)
     return st
 
 
@@ -244,6 +246,7 @@ def _model(bt, setup: BatchSetup, pile_ids, angles, depth_slot):
         m.field1 = m.field2 = setup.empty((1, 1), wp.float64)
         m.field_half = 0
     m.depth_slot = wp.array(depth_slot, dtype=wp.int32, device=device)
+    m.reangle = T(params.reangle if setup.plan.reangle else 0.0)
     return m
 
 
@@ -294,6 +297,7 @@ def _run_batch(
     net = bt.Network()
     net.s0 = empty((P, step), wp.int32, plan.network)
     net.V, net.Ax, net.f1, net.f2, net.R, net.L = (empty((P, step, cap), T, plan.network) for _ in range(6))
+    net.t1, net.t2 = (empty((P, step, cap), T, plan.network and plan.reangle) for _ in range(2))
 
     wp.launch(init_kernel(plan, REGISTRY, strat.caches_trig), dim=P, device=device, inputs=[m, st])
     plain, full = row_plans(plan)
@@ -309,7 +313,7 @@ def _run_batch(
             on_rows(r1 - r0)
         if plan.network:
             _check_errors(st, pile_ids, params, cap)
-            part = _network_rows(net, r1 - r0)
+            part = _network_rows(net, r1 - r0, plan.reangle)
             if on_network_rows is not None:
                 view = _output(plan, pile_ids, cap, st, out_b.widths.numpy()[:, r0:r1])
                 view.network = part
@@ -326,8 +330,9 @@ def _run_batch(
     return out
 
 
-def _network_rows(net, rows: int) -> dict[str, np.ndarray]:
-    part = {name: getattr(net, name).numpy()[:, :rows].copy() for name in ("V", "Ax", "f1", "f2", "R", "L")}
+def _network_rows(net, rows: int, angles: bool) -> dict[str, np.ndarray]:
+    names = ("V", "Ax", "f1", "f2", "R", "L") + (("t1", "t2") if angles else ())
+    part = {name: getattr(net, name).numpy()[:, :rows].copy() for name in names}
     part["s0"] = net.s0.numpy()[:, :rows].copy()
     return part
 

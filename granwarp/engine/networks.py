@@ -19,6 +19,9 @@ class RowForces:
     R: np.ndarray
     L: np.ndarray
     iterations: int = -1  # rollover fixpoint sweep pairs this row took (-1: not recorded)
+    # the bond angles as solved, where the plan re-angles rolled grains (else None: the angles drawn)
+    theta1: np.ndarray | None = None
+    theta2: np.ndarray | None = None
 
 
 def network_rows(out, pile: int = 0, first_row: int = 0) -> list[RowForces]:
@@ -37,6 +40,11 @@ def network_rows(out, pile: int = 0, first_row: int = 0) -> list[RowForces]:
                 iterations=int(iters[pile, first_row + i])
                 if iters is not None and iters.shape[1] > first_row + i
                 else -1,
+                **{
+                    name: net[key][pile, i, :n].astype(np.float64)
+                    for name, key in (("theta1", "t1"), ("theta2", "t2"))
+                    if key in net
+                },
             )
         )
     return rows

@@ -196,7 +196,7 @@ def _mapping(P, BD: int, CNT: bool):
     def barrier():
         barrier_max(zero)
 
-    return make_fixpoint(P, residual, sweep, barrier)
+    return make_fixpoint(P, residual, sweep, barrier, BD, barrier_sum_i)
 
 
 def _bonds_down(P, plan, BD: int, CNT: bool):

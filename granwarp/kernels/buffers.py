@@ -10,7 +10,8 @@
 - Outputs: each row's width, and one field per registered observable with a device part
   (`Outputs.<name>`, the observable's own struct of parameters and outputs; the caller passes the registry,
   so the device layer never imports the observables above it);
-- Network: the full force network of the rows of one launch (only when a plan keeps it).
+- Network: the full force network of the rows of one launch (only when a plan keeps it), with the
+  bond angles where a plan re-angles rolled grains.
 
 Both strategies (thread.py, block.py) take (r_begin, r_end, Model, State, Outputs, Network),
 so a buffer is added in one place. Arrays a plan does not use are (1, ...) placeholders, never read:
@@ -36,6 +37,7 @@ class BufferTypes(NamedTuple):
     Outputs: type
     Network: type
     store_network: object
+    store_network_angles: object
 
 
 @functools.cache
@@ -58,6 +60,7 @@ def buffer_types(T, observables: tuple) -> BufferTypes:
         field2: wp.array2d(dtype=wp.float64)
         field_half: int
         depth_slot: wp.array(dtype=wp.int32)  # row -> index of its measured depth, or -1
+        reangle: T  # epsilon of the re-angling of rolled grains (read only where Plan.reangle)
 
     @wp.struct
     class State:
@@ -81,6 +84,8 @@ def buffer_types(T, observables: tuple) -> BufferTypes:
         err_row: wp.array(dtype=wp.int32)
         err_value: wp.array(dtype=wp.float64)
         res_max: wp.array(dtype=wp.float64)
+        ra: wp.array2d(dtype=wp.int32)  # (P, cap) where Plan.reangle: 1 for a site re-angled in its row
+        ra_count: wp.array2d(dtype=wp.int32)  # (P, 2) where Plan.reangle: the row's re-angled sites, passes
         counts: wp.array2d(dtype=wp.int64)  # benchmark-only event counters (block.COUNTERS); unset
         # (null) in a run, touched only by a kernel built to count
 
@@ -104,6 +109,8 @@ def buffer_types(T, observables: tuple) -> BufferTypes:
         f2: wp.array3d(dtype=T)
         R: wp.array3d(dtype=T)
         L: wp.array3d(dtype=T)
+        t1: wp.array3d(dtype=T)  # the bond angles as solved (only where Plan.reangle changes them)
+        t2: wp.array3d(dtype=T)
 
     @wp.func
     def store_network(net: Network, p: int, i: int, j: int, V: T, Ax: T, f1: T, f2: T, R: T, L: T):
@@ -114,4 +121,9 @@ def buffer_types(T, observables: tuple) -> BufferTypes:
         net.R[p, i, j] = R
         net.L[p, i, j] = L
 
-    return BufferTypes(Model, State, Outputs, Network, store_network)
+    @wp.func
+    def store_network_angles(net: Network, p: int, i: int, j: int, t1: T, t2: T):
+        net.t1[p, i, j] = t1
+        net.t2[p, i, j] = t2
+
+    return BufferTypes(Model, State, Outputs, Network, store_network, store_network_angles)

@@ -1,8 +1,10 @@
 """The rollover fixpoint of a row with its buttresses (SPEC section 3), written once for both strategies.
 
 Until the row is solved: take the SPEC residual of the row; if it is within tolerance, an open end that
-still pushes outward above tolerance gets a buttress site and the row is solved again; otherwise sweep.
-`make_fixpoint(P, residual, sweep, barrier)` builds the loop from a strategy's mapping (P:
+still pushes outward above tolerance gets a buttress site and the row is solved again; where the plan
+re-angles rolled grains (Plan.reangle, docs/model.md), a row that needs no buttress has every rolling site
+not yet re-angled re-angled, and is solved again if any was; otherwise sweep.
+`make_fixpoint(P, residual, sweep, barrier, step, lane_sum)` builds the loop from a strategy's mapping (P:
 row_step.row_phases); lane 0 of a pile writes its shared values (errors, a buttress site):
 
 - residual(p, lane, s0, n, cur, full, loc, chk, st) -> (residual, nonfinite, rb, lb): the row's residual,
@@ -12,7 +14,11 @@ row_step.row_phases); lane 0 of a pile writes its shared values (errors, a buttr
   full = 2 follows a buttress: loc is the last residual (within tolerance), which no site but the two
   end sites can have changed (the new site has no pushes yet), so a strategy may add theirs to it;
 - sweep(p, lane, s0, n, cur, rb, lb, st) -> (loc, chk, full): one sweep pair over the row;
-- barrier(): all threads of a pile meet (the thread strategy: nothing to do).
+- barrier(): all threads of a pile meet (the thread strategy: nothing to do);
+- step, lane_sum(x) -> int: re-angling only: a thread re-angles the sites lane, lane + step, ... and
+  lane_sum adds its count over the pile's threads (a barrier between the new capacities and the sweeps
+  that read them); the residual that follows takes (full = 0) the last residual, within tolerance, with
+  the re-angled sites', the only ones whose equations changed.
 """
 
 import warp as wp
@@ -20,8 +26,8 @@ import warp as wp
 from ..core.plan import ERR_NONFINITE, ERR_NOT_CONVERGED
 
 
-def make_fixpoint(P, residual, sweep, barrier):
-    T, zero, periodic, rs, fail = P.T, P.zero, P.periodic, P.rs, P.fail
+def make_fixpoint(P, residual, sweep, barrier, step, lane_sum):
+    T, zero, periodic, rs, fail, reangle = P.T, P.zero, P.periodic, P.rs, P.fail, P.reangle
 
     @wp.func
     def fixpoint(
@@ -53,6 +59,8 @@ def make_fixpoint(P, residual, sweep, barrier):
         full = full0
         loc = loc0
         chk = chk0
+        n_re = int(0)  # sites re-angled in the row, and the passes that re-angled any
+        passes = int(0)
         while status == 0:
             res, bad, rb, lb = residual(p, lane, s0, n, cur, full, loc, chk, st)
             if bad != 0:
@@ -81,6 +89,17 @@ def make_fixpoint(P, residual, sweep, barrier):
                         loc = res
                         chk = zero
                         barrier()
+                if wp.static(reangle):
+                    if status == 1:
+                        count, rloc, rchk = P.reangle_sites(p, s0, n, cur, lane, step, tolv, m.reangle, st)
+                        count = lane_sum(count)
+                        if count > 0:
+                            n_re = n_re + count
+                            passes = passes + 1
+                            status = 0
+                            full = 0
+                            loc = wp.max(res, rloc)
+                            chk = rchk
             elif iters >= m.max_iter:
                 status = 2
                 ok = 0
@@ -94,6 +113,10 @@ def make_fixpoint(P, residual, sweep, barrier):
             if ok == 1 and lane == 0:
                 st.R[p, s0 + n - 1] = zero
                 st.L[p, s0] = zero
+        if wp.static(reangle):
+            if lane == 0:
+                st.ra_count[p, 0] = n_re
+                st.ra_count[p, 1] = passes
         barrier()
         # the residual relative to the row's largest V, divided once, out of the loop: of the solved row,
         # or of the row that did not converge (its error's value)

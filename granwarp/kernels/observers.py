@@ -218,7 +218,7 @@ def _site_builders(plan, T, observables: tuple, cache_trig: bool) -> SimpleNames
     periodic = plan.geometry == "layer"
     lat = lattice_funcs(periodic, plan.field_mode)
     slot_k, is_inner = lat.slot_k, lat.is_inner
-    rs = row_setup(T, periodic, plan.field_mode, plan.rollover, observables, cache_trig)
+    rs = row_setup(T, periodic, plan.field_mode, plan.rollover, observables, cache_trig, plan.reangle)
     q_model = plan.model == "q"
 
     @wp.func

@@ -1,6 +1,6 @@
 """A row's sites around the fixpoint: their setup, the buttresses grown at the ends, the settled loads.
 
-`row_setup(T, periodic, field_mode, rollover, observables, cache_trig)` returns (a RowSetup, by name) the functions
+`row_setup(T, periodic, field_mode, rollover, observables, cache_trig, reangle)` returns (a RowSetup, by name) the functions
 both strategies call:
 
 - setup_site: a site's bond angles and the x capacities of its bonds (hi: what its right bond can
@@ -10,6 +10,9 @@ both strategies call:
 - add_site: writes that site, loaded by its own weight only;
 - settled_loads: after the fixpoint, a site's V, the net horizontal load its bonds carry (what it
   received, less the pushes it gives), and its pushes R, L;
+- reangle_site (reangle only): after a converged fixpoint, a site that rolls and has not been re-angled in
+  its row gets its unbroken bond's new angle (site.reangled) and capacity; returns whether it did, and
+  that site's residual and finiteness term with its new capacity (its pushes are unchanged);
 - bond_trig: cos and sin of a site's two bond angles (bond1_trig, bond2_trig: of one). With cache_trig, setup_site stores them and
   bond_trig loads them (the thread strategy: the CPU saves four sines and cosines a site); without,
   setup_site stores the angles and bond_trig takes cos and sin again (the block strategy's default: two
@@ -25,6 +28,7 @@ from ..core.plan import ERR_CAPACITY, ERR_FIELD
 from .buffers import buffer_types
 from .lattice import lattice_funcs
 from .row_solver import make_row_solver
+from .site import push_residual, reangled
 
 
 class RowSetup(NamedTuple):
@@ -35,10 +39,13 @@ class RowSetup(NamedTuple):
     bond_trig: object
     bond1_trig: object
     bond2_trig: object
+    reangle_site: object
 
 
 @functools.cache
-def row_setup(T, periodic: bool, field_mode: str, rollover: bool, observables: tuple, cache_trig: bool):
+def row_setup(
+    T, periodic: bool, field_mode: str, rollover: bool, observables: tuple, cache_trig: bool, reangle: bool = False
+):
     zero = T(0.0)
     lat = lattice_funcs(periodic, field_mode)
     slot_k, draw_angles = lat.slot_k, lat.draw_angles
@@ -52,6 +59,12 @@ def row_setup(T, periodic: bool, field_mode: str, rollover: bool, observables: t
         x2 = T(a2)
         hi = zero
         lo = zero
+        if wp.static(reangle):
+            # the angles themselves, whatever the strategy keeps: re-angling starts from them
+            st.ra[p, s] = 0
+            if wp.static(cache_trig):
+                st.t1[p, s] = x1
+                st.t2[p, s] = x2
         if wp.static(cache_trig):
             c1 = wp.cos(x1)
             s1 = wp.sin(x1)
@@ -144,4 +157,40 @@ def row_setup(T, periodic: bool, field_mode: str, rollover: bool, observables: t
         x2 = st.t2[p, s]
         return wp.cos(x2), wp.sin(x2)
 
-    return RowSetup(setup_site, outward_site, add_site, settled_loads, bond_trig, bond1_trig, bond2_trig)
+    @wp.func
+    def reangle_site(p: int, j: int, s0: int, n: int, cur: int, tolv: T, eps: T, st: State):
+        s = s0 + j
+        did = int(0)
+        loc = zero
+        chk = zero
+        if st.ra[p, s] == 0:
+            V = st.V[p, cur + s]
+            if st.R[p, s] > tolv:
+                # rolls right: it rests on its right-down bond
+                x = reangled(st.t2[p, s], eps)
+                c = wp.cos(x)
+                sn = wp.sin(x)
+                st.t2[p, s] = x
+                if wp.static(cache_trig):
+                    st.c2[p, s] = c
+                    st.s2[p, s] = sn
+                st.hi[p, s] = V * c / sn
+                did = 1
+            elif st.L[p, s] > tolv:
+                x = reangled(st.t1[p, s], eps)
+                c = wp.cos(x)
+                sn = wp.sin(x)
+                st.t1[p, s] = x
+                if wp.static(cache_trig):
+                    st.c1[p, s] = c
+                    st.s1[p, s] = sn
+                st.lo[p, s] = V * c / sn
+                did = 1
+        if did != 0:
+            st.ra[p, s] = 1
+            g = solver.received_x(p, j, s0, n, cur, st.Ax, st.R, st.L)
+            loc = push_residual(st.R[p, s], st.L[p, s], g, st.hi[p, s], st.lo[p, s])
+            chk = g + st.hi[p, s] + st.lo[p, s]
+        return did, loc, chk
+
+    return RowSetup(setup_site, outward_site, add_site, settled_loads, bond_trig, bond1_trig, bond2_trig, reangle_site)

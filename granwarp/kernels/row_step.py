@@ -10,6 +10,9 @@ block_dim), how per-row values are reduced, and how the fixpoint sweeps (fixpoin
 - setup_sites: a row's sites set up (angles, bond capacities, pushes zeroed); the largest V, whether a
   given angle field missed a site, and the thread's part of the row's first residual (loc, chk as a
   sweep measures them: the pushes are all zero, so they are the setup's own values);
+- reangle_sites (Plan.reangle only): after a converged fixpoint, the sites (start, step) that roll and
+  have not been re-angled get their new angle (row_setup.reangle_site); returns how many, and their
+  residual and finiteness terms (loc, chk as a sweep measures them);
 - site_bonds: a solved site's settled loads and its two bond forces (the q-model: its fractions q, 1 - q);
 - observe_site: the observables' site hook and the network's row, for one site;
 - second_pass: the observables' second pass over the row's sites (start, step);
@@ -90,7 +93,7 @@ def row_phases(plan: Plan, observables: tuple, cache_trig: bool) -> SimpleNamesp
     bt = buffer_types(T, observables)
     Model, State, Outputs, Network = bt.Model, bt.State, bt.Outputs, bt.Network
     lat = lattice_funcs(periodic, plan.field_mode)
-    rs = row_setup(T, periodic, plan.field_mode, plan.rollover, observables, cache_trig)
+    rs = row_setup(T, periodic, plan.field_mode, plan.rollover, observables, cache_trig, plan.reangle)
     obs = observers(plan, T, observables, cache_trig)
     slot_k = lat.slot_k
 
@@ -100,6 +103,20 @@ def row_phases(plan: Plan, observables: tuple, cache_trig: bool) -> SimpleNamesp
         st.err_row[p] = r
 
     setup_sites = _setup_sites(plan, T, periodic, lat, rs, Model, State)
+
+    @wp.func
+    def reangle_sites(p: int, s0: int, n: int, cur: int, start: int, step: int, tolv: T, eps: T, st: State):
+        count = int(0)
+        loc = zero
+        chk = zero
+        j = int(start)
+        while j < n:
+            did, lj, cj = rs.reangle_site(p, j, s0, n, cur, tolv, eps, st)
+            count += did
+            loc = wp.max(loc, lj)
+            chk = chk + cj
+            j += step
+        return count, loc, chk
 
     @wp.func
     def site_bonds(p: int, pid: int, r: int, par: int, j: int, s0: int, n: int, cur: int, m: Model, st: State):
@@ -151,6 +168,8 @@ def row_phases(plan: Plan, observables: tuple, cache_trig: bool) -> SimpleNamesp
             sums, maxs = obs.site(c, m, st, out, sums, maxs)
         if wp.static(plan.network):
             bt.store_network(net, rc.p, rc.i_row, j, V, st.Ax[rc.p, rc.cur + s], f1, f2, Rs, Ls)
+            if wp.static(plan.reangle):
+                bt.store_network_angles(net, rc.p, rc.i_row, j, st.t1[rc.p, s], st.t2[rc.p, s])
         return sums, maxs
 
     @wp.func
@@ -198,6 +217,7 @@ def row_phases(plan: Plan, observables: tuple, cache_trig: bool) -> SimpleNamesp
         T=T,
         periodic=periodic,
         q_model=q_model,
+        reangle=plan.reangle,
         zero=zero,
         Model=Model,
         State=State,
@@ -210,6 +230,7 @@ def row_phases(plan: Plan, observables: tuple, cache_trig: bool) -> SimpleNamesp
         obs=obs,
         fail=fail,
         setup_sites=setup_sites,
+        reangle_sites=reangle_sites,
         site_bonds=site_bonds,
         observe_site=observe_site,
         second_pass=second_pass,

@@ -69,3 +69,10 @@ def site_stress(f1: Any, f2: Any, c1: Any, s1: Any, c2: Any, s2: Any, pushes: An
     syy = f1 * s1 * s1 + f2 * s2 * s2
     sxy = f1 * c1 * s1 - f2 * c2 * s2
     return sxx, syy, sxy
+
+
+@wp.func
+def reangled(theta: Any, eps: Any):
+    """A rolled grain's unbroken bond angle turned towards the vertical by the fraction eps of what is left
+    to it (docs/model.md, "Rolled grains re-angled"): theta + eps (pi/2 - theta)."""
+    return theta + eps * (type(theta)(1.5707963267948966) - theta)

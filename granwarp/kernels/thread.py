@@ -62,7 +62,11 @@ def _mapping(P):
     def barrier():
         pass
 
-    return make_fixpoint(P, residual, sweep, barrier)
+    @wp.func
+    def lane_sum(x: int) -> int:
+        return x
+
+    return make_fixpoint(P, residual, sweep, barrier, 1, lane_sum)
 
 
 def _bonds_down(P, plan):

@@ -3,7 +3,8 @@ the largest site force-balance error.
 
 Device: each site adds 1 to the row's roll count where it pushes above tolerance and offers its
 balance error (its bonds against its load, in the kernel's precision, relative to the row's largest
-V) to the row's maximum; the row's end writes both and the sweep pairs.
+V) to the row's maximum; the row's end writes both and the sweep pairs, and where the plan re-angles
+rolled grains, the row's re-angled sites and re-angling passes (what the fixpoint counted, State.ra_count).
 """
 
 import functools
@@ -32,6 +33,7 @@ class DiagnosticsObservable(Observable):
 
     def hooks(self, T, plan, at):
         rollover = plan.rollover
+        reangle = plan.reangle
 
         @wp.func
         def site(c: at.SiteCtx, m: at.Model, st: at.State, out: at.Outputs, sums: at.vecS, maxs: at.vecM):
@@ -51,6 +53,9 @@ class DiagnosticsObservable(Observable):
             out.diagnostics.rolled[rc.p, rc.r] = int(sums[wp.static(at.s)])
             out.diagnostics.iters[rc.p, rc.r] = rc.iters
             out.diagnostics.site_bal[rc.p] = wp.max(out.diagnostics.site_bal[rc.p], maxs[wp.static(at.m)])
+            if wp.static(reangle):
+                out.diagnostics.reangled[rc.p, rc.r] = st.ra_count[rc.p, 0]
+                out.diagnostics.passes[rc.p, rc.r] = st.ra_count[rc.p, 1]
 
         return SimpleNamespace(site=site, row_end=row_end)
 
@@ -59,13 +64,18 @@ class DiagnosticsObservable(Observable):
         d.site_bal = b.empty(b.P, wp.float64, used)
         d.rolled = b.empty((b.P, b.M), wp.int32, used)
         d.iters = b.empty((b.P, b.M), wp.int32, used)
+        d.reangled = b.empty((b.P, b.M), wp.int32, used and b.plan.reangle)
+        d.passes = b.empty((b.P, b.M), wp.int32, used and b.plan.reangle)
         return d
 
     def read(self, data, b):
-        return {"site_balance": data.site_bal.numpy(), "rolled": data.rolled.numpy(), "iterations": data.iters.numpy()}
+        out = {"site_balance": data.site_bal.numpy(), "rolled": data.rolled.numpy(), "iterations": data.iters.numpy()}
+        if b.plan.reangle:
+            out.update(reangled=data.reangled.numpy(), reangle_passes=data.passes.numpy())
+        return out
 
     def accumulator(self, scene):
-        return DiagnosticStats(scene.rows)
+        return DiagnosticStats(scene.rows, reangle=scene.reangle > 0)
 
 
 @functools.cache
@@ -75,6 +85,8 @@ def _data_type():
         site_bal: wp.array(dtype=wp.float64)  # (P,) largest site balance error over the pile
         rolled: wp.array2d(dtype=wp.int32)  # (P, rows)
         iters: wp.array2d(dtype=wp.int32)
+        reangled: wp.array2d(dtype=wp.int32)  # (P, rows) where the plan re-angles: sites re-angled
+        passes: wp.array2d(dtype=wp.int32)  # re-angling passes that re-angled any
 
     return DiagnosticsData
 
@@ -83,8 +95,13 @@ class DiagnosticStats:
     """Fraction of sites that roll per row, fixpoint sweep pairs per row, largest residual."""
 
     name = "diagnostics"
+    reangle = False  # a class default: a checkpoint's accumulator pickled without the field reads as off
 
-    def __init__(self, rows: int):
+    def __init__(self, rows: int, reangle: bool = False):
+        if reangle:
+            self.reangle = True
+            self.reangled = np.zeros(rows)
+            self.passes = Moments.zeros(rows)
         self.rolled = np.zeros(rows)
         self.sites = np.zeros(rows)
         self.iters = Moments.zeros(rows)
@@ -100,9 +117,15 @@ class DiagnosticStats:
         self.iters.add(mine["iterations"])
         self.iters_max = np.maximum(self.iters_max, mine["iterations"].max(axis=0))
         self.residual_max = max(self.residual_max, float(out.res_max.max()))
+        if self.reangle:
+            self.reangled += mine["reangled"].sum(axis=0)
+            self.passes.add(mine["reangle_passes"])
 
     def merge(self, other: "DiagnosticStats") -> "DiagnosticStats":
-        m = DiagnosticStats(len(self.rolled))
+        m = DiagnosticStats(len(self.rolled), self.reangle)
+        if self.reangle:
+            m.reangled = self.reangled + other.reangled
+            m.passes = self.passes.merged(other.passes)
         m.rolled = self.rolled + other.rolled
         m.sites = self.sites + other.sites
         m.iters = self.iters.merged(other.iters)
@@ -112,6 +135,23 @@ class DiagnosticStats:
         return m
 
     def variables(self) -> dict[str, Var]:
+        return {**self._variables(), **(self._reangle_variables() if self.reangle else {})}
+
+    def _reangle_variables(self) -> dict[str, Var]:
+        return {
+            "reangled_fraction": Var(
+                ("row",),
+                self.reangled / np.maximum(self.sites, 1),
+                cf_attrs("1", "fraction of sites in row r whose unbroken bond was re-angled (rollover.reangle)"),
+            ),
+            "reangle_passes_mean": Var(
+                ("row",),
+                self.passes.mean(),
+                cf_attrs("1", "mean re-angling passes in row r that re-angled a site (rollover.reangle)"),
+            ),
+        }
+
+    def _variables(self) -> dict[str, Var]:
         return {
             "rolling_fraction": Var(
                 ("row",),

@@ -18,6 +18,7 @@ def solve_pile(
     *,
     weight: float = 1.0,
     rollover: bool = True,
+    reangle: float = 0.0,
     tolerance: float | None = None,
     max_iterations: int = 10_000,
     precision: str = "float64",
@@ -26,6 +27,8 @@ def solve_pile(
     """Solve one pile whose bond angles (radians) are given.
 
     theta1, theta2: arrays of shape (M, K), K odd, the angles of site (r, k) at column k + K // 2.
+    reangle: epsilon of the re-angling of rolled grains (docs/model.md section 3; 0: none), which needs
+    the rollover; then each RowForces also holds the bond angles as solved (theta1, theta2).
     Returns one RowForces per row. Raises SolverError naming the row where a buttress would fall
     outside the K columns, where the fixpoint does not converge, or where a force is not finite.
     """
@@ -42,11 +45,26 @@ def solve_pile(
         raise GranwarpError(f"precision must be 'float64' or 'float32', got {precision!r}")
     if not np.isfinite(weight) or weight <= 0:
         raise GranwarpError(f"weight must be a finite number > 0, got {weight!r}")
+    if not (isinstance(reangle, (int, float)) and np.isfinite(reangle) and 0 <= reangle < 1):
+        raise GranwarpError(f"reangle must be a fraction in [0, 1), got {reangle!r}")
+    if reangle > 0 and not rollover:
+        raise GranwarpError(f"reangle = {reangle!r} needs rollover = True (without the rollover nothing rolls)")
     if tolerance is None:
         tolerance = 1e-12 if precision == "float64" else 1e-5
     plan = Plan(
-        field_mode="array", precision=precision, rollover=rollover, observables={"widths", "diagnostics"}, network=True
+        field_mode="array",
+        precision=precision,
+        rollover=rollover,
+        reangle=reangle > 0,
+        observables={"widths", "diagnostics"},
+        network=True,
     )
-    params = Params(rows=M, weight=float(weight), tolerance=float(tolerance), max_iterations=int(max_iterations))
+    params = Params(
+        rows=M,
+        weight=float(weight),
+        tolerance=float(tolerance),
+        max_iterations=int(max_iterations),
+        reangle=float(reangle),
+    )
     out = run_batch(plan, params, np.array([0]), device=device, capacity=K + 1, angles=(t1, t2))
     return network_rows(out)
