@@ -159,15 +159,20 @@ class Params:
         return default
 
 
-def slots_per_row(geometry: str, rows: int, layer_width: int = 0) -> int:
-    """Slots per row buffer: a pile's rows are about 1.75 (r + 1) wide, centred; a layer's are fixed."""
+def slots_per_row(geometry: str, rows: int, layer_width: int = 0, reangle: float = 0.0) -> int:
+    """Slots per row buffer: a pile's rows are about 1.75 (r + 1) wide, centred; a layer's are fixed. Re-angled
+    rolled grains push more, and a pile's rows grow wider with epsilon (about 2.7 (r + 1) at 0.3, 4 (r + 1) at
+    0.5 on the default angles): its buffer grows as (1 - epsilon)^-1.5, so that a run rarely reruns a batch
+    in a doubled buffer."""
     if geometry == "layer":
         return layer_width
+    if reangle > 0:
+        return int(2 * rows / (1.0 - reangle) ** 1.5) + 32
     return 2 * rows + 32
 
 
 def row_capacity(plan: Plan, params: Params) -> int:
-    return slots_per_row(plan.geometry, params.rows, params.layer_width)
+    return slots_per_row(plan.geometry, params.rows, params.layer_width, params.reangle if plan.reangle else 0.0)
 
 
 def v_scale_for(plan: Plan, params: Params, r: int) -> float:

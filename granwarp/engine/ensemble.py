@@ -136,7 +136,7 @@ PLAIN = Hook()
 
 
 def _width(scene: Scene) -> int:
-    return scene.capacity or slots_per_row(scene.geometry, scene.rows, scene.layer_width)
+    return scene.capacity or slots_per_row(scene.geometry, scene.rows, scene.layer_width, scene.reangle)
 
 
 def _per_pile_bytes(scene: Scene) -> int:
@@ -174,7 +174,7 @@ def memory_needed(scene: Scene, n_workers: int, networks: int = 0) -> dict[str, 
         + scene.rows * 8 * 12
         + width * 8 * 12,
         "observables": sum(o.memory(scene, in_flight, batches, width) for o in REGISTRY if o.enabled(plan)),
-        "networks": networks * scene.rows * width * 6 * 8 * 2,
+        "networks": networks * scene.rows * width * (8 if plan.reangle else 6) * 8 * 2,
         "pile lists": scene.runs * 8 * 4,  # the pile indices and their batches, as int64 arrays
     }
 
@@ -364,7 +364,7 @@ class _Runner:
         gchunk = self.chunk
         if want_net:
             # stream the network in chunks small enough to bound its buffers (~256 MiB)
-            per_row = len(group) * slots_per_row(scene.geometry, scene.rows, scene.layer_width) * 6 * 8
+            per_row = len(group) * slots_per_row(scene.geometry, scene.rows, scene.layer_width, scene.reangle) * 6 * 8
             gchunk = max(1, min(self.chunk or scene.rows, (256 << 20) // per_row))
 
         n = len(group)

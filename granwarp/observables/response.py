@@ -143,7 +143,7 @@ class ResponseObservable(Observable):
         return {"V": data.V.numpy(), "Ax": data.Ax.numpy()}
 
     def accumulator(self, scene):
-        cap0 = slots_per_row(scene.geometry, scene.rows, scene.layer_width)
+        cap0 = slots_per_row(scene.geometry, scene.rows, scene.layer_width, scene.reangle)
         opt = scene.option
         return ResponseStats(
             opt("response.forces"),
