@@ -136,9 +136,13 @@ def test_hand_solved_pile():
     np.testing.assert_allclose(plain.R, [0, 0.5 - 1.5 / math.tan(deg(74)), 0], rtol=0, atol=1e-14)
 
 
+def _plan(rule):
+    return Plan(field_mode="array", rollover_rule=rule, observables={"widths", "diagnostics"}, network=True)
+
+
 def _solve(t1, t2, eps, strategy, block_dim=4):
-    plan = Plan(field_mode="array", reangle=eps > 0, observables={"widths", "diagnostics"}, network=True)
-    params = Params(rows=t1.shape[0], reangle=eps)
+    plan = _plan("reangle" if eps > 0 else "standard")
+    params = Params(rows=t1.shape[0], options=(("rollover.reangle", eps),))
     out = run_batch(
         plan, params, np.array([0]), capacity=t1.shape[1] + 1, angles=(t1, t2), launch=Launch(strategy, block_dim)
     )
@@ -201,10 +205,8 @@ def test_the_rules_code_at_epsilon_zero_changes_no_bit(rng, strategy):
     the plan without the rule (today's code path), which is what a scene at epsilon = 0 runs."""
     t1, t2 = random_angles(rng, 40, 100)
     off, _ = _solve(t1, t2, 0.0, strategy)
-    plan = Plan(field_mode="array", reangle=True, observables={"widths", "diagnostics"}, network=True)
-    out = run_batch(
-        plan, Params(rows=40, reangle=0.0), np.array([0]), capacity=202, angles=(t1, t2), launch=Launch(strategy, 4)
-    )
+    params = Params(rows=40, options=(("rollover.reangle", 0.0),))
+    out = run_batch(_plan("reangle"), params, np.array([0]), capacity=202, angles=(t1, t2), launch=Launch(strategy, 4))
     on = network_rows(out)
     assert out.data["diagnostics"]["reangled"].sum() > 0  # the rule ran: it re-solved rows
     for a, b in zip(off, on):
@@ -216,17 +218,20 @@ def test_a_scene_at_epsilon_zero_is_todays_scene():
     base = 'name = "z"\nrows = 30\nruns = 2\n'
     plain, zero = gw.parse_scene(base), gw.parse_scene(base + "[rollover]\nreangle = 0.0\n")
     assert result_key(plain) == result_key(zero) and "rollover]" not in scene_to_toml(zero)
-    assert not zero.plan().reangle and zero.plan() == plain.plan()
+    assert zero.plan().rollover_rule == "standard" and zero.plan() == plain.plan()
     on = gw.parse_scene(base + "[rollover]\nreangle = 0.25\n")
-    assert on.plan().reangle and on.params().reangle == 0.25 and result_key(on) != result_key(plain)
-    assert gw.parse_scene(scene_to_toml(on)).reangle == 0.25
+    assert on.plan().rollover_rule == "reangle" and result_key(on) != result_key(plain)
+    assert on.params().option("rollover.reangle") == 0.25
+    assert gw.parse_scene(scene_to_toml(on)).component("rollover.reangle") == 0.25
 
 
 def test_reangle_is_sweepable():
     s = gw.parse_scene('name = "sw"\nrows = 20\nruns = 2\n[sweep]\n"rollover.reangle" = [0.0, 0.3]\n')
     from granwarp.engine.ray import sweep_scenes
 
-    assert [sub.reangle for _, sub, _ in sweep_scenes(s)] == [0.0, 0.3]
+    subs = [sub for _, sub, _ in sweep_scenes(s)]
+    assert [sub.component("rollover.reangle") for sub in subs] == [0.0, 0.3]
+    assert [sub.plan().rollover_rule for sub in subs] == ["standard", "reangle"]
 
 
 @pytest.mark.parametrize(
@@ -236,7 +241,10 @@ def test_reangle_is_sweepable():
         ("[rollover]\nreangle = -0.1\n", "rollover.reangle: must be a fraction in [0, 1)"),
         ('[rollover]\nreangle = "a"\n', "rollover.reangle: must be a fraction in [0, 1)"),
         ("[rollover]\nreangle = 0.2\n[effects]\nrollover = false\n", "needs effects.rollover = true"),
-        ('model = "q"\n[rollover]\nreangle = 0.2\n', "needs model = 'vector'"),
+        (
+            'model = "q"\n[rollover]\nreangle = 0.2\n',
+            "rollover.reangle: re-angling rolled grains needs model = 'vector'",
+        ),
         ("[rollover]\nreangl = 0.2\n", "rollover.reangl: unknown key (did you mean 'reangle'?"),
     ],
 )

@@ -27,9 +27,21 @@ class Precision(StrEnum):
 
 
 class FieldMode(StrEnum):
-    HASH = "hash"  # the random field
+    """The registered angle fields of the package (model/; a variant registered from outside has its own name)."""
+
+    INDEPENDENT = "independent"  # independent uniform angles (SPEC section 2)
     CONSTANT = "constant"  # the perfect lattice
     ARRAY = "array"  # angles given by the caller
+    DISPLACED = "displaced"  # angles from randomly displaced grains
+
+
+class ContactMode(StrEnum):
+    HORIZONTAL = "horizontal"  # the horizontal link of SPEC section 3
+
+
+class RolloverMode(StrEnum):
+    STANDARD = "standard"  # the rollover rule of SPEC section 3
+    REANGLE = "reangle"  # rolled grains' unbroken bonds turn towards the vertical (model/reangle.py)
 
 
 class TopLoad(StrEnum):
@@ -84,9 +96,11 @@ class Plan:
     model: str = "vector"  # "vector" (Narayan's model) | "q" (the scalar q-model)
     geometry: str = "pile"  # "pile" (open rows that grow buttresses) | "layer" (periodic strip)
     precision: str = "float64"  # "float64" | "float32"
-    field_mode: str = "hash"  # "hash" (random field), "constant" (perfect lattice), "array" (given angles)
+    # the model's components (model/): a registered angle field, contact law and rollover rule by name
+    field_mode: str = FieldMode.INDEPENDENT
+    contact: str = ContactMode.HORIZONTAL
+    rollover_rule: str = RolloverMode.STANDARD
     rollover: bool = True  # the rollover fixpoint; off: linear model, bonds may pull
-    reangle: bool = False  # rolled grains' unbroken bonds turn towards the vertical (Params.reangle)
     weight: bool = True  # grains weigh W
     top_load: str = "none"  # layer only: "none" | "uniform" | "point"
     network: bool = False  # every row's forces, for small piles and for solve_pile
@@ -99,7 +113,6 @@ class Plan:
             "model": ModelKind,
             "geometry": Geometry,
             "precision": Precision,
-            "field_mode": FieldMode,
             "top_load": TopLoad,
         }
         for name, enum in enums.items():
@@ -107,13 +120,20 @@ class Plan:
             if value not in set(enum):
                 raise ValueError(f"Plan.{name} must be one of {tuple(e.value for e in enum)}, got {value!r}")
             object.__setattr__(self, name, enum(value))
+        # a component's name: the package's own as its enum member, one registered from outside as given
+        # (model.parts_of checks that it is registered and that the model takes it)
+        for name, enum in {"field_mode": FieldMode, "contact": ContactMode, "rollover_rule": RolloverMode}.items():
+            value = getattr(self, name)
+            if not isinstance(value, str) or not value:
+                raise ValueError(f"Plan.{name} must be a registered component's name, got {value!r}")
+            object.__setattr__(self, name, enum(value) if value in set(enum) else str(value))
         object.__setattr__(self, "observables", frozenset(self.observables))
-        if self.top_load != "none" and self.geometry != "layer":
+        if self.top_load != TopLoad.NONE and self.geometry != Geometry.LAYER:
             raise ValueError("a top load needs the layer geometry")
-        if self.model == "q" and (self.rollover or self.field_mode == "array"):
-            raise ValueError("the q-model has no rollover and no angle field")
-        if self.reangle and not (self.rollover and self.model == "vector"):
-            raise ValueError("re-angling rolled grains needs the vector model with the rollover")
+        if self.model == ModelKind.Q and self.rollover:
+            raise ValueError("the q-model has no rollover")
+        if self.rollover_rule != RolloverMode.STANDARD and not self.rollover:
+            raise ValueError(f"the rollover rule {str(self.rollover_rule)!r} needs the rollover (Plan.rollover)")
 
     def has(self, flag: str) -> bool:
         return flag in self.observables
@@ -143,7 +163,6 @@ class Params:
     weight: float = 1.0
     tolerance: float = 1e-12
     max_iterations: int = 10_000
-    reangle: float = 0.0  # epsilon of the re-angling of rolled grains (used where Plan.reangle)
     layer_width: int = 0  # sites per row of a layer
     top_load: float = 0.0  # force on each top site (uniform) or on one (point)
     top_load_site: int = 0
@@ -159,20 +178,19 @@ class Params:
         return default
 
 
-def slots_per_row(geometry: str, rows: int, layer_width: int = 0, reangle: float = 0.0) -> int:
-    """Slots per row buffer: a pile's rows are about 1.75 (r + 1) wide, centred; a layer's are fixed. Re-angled
-    rolled grains push more, and a pile's rows grow wider with epsilon (about 2.7 (r + 1) at 0.3, 4 (r + 1) at
-    0.5 on the default angles): its buffer grows as (1 - epsilon)^-1.5, so that a run rarely reruns a batch
-    in a doubled buffer."""
+def slots_per_row(geometry: str, rows: int, layer_width: int = 0, widening: float = 1.0) -> int:
+    """Slots per row buffer: a pile's rows are about 1.75 (r + 1) wide, centred; a layer's are fixed. A
+    rollover rule under which rows grow wider asks for `widening` times the pile's buffer
+    (RolloverRule.widening), so that a run rarely reruns a batch in a doubled buffer."""
     if geometry == "layer":
         return layer_width
-    if reangle > 0:
-        return int(2 * rows / (1.0 - reangle) ** 1.5) + 32
+    if widening != 1.0:
+        return int(2 * rows * widening) + 32
     return 2 * rows + 32
 
 
-def row_capacity(plan: Plan, params: Params) -> int:
-    return slots_per_row(plan.geometry, params.rows, params.layer_width, params.reangle if plan.reangle else 0.0)
+def row_capacity(plan: Plan, params: Params, widening: float = 1.0) -> int:
+    return slots_per_row(plan.geometry, params.rows, params.layer_width, widening)
 
 
 def v_scale_for(plan: Plan, params: Params, r: int) -> float:

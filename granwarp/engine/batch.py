@@ -33,6 +33,7 @@ from ..core.runtime import init_warp
 from ..kernels.buffers import buffer_types, dtype_of
 from ..kernels.row_step import init_kernel
 from ..kernels.strategies import strategy as strategy_of
+from ..model import parts_of
 from ..observables import REGISTRY
 
 
@@ -174,7 +175,8 @@ def run_batch(
     rows only), so a recording can stream while the run goes on."""
     init_warp()
     auto = capacity is None
-    cap = capacity or row_capacity(plan, params)
+    rule = parts_of(plan).rollover
+    cap = capacity or row_capacity(plan, params, rule.widening(lambda key: rule.option(params, key)))
     # a rerun (the buffers grew) repeats rows: report only rows beyond the furthest reached, so that
     # progress never counts a row twice (nor passes 100%)
     reached = 0
@@ -216,7 +218,8 @@ def _state(bt, setup: BatchSetup, strat):
     st.hi, st.lo, st.R, st.L = (empty((P, cap), T) for _ in range(4))
     trig = strat.caches_trig
     # re-angling starts from the angles, so a strategy that keeps cos and sin keeps them too
-    st.t1, st.t2 = (empty((P, cap), T, not trig or plan.reangle) for _ in range(2))
+    reangles = parts_of(plan).rollover.reangles
+    st.t1, st.t2 = (empty((P, cap), T, not trig or reangles) for _ in range(2))
     st.c1, st.s1, st.c2, st.s2 = (empty((P, cap), T, trig) for _ in range(4))
     # the row's bond forces, for a strategy that gathers them and for observables that read them after the
     # site pass
@@ -225,7 +228,8 @@ def _state(bt, setup: BatchSetup, strat):
     st.s0, st.n = empty(P, wp.int32), empty(P, wp.int32)
     st.err_code, st.err_row = empty(P, wp.int32), empty(P, wp.int32)
     st.err_value, st.res_max = empty(P, wp.float64), empty(P, wp.float64)
-    st.ra, st.ra_count = empty((P, cap), wp.int32, plan.reangle), empty((P, 2), wp.int32, plan.reangle)
+    if reangles:
+        st.ra, st.ra_count = empty((P, cap), wp.int32), empty((P, 2), wp.int32)
     return st
 
 
@@ -234,19 +238,15 @@ def _model(bt, setup: BatchSetup, pile_ids, angles, depth_slot):
     m = bt.Model()
     m.n_rows, m.cap = setup.M, cap
     m.seed = wp.uint32(params.seed & 0xFFFFFFFF)
-    m.theta_min, m.theta_span = wp.float64(params.theta_min), wp.float64(params.theta_max - params.theta_min)
     m.weight, m.tol, m.max_iter = T(params.weight), T(params.tolerance), int(params.max_iterations)
     m.layer_width, m.top_load, m.top_site = params.layer_width, T(params.top_load), params.top_load_site
     m.pile_ids = wp.array(np.asarray(pile_ids, dtype=np.int32), dtype=wp.int32, device=device)
-    if setup.plan.field_mode == "array":
-        m.field1 = wp.array(np.ascontiguousarray(angles[0], dtype=np.float64), dtype=wp.float64, device=device)
-        m.field2 = wp.array(np.ascontiguousarray(angles[1], dtype=np.float64), dtype=wp.float64, device=device)
-        m.field_half = angles[0].shape[1] // 2
-    else:
-        m.field1 = m.field2 = setup.empty((1, 1), wp.float64)
-        m.field_half = 0
+    # each model component's own struct, set from the batch's parameters (the array field: the given angles)
+    for c in parts_of(setup.plan):
+        t = c.data_type(T)
+        if t is not None:
+            setattr(m, str(c.kind), c.fill(t(), params, angles, device, setup.empty))
     m.depth_slot = wp.array(depth_slot, dtype=wp.int32, device=device)
-    m.reangle = T(params.reangle if setup.plan.reangle else 0.0)
     return m
 
 
@@ -284,7 +284,7 @@ def _run_batch(
     setup, depth_slot = _setup(plan, params, pile_ids, device, cap, force_scale)
     P, M, T, empty = setup.P, setup.M, setup.T, setup.empty
     strat = strategy_of(launch)
-    bt = buffer_types(T, REGISTRY)
+    bt = buffer_types(T, REGISTRY, parts_of(plan))
     st = _state(bt, setup, strat)
     m = _model(bt, setup, pile_ids, angles, depth_slot)
     out_b = bt.Outputs()
@@ -297,7 +297,9 @@ def _run_batch(
     net = bt.Network()
     net.s0 = empty((P, step), wp.int32, plan.network)
     net.V, net.Ax, net.f1, net.f2, net.R, net.L = (empty((P, step, cap), T, plan.network) for _ in range(6))
-    net.t1, net.t2 = (empty((P, step, cap), T, plan.network and plan.reangle) for _ in range(2))
+    reangles = parts_of(plan).rollover.reangles
+    if reangles:
+        net.t1, net.t2 = (empty((P, step, cap), T, plan.network) for _ in range(2))
 
     wp.launch(init_kernel(plan, REGISTRY, strat.caches_trig), dim=P, device=device, inputs=[m, st])
     plain, full = row_plans(plan)
@@ -313,7 +315,7 @@ def _run_batch(
             on_rows(r1 - r0)
         if plan.network:
             _check_errors(st, pile_ids, params, cap)
-            part = _network_rows(net, r1 - r0, plan.reangle)
+            part = _network_rows(net, r1 - r0, reangles)
             if on_network_rows is not None:
                 view = _output(plan, pile_ids, cap, st, out_b.widths.numpy()[:, r0:r1])
                 view.network = part

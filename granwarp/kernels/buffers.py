@@ -1,17 +1,22 @@
 """The arrays a batch of piles runs on, grouped as Warp structs (mujoco_warp's Model / Data split).
 
-`buffer_types(T, observables)` returns, for the kernels' float type T and the registry of observables:
+`buffer_types(T, observables, parts)` returns, for the kernels' float type T, the registry of observables
+and the plan's model components (model.parts_of):
 
-- Model: what a launch reads and never writes (the batch's pile indices, the angle law and seed, the
-  tolerances, the given angle field, the measured depths);
+- Model: what a launch reads and never writes (the batch's pile indices, the seed, the tolerances, the
+  measured depths, and one field per model component with a device part: `Model.field`, the angle
+  field's own struct of parameters);
 - State: a pile's row buffers, carried between row-chunk launches (loads of this row and the next in
   two halves, the angles, the bonds' x capacities, the pushes, the bond forces of the row, the row's
   span, the error slot);
 - Outputs: each row's width, and one field per registered observable with a device part
   (`Outputs.<name>`, the observable's own struct of parameters and outputs; the caller passes the registry,
   so the device layer never imports the observables above it);
-- Network: the full force network of the rows of one launch (only when a plan keeps it), with the
-  bond angles where a plan re-angles rolled grains.
+- Network: the full force network of the rows of one launch (only when a plan keeps it).
+
+Where the plan's rollover rule re-angles rolled grains (model/reangle.py), State also holds each site's
+mark (re-angled in its row, `ra`) and the row's count of re-angled sites and passes (`ra_count`), and
+Network the bond angles as solved (t1, t2).
 
 Both strategies (thread.py, block.py) take (r_begin, r_end, Model, State, Outputs, Network),
 so a buffer is added in one place. Arrays a plan does not use are (1, ...) placeholders, never read:
@@ -31,6 +36,22 @@ def dtype_of(plan):
     return _DTYPES[plan.precision]
 
 
+def _struct(name: str, T, fields: dict, parts: tuple):
+    tag = "_".join([T.__name__, *(str(c.name) for c in parts)])
+    return wp.struct(
+        type(name, (), {"__annotations__": fields, "__module__": __name__, "__qualname__": f"{name}_{tag}"})
+    )
+
+
+def _with_fields(cls, on: bool, **fields):
+    """cls with these fields added at its end where on (and a name of its own, so that Warp never takes it
+    for the plain struct), else cls as it is."""
+    if on:
+        cls.__annotations__ = {**cls.__annotations__, **fields}
+        cls.__qualname__ = f"{cls.__qualname__}_reangle"
+    return cls
+
+
 class BufferTypes(NamedTuple):
     Model: type
     State: type
@@ -41,28 +62,31 @@ class BufferTypes(NamedTuple):
 
 
 @functools.cache
-def buffer_types(T, observables: tuple) -> BufferTypes:
-    @wp.struct
-    class Model:
-        n_rows: int
-        cap: int  # slots per row buffer
-        seed: wp.uint32
-        theta_min: wp.float64
-        theta_span: wp.float64
-        weight: T
-        tol: T
-        max_iter: int
-        layer_width: int
-        top_load: T
-        top_site: int
-        pile_ids: wp.array(dtype=wp.int32)
-        field1: wp.array2d(dtype=wp.float64)  # a given angle field (field mode "array")
-        field2: wp.array2d(dtype=wp.float64)
-        field_half: int
-        depth_slot: wp.array(dtype=wp.int32)  # row -> index of its measured depth, or -1
-        reangle: T  # epsilon of the re-angling of rolled grains (read only where Plan.reangle)
+def buffer_types(T, observables: tuple, parts: tuple) -> BufferTypes:
+    # what every plan's Model has, then each model component's own struct (Model.field, ...; model/),
+    # as the observables have theirs in Outputs
+    model_fields = {
+        "n_rows": int,
+        "cap": int,  # slots per row buffer
+        "seed": wp.uint32,
+        "weight": T,
+        "tol": T,
+        "max_iter": int,
+        "layer_width": int,
+        "top_load": T,
+        "top_site": int,
+        "pile_ids": wp.array(dtype=wp.int32),
+        "depth_slot": wp.array(dtype=wp.int32),  # row -> index of its measured depth, or -1
+    }
+    for c in parts:
+        t = c.data_type(T)
+        if t is not None:
+            model_fields[str(c.kind)] = t
+    Model = _struct("Model", T, model_fields, parts)
+    # a rollover rule that re-angles rolled grains (model/reangle.py) adds its row state and the network's
+    # angles; every other plan's structs are today's
+    reangles = parts.rollover.reangles
 
-    @wp.struct
     class State:
         V: wp.array2d(dtype=T)  # (P, 2 cap): this row's loads and the next row's
         Ax: wp.array2d(dtype=T)
@@ -84,23 +108,18 @@ def buffer_types(T, observables: tuple) -> BufferTypes:
         err_row: wp.array(dtype=wp.int32)
         err_value: wp.array(dtype=wp.float64)
         res_max: wp.array(dtype=wp.float64)
-        ra: wp.array2d(dtype=wp.int32)  # (P, cap) where Plan.reangle: 1 for a site re-angled in its row
-        ra_count: wp.array2d(dtype=wp.int32)  # (P, 2) where Plan.reangle: the row's re-angled sites, passes
         counts: wp.array2d(dtype=wp.int64)  # benchmark-only event counters (block.COUNTERS); unset
         # (null) in a run, touched only by a kernel built to count
+
+    State = wp.struct(_with_fields(State, reangles, ra=wp.array2d(dtype=wp.int32), ra_count=wp.array2d(dtype=wp.int32)))
 
     fields = {"widths": wp.array2d(dtype=wp.int32)}  # (P, rows): always, the pile's shape and the sites solved
     for o in observables:
         t = o.data_type(T)
         if t is not None:
             fields[o.name] = t
-    Outputs = wp.struct(
-        type(
-            "Outputs", (), {"__annotations__": fields, "__module__": __name__, "__qualname__": f"Outputs_{T.__name__}"}
-        )
-    )
+    Outputs = _struct("Outputs", T, fields, ())
 
-    @wp.struct
     class Network:
         s0: wp.array2d(dtype=wp.int32)  # (P, rows of the launch)
         V: wp.array3d(dtype=T)  # (P, rows of the launch, cap)
@@ -109,8 +128,8 @@ def buffer_types(T, observables: tuple) -> BufferTypes:
         f2: wp.array3d(dtype=T)
         R: wp.array3d(dtype=T)
         L: wp.array3d(dtype=T)
-        t1: wp.array3d(dtype=T)  # the bond angles as solved (only where Plan.reangle changes them)
-        t2: wp.array3d(dtype=T)
+
+    Network = wp.struct(_with_fields(Network, reangles, t1=wp.array3d(dtype=T), t2=wp.array3d(dtype=T)))
 
     @wp.func
     def store_network(net: Network, p: int, i: int, j: int, V: T, Ax: T, f1: T, f2: T, R: T, L: T):
@@ -121,9 +140,12 @@ def buffer_types(T, observables: tuple) -> BufferTypes:
         net.R[p, i, j] = R
         net.L[p, i, j] = L
 
-    @wp.func
-    def store_network_angles(net: Network, p: int, i: int, j: int, t1: T, t2: T):
-        net.t1[p, i, j] = t1
-        net.t2[p, i, j] = t2
+    store_network_angles = None
+    if reangles:
+
+        @wp.func
+        def store_network_angles(net: Network, p: int, i: int, j: int, t1: T, t2: T):
+            net.t1[p, i, j] = t1
+            net.t2[p, i, j] = t2
 
     return BufferTypes(Model, State, Outputs, Network, store_network, store_network_angles)

@@ -1,8 +1,8 @@
 """The rollover fixpoint of a row with its buttresses (SPEC section 3), written once for both strategies.
 
 Until the row is solved: take the SPEC residual of the row; if it is within tolerance, an open end that
-still pushes outward above tolerance gets a buttress site and the row is solved again; where the plan
-re-angles rolled grains (Plan.reangle, docs/model.md), a row that needs no buttress has every rolling site
+still pushes outward above tolerance gets a buttress site and the row is solved again; where the plan's
+rollover rule re-angles rolled grains (model/reangle.py, docs/model.md), a row that needs no buttress has every rolling site
 not yet re-angled re-angled, and is solved again if any was; otherwise sweep.
 `make_fixpoint(P, residual, sweep, barrier, step, lane_sum)` builds the loop from a strategy's mapping (P:
 row_step.row_phases); lane 0 of a pile writes its shared values (errors, a buttress site):
@@ -91,7 +91,7 @@ def make_fixpoint(P, residual, sweep, barrier, step, lane_sum):
                         barrier()
                 if wp.static(reangle):
                     if status == 1:
-                        count, rloc, rchk = P.reangle_sites(p, s0, n, cur, lane, step, tolv, m.reangle, st)
+                        count, rloc, rchk = P.reangle_sites(p, s0, n, cur, lane, step, tolv, m, st)
                         count = lane_sum(count)
                         if count > 0:
                             n_re = n_re + count

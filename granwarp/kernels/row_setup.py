@@ -1,18 +1,20 @@
 """A row's sites around the fixpoint: their setup, the buttresses grown at the ends, the settled loads.
 
-`row_setup(T, periodic, field_mode, rollover, observables, cache_trig, reangle)` returns (a RowSetup, by name) the functions
-both strategies call:
+`row_setup(T, periodic, parts, rollover, observables, cache_trig)` returns (a RowSetup, by name) the functions
+both strategies call (parts: the plan's model components, model.parts_of):
 
 - setup_site: a site's bond angles and the x capacities of its bonds (hi: what its right bond can
-  take from the right, lo: its left bond from the left), pushes zeroed; returns (hi, lo);
+  take from the right, lo: its left bond from the left: the rollover rule's `capacity`), pushes zeroed;
+  returns (hi, lo);
 - outward_site: after a converged fixpoint, whether an end of the row still pushes outward above
   tolerance, and if so the slot and angles of the new end site (or the error that stops the pile);
 - add_site: writes that site, loaded by its own weight only;
 - settled_loads: after the fixpoint, a site's V, the net horizontal load its bonds carry (what it
   received, less the pushes it gives), and its pushes R, L;
-- reangle_site (reangle only): after a converged fixpoint, a site that rolls and has not been re-angled in
-  its row gets its unbroken bond's new angle (site.reangled) and capacity; returns whether it did, and
-  that site's residual and finiteness term with its new capacity (its pushes are unchanged);
+- reangle_site (a rollover rule that re-angles only, model/reangle.py): after a converged fixpoint, a site
+  that rolls and has not been re-angled in its row gets its unbroken bond's new angle (the rule's
+  `reangled`) and capacity; returns whether it did, and that site's residual and finiteness term with its
+  new capacity (its pushes are unchanged);
 - bond_trig: cos and sin of a site's two bond angles (bond1_trig, bond2_trig: of one). With cache_trig, setup_site stores them and
   bond_trig loads them (the thread strategy: the CPU saves four sines and cosines a site); without,
   setup_site stores the angles and bond_trig takes cos and sin again (the block strategy's default: two
@@ -28,7 +30,6 @@ from ..core.plan import ERR_CAPACITY, ERR_FIELD
 from .buffers import buffer_types
 from .lattice import lattice_funcs
 from .row_solver import make_row_solver
-from .site import push_residual, reangled
 
 
 class RowSetup(NamedTuple):
@@ -43,15 +44,17 @@ class RowSetup(NamedTuple):
 
 
 @functools.cache
-def row_setup(
-    T, periodic: bool, field_mode: str, rollover: bool, observables: tuple, cache_trig: bool, reangle: bool = False
-):
+def row_setup(T, periodic: bool, parts: tuple, rollover: bool, observables: tuple, cache_trig: bool):
     zero = T(0.0)
-    lat = lattice_funcs(periodic, field_mode)
-    slot_k, draw_angles = lat.slot_k, lat.draw_angles
-    bt = buffer_types(T, observables)
+    slot_k = lattice_funcs(periodic).slot_k
+    draw_angles = parts.field.funcs(T, periodic).draw_angles
+    rule = parts.rollover.funcs(T, periodic)
+    capacity = rule.capacity
+    reangle = parts.rollover.reangles
+    push_residual = parts.contact.funcs(T, periodic).push_residual
+    bt = buffer_types(T, observables, parts)
     Model, State = bt.Model, bt.State
-    solver = make_row_solver(T, periodic)
+    solver = make_row_solver(T, periodic, parts.contact)
 
     @wp.func
     def setup_site(p: int, s: int, V: T, a1: wp.float64, a2: wp.float64, st: State):
@@ -75,14 +78,14 @@ def row_setup(
             st.c2[p, s] = c2
             st.s2[p, s] = s2
             if wp.static(rollover):
-                hi = V * c2 / s2
-                lo = V * c1 / s1
+                hi = capacity(V, c2, s2)
+                lo = capacity(V, c1, s1)
         else:
             st.t1[p, s] = x1
             st.t2[p, s] = x2
             if wp.static(rollover):
-                hi = V * wp.cos(x2) / wp.sin(x2)
-                lo = V * wp.cos(x1) / wp.sin(x1)
+                hi = capacity(V, wp.cos(x2), wp.sin(x2))
+                lo = capacity(V, wp.cos(x1), wp.sin(x1))
         if wp.static(rollover):
             st.hi[p, s] = hi
             st.lo[p, s] = lo
@@ -109,9 +112,7 @@ def row_setup(
                 code = ERR_CAPACITY
             else:
                 good = int(0)
-                a1, a2, good = draw_angles(
-                    pid, r, slot_k(sb, par, m.cap), m.seed, m.theta_min, m.theta_span, m.field1, m.field2, m.field_half
-                )
+                a1, a2, good = draw_angles(m.field, m.seed, pid, r, slot_k(sb, par, m.cap))
                 if good == 0:
                     code = ERR_FIELD
         return code, grow, sb, a1, a2
@@ -157,40 +158,43 @@ def row_setup(
         x2 = st.t2[p, s]
         return wp.cos(x2), wp.sin(x2)
 
-    @wp.func
-    def reangle_site(p: int, j: int, s0: int, n: int, cur: int, tolv: T, eps: T, st: State):
-        s = s0 + j
-        did = int(0)
-        loc = zero
-        chk = zero
-        if st.ra[p, s] == 0:
-            V = st.V[p, cur + s]
-            if st.R[p, s] > tolv:
-                # rolls right: it rests on its right-down bond
-                x = reangled(st.t2[p, s], eps)
-                c = wp.cos(x)
-                sn = wp.sin(x)
-                st.t2[p, s] = x
-                if wp.static(cache_trig):
-                    st.c2[p, s] = c
-                    st.s2[p, s] = sn
-                st.hi[p, s] = V * c / sn
-                did = 1
-            elif st.L[p, s] > tolv:
-                x = reangled(st.t1[p, s], eps)
-                c = wp.cos(x)
-                sn = wp.sin(x)
-                st.t1[p, s] = x
-                if wp.static(cache_trig):
-                    st.c1[p, s] = c
-                    st.s1[p, s] = sn
-                st.lo[p, s] = V * c / sn
-                did = 1
-        if did != 0:
-            st.ra[p, s] = 1
-            g = solver.received_x(p, j, s0, n, cur, st.Ax, st.R, st.L)
-            loc = push_residual(st.R[p, s], st.L[p, s], g, st.hi[p, s], st.lo[p, s])
-            chk = g + st.hi[p, s] + st.lo[p, s]
-        return did, loc, chk
+    reangle_site = None
+    if reangle:
+
+        @wp.func
+        def reangle_site(p: int, j: int, s0: int, n: int, cur: int, tolv: T, m: Model, st: State):
+            s = s0 + j
+            did = int(0)
+            loc = zero
+            chk = zero
+            if st.ra[p, s] == 0:
+                V = st.V[p, cur + s]
+                if st.R[p, s] > tolv:
+                    # rolls right: it rests on its right-down bond
+                    x = rule.reangled(m.rollover, st.t2[p, s])
+                    c = wp.cos(x)
+                    sn = wp.sin(x)
+                    st.t2[p, s] = x
+                    if wp.static(cache_trig):
+                        st.c2[p, s] = c
+                        st.s2[p, s] = sn
+                    st.hi[p, s] = capacity(V, c, sn)
+                    did = 1
+                elif st.L[p, s] > tolv:
+                    x = rule.reangled(m.rollover, st.t1[p, s])
+                    c = wp.cos(x)
+                    sn = wp.sin(x)
+                    st.t1[p, s] = x
+                    if wp.static(cache_trig):
+                        st.c1[p, s] = c
+                        st.s1[p, s] = sn
+                    st.lo[p, s] = capacity(V, c, sn)
+                    did = 1
+            if did != 0:
+                st.ra[p, s] = 1
+                g = solver.received_x(p, j, s0, n, cur, st.Ax, st.R, st.L)
+                loc = push_residual(st.R[p, s], st.L[p, s], g, st.hi[p, s], st.lo[p, s])
+                chk = g + st.hi[p, s] + st.lo[p, s]
+            return did, loc, chk
 
     return RowSetup(setup_site, outward_site, add_site, settled_loads, bond_trig, bond1_trig, bond2_trig, reangle_site)

@@ -13,6 +13,7 @@ from types import SimpleNamespace
 import numpy as np
 import warp as wp
 
+from ..model import ComponentKind, parts_of
 from ..stats.moments import Moments
 from ..stats.variables import Var, cf_attrs
 from .base import Observable
@@ -33,7 +34,7 @@ class DiagnosticsObservable(Observable):
 
     def hooks(self, T, plan, at):
         rollover = plan.rollover
-        reangle = plan.reangle
+        reangle = parts_of(plan).rollover.reangles
 
         @wp.func
         def site(c: at.SiteCtx, m: at.Model, st: at.State, out: at.Outputs, sums: at.vecS, maxs: at.vecM):
@@ -64,18 +65,19 @@ class DiagnosticsObservable(Observable):
         d.site_bal = b.empty(b.P, wp.float64, used)
         d.rolled = b.empty((b.P, b.M), wp.int32, used)
         d.iters = b.empty((b.P, b.M), wp.int32, used)
-        d.reangled = b.empty((b.P, b.M), wp.int32, used and b.plan.reangle)
-        d.passes = b.empty((b.P, b.M), wp.int32, used and b.plan.reangle)
+        on = used and parts_of(b.plan).rollover.reangles
+        d.reangled = b.empty((b.P, b.M), wp.int32, on)
+        d.passes = b.empty((b.P, b.M), wp.int32, on)
         return d
 
     def read(self, data, b):
         out = {"site_balance": data.site_bal.numpy(), "rolled": data.rolled.numpy(), "iterations": data.iters.numpy()}
-        if b.plan.reangle:
+        if parts_of(b.plan).rollover.reangles:
             out.update(reangled=data.reangled.numpy(), reangle_passes=data.passes.numpy())
         return out
 
     def accumulator(self, scene):
-        return DiagnosticStats(scene.rows, reangle=scene.reangle > 0)
+        return DiagnosticStats(scene.rows, reangle=scene.chosen()[ComponentKind.ROLLOVER].reangles)
 
 
 @functools.cache

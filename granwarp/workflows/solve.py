@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.errors import GranwarpError
-from ..core.plan import Params, Plan
+from ..core.plan import FieldMode, Params, Plan, RolloverMode
 from ..engine.batch import run_batch
 from ..engine.networks import RowForces, network_rows
+from ..model.reangle import REANGLE
 
 __all__ = ["RowForces", "network_rows", "solve_pile"]
 
@@ -45,17 +46,22 @@ def solve_pile(
         raise GranwarpError(f"precision must be 'float64' or 'float32', got {precision!r}")
     if not np.isfinite(weight) or weight <= 0:
         raise GranwarpError(f"weight must be a finite number > 0, got {weight!r}")
-    if not (isinstance(reangle, (int, float)) and np.isfinite(reangle) and 0 <= reangle < 1):
+    if not (
+        isinstance(reangle, (int, float))
+        and not isinstance(reangle, bool)
+        and np.isfinite(reangle)
+        and 0 <= reangle < 1
+    ):
         raise GranwarpError(f"reangle must be a fraction in [0, 1), got {reangle!r}")
     if reangle > 0 and not rollover:
         raise GranwarpError(f"reangle = {reangle!r} needs rollover = True (without the rollover nothing rolls)")
     if tolerance is None:
         tolerance = 1e-12 if precision == "float64" else 1e-5
     plan = Plan(
-        field_mode="array",
+        field_mode=FieldMode.ARRAY,
         precision=precision,
         rollover=rollover,
-        reangle=reangle > 0,
+        rollover_rule=RolloverMode.REANGLE if reangle > 0 else RolloverMode.STANDARD,
         observables={"widths", "diagnostics"},
         network=True,
     )
@@ -64,7 +70,7 @@ def solve_pile(
         weight=float(weight),
         tolerance=float(tolerance),
         max_iterations=int(max_iterations),
-        reangle=float(reangle),
+        options=((REANGLE, float(reangle)),) if reangle > 0 else (),
     )
     out = run_batch(plan, params, np.array([0]), device=device, capacity=K + 1, angles=(t1, t2))
     return network_rows(out)
