@@ -24,7 +24,7 @@ import sys
 import tokenize
 from pathlib import Path
 
-from granwarp.scene import _OWNER, _SECTIONS
+from granwarp.scene import _OWNER, _sections
 
 ROOT = Path(__file__).resolve().parents[1]
 TREES = ("granwarp", "cli", "tests", "benchmarks")
@@ -41,6 +41,7 @@ FORMER = {
     "thread_strategy",
     "block_strategy",
 }
+_SECTIONS = _sections()  # with the registered model components' keys ([rollover] reangle, ...)
 SCENE_KEYS = {
     **{k: set(v or ()) for k, v in _SECTIONS.items()},
     "observables": _SECTIONS["observables"] | {k for k in _OWNER if "." not in k},

@@ -201,7 +201,7 @@ def test_block_strategy_on_a_layer():
 
 @pytest.mark.parametrize("strategy", ["thread", "block"])
 def test_the_rules_code_at_epsilon_zero_changes_no_bit(rng, strategy):
-    """The rule built in (Plan.reangle) but run at epsilon = 0 turns no angle: every pile is bitwise the one of
+    """The rule built in (Plan.rollover_rule = "reangle") but run at epsilon = 0 turns no angle: every pile is bitwise the one of
     the plan without the rule (today's code path), which is what a scene at epsilon = 0 runs."""
     t1, t2 = random_angles(rng, 40, 100)
     off, _ = _solve(t1, t2, 0.0, strategy)

@@ -4,7 +4,8 @@ the largest site force-balance error.
 Device: each site adds 1 to the row's roll count where it pushes above tolerance and offers its
 balance error (its bonds against its load, in the kernel's precision, relative to the row's largest
 V) to the row's maximum; the row's end writes both and the sweep pairs, and where the plan re-angles
-rolled grains, the row's re-angled sites and re-angling passes (what the fixpoint counted, State.ra_count).
+rolled grains, the row's re-angled sites and re-angling passes (what the fixpoint counted in the State's
+ra_count, kernels/buffers.py).
 """
 
 import functools
