@@ -17,6 +17,9 @@ strategy's own:
   each lane's backward run measured on the sites it left final and of the one site at the left end of its
   run (read after the barrier); for a row's first, of what each lane measured at setup (every push is
   zero then); after a buttress, the last residual with the two end sites'; never a pass over the row;
+- where the plan's rollover rule re-angles rolled grains, the lanes take the solved row's sites in turn
+  (start lane, step block_dim) and a block sum of the sites they re-angled, the barrier before the next
+  sweep, says whether the row is solved again;
 - setup stores the angles, not their cos and sin (two arrays fewer cost a CUDA kernel fewer registers);
 - the next row's loads are gathered from each site's two ancestors (no write conflicts).
 

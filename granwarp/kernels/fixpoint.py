@@ -2,8 +2,8 @@
 
 Until the row is solved: take the SPEC residual of the row; if it is within tolerance, an open end that
 still pushes outward above tolerance gets a buttress site and the row is solved again; where the plan's
-rollover rule re-angles rolled grains (model/reangle.py, docs/model.md), a row that needs no buttress has every rolling site
-not yet re-angled re-angled, and is solved again if any was; otherwise sweep.
+rollover rule re-angles rolled grains (model/reangle.py, docs/model.md), a row that needs no buttress has
+every rolling site not yet re-angled re-angled, and is solved again if any was; otherwise sweep.
 `make_fixpoint(P, residual, sweep, barrier, step, lane_sum)` builds the loop from a strategy's mapping (P:
 row_step.row_phases); lane 0 of a pile writes its shared values (errors, a buttress site):
 
