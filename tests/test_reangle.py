@@ -203,10 +203,10 @@ def test_block_strategy_on_a_layer():
 def test_the_rules_code_at_epsilon_zero_changes_no_bit(rng, strategy):
     """The rule built in (Plan.rollover_rule = "reangle") but run at epsilon = 0 turns no angle: every pile is bitwise the one of
     the plan without the rule (today's code path), which is what a scene at epsilon = 0 runs."""
-    t1, t2 = random_angles(rng, 40, 100)
+    t1, t2 = random_angles(rng, 30, 400, 0.25, 1.35)  # wide: many rolling sites, with angles on both sides of pi/4
     off, _ = _solve(t1, t2, 0.0, strategy)
-    params = Params(rows=40, options=(("rollover.reangle", 0.0),))
-    out = run_batch(_plan("reangle"), params, np.array([0]), capacity=202, angles=(t1, t2), launch=Launch(strategy, 4))
+    params = Params(rows=30, options=(("rollover.reangle", 0.0),))
+    out = run_batch(_plan("reangle"), params, np.array([0]), capacity=802, angles=(t1, t2), launch=Launch(strategy, 4))
     on = network_rows(out)
     assert out.data["diagnostics"]["reangled"].sum() > 0  # the rule ran: it re-solved rows
     for a, b in zip(off, on):
