@@ -34,6 +34,10 @@ Schema (defaults in brackets):
     rollover = true                   # the rollover fixpoint; false: linear model, bonds may pull
     disorder = true                   # random angles; default: min_deg < max_deg
 
+    [rollover]                        # the rollover rule's variants (model/; docs/model.md section 3)
+    reangle = 0.0                     # epsilon in [0, 1): a rolled grain's unbroken bond turns towards the
+                                      # vertical by this fraction of what is left to it [0: it keeps its angle]
+
     [observables]                     # each registered observable's keys (observables/, Observable.scene_keys:
                                       # the one named like its flag turns it on), and the keys they share:
     depths = [400]                    # rows (counted 1 .. rows) where the measured observables measure [rows]

@@ -41,6 +41,7 @@ class ContactMode(StrEnum):
 
 class RolloverMode(StrEnum):
     STANDARD = "standard"  # the rollover rule of SPEC section 3
+    REANGLE = "reangle"  # rolled grains' unbroken bonds turn towards the vertical (model/reangle.py)
 
 
 class TopLoad(StrEnum):
@@ -131,6 +132,8 @@ class Plan:
             raise ValueError("a top load needs the layer geometry")
         if self.model == ModelKind.Q and self.rollover:
             raise ValueError("the q-model has no rollover")
+        if self.rollover_rule != RolloverMode.STANDARD and not self.rollover:
+            raise ValueError(f"the rollover rule {str(self.rollover_rule)!r} needs the rollover (Plan.rollover)")
 
     def has(self, flag: str) -> bool:
         return flag in self.observables
@@ -175,22 +178,24 @@ class Params:
         return default
 
 
-def slots_per_row(geometry: str, rows: int, layer_width: int = 0) -> int:
-    """Slots per row buffer: a pile's rows are about 1.75 (r + 1) wide, centred; a layer's are fixed."""
+def slots_per_row(geometry: str, rows: int, layer_width: int = 0, widening: float = 1.0) -> int:
+    """Slots per row buffer: a pile's rows are about 1.75 (r + 1) wide, centred; a layer's are fixed. A
+    rollover rule under which rows grow wider asks for `widening` times the pile's buffer
+    (RolloverRule.widening), so that a run rarely reruns a batch in a doubled buffer."""
     if geometry == "layer":
         return layer_width
+    if widening != 1.0:
+        return int(2 * rows * widening) + 32
     return 2 * rows + 32
 
 
 def widest_row(geometry: str, rows: int, layer_width: int = 0, capacity: int = 0) -> int:
-    """The most slots a run's row buffer can reach: its run.capacity where set, else slots_per_row
-    doubled (engine.batch.run_batch) until it passes growth_limit(rows)."""
+    """The most slots a run's row buffer can reach: its run.capacity where set, else twice
+    growth_limit(rows), since a buffer (of any starting width, widened or not) is doubled
+    (engine.batch.run_batch) only while it is at most growth_limit(rows) wide."""
     if capacity or geometry == "layer":
         return capacity or layer_width
-    cap = slots_per_row(geometry, rows)
-    while cap <= growth_limit(rows):
-        cap *= 2
-    return cap
+    return 2 * growth_limit(rows)
 
 
 def growth_limit(rows: int) -> int:
@@ -198,8 +203,8 @@ def growth_limit(rows: int) -> int:
     return 64 * rows + 64
 
 
-def row_capacity(plan: Plan, params: Params) -> int:
-    return slots_per_row(plan.geometry, params.rows, params.layer_width)
+def row_capacity(plan: Plan, params: Params, widening: float = 1.0) -> int:
+    return slots_per_row(plan.geometry, params.rows, params.layer_width, widening)
 
 
 def v_scale_for(plan: Plan, params: Params, r: int) -> float:

@@ -28,6 +28,7 @@ import warp as wp
 from ..core.errors import GranwarpError
 from ..core.plan import Params, Plan, slots_per_row, widest_row
 from ..core.runtime import init_warp
+from ..model import ComponentKind, parts_of
 from ..observables import REGISTRY
 from ..scene import Scene
 from ..stats.exact import exact_device
@@ -150,8 +151,13 @@ PLAIN = Hook()
 # ---- batches, memory, workers, device --------------------------------------------------------------
 
 
+def _widening(scene: Scene) -> float:
+    """How much wider than today's the scene's rollover rule makes a pile's rows (RolloverRule.widening)."""
+    return scene.chosen()[ComponentKind.ROLLOVER].widening(scene.component)
+
+
 def _width(scene: Scene) -> int:
-    return scene.capacity or slots_per_row(scene.geometry, scene.rows, scene.layer_width)
+    return scene.capacity or slots_per_row(scene.geometry, scene.rows, scene.layer_width, _widening(scene))
 
 
 def _per_pile_bytes(scene: Scene) -> int:
@@ -189,7 +195,7 @@ def memory_needed(scene: Scene, n_workers: int, networks: int = 0) -> dict[str, 
         + scene.rows * 8 * 12
         + width * 8 * 12,
         "observables": sum(o.memory(scene, in_flight, batches, width) for o in REGISTRY if o.enabled(plan)),
-        "networks": networks * scene.rows * width * 6 * 8 * 2,
+        "networks": networks * scene.rows * width * (8 if parts_of(plan).rollover.reangles else 6) * 8 * 2,
         "pile lists": scene.runs * 8 * 4,  # the pile indices and their batches, as int64 arrays
     }
 
@@ -379,7 +385,9 @@ class _Runner:
         gchunk = self.chunk
         if want_net:
             # stream the network in chunks small enough to bound its buffers (~256 MiB)
-            per_row = len(group) * slots_per_row(scene.geometry, scene.rows, scene.layer_width) * 6 * 8
+            per_row = (
+                len(group) * slots_per_row(scene.geometry, scene.rows, scene.layer_width, _widening(scene)) * 6 * 8
+            )
             gchunk = max(1, min(self.chunk or scene.rows, (256 << 20) // per_row))
 
         n = len(group)

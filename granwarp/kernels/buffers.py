@@ -14,6 +14,10 @@ and the plan's model components (model.parts_of):
   so the device layer never imports the observables above it);
 - Network: the full force network of the rows of one launch (only when a plan keeps it).
 
+Where the plan's rollover rule re-angles rolled grains (model/reangle.py), State also holds each site's
+mark (re-angled in its row, `ra`) and the row's count of re-angled sites and passes (`ra_count`), and
+Network the bond angles as solved (t1, t2).
+
 Both strategies (thread.py, block.py) take (r_begin, r_end, Model, State, Outputs, Network),
 so a buffer is added in one place. Arrays a plan does not use are (1, ...) placeholders, never read:
 the code that would touch them is specialised away.
@@ -39,12 +43,22 @@ def _struct(name: str, T, fields: dict, parts: tuple):
     )
 
 
+def _with_fields(cls, on: bool, **fields):
+    """cls with these fields added at its end where on (and a name of its own, so that Warp never takes it
+    for the plain struct), else cls as it is."""
+    if on:
+        cls.__annotations__ = {**cls.__annotations__, **fields}
+        cls.__qualname__ = f"{cls.__qualname__}_reangle"
+    return cls
+
+
 class BufferTypes(NamedTuple):
     Model: type
     State: type
     Outputs: type
     Network: type
     store_network: object
+    store_network_angles: object
 
 
 @functools.cache
@@ -69,8 +83,10 @@ def buffer_types(T, observables: tuple, parts: tuple) -> BufferTypes:
         if t is not None:
             model_fields[str(c.kind)] = t
     Model = _struct("Model", T, model_fields, parts)
+    # a rollover rule that re-angles rolled grains (model/reangle.py) adds its row state and the network's
+    # angles; every other plan's structs are today's
+    reangles = parts.rollover.reangles
 
-    @wp.struct
     class State:
         V: wp.array2d(dtype=T)  # (P, 2 cap): this row's loads and the next row's
         Ax: wp.array2d(dtype=T)
@@ -95,6 +111,8 @@ def buffer_types(T, observables: tuple, parts: tuple) -> BufferTypes:
         counts: wp.array2d(dtype=wp.int64)  # benchmark-only event counters (block.COUNTERS); unset
         # (null) in a run, touched only by a kernel built to count
 
+    State = wp.struct(_with_fields(State, reangles, ra=wp.array2d(dtype=wp.int32), ra_count=wp.array2d(dtype=wp.int32)))
+
     fields = {"widths": wp.array2d(dtype=wp.int32)}  # (P, rows): always, the pile's shape and the sites solved
     for o in observables:
         t = o.data_type(T)
@@ -102,7 +120,6 @@ def buffer_types(T, observables: tuple, parts: tuple) -> BufferTypes:
             fields[o.name] = t
     Outputs = _struct("Outputs", T, fields, ())
 
-    @wp.struct
     class Network:
         s0: wp.array2d(dtype=wp.int32)  # (P, rows of the launch)
         V: wp.array3d(dtype=T)  # (P, rows of the launch, cap)
@@ -111,6 +128,8 @@ def buffer_types(T, observables: tuple, parts: tuple) -> BufferTypes:
         f2: wp.array3d(dtype=T)
         R: wp.array3d(dtype=T)
         L: wp.array3d(dtype=T)
+
+    Network = wp.struct(_with_fields(Network, reangles, t1=wp.array3d(dtype=T), t2=wp.array3d(dtype=T)))
 
     @wp.func
     def store_network(net: Network, p: int, i: int, j: int, V: T, Ax: T, f1: T, f2: T, R: T, L: T):
@@ -121,4 +140,12 @@ def buffer_types(T, observables: tuple, parts: tuple) -> BufferTypes:
         net.R[p, i, j] = R
         net.L[p, i, j] = L
 
-    return BufferTypes(Model, State, Outputs, Network, store_network)
+    store_network_angles = None
+    if reangles:
+
+        @wp.func
+        def store_network_angles(net: Network, p: int, i: int, j: int, t1: T, t2: T):
+            net.t1[p, i, j] = t1
+            net.t2[p, i, j] = t2
+
+    return BufferTypes(Model, State, Outputs, Network, store_network, store_network_angles)

@@ -11,6 +11,10 @@ both strategies call (parts: the plan's model components, model.parts_of):
 - add_site: writes that site, loaded by its own weight only;
 - settled_loads: after the fixpoint, a site's V, the net horizontal load its bonds carry (what it
   received, less the pushes it gives), and its pushes R, L;
+- reangle_site (a rollover rule that re-angles only, model/reangle.py): after a converged fixpoint, a site
+  that rolls and has not been re-angled in its row gets its unbroken bond's new angle (the rule's
+  `reangled`) and capacity; returns whether it did, and that site's residual and finiteness term with its
+  new capacity (its pushes are unchanged);
 - bond_trig: cos and sin of a site's two bond angles (bond1_trig, bond2_trig: of one). With cache_trig, setup_site stores them and
   bond_trig loads them (the thread strategy: the CPU saves four sines and cosines a site); without,
   setup_site stores the angles and bond_trig takes cos and sin again (the block strategy's default: two
@@ -36,6 +40,7 @@ class RowSetup(NamedTuple):
     bond_trig: object
     bond1_trig: object
     bond2_trig: object
+    reangle_site: object
 
 
 @functools.cache
@@ -43,7 +48,10 @@ def row_setup(T, periodic: bool, parts: tuple, rollover: bool, observables: tupl
     zero = T(0.0)
     slot_k = lattice_funcs(periodic).slot_k
     draw_angles = parts.field.funcs(T, periodic).draw_angles
-    capacity = parts.rollover.funcs(T, periodic).capacity
+    rule = parts.rollover.funcs(T, periodic)
+    capacity = rule.capacity
+    reangle = parts.rollover.reangles
+    push_residual = parts.contact.funcs(T, periodic).push_residual
     bt = buffer_types(T, observables, parts)
     Model, State = bt.Model, bt.State
     solver = make_row_solver(T, periodic, parts.contact)
@@ -54,6 +62,12 @@ def row_setup(T, periodic: bool, parts: tuple, rollover: bool, observables: tupl
         x2 = T(a2)
         hi = zero
         lo = zero
+        if wp.static(reangle):
+            # the angles themselves, whatever the strategy keeps: re-angling starts from them
+            st.ra[p, s] = 0
+            if wp.static(cache_trig):
+                st.t1[p, s] = x1
+                st.t2[p, s] = x2
         if wp.static(cache_trig):
             c1 = wp.cos(x1)
             s1 = wp.sin(x1)
@@ -144,4 +158,43 @@ def row_setup(T, periodic: bool, parts: tuple, rollover: bool, observables: tupl
         x2 = st.t2[p, s]
         return wp.cos(x2), wp.sin(x2)
 
-    return RowSetup(setup_site, outward_site, add_site, settled_loads, bond_trig, bond1_trig, bond2_trig)
+    reangle_site = None
+    if reangle:
+
+        @wp.func
+        def reangle_site(p: int, j: int, s0: int, n: int, cur: int, tolv: T, m: Model, st: State):
+            s = s0 + j
+            did = int(0)
+            loc = zero
+            chk = zero
+            if st.ra[p, s] == 0:
+                V = st.V[p, cur + s]
+                if st.R[p, s] > tolv:
+                    # rolls right: it rests on its right-down bond
+                    x = rule.reangled(m.rollover, st.t2[p, s])
+                    c = wp.cos(x)
+                    sn = wp.sin(x)
+                    st.t2[p, s] = x
+                    if wp.static(cache_trig):
+                        st.c2[p, s] = c
+                        st.s2[p, s] = sn
+                    st.hi[p, s] = capacity(V, c, sn)
+                    did = 1
+                elif st.L[p, s] > tolv:
+                    x = rule.reangled(m.rollover, st.t1[p, s])
+                    c = wp.cos(x)
+                    sn = wp.sin(x)
+                    st.t1[p, s] = x
+                    if wp.static(cache_trig):
+                        st.c1[p, s] = c
+                        st.s1[p, s] = sn
+                    st.lo[p, s] = capacity(V, c, sn)
+                    did = 1
+            if did != 0:
+                st.ra[p, s] = 1
+                g = solver.received_x(p, j, s0, n, cur, st.Ax, st.R, st.L)
+                loc = push_residual(st.R[p, s], st.L[p, s], g, st.hi[p, s], st.lo[p, s])
+                chk = g + st.hi[p, s] + st.lo[p, s]
+            return did, loc, chk
+
+    return RowSetup(setup_site, outward_site, add_site, settled_loads, bond_trig, bond1_trig, bond2_trig, reangle_site)

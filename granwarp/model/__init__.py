@@ -20,6 +20,7 @@ from .angle_field import ArrayField, ConstantField, IndependentField
 from .base import AngleField, Component, ComponentKind, ContactLaw, RolloverRule
 from .contact import HorizontalLink
 from .displaced import DisplacedField, displacement_bound
+from .reangle import ReangleRollover
 from .rollover import StandardRollover
 
 REGISTRY: list[Component] = [
@@ -29,6 +30,7 @@ REGISTRY: list[Component] = [
     DisplacedField(),
     HorizontalLink(),
     StandardRollover(),
+    ReangleRollover(),
 ]
 
 # each kind's variant where a scene or plan names none: today's model

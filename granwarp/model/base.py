@@ -109,10 +109,19 @@ class RolloverRule(Component):
     """What rollover does to a site's bonds (SPEC section 3).
 
     funcs(T, periodic) gives
-      capacity(V, c, s) -> the x-load a bond at angle (cos c, sin s) carries without tension under load V.
-    A variant that changes a rolled grain's bonds inside the fixpoint says so with `reangles` (the kernels
-    build its extra phase in only where a plan's rule has it).
+      capacity(V, c, s) -> the x-load a bond at angle (cos c, sin s) carries without tension under load V;
+      with `reangles`, also reangled(f, theta) -> the new angle of a rolled grain's unbroken bond (f: its
+          Model.rollover struct).
+    A variant that changes a rolled grain's bonds inside the fixpoint says so with `reangles`: the kernels
+    build its phase in (kernels/fixpoint.py: once a row with its buttresses is solved, every site that rolls
+    and has not turned in its row takes reangled(f, theta) for its unbroken bond and its capacity, and the
+    row is solved again, until no new site rolls) only where a plan's rule has it.
+    widening(value) -> how much wider than today's a pile's rows grow under the rule (value(key): its keys'
+    values), for the row buffers' first size.
     """
 
     kind = ComponentKind.ROLLOVER
     reangles: bool = False
+
+    def widening(self, value) -> float:
+        return 1.0

@@ -28,6 +28,7 @@ import numpy as np
 import warp as wp
 
 from ..core.plan import ERR_FORCE_SITE, slots_per_row
+from ..model import ComponentKind
 from ..stats.exact import row_sums
 from ..stats.moments import Moments, VectorMoments, delta_method
 from ..stats.variables import Var, cf_attrs
@@ -143,7 +144,12 @@ class ResponseObservable(Observable):
         return {"V": data.V.numpy(), "Ax": data.Ax.numpy()}
 
     def accumulator(self, scene):
-        cap0 = slots_per_row(scene.geometry, scene.rows, scene.layer_width)
+        cap0 = slots_per_row(
+            scene.geometry,
+            scene.rows,
+            scene.layer_width,
+            scene.chosen()[ComponentKind.ROLLOVER].widening(scene.component),
+        )
         opt = scene.option
         return ResponseStats(
             opt("response.forces"),
