@@ -414,7 +414,7 @@ def test_any_value_in_any_key_of_any_builtin_scene_is_a_scene_error():
     import importlib.resources
     import tomllib
 
-    from granwarp.scene import _SECTIONS, _SWEEPABLE, builtin_scene_names
+    from granwarp.scene import _sections, _sweepable, builtin_scene_names
 
     cases = []
     for name in builtin_scene_names():
@@ -423,8 +423,8 @@ def test_any_value_in_any_key_of_any_builtin_scene_is_a_scene_error():
             subs = [(k, kk) for kk in v] if isinstance(v, dict) else [(k,)]
             cases += [(data, key, odd) for key in subs for odd in ODD]
     base = {"name": "f", "rows": 5, "runs": 2}
-    cases += [(base, (section,), odd) for section in _SECTIONS for odd in ODD]
-    cases += [(base, ("sweep", key), [odd]) for key in sorted(_SWEEPABLE) for odd in ODD]
+    cases += [(base, (section,), odd) for section in _sections() for odd in ODD]
+    cases += [(base, ("sweep", key), [odd]) for key in sorted(_sweepable()) for odd in ODD]
     for data, key, odd in cases:
         d = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
         (d.setdefault(key[0], {}) if len(key) == 2 else d)[key[-1]] = odd

@@ -26,8 +26,9 @@ import numpy as np
 import warp as wp
 
 from ..core.errors import GranwarpError
-from ..core.plan import Params, Plan, slots_per_row
+from ..core.plan import Params, Plan, slots_per_row, widest_row
 from ..core.runtime import init_warp
+from ..model import ComponentKind, parts_of
 from ..observables import REGISTRY
 from ..scene import Scene
 from ..stats.exact import exact_device
@@ -36,6 +37,7 @@ from .batch import BatchOutput, prepare, run_batch
 from .checkpoints import PileCheckpoints
 from .dataset import result_coords, result_table
 from .networks import RowForces, network_rows
+from .shard_data import Expected
 
 
 @dataclass
@@ -50,6 +52,20 @@ class Result:
     observables: dict = field(default_factory=dict)  # observable name -> its accumulator
     networks: dict[int, list[RowForces]] = field(default_factory=dict)  # pile index -> rows
     build_time: float = 0.0  # seconds spent building kernels (not in wall_time)
+
+    @classmethod
+    def from_shard(cls, scene: Scene, shard) -> Result:
+        """The result a checkpoint's shard holds (engine.shard_data.Shard), of this scene."""
+        return cls(
+            scene,
+            shard.n_piles,
+            shard.sites,
+            shard.wall_time,
+            shard.device,
+            shard.observables,
+            shard.networks,
+            shard.build_time,
+        )
 
     def stats(self, name: str):
         """The accumulator of observable `name` (Observable.name), or None where the run did not have it."""
@@ -135,8 +151,13 @@ PLAIN = Hook()
 # ---- batches, memory, workers, device --------------------------------------------------------------
 
 
+def _widening(scene: Scene) -> float:
+    """How much wider than today's the scene's rollover rule makes a pile's rows (RolloverRule.widening)."""
+    return scene.chosen()[ComponentKind.ROLLOVER].widening(scene.component)
+
+
 def _width(scene: Scene) -> int:
-    return scene.capacity or slots_per_row(scene.geometry, scene.rows, scene.layer_width)
+    return scene.capacity or slots_per_row(scene.geometry, scene.rows, scene.layer_width, _widening(scene))
 
 
 def _per_pile_bytes(scene: Scene) -> int:
@@ -174,7 +195,7 @@ def memory_needed(scene: Scene, n_workers: int, networks: int = 0) -> dict[str, 
         + scene.rows * 8 * 12
         + width * 8 * 12,
         "observables": sum(o.memory(scene, in_flight, batches, width) for o in REGISTRY if o.enabled(plan)),
-        "networks": networks * scene.rows * width * 6 * 8 * 2,
+        "networks": networks * scene.rows * width * (8 if parts_of(plan).rollover.reangles else 6) * 8 * 2,
         "pile lists": scene.runs * 8 * 4,  # the pile indices and their batches, as int64 arrays
     }
 
@@ -364,7 +385,9 @@ class _Runner:
         gchunk = self.chunk
         if want_net:
             # stream the network in chunks small enough to bound its buffers (~256 MiB)
-            per_row = len(group) * slots_per_row(scene.geometry, scene.rows, scene.layer_width) * 6 * 8
+            per_row = (
+                len(group) * slots_per_row(scene.geometry, scene.rows, scene.layer_width, _widening(scene)) * 6 * 8
+            )
             gchunk = max(1, min(self.chunk or scene.rows, (256 << 20) // per_row))
 
         n = len(group)
@@ -422,11 +445,26 @@ def default_shard_piles(scene: Scene) -> int:
     return max(1, auto_batch(replace(scene, runs=1 << 30), workers) * workers)
 
 
+def shard_expected(scene: Scene, plan: Plan, lo: int, hi: int, provenance: bool = False, copies: int = 1) -> Expected:
+    """What a checkpoint's shard of piles lo .. hi - 1 of this scene and plan holds (shard_data.py):
+    the accumulators of a fresh run, the scene's network piles among them, rows no wider than the run
+    can make them."""
+    return Expected(
+        (lo, hi),
+        scene.rows,
+        widest_row(scene.geometry, scene.rows, scene.layer_width, scene.capacity),
+        lambda: accumulators(scene, plan),
+        tuple(p for p in range(min(scene.network_piles, scene.runs)) if lo <= p < hi),
+        provenance,
+        copies,
+    )
+
+
 def resume_shards(runs: int, size: int, finished=()) -> list[tuple[int, int]]:
     """Piles 0 .. runs - 1 as shards of `size`, a finished shard (lo, hi) taken as it is wherever it
     starts a stretch and ends within runs: the short last shard of an earlier, smaller run is reused
     and the shards after it solved, rather than all solved again on a new grid."""
-    done = {lo: hi for lo, hi in finished if hi <= runs}
+    done = {lo: hi for lo, hi in finished if 0 <= lo < hi <= runs}
     starts = sorted(done)
     out, a = [], 0
     while a < runs:
@@ -448,25 +486,30 @@ def run_checkpointed(
     progress=None,
     log=print,
     hook: Hook = PLAIN,
+    warn=None,
 ):
     """Run a scene in one process, shard by shard, saving each finished shard (PileCheckpoints); an
     interrupted run started again resumes from the finished shards. Returns (Result, checkpoints,
     number of shards that were loaded rather than solved). The merged result is the same as a run
-    over the same shards without checkpoints."""
+    over the same shards without checkpoints. warn(line): a truncated shard, solved again (default: log)."""
     size = shard_piles or default_shard_piles(scene)
     if size < 1:
         raise GranwarpError(f"--shard-piles: must be >= 1, got {size}")
     folder = folder or Path(scene.output_dir) / f"{scene.name}.shards" / "local"
+    plan = hook.plan(scene, scene.plan())
     try:
-        ck = PileCheckpoints(folder, scene, size)
+        ck = PileCheckpoints(
+            folder, scene, size, lambda lo, hi: shard_expected(scene, plan, lo, hi, copies=hook.copies)
+        )
+        ranges = resume_shards(scene.runs, size, ck.finished())
     except OSError as e:
         raise GranwarpError(f"--checkpoint: cannot write {folder}: {e.strerror or e}") from None
-    ranges = resume_shards(scene.runs, size, ck.finished())
     keep = list(range(min(scene.network_piles, scene.runs)))
     total, loaded, t0 = None, 0, time.perf_counter()
     for i, (lo, hi) in enumerate(ranges):
-        res = ck.load(lo, hi, scene)
-        if res is not None:
+        shard = ck.load(lo, hi, warn=warn or log)
+        if shard is not None:
+            res = Result.from_shard(scene, shard)
             loaded += 1
         else:
             tick = None
@@ -479,11 +522,11 @@ def run_checkpointed(
                 ck.save(lo, hi, res)
             except OSError as e:
                 kept = len(ck.finished())
-                if not kept:
-                    ck.remove()  # no folder of checkpoints that holds none
+                notes = [] if kept else ck.remove()  # no folder of checkpoints that holds none
                 raise GranwarpError(
                     f"--checkpoint: cannot save {ck.path(lo, hi)}: {e.strerror or e} ("
                     + (f"{kept} finished shards are kept" if kept else "nothing was kept")
+                    + "".join(f"; {n}" for n in notes)
                     + ")"
                 ) from None
             log(f"shard {i + 1}/{len(ranges)} (piles {lo}..{hi - 1}) saved, {time.perf_counter() - t0:.0f} s")

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import GranwarpError
-from ..core.files import atomic_path, finish_commits
+from ..core.files import atomic_path
 from ..core.text import KEPT, cut, line, shown
 from ..engine.dataset import (
     Table,
@@ -264,15 +264,13 @@ def _attribute(where: str, key: str, value):
 
 def recording_mismatch(path: str | os.PathLike) -> str | None:
     """Why the recording beside the summary at `path` is not the one written with it (None: it is,
-    or the summary names none). A commit of the pair that a killed run left half done is finished
-    first (core.files.finish_commits). The recording is the file of that name in the summary's own
-    folder: an attribute that is not a plain file name (a path, "..") is not followed, a link or
-    anything but a regular file is not read, and one over RECORDING_HASH_LIMIT bytes is not hashed;
-    each is said instead."""
+    or the summary names none). The recording is the file of that name in the summary's own folder:
+    an attribute that is not a plain file name (a path, "..") is not followed, a link or anything but a
+    regular file is not read, and one over RECORDING_HASH_LIMIT bytes is not hashed; each is said
+    instead."""
     import h5py
 
     path = Path(path)
-    finish_commits(path.parent)
     with h5py.File(path, "r") as f:
         name, digest = f.attrs.get("recording"), f.attrs.get("recording_sha256")
     if name is None or digest is None:

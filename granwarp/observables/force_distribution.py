@@ -15,7 +15,7 @@ import numpy as np
 import warp as wp
 
 from ..core import plotting
-from ..core.plan import v_scale_for
+from ..core.plan import Geometry, v_scale_for
 from ..kernels.lattice import lattice_funcs
 from ..stats.moments import VectorMoments, delta_method
 from ..stats.variables import Var, cf_attrs
@@ -88,7 +88,7 @@ class ForcesObservable(Observable):
         return _data_type()
 
     def hooks(self, T, plan, at):
-        lat = lattice_funcs(plan.geometry == "layer", plan.field_mode)
+        lat = lattice_funcs(plan.geometry == Geometry.LAYER)
         o = at.s
 
         @wp.func
@@ -187,6 +187,8 @@ class ForceStats:
     """
 
     name = "forces"
+    # what a checkpoint's shard saves (engine/shard_data.py); the other attributes come from the scene
+    state_fields = ("hist", "arch", "sums")
     LINEAR_EDGES = np.round(np.arange(0.0, 6.0 + 1e-9, 0.1), 10)
     LOG_EDGES = np.geomspace(0.02, 10.0, 31)
 

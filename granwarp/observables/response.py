@@ -28,6 +28,7 @@ import numpy as np
 import warp as wp
 
 from ..core.plan import ERR_FORCE_SITE, slots_per_row
+from ..model import ComponentKind
 from ..stats.exact import row_sums
 from ..stats.moments import Moments, VectorMoments, delta_method
 from ..stats.variables import Var, cf_attrs
@@ -143,7 +144,12 @@ class ResponseObservable(Observable):
         return {"V": data.V.numpy(), "Ax": data.Ax.numpy()}
 
     def accumulator(self, scene):
-        cap0 = slots_per_row(scene.geometry, scene.rows, scene.layer_width)
+        cap0 = slots_per_row(
+            scene.geometry,
+            scene.rows,
+            scene.layer_width,
+            scene.chosen()[ComponentKind.ROLLOVER].widening(scene.component),
+        )
         opt = scene.option
         return ResponseStats(
             opt("response.forces"),
@@ -219,6 +225,20 @@ class ResponseStats:
     """Mergeable statistics of the response (exact sums: the same for any split of the piles)."""
 
     name = "response"
+    # what a checkpoint's shard saves (engine/shard_data.py); the other attributes come from the scene
+    state_fields = (
+        "k_lo",
+        "fy",
+        "fx",
+        "totals",
+        "shape_m",
+        "half_m",
+        "edge",
+        "changed",
+        "balance_max",
+        "n_piles",
+    )
+    spans = {"fy": 2, "fx": 2}  # axes that grow as piles come (a pile's span of x)
 
     def __init__(self, forces, depths, force_depth: int, x0: float, angle_deg: float, k_lo: int, nk: int):
         self.forces = np.asarray(forces, dtype=np.float64)
