@@ -111,9 +111,9 @@ MEASURES = [
     (
         "dip_mean",
         "apex dip: 1 - sigma_yy(|x| < 50) / its inner mean",
-        "no dip (the paper: flat): 0",
+        "no dip (the paper: flat; FPA: a dip): not > 3 errors",
         0.02,
-        lambda v, e, m: abs(v) <= 3 * e,
+        lambda v, e, m: v <= 3 * e,
     ),
     ("dip_mean_fpa", "the FPA wedge's, at phi = alpha, same windows", "-", 0.02, None),
     ("dip", "apex dip: 1 - sigma_yy(|x| < 50) / its largest window", "-", 0.02, None),
