@@ -329,7 +329,12 @@ def _checkpointed(s, shard_piles, quiet: bool, target: Path, command_line: str) 
     try:
         with bar or contextlib.nullcontext():
             result, ck, loaded = run_checkpointed(
-                s, folder=folder, shard_piles=shard_piles, progress=bar.update if bar else None, log=log
+                s,
+                folder=folder,
+                shard_piles=shard_piles,
+                progress=bar.update if bar else None,
+                log=log,
+                warn=lambda m: typer.echo(f"warning: {m}", err=True),
             )
     except GranwarpError as e:
         fail(str(e))
@@ -363,7 +368,8 @@ def _distributed(s, use_ray: bool, address, shards, target: Path, command_line: 
             typer.echo(f"  ray: {len(json.loads(prov['ray_shards']))} shards on {prov['ray_workers']}")
     for ck in checkpoints:
         if ck is not None:
-            ck.remove()
+            for note in ck.remove():
+                typer.echo(f"  {note}", err=True)
 
 
 def _run_sub_runs(s, use_ray: bool, address, shards) -> tuple[list, dict, list]:
