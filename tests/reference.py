@@ -50,9 +50,20 @@ def _solve_row(ks, Ax, V, c1, c2, periodic, tol, max_sweeps):
     raise RuntimeError("reference row did not converge")
 
 
-def reference_pile(theta1, theta2, *, weight=1.0, rollover=True, tol=1e-13, max_sweeps=200_000, force=None):
-    """Rows of a pile from angle arrays (M, K), column k + K // 2: list of dicts k, V, Ax, f1, f2, R, L.
-    force = (row, k, dFx, dFy) adds (dFx, dFy) to that site's (Ax, V) before its row is solved."""
+def _turn(angle, eps):
+    # a rolled grain's unbroken bond, turned towards the vertical by the fraction eps of what is left
+    return angle + eps * (math.pi / 2 - angle)
+
+
+def reference_pile(
+    theta1, theta2, *, weight=1.0, rollover=True, tol=1e-13, max_sweeps=200_000, force=None, reangle=0.0
+):
+    """Rows of a pile from angle arrays (M, K), column k + K // 2: list of dicts k, V, Ax, f1, f2, R, L,
+    theta1, theta2 (the angles as solved), reangled (sites re-angled) and passes (re-angling passes).
+    force = (row, k, dFx, dFy) adds (dFx, dFy) to that site's (Ax, V) before its row is solved.
+    reangle = eps > 0: once a row with its buttresses is solved, every site that rolls (R or L above
+    1e-12 max V) and has not turned yet turns its remaining bond by eps towards the vertical, and the row
+    is solved again, until no new site rolls."""
     M, K = theta1.shape
     H = K // 2
     loads = {0: (0.0, weight)}
@@ -62,11 +73,17 @@ def reference_pile(theta1, theta2, *, weight=1.0, rollover=True, tol=1e-13, max_
             ax, vv = loads[force[1]]
             loads[force[1]] = (ax + force[2], vv + force[3])
         ks = sorted(loads)
+        ang1, ang2 = {}, {}  # this row's angles by k, as turned so far
+        turned = set()
+        passes = 0
         while True:
+            for k in ks:
+                ang1.setdefault(k, float(theta1[r, k + H]))
+                ang2.setdefault(k, float(theta2[r, k + H]))
             Ax = [loads[k][0] for k in ks]
             V = [loads[k][1] for k in ks]
-            t1 = [theta1[r, k + H] for k in ks]
-            t2 = [theta2[r, k + H] for k in ks]
+            t1 = [ang1[k] for k in ks]
+            t2 = [ang2[k] for k in ks]
             c1 = [1 / math.tan(t) for t in t1]
             c2 = [1 / math.tan(t) for t in t2]
             if rollover:
@@ -79,6 +96,16 @@ def reference_pile(theta1, theta2, *, weight=1.0, rollover=True, tol=1e-13, max_
                 if L[0] > thr:
                     loads[ks[0] - 2] = (0.0, weight)
                     ks = sorted(loads)
+                    continue
+                new = [i for i, k in enumerate(ks) if k not in turned and (R[i] > thr or L[i] > thr)]
+                if reangle > 0 and new:
+                    for i in new:
+                        if R[i] > thr:
+                            ang2[ks[i]] = _turn(ang2[ks[i]], reangle)
+                        else:
+                            ang1[ks[i]] = _turn(ang1[ks[i]], reangle)
+                        turned.add(ks[i])
+                    passes += 1
                     continue
                 R[-1] = 0.0
                 L[0] = 0.0
@@ -101,6 +128,10 @@ def reference_pile(theta1, theta2, *, weight=1.0, rollover=True, tol=1e-13, max_
                 f2=np.array(f2),
                 R=np.array(R),
                 L=np.array(L),
+                theta1=np.array(t1),
+                theta2=np.array(t2),
+                reangled=len(turned),
+                passes=passes,
             )
         )
         nxt = {}
@@ -113,3 +144,54 @@ def reference_pile(theta1, theta2, *, weight=1.0, rollover=True, tol=1e-13, max_
             nxt[k + 1][1] += f2[i] * math.sin(t2[i])
         loads = {k: tuple(v) for k, v in nxt.items()}
     return out
+
+
+# ---- the displaced angle field (docs/model.md, "Angles from displaced grains"), from its equations ----
+
+_MASK = 0xFFFFFFFF
+_HASH_M = 0x45D9F3B
+_HASH_GOLD = 0x3C6EF372
+
+
+def _mix(h: int) -> int:
+    h = (((h >> 16) ^ h) * _HASH_M) & _MASK
+    h = (((h >> 16) ^ h) * _HASH_M) & _MASK
+    return (h >> 16) ^ h
+
+
+def _site_uniform(seed: int, pile: int, r: int, k: int, stream: int) -> float:
+    """The site hash of the angle fields in plain integers: uniform on [0, 1) with 53 bits."""
+    h = _mix((seed ^ _HASH_GOLD) & _MASK)
+    h = _mix(h ^ (pile & _MASK))
+    h = _mix(h ^ (r & _MASK))
+    key = _mix(h ^ ((k + (1 << 30)) & _MASK))
+    a = _mix((key + (2 * stream + 1) * _HASH_GOLD) & _MASK)
+    b = _mix((key + (2 * stream + 2) * _HASH_GOLD) & _MASK)
+    return ((a >> 5) * 67108864 + (b >> 6)) / 2.0**53
+
+
+def displaced_field(seed: int, pile: int, rows: int, half_width: int, theta_mean: float, a: float):
+    """theta1, theta2 (rows, 2 half_width + 1) of a pile from its grains' positions: grain (r, k) at
+    (k/2 + a xi_x, -r h + a xi_y), xi on [-1, 1) from streams 3 (x) and 4 (y), h = tan(theta_mean)/2;
+    each bond's angle is that of the segment from the grain to its descendant."""
+    h = math.tan(theta_mean) / 2
+    pos = {}
+
+    def at(r, k):
+        if (r, k) not in pos:
+            xi_x = 2 * _site_uniform(seed, pile, r, k, 3) - 1
+            xi_y = 2 * _site_uniform(seed, pile, r, k, 4) - 1
+            pos[r, k] = (k / 2 + a * xi_x, -r * h + a * xi_y)
+        return pos[r, k]
+
+    K = 2 * half_width + 1
+    t1, t2 = np.zeros((rows, K)), np.zeros((rows, K))
+    for r in range(rows):
+        for c in range(K):
+            k = c - half_width
+            x, y = at(r, k)
+            xl, yl = at(r + 1, k - 1)
+            xr, yr = at(r + 1, k + 1)
+            t1[r, c] = math.atan2(y - yl, x - xl)
+            t2[r, c] = math.atan2(y - yr, xr - x)
+    return t1, t2

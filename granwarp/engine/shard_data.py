@@ -70,7 +70,7 @@ class Expected:
         """The most bytes a shard of this plan can hold: its file is refused above that, unread."""
         total, members = 1 << 20, 1  # the JSON member of plain values
         for acc in self.accumulators().values():
-            for f in type(acc).state_fields:
+            for f in acc.state_fields:
                 n, m = _bound(getattr(acc, f), getattr(acc, "spans", {}).get(f), self)
                 total, members = total + n, members + m
         per_row = 8 + 8 * (1 + len(FORCES)) * self.widest  # width, iterations; k and forces of each slot
@@ -108,7 +108,7 @@ def encode(result, provenance: dict | None = None) -> bytes:
     if provenance is not None:
         values["host"], values["pid"] = str(provenance["host"]), int(provenance["pid"])
     for name, acc in result.observables.items():
-        for f in type(acc).state_fields:
+        for f in acc.state_fields:
             _flatten(getattr(acc, f), f"obs.{name}.{f}", arrays, values)
     for p, rows in result.networks.items():
         key = f"net.{int(p)}"
@@ -192,7 +192,7 @@ def _read(r: _Reader, want: Expected) -> Shard:
     observables = {}
     for name, acc in want.accumulators().items():
         spans = getattr(acc, "spans", {})
-        for f in type(acc).state_fields:
+        for f in acc.state_fields:
             setattr(acc, f, _restore(getattr(acc, f), f"obs.{name}.{f}", r, want, spans.get(f)))
         lengths = {f: getattr(acc, f).shape[axis] for f, axis in spans.items()}
         if len(set(lengths.values())) > 1:
