@@ -312,10 +312,11 @@ def measure_config(root: Path, config: Config) -> Measured | None:
 
 def verdict(var: Measured, base: Measured, key: str, resolution: float) -> tuple[float, float, str]:
     """(difference, its error, verdict) of a variant against the baseline for one measure, from the
-    paired group differences (group g of both has the same seed): the mean difference and the spread
-    of the differences / sqrt(G). The rule: "changes" when the difference exceeds 3 errors; "survives"
-    when it does not and 3 errors are within the measure's resolution (a change that would matter is
-    excluded); otherwise, or when unmeasured or with fewer than 3 paired groups, "not shown"."""
+        paired group differences (group g of both has the same seed): the mean difference and the spread
+        of the differences / sqrt(G). The rule: "changes" when the difference exceeds 3 errors (saying so
+    when it is less than the resolution); "survives"
+        when it does not and 3 errors are within the measure's resolution (a change that would matter is
+        excluded); otherwise, or when unmeasured or with fewer than 3 paired groups, "not shown"."""
     g = min(var.groups, base.groups)
     if g < 3:
         return float("nan"), float("nan"), "not shown (fewer than 3 groups)"
@@ -324,7 +325,8 @@ def verdict(var: Measured, base: Measured, key: str, resolution: float) -> tuple
     if not (np.isfinite(d) and np.isfinite(e)):
         return d, e, "not shown (not measured)"
     if abs(d) > 3 * e:
-        return d, e, f"changes by {d:+.2g} ({d / e:+.0f} errors)"
+        small = f", less than the resolution {resolution:g}" if abs(d) < resolution else ""
+        return d, e, f"changes by {d:+.2g} ({d / e:+.0f} errors{small})"
     if 3 * e > resolution:
         return d, e, f"not shown (3 errors {3 * e:.2g} > resolution {resolution:g})"
     return d, e, "survives"
