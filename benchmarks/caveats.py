@@ -47,6 +47,10 @@ class Config:
     variant: str  # "baseline", "displaced" or "reangle"
     strength: str  # as the page prints it
 
+    @property
+    def label(self) -> str:
+        return self.variant if self.variant == "baseline" else f"{self.variant} {self.strength}"
+
 
 CONFIGS = [
     Config("baseline", "caveat-baseline", "baseline", "-"),
@@ -377,16 +381,31 @@ def table(m: Measured, base: Measured | None) -> list[str]:
     return lines
 
 
+def short(d: float, e: float, say: str) -> str:
+    """A verdict in a few words, for the overview."""
+    if say.startswith("changes"):
+        return f"changes {d:+.2g} ({abs(d / e):.0f} err{', small' if 'resolution' in say else ''})"
+    return say.split(" (")[0]
+
+
 def overview(found: list[Measured], base: Measured) -> list[str]:
     """One row per measure, one column per variant and strength: the verdict alone."""
     variants = [m for m in found if m is not base]
     lines = [
-        "| measure | " + " | ".join(f"{m.config.variant} {m.config.strength}" for m in variants) + " |",
+        "| measure | " + " | ".join(m.config.label for m in variants) + " |",
         "| --- |" + " --- |" * len(variants),
     ]
     for key, label, _, resolution, _ in MEASURES:
-        says = [verdict(m, base, key, resolution)[2] for m in variants]
+        says = [short(*verdict(m, base, key, resolution)) for m in variants]
         lines.append(f"| {cell(label)} | " + " | ".join(says) + " |")
+    lines += [
+        "",
+        "| the paper's finding (rule) | " + " | ".join(m.config.label for m in found) + " |",
+        "| --- |" + " --- |" * len(found),
+    ]
+    for key, _, claim, _, holds in MEASURES:
+        if holds is not None:
+            lines.append(f"| {cell(claim)} ({key}) | " + " | ".join(shows(m, key, holds) for m in found) + " |")
     return lines
 
 
