@@ -360,14 +360,14 @@ def cell(text: str) -> str:
 def table(m: Measured, base: Measured | None) -> list[str]:
     head = f"{m.config.name} ({m.config.strength}): {m.groups} groups, {m.piles} piles x {m.rows} rows"
     if base is None or m is base:
-        lines = [f"#### {head}", "", "| measure | value | paper's finding | shown |", "| --- | --- | --- | --- |"]
+        lines = [f"### {head}", "", "| measure | value | paper's finding | shown |", "| --- | --- | --- | --- |"]
         for key, label, claim, _, holds in MEASURES:
             lines.append(
                 f"| {cell(label)} | {fmt(m.pooled[key], m.error(key))} | {cell(claim)} | {shows(m, key, holds)} |"
             )
         return lines
     lines = [
-        f"#### {head}",
+        f"### {head}",
         "",
         "| measure | variant | baseline | difference (paired) | verdict | finding shown by the variant |",
         "| --- | --- | --- | --- | --- | --- |",
