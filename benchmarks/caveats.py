@@ -7,7 +7,7 @@ ROOT/<config>/g<g>/<scene>.h5. A group whose summary exists is skipped, so the s
 
     python benchmarks/caveats.py run                 # every configuration whose scene exists, 8 groups
     python benchmarks/caveats.py analyse             # the measures, their errors and the verdicts
-    python benchmarks/caveats.py analyse --markdown tables.md
+    python benchmarks/caveats.py analyse --markdown FILE    # and the tables as Markdown
 
 Every measure is computed per group (its batch-means error: the spread of the G group values /
 sqrt(G)) and once from the pooled groups (profiles and histograms averaged over the groups, which have
