@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import warp as wp
 from test_block_strategy import compare_piles
-from test_physics import received_x, site_geometry
+from test_physics import assert_perfect_lattice, received_x, site_geometry
 from typer.testing import CliRunner
 
 import granwarp as gw
@@ -90,13 +90,7 @@ def test_zero_displacement_is_the_perfect_lattice(mean_deg):
     np.testing.assert_allclose(t1, theta, rtol=0, atol=4e-16)
     np.testing.assert_allclose(t2, theta, rtol=0, atol=4e-16)
     rows = gw.simulate(scene, piles=[0], networks=1).networks[0]
-    s = math.sin(theta)
-    for r, row in enumerate(rows):
-        j = np.arange(r + 1)
-        assert np.array_equal(row.k, 2 * j - r), "the perfect lattice grows no buttresses"
-        np.testing.assert_allclose(row.f2, (j + 1) / (2 * s), rtol=1e-12)
-        np.testing.assert_allclose(row.f1, (r - j + 1) / (2 * s), rtol=1e-12)
-        np.testing.assert_allclose(row.V, (r + 2) / 2, rtol=1e-12)
+    assert_perfect_lattice(rows, theta)
 
 
 def test_every_site_balances_with_strong_displacement():

@@ -14,6 +14,27 @@ from reference import reference_pile
 FIELDS = ("V", "Ax", "f1", "f2", "R", "L")
 
 
+def assert_matches_reference(ours, ref, fields=FIELDS):
+    """Rows of solve_pile equal tests/reference.py's, site for site, to 1e-9 of each row's largest V."""
+    for r, (a, b) in enumerate(zip(ours, ref)):
+        assert np.array_equal(a.k, b["k"]), f"row {r}: sites differ"
+        scale = b["V"].max()
+        for name in fields:
+            err = np.abs(getattr(a, name) - b[name]).max() / scale
+            assert err < 1e-9, f"row {r} {name}: relative difference {err:.2e}"
+
+
+def assert_perfect_lattice(rows, theta):
+    """SPEC section 6's perfect lattice at angle theta: no buttresses, f1, f2 and V in closed form."""
+    s = math.sin(theta)
+    for r, row in enumerate(rows):
+        j = np.arange(r + 1)
+        assert np.array_equal(row.k, 2 * j - r), "the perfect lattice grows no buttresses"
+        np.testing.assert_allclose(row.f2, (j + 1) / (2 * s), rtol=1e-12)
+        np.testing.assert_allclose(row.f1, (r - j + 1) / (2 * s), rtol=1e-12)
+        np.testing.assert_allclose(row.V, (r + 2) / 2, rtol=1e-12)
+
+
 def site_geometry(rows, theta1, theta2):
     H = theta1.shape[1] // 2
     for r, row in enumerate(rows):
@@ -35,12 +56,7 @@ def test_agrees_with_independent_reference(rng, lo, hi):
         t1, t2 = random_angles(rng, 20, 400, lo, hi)
         ours = gw.solve_pile(t1, t2)
         ref = reference_pile(t1, t2)
-        for r, (a, b) in enumerate(zip(ours, ref)):
-            assert np.array_equal(a.k, b["k"]), f"row {r}: sites differ"
-            scale = b["V"].max()
-            for name in FIELDS:
-                err = np.abs(getattr(a, name) - b[name]).max() / scale
-                assert err < 1e-9, f"row {r} {name}: relative difference {err:.2e}"
+        assert_matches_reference(ours, ref)
 
 
 def test_linear_model_agrees_with_reference_and_pulls(rng):
@@ -98,13 +114,8 @@ def test_perfect_lattice_closed_form(theta):
     M = 120
     t = np.full((M, 2 * M + 1), theta)
     rows = gw.solve_pile(t, t)
-    s = math.sin(theta)
-    for r, row in enumerate(rows):
-        j = np.arange(r + 1)
-        assert np.array_equal(row.k, 2 * j - r), "the perfect lattice grows no buttresses"
-        np.testing.assert_allclose(row.f2, (j + 1) / (2 * s), rtol=1e-12)
-        np.testing.assert_allclose(row.f1, (r - j + 1) / (2 * s), rtol=1e-12)
-        np.testing.assert_allclose(row.V, (r + 2) / 2, rtol=1e-12)
+    assert_perfect_lattice(rows, theta)
+    for row in rows:
         assert not row.R.any() and not row.L.any()
 
 

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from test_physics import assert_matches_reference
 
 import granwarp as gw
 from granwarp.core.errors import GranwarpError, SceneError
@@ -39,12 +40,8 @@ def test_kernels_agree_with_the_reference_pile_by_pile(rng, eps, lo, hi):
         ours = gw.solve_pile(t1, t2, reangle=eps)
         ref = reference_pile(t1, t2, reangle=eps)
         assert sum(b["reangled"] for b in ref) > 10  # the rule acts
-        for r, (a, b) in enumerate(zip(ours, ref)):
-            assert np.array_equal(a.k, b["k"]), f"row {r}: sites differ"
-            scale = b["V"].max()
-            for name in FIELDS:
-                err = np.abs(getattr(a, name) - b[name]).max() / scale
-                assert err < 1e-9, f"row {r} {name}: relative difference {err:.2e}"
+        assert_matches_reference(ours, ref)
+        for a, b in zip(ours, ref):
             np.testing.assert_allclose(a.theta1, b["theta1"], rtol=0, atol=1e-14)
             np.testing.assert_allclose(a.theta2, b["theta2"], rtol=0, atol=1e-14)
 
