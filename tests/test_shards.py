@@ -264,6 +264,8 @@ def _plant(folder: Path, case: str, other: Path) -> None:
         with open(first, "wb") as f:
             f.write(b"granwarp-shard " + json.dumps(meta).encode() + b"\n")
             f.truncate(10**12)
+    elif case == "claims Infinity bytes":
+        first.write_bytes(b'granwarp-shard {"bytes": Infinity, "sha256": "x"}\n')
     elif case == "another seed's":
         first.write_bytes((other / FIRST).read_bytes())
     elif case == "another seed's, its fingerprint edited":
@@ -290,6 +292,7 @@ def _plant(folder: Path, case: str, other: Path) -> None:
         ("overlapping", "piles-00000001-00000003.shard: its piles overlap those of piles-00000000-00000002.shard"),
         ("sparse 1 TB", f"{FIRST}: not a granwarp shard"),
         ("claims 1 TB", f"{FIRST}: its first line says 1000000000000 bytes, more than a shard of this run holds"),
+        ("claims Infinity bytes", f"{FIRST}: its first line is damaged"),
         ("another seed's", f"{FIRST}: a shard of another run"),
         ("another seed's, its fingerprint edited", f"{FIRST}: its contents do not match the checksum"),
         ("fingerprint a folder", "fingerprint.json: a folder, not a granwarp checkpoint fingerprint"),
@@ -305,6 +308,36 @@ def test_a_crafted_checkpoint_folder_is_refused_by_name_in_seconds(tmp_path, cas
         _again(s, folder)
     assert says in str(e.value) and len(str(e.value).splitlines()) == 1, str(e.value)
     assert time.perf_counter() - t0 < 20
+
+
+def test_a_link_at_the_scene_shards_folder_is_refused_and_nothing_is_made_through_it(tmp_path):
+    s = gw.parse_scene(SCENE)
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "ck.shards").symlink_to(tmp_path / "elsewhere")
+    with pytest.raises(GranwarpError) as e:
+        _again(s, tmp_path / "out" / "ck.shards" / "local")
+    assert f"{tmp_path / 'out' / 'ck.shards'}: a symbolic link" in str(e.value), str(e.value)
+    assert list((tmp_path / "elsewhere").iterdir()) == []
+
+
+def test_only_this_users_temporaries_of_a_gone_process_are_removed(tmp_path, monkeypatch):
+    """The checkpoint folder's temporaries follow core.files' rule: a plain file of this user, a pid a
+    process can have (<= 2**22) that is gone."""
+    s, folder, _, _ = _run(tmp_path)
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    pid = int(dead.stdout)
+    mine, huge = folder / f".{FIRST}.{pid}.a.tmp", folder / f".{FIRST}.{1 << 30}.b.tmp"
+    for p in (mine, huge):
+        p.write_bytes(b"x")
+    checkpoints._remove_stale_temps(folder)
+    assert not mine.exists() and huge.exists()
+    theirs = folder / f".{FIRST}.{pid}.c.tmp"
+    theirs.write_bytes(b"x")
+    uid = os.lstat(theirs).st_uid
+    monkeypatch.setattr(os, "geteuid", lambda: uid + 1)
+    checkpoints._remove_stale_temps(folder)
+    assert theirs.exists()
 
 
 @pytest.mark.parametrize("cut", [0, 10, 100, -100])

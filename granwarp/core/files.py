@@ -249,18 +249,24 @@ def remove_stale_temps(path: str | os.PathLike) -> list[Path]:
         return gone
     for entry in entries:
         pid = _pid_of_temp(entry.name, name)
-        if pid is None or _alive(pid):
-            continue
-        p = folder / entry.name
-        try:
-            st = os.lstat(p)
-            if not stat.S_ISREG(st.st_mode) or st.st_uid != os.geteuid():
-                continue
-            p.unlink()
-            gone.append(p)
-        except OSError:
-            pass
+        if pid is not None and remove_if_stale(folder / entry.name, pid):
+            gone.append(folder / entry.name)
     return gone
+
+
+def remove_if_stale(p: Path, pid: int) -> bool:
+    """Remove the temporary `p` written by process `pid` where that process is gone and `p` is a plain
+    file (not a link, not a folder) of this user; returns whether it was removed."""
+    if not 0 < pid <= PID_MAX or _alive(pid):
+        return False
+    try:
+        st = os.lstat(p)
+        if not stat.S_ISREG(st.st_mode) or st.st_uid != os.geteuid():
+            return False
+        p.unlink()
+    except OSError:
+        return False
+    return True
 
 
 def remove_own_temps(path: str | os.PathLike) -> None:

@@ -31,7 +31,7 @@ import stat
 from pathlib import Path
 
 from ..core.errors import GranwarpError
-from ..core.files import atomic_path
+from ..core.files import atomic_path, remove_if_stale
 from ..scene import Scene, result_key, scene_to_toml
 from .shard_data import Expected, ShardError, decode, encode
 
@@ -101,22 +101,11 @@ def make_folders(folder: Path) -> None:
 
 def _remove_stale_temps(folder: Path) -> None:
     """Shard and fingerprint temporaries (granwarp's own names only) whose process is gone: a run killed
-    while it wrote them."""
+    while it wrote them. Only this user's plain files are, by the rule every temporary is removed by."""
     for entry in os.scandir(folder):
         m = _TEMP.fullmatch(entry.name)
-        if not m or not entry.is_file(follow_symlinks=False) or int(m.group(2)) >= 1 << 31:
-            continue
-        try:
-            os.kill(int(m.group(2)), 0)
-            continue  # alive (or not ours to signal): leave it
-        except ProcessLookupError:
-            pass
-        except OSError:
-            continue
-        try:
-            os.unlink(entry.path)
-        except OSError:
-            pass
+        if m:
+            remove_if_stale(Path(entry.path), int(m.group(2)))
 
 
 def _read_fingerprint(meta: Path, folder: Path) -> str:
@@ -142,8 +131,9 @@ def claim_folder(folder: Path, key: str, payload: dict, mismatch: str) -> bool:
     """A checkpoint folder belongs to one fingerprint: refuse another's, or a damaged fingerprint, with
     the folder named; claim a new folder. Returns whether this call wrote the fingerprint."""
     meta = folder / "fingerprint.json"
-    if os.path.islink(folder):
-        raise GranwarpError(f"{folder}: a symbolic link; granwarp keeps checkpoints in a folder of its own")
+    for d in (folder, folder.parent):  # <scene>.shards/<label>: a link at either would lead writes elsewhere
+        if os.path.islink(d):
+            raise GranwarpError(f"{d}: a symbolic link; granwarp keeps checkpoints in a folder of its own")
     if folder.is_dir():
         _remove_stale_temps(folder)  # shards a killed run was writing
     if os.path.lexists(meta):
@@ -179,7 +169,7 @@ def _header(path: Path, raw: bytes, key: str, shard, size: int, most: int):
     try:
         meta = json.loads(head[len(_MAGIC) :])
         n, digest = int(meta["bytes"]), str(meta["sha256"])
-    except (ValueError, KeyError, TypeError, RecursionError):
+    except (ValueError, KeyError, TypeError, RecursionError, OverflowError):
         raise refuse("its first line is damaged") from None
     if meta.get("format") != ACCUMULATOR_FORMAT:
         raise refuse(
