@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import os
 import shlex
 import sys
 from pathlib import Path
@@ -122,9 +123,14 @@ def _figures(target: Path, draw, figure: str = "figures") -> None:
     or one line where they cannot be drawn; an interrupt leaves no part of the set (what it drew in a
     folder it made is removed with the folder)."""
     from granwarp.core.errors import GranwarpError
-    from granwarp.core.plotting import figure_folder
+    from granwarp.core.plotting import figure_dir, figure_folder
 
     folder = figure_folder(target)
+    if os.path.lexists(folder):
+        try:
+            figure_dir(folder)
+        except GranwarpError as e:
+            fail(f"{e}; {target} is written, its {figure} not")
     had = set(folder.iterdir()) if folder.is_dir() else None
     try:
         drawn = draw()

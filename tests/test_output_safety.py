@@ -461,3 +461,13 @@ def test_a_read_only_file_system_is_one_line_for_every_command(tmp_path, scene):
         _one_line(_cli(["report", tmp_path / "o" / "k.h5", "--out", ro]), "cannot write the figures")
     finally:
         subprocess.run(["umount", str(ro)])
+
+
+def test_compare_into_a_figure_folder_that_is_a_link_is_one_line_and_draws_nothing_there(tmp_path, scene):
+    out, elsewhere = tmp_path / "out", tmp_path / "o"
+    out.mkdir()
+    elsewhere.mkdir()
+    (out / "k-compare-report").symlink_to(elsewhere)
+    r = _cli(["compare", scene, "--out", out, "-q"])
+    _one_line(r, f"{out / 'k-compare-report'}: a symbolic link", "k-compare.h5 is written")
+    assert list(elsewhere.iterdir()) == []

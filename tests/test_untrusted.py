@@ -441,3 +441,30 @@ def test_a_key_with_a_line_break_is_named_on_one_line(tmp_path):
     scene.write_text(SMALL.format(name="break") + '"bad\\nkey" = 1\n')
     r = CliRunner().invoke(app, ["simulate", str(scene), "--out", str(tmp_path / "o")])
     assert "bad\\nkey: unknown key" in one_line(r, scene)
+
+
+# ---- figure folders: a link there is refused, never followed ------------------------------------
+
+
+def test_report_into_a_figure_folder_that_is_a_link_is_refused_and_writes_nothing_there(summary, tmp_path):
+    src = crafted(summary, tmp_path / "d" / "u.h5", lambda f: None)
+    (tmp_path / "o").mkdir()
+    (tmp_path / "d" / "u-report").symlink_to(tmp_path / "o")
+    r = CliRunner().invoke(app, ["report", str(src)])
+    assert "a symbolic link" in one_line(r, tmp_path / "d" / "u-report")
+    assert list((tmp_path / "o").iterdir()) == []
+
+
+@pytest.mark.parametrize("what", ["link", "file"])
+def test_a_figure_is_never_saved_through_a_link_or_into_what_is_not_a_folder(tmp_path, what):
+    """plotting.save is where every command's figures (report, compare, response, study) are written."""
+    from granwarp.core import plotting
+
+    (tmp_path / "o").mkdir()
+    folder = tmp_path / "x-compare-report"
+    folder.symlink_to(tmp_path / "o") if what == "link" else folder.write_text("")
+    plt = plotting.pyplot()
+    with pytest.raises(GranwarpError, match="a symbolic link" if what == "link" else "not a folder"):
+        plotting.save(plt.figure(), folder / "compare.png")
+    plt.close("all")
+    assert list((tmp_path / "o").iterdir()) == []

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -67,9 +69,23 @@ def figure_folder(path) -> Path:
     return path.with_name(path.stem + "-report")
 
 
+def figure_dir(folder) -> Path:
+    """`folder`, made where it is not; a GranwarpError naming it where something else is there (a
+    symbolic link, which would lead the figures into another folder, a file, a FIFO)."""
+    folder = Path(folder)
+    if not os.path.lexists(folder):
+        folder.mkdir(parents=True, exist_ok=True)
+    mode = os.lstat(folder).st_mode
+    if not stat.S_ISDIR(mode):
+        what = "a symbolic link" if stat.S_ISLNK(mode) else "not a folder"
+        raise GranwarpError(f"{folder}: {what}; granwarp draws figures only into a folder of its own")
+    return folder
+
+
 def save(fig, path: Path, fmt: str = "png") -> Path:
-    """Write `fig` to `path` with its suffix replaced by the format's, atomically."""
+    """Write `fig` to `path` with its suffix replaced by the format's, atomically, into a real folder."""
     path = Path(path).with_suffix("." + check_format(fmt))
+    figure_dir(path.parent)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format=fmt, dpi=130, bbox_inches="tight")
     return path

@@ -52,7 +52,7 @@ def _draw(figures, summary, out: Path, fmt: str, where) -> tuple[list[Path], lis
     if not todo:
         return [], skipped
     plt = plotting.pyplot()
-    out.mkdir(parents=True, exist_ok=True)
+    plotting.figure_dir(out)
     written = []
     for fig, _ in todo:
         with _drawing(where, fig.__name__[4:], written):
@@ -172,7 +172,7 @@ def fig_sweep(plt, root: dict, groups: list[dict], out: Path, fmt: str = "png") 
         ax.set_xlabel("sub-run")
         ax.set_ylabel(lab)
     fig.suptitle(f"sweep of scene {cut(root['attrs']['scene_name'])}: {len(groups)} sub-runs")
-    out.mkdir(parents=True, exist_ok=True)
+    plotting.figure_dir(out)
     return plotting.save(fig, out / "sweep.png", fmt)
 
 

@@ -560,7 +560,6 @@ def study_figure(st: Study, path: Path, fmt: str = "png") -> Path:
     )
     fig.suptitle(f"what accuracy costs: scene {st.scene.name}")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
     saved = plotting.save(fig, path, fmt)
     plt.close("all")
     return saved
