@@ -468,3 +468,58 @@ def test_a_figure_is_never_saved_through_a_link_or_into_what_is_not_a_folder(tmp
         plotting.save(plt.figure(), folder / "compare.png")
     plt.close("all")
     assert list((tmp_path / "o").iterdir()) == []
+
+
+# ---- datasets whose values live in other files, and links that go round ---------------------------
+
+
+def _elsewhere(kind: str, other: Path):
+    """A change that replaces the summary's first variable by a dataset read from `other`."""
+
+    def change(f):
+        name = next(n for n in f if isinstance(f[n], h5py.Dataset))
+        del f[name]
+        if kind == "external":
+            f.create_dataset(name, shape=(8,), dtype="u1", external=[(str(other), 0, 8)])
+        elif kind == "virtual":
+            with h5py.File(other, "w") as o:
+                o["x"] = np.arange(8.0)
+            layout = h5py.VirtualLayout(shape=(8,), dtype="f8")
+            layout[:] = h5py.VirtualSource(str(other), "x", shape=(8,))
+            f.create_virtual_dataset(name, layout)
+        else:
+            f[name] = h5py.SoftLink("/" + name)
+
+    return change
+
+
+@pytest.mark.parametrize(
+    "kind, want",
+    [
+        ("external", "keeps its values in another file"),
+        ("virtual", "is a virtual dataset"),
+        ("a soft link to itself", "not a granwarp HDF5"),
+    ],
+)
+def test_a_dataset_read_from_another_file_or_a_link_loop_is_one_line(summary, tmp_path, kind, want):
+    other = tmp_path / ("secret" if kind == "external" else "other.h5")
+    if kind == "external":
+        other.write_bytes(b"secret!!")
+    path = crafted(summary, tmp_path / "c.h5", _elsewhere(kind, other))
+    if kind != "a soft link to itself":
+        r = CliRunner().invoke(app, ["report", str(path), "--out", str(tmp_path / "figs")])
+        assert want in one_line(r, path)
+    with pytest.raises(GranwarpError, match=want) as e:
+        gw.open_result(path)
+    assert str(path) in str(e.value) and "\n" not in str(e.value)
+
+
+def test_a_dataset_kept_in_a_fifo_is_refused_without_a_hang(summary, tmp_path):
+    os.mkfifo(tmp_path / "fifo")
+    path = crafted(summary, tmp_path / "c.h5", _elsewhere("external", tmp_path / "fifo"))
+    code = (
+        "import granwarp as gw\nfrom granwarp.core.errors import GranwarpError\nfrom granwarp.io.summary import load_summary\n"
+        f"for read in (gw.open_result, load_summary):\n    try:\n        read({str(path)!r})\n"
+        "    except GranwarpError as e:\n        print(e)\n"
+    )
+    assert bounded(code, 60).count("keeps its values in another file") == 2

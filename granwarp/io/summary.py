@@ -224,21 +224,38 @@ def _member(group, name: str, where: str):
 
 
 def no_external_links(f, path) -> None:
-    """Refuse a file (an open h5py File) that links anywhere outside itself, before a reader follows one."""
+    """Refuse a file (an open h5py File) that reaches anywhere outside itself (a link to another file, a
+    dataset kept in other files), before a reader follows one."""
     import h5py
 
+    def outside(name, link):
+        if isinstance(link, h5py.ExternalLink):
+            return name, f"links to another file ({cut(link.filename)})"
+        if isinstance(link, h5py.HardLink) and isinstance(ds := f.get(name), h5py.Dataset):
+            return (name, why) if (why := _kept_elsewhere(ds)) else None
+        return None
+
     # the visit stops at the first link out (a visitor's value; an exception raised inside it upsets h5py)
-    out = f.visititems_links(lambda name, link: (name, link.filename) if isinstance(link, h5py.ExternalLink) else None)
+    out = f.visititems_links(outside)
     if out is not None:
-        raise GranwarpError(
-            f"{path}: {cut(out[0])!r} links to another file ({cut(out[1])}); granwarp's files hold no such links"
-        )
+        raise GranwarpError(f"{path}: {cut(out[0])!r} {out[1]}; granwarp's files hold no such links")
+
+
+def _kept_elsewhere(ds) -> str | None:
+    """Why a dataset's values are read from other files (external storage, a virtual dataset), or None."""
+    if ds.external is not None:
+        return f"keeps its values in another file ({cut(ds.external[0][0])})"
+    if ds.is_virtual:
+        return "is a virtual dataset, its values in other files"
+    return None
 
 
 def _variable(where: str, name: str, ds) -> np.ndarray:
     """A dataset's values: numbers (integers, floats, booleans) or text (decoded bytes, each cut)."""
     import h5py
 
+    if why := _kept_elsewhere(ds):
+        raise GranwarpError(f"{where}: variable {cut(name)!r} {why}; granwarp's files hold no such links")
     kind = ds.dtype.kind
     if kind in "fiub":
         return ds[()]
@@ -363,7 +380,7 @@ def open_result(path: str | os.PathLike):
             compat="override",
         )
         return joined.assign_coords({n: root[n] for n in root.coords}).assign_attrs(root.attrs)
-    except (OSError, ValueError, KeyError, TypeError, AttributeError, IndexError) as e:
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, IndexError, RuntimeError) as e:
         raise GranwarpError(f"{path}: not a granwarp HDF5 file, or a damaged one ({_why(e)})") from None
 
 
