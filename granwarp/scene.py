@@ -874,6 +874,8 @@ def load_scene(name_or_path: str | Path | None = None) -> Scene:
             str(p),
         )
     if p.suffix == ".toml" or p.exists():
+        if p.exists() and not p.is_file():
+            raise SceneError(["not a regular file (a scene is a TOML file or a built-in name)"], str(p))
         if not p.is_file():
             raise SceneError([f"no such scene file (built-in scenes: {', '.join(builtin_scene_names())})"], str(p))
         try:

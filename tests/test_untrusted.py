@@ -523,3 +523,18 @@ def test_a_dataset_kept_in_a_fifo_is_refused_without_a_hang(summary, tmp_path):
         "    except GranwarpError as e:\n        print(e)\n"
     )
     assert bounded(code, 60).count("keeps its values in another file") == 2
+
+
+def test_a_recording_that_is_a_folder_is_named_as_not_a_regular_file(summary, tmp_path):
+    path = _name_recording(summary, tmp_path / "in" / "u.h5", "u.rrd", "0" * 64)
+    (path.parent / "u.rrd").mkdir()
+    said = recording_mismatch(path)
+    assert said is not None and "is not a regular file" in said, said
+
+
+@pytest.mark.parametrize("command, name", [("simulate", "s.toml"), ("report", "q.h5")])
+def test_a_fifo_given_as_the_input_is_not_a_regular_file_not_missing(tmp_path, command, name):
+    os.mkfifo(tmp_path / name)
+    r = CliRunner().invoke(app, [command, str(tmp_path / name)])
+    err = one_line(r, tmp_path / name)
+    assert "not a regular file" in err and "no such" not in err, err

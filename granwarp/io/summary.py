@@ -184,7 +184,7 @@ def load_summary(path, group: str | None = None) -> dict:
 
     path = Path(path)
     if not path.is_file():
-        raise GranwarpError(f"{path}: no such summary file")
+        raise GranwarpError(f"{path}: {'not a regular file' if os.path.exists(path) else 'no such summary file'}")
     where = f"{path}" if group is None else f"{path}, group {cut(group)!r}"
     try:
         with h5py.File(path, "r") as f:
@@ -313,10 +313,11 @@ def _recording_problem(path: Path, rrd: Path, digest: str) -> str | None:
         if e.errno != errno.ELOOP:
             return f"{rrd}: the recording written with {path.name} cannot be read ({e.strerror}); it is not checked"
         return f"{rrd} is a link; it is not followed, and not checked against {path.name}"
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode):  # a folder, a pipe: fdopen would refuse a folder with its own error
+        os.close(fd)
+        return f"{rrd} is not a regular file; it is not checked against {path.name}"
     with os.fdopen(fd, "rb") as f:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            return f"{rrd} is not a regular file; it is not checked against {path.name}"
         if st.st_size > RECORDING_HASH_LIMIT:
             return (
                 f"{rrd} is {st.st_size} bytes, over the {RECORDING_HASH_LIMIT} report hashes; it is not checked "
@@ -359,7 +360,7 @@ def open_result(path: str | os.PathLike):
     xr = import_xarray()
     path = Path(path)
     if not path.is_file():
-        raise GranwarpError(f"{path}: no such file")
+        raise GranwarpError(f"{path}: {'not a regular file' if os.path.exists(path) else 'no such file'}")
     groups = _sweep_groups(path)
     try:
         with xr.open_dataset(path, engine="h5netcdf") as root:
