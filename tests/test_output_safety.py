@@ -471,3 +471,25 @@ def test_compare_into_a_figure_folder_that_is_a_link_is_one_line_and_draws_nothi
     r = _cli(["compare", scene, "--out", out, "-q"])
     _one_line(r, f"{out / 'k-compare-report'}: a symbolic link", "k-compare.h5 is written")
     assert list(elsewhere.iterdir()) == []
+
+
+@pytest.mark.parametrize("what", ["fifo", "link"])
+def test_a_fifo_or_link_at_the_target_is_refused_in_one_line_without_opening_it(tmp_path, scene, what):
+    out = tmp_path / "q"
+    out.mkdir()
+    if what == "fifo":
+        os.mkfifo(out / "k.h5")  # opened to read, it would wait for a writer for good
+    else:
+        (out / "k.h5").symlink_to(tmp_path / "elsewhere.h5")
+    try:
+        p = subprocess.run(
+            [sys.executable, "-m", "granwarp.cli.main", "simulate", str(scene), "--out", str(out), "-q"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    except subprocess.TimeoutExpired:
+        pytest.fail("simulate waited on the FIFO at its target")
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr[-2000:]
+    assert len(p.stderr.strip().splitlines()) == 1 and f"{out / 'k.h5'} exists and is" in p.stderr, p.stderr
+    assert ("not a regular file" if what == "fifo" else "a symbolic link") in p.stderr, p.stderr

@@ -457,9 +457,19 @@ def refuse_other_result(target: Path, expected: dict | None, runs: bool = True, 
 
 def stored_scenes(target: Path) -> dict | str:
     """The scene (TOML) of each result a granwarp HDF5 file holds ("" for the root's), or why the file
-    is not one."""
+    is not one. Only a regular file is opened (a FIFO would block the open for good)."""
+    import stat
+
     import h5py
 
+    try:
+        mode = os.lstat(target).st_mode
+    except OSError as e:
+        return f"cannot be read ({e.strerror})"
+    if not stat.S_ISREG(mode):
+        return (
+            f"exists and is {'a symbolic link' if stat.S_ISLNK(mode) else 'not a regular file'}, not a granwarp result"
+        )
     try:
         with h5py.File(target, "r") as f:
             if "sweep_groups" in f.attrs:
