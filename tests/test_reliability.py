@@ -275,11 +275,11 @@ def test_shard_temporaries_of_a_killed_run_are_removed_when_the_folder_is_claime
     s = gw.parse_scene(_TINY)
     folder = tmp_path / "local"
     PileCheckpoints(folder, s, 2, None)
-    dead = folder / ".piles-00000000-00000002.shard.999999999.abc123.tmp"  # no such pid
+    dead = folder / ".piles-00000000-00000002.shard.999999.abc123.tmp"  # no such process (pids are at most 2**22)
     dead.write_bytes(b"half a shard")
     alive = folder / f".piles-00000002-00000004.shard.{os.getpid()}.def456.tmp"
     alive.write_bytes(b"being written")
-    theirs = folder / ".notes.999999999.abc123.tmp"  # a temporary name, but not of a shard
+    theirs = folder / ".notes.999999.abc123.tmp"  # a temporary name, but not of a shard
     theirs.write_bytes(b"a user's")
     PileCheckpoints(folder, s, 2, None)
     assert not dead.exists() and alive.exists() and theirs.exists()
