@@ -441,3 +441,100 @@ def test_a_key_with_a_line_break_is_named_on_one_line(tmp_path):
     scene.write_text(SMALL.format(name="break") + '"bad\\nkey" = 1\n')
     r = CliRunner().invoke(app, ["simulate", str(scene), "--out", str(tmp_path / "o")])
     assert "bad\\nkey: unknown key" in one_line(r, scene)
+
+
+# ---- figure folders: a link there is refused, never followed ------------------------------------
+
+
+def test_report_into_a_figure_folder_that_is_a_link_is_refused_and_writes_nothing_there(summary, tmp_path):
+    src = crafted(summary, tmp_path / "d" / "u.h5", lambda f: None)
+    (tmp_path / "o").mkdir()
+    (tmp_path / "d" / "u-report").symlink_to(tmp_path / "o")
+    r = CliRunner().invoke(app, ["report", str(src)])
+    assert "a symbolic link" in one_line(r, tmp_path / "d" / "u-report")
+    assert list((tmp_path / "o").iterdir()) == []
+
+
+@pytest.mark.parametrize("what", ["link", "file"])
+def test_a_figure_is_never_saved_through_a_link_or_into_what_is_not_a_folder(tmp_path, what):
+    """plotting.save is where every command's figures (report, compare, response, study) are written."""
+    from granwarp.core import plotting
+
+    (tmp_path / "o").mkdir()
+    folder = tmp_path / "x-compare-report"
+    folder.symlink_to(tmp_path / "o") if what == "link" else folder.write_text("")
+    plt = plotting.pyplot()
+    with pytest.raises(GranwarpError, match="a symbolic link" if what == "link" else "not a folder"):
+        plotting.save(plt.figure(), folder / "compare.png")
+    plt.close("all")
+    assert list((tmp_path / "o").iterdir()) == []
+
+
+# ---- datasets whose values live in other files, and links that go round ---------------------------
+
+
+def _elsewhere(kind: str, other: Path):
+    """A change that replaces the summary's first variable by a dataset read from `other`."""
+
+    def change(f):
+        name = next(n for n in f if isinstance(f[n], h5py.Dataset))
+        del f[name]
+        if kind == "external":
+            f.create_dataset(name, shape=(8,), dtype="u1", external=[(str(other), 0, 8)])
+        elif kind == "virtual":
+            with h5py.File(other, "w") as o:
+                o["x"] = np.arange(8.0)
+            layout = h5py.VirtualLayout(shape=(8,), dtype="f8")
+            layout[:] = h5py.VirtualSource(str(other), "x", shape=(8,))
+            f.create_virtual_dataset(name, layout)
+        else:
+            f[name] = h5py.SoftLink("/" + name)
+
+    return change
+
+
+@pytest.mark.parametrize(
+    "kind, want",
+    [
+        ("external", "keeps its values in another file"),
+        ("virtual", "is a virtual dataset"),
+        ("a soft link to itself", "not a granwarp HDF5"),
+    ],
+)
+def test_a_dataset_read_from_another_file_or_a_link_loop_is_one_line(summary, tmp_path, kind, want):
+    other = tmp_path / ("secret" if kind == "external" else "other.h5")
+    if kind == "external":
+        other.write_bytes(b"secret!!")
+    path = crafted(summary, tmp_path / "c.h5", _elsewhere(kind, other))
+    if kind != "a soft link to itself":
+        r = CliRunner().invoke(app, ["report", str(path), "--out", str(tmp_path / "figs")])
+        assert want in one_line(r, path)
+    with pytest.raises(GranwarpError, match=want) as e:
+        gw.open_result(path)
+    assert str(path) in str(e.value) and "\n" not in str(e.value)
+
+
+def test_a_dataset_kept_in_a_fifo_is_refused_without_a_hang(summary, tmp_path):
+    os.mkfifo(tmp_path / "fifo")
+    path = crafted(summary, tmp_path / "c.h5", _elsewhere("external", tmp_path / "fifo"))
+    code = (
+        "import granwarp as gw\nfrom granwarp.core.errors import GranwarpError\nfrom granwarp.io.summary import load_summary\n"
+        f"for read in (gw.open_result, load_summary):\n    try:\n        read({str(path)!r})\n"
+        "    except GranwarpError as e:\n        print(e)\n"
+    )
+    assert bounded(code, 60).count("keeps its values in another file") == 2
+
+
+def test_a_recording_that_is_a_folder_is_named_as_not_a_regular_file(summary, tmp_path):
+    path = _name_recording(summary, tmp_path / "in" / "u.h5", "u.rrd", "0" * 64)
+    (path.parent / "u.rrd").mkdir()
+    said = recording_mismatch(path)
+    assert said is not None and "is not a regular file" in said, said
+
+
+@pytest.mark.parametrize("command, name", [("simulate", "s.toml"), ("report", "q.h5")])
+def test_a_fifo_given_as_the_input_is_not_a_regular_file_not_missing(tmp_path, command, name):
+    os.mkfifo(tmp_path / name)
+    r = CliRunner().invoke(app, [command, str(tmp_path / name)])
+    err = one_line(r, tmp_path / name)
+    assert "not a regular file" in err and "no such" not in err, err
