@@ -8,6 +8,7 @@ ROOT/<config>/g<g>/<scene>.h5. A group whose summary exists is skipped, so the s
     python benchmarks/caveats.py run                 # every configuration whose scene exists, 8 groups
     python benchmarks/caveats.py analyse             # the measures, their errors and the verdicts
     python benchmarks/caveats.py analyse --markdown FILE    # and the tables as Markdown
+    python benchmarks/caveats.py run --backend cuda --root DIR --configs ...   # on a GPU, to another root
 
 Every measure is computed per group (its batch-means error: the spread of the G group values /
 sqrt(G)) and once from the pooled groups (profiles and histograms averaged over the groups, which have
@@ -144,7 +145,9 @@ def granwarp_command() -> str:
     return str(beside) if beside.exists() else "granwarp"
 
 
-def run(root: Path, configs: list[Config], groups: int, rows: int | None, runs: int | None) -> None:
+def run(
+    root: Path, configs: list[Config], groups: int, rows: int | None, runs: int | None, backend: str | None = None
+) -> None:
     """Solve every missing group, one after the other (one heavy run at a time), with a line per group."""
     for c in configs:
         if not scene_exists(c):
@@ -161,6 +164,8 @@ def run(root: Path, configs: list[Config], groups: int, rows: int | None, runs: 
                 cmd += ["--rows", str(rows), "--depths", str(rows)]
             if runs is not None:
                 cmd += ["--runs", str(runs)]
+            if backend is not None:
+                cmd += ["--backend", backend]
             t0 = time.monotonic()
             subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
             print(f"{c.name} g{g}: {time.monotonic() - t0:.0f} s, {' '.join(cmd[1:])}", flush=True)
@@ -430,11 +435,12 @@ def main(argv=None) -> None:
     ap.add_argument("--groups", type=int, default=GROUPS, help=f"groups per configuration (default {GROUPS})")
     ap.add_argument("--rows", type=int, help="override the scenes' rows (and measure at the bottom row)")
     ap.add_argument("--runs", type=int, help="override the scenes' piles per group")
+    ap.add_argument("--backend", choices=["cpu", "cuda"], help="run: the scenes' backend (default: the scenes')")
     ap.add_argument("--markdown", type=Path, help="analyse: also write the tables to this file")
     a = ap.parse_args(argv)
     configs = [BY_NAME[n] for n in a.configs]
     if a.step == "run":
-        run(a.root, configs, a.groups, a.rows, a.runs)
+        run(a.root, configs, a.groups, a.rows, a.runs, a.backend)
     else:
         analyse(a.root, configs, a.markdown)
 
