@@ -9,6 +9,9 @@
 #                                                          # (untracked, inside the repository, so it travels)
 #   bash benchmarks/gpu_session.sh [stage] ab ARGS...      # benchmarks/gpu_ab.py, old = gpu_old/ (an older tree
 #                                                          # exported there: git archive dd16c64 granwarp cli benchmarks)
+#   bash benchmarks/gpu_session.sh [stage] caveats CONFIG...  # benchmarks/caveats.py run --backend cuda for these
+#                                                          # configurations (8 groups each), then the summaries
+#                                                          # packed into $OUT/caveats-gpu.tar.gz
 #   bash benchmarks/gpu_session.sh [stage] profile [ROWS PILES]  # phases timed, then Nsight Compute on the
 #                                                          # plain rows' kernel at depth (gpu_profile.py)
 # Logs and results go under $OUT. Each step has its own timeout inside the 600 s a call may run.
@@ -39,6 +42,12 @@ case $mode in
   ab)
     cut=(); [ -d "$ROOT/gpu_base" ] && cut=(--tree base=$ROOT/gpu_base)
     STAGE=/root/stage timeout ${AB_TIMEOUT:-560} python benchmarks/gpu_ab.py --tree old=$ROOT/gpu_old --tree new=$ROOT "${cut[@]}" --out "$OUT" "$@" 2>&1 | tee "$OUT/ab.log" ;;
+  caveats)
+    # the CLI as the caveats script calls it, from this tree (nothing is installed there)
+    mkdir -p /tmp/gwbin && printf '#!/bin/sh\nexec python3 -m cli.main "$@"\n' > /tmp/gwbin/granwarp && chmod +x /tmp/gwbin/granwarp
+    export PATH=/tmp/gwbin:$PATH PYTHONPATH=/root/stage:$ROOT PYTHONUNBUFFERED=1
+    timeout ${CAVEATS_TIMEOUT:-540} python3 benchmarks/caveats.py run --backend cuda --root /tmp/caveats-gpu --configs "$@" 2>&1 | tee "$OUT/caveats-gpu.log"
+    tar -czf "$OUT/caveats-gpu.tar.gz" -C /tmp/caveats-gpu --exclude '*.tmp*' . && ls -la "$OUT" ;;
   profile)
     rows=${1:-2000}; piles=${2:-396}
     export PYTHONPATH=/root/stage:$ROOT
