@@ -11,7 +11,7 @@
 #                                                          # exported there: git archive dd16c64 granwarp cli benchmarks)
 #   bash benchmarks/gpu_session.sh [stage] caveats CONFIG...  # benchmarks/caveats.py run --backend cuda for these
 #                                                          # configurations (8 groups each), then the summaries
-#                                                          # packed into $OUT/caveats-gpu.tar.gz
+#                                                          # packed into $OUT/caveats-gpu.tgz.part-*
 #   bash benchmarks/gpu_session.sh [stage] profile [ROWS PILES]  # phases timed, then Nsight Compute on the
 #                                                          # plain rows' kernel at depth (gpu_profile.py)
 # Logs and results go under $OUT. Each step has its own timeout inside the 600 s a call may run.
@@ -43,11 +43,14 @@ case $mode in
     cut=(); [ -d "$ROOT/gpu_base" ] && cut=(--tree base=$ROOT/gpu_base)
     STAGE=/root/stage timeout ${AB_TIMEOUT:-560} python benchmarks/gpu_ab.py --tree old=$ROOT/gpu_old --tree new=$ROOT "${cut[@]}" --out "$OUT" "$@" 2>&1 | tee "$OUT/ab.log" ;;
   caveats)
-    # the CLI as the caveats script calls it, from this tree (nothing is installed there)
+    # the CLI as the caveats script calls it, from this tree (nothing is installed there);
+    # CAVEATS_RUNS: piles per group (default the scenes' 32)
     mkdir -p /tmp/gwbin && printf '#!/bin/sh\nexec python3 -m cli.main "$@"\n' > /tmp/gwbin/granwarp && chmod +x /tmp/gwbin/granwarp
     export PATH=/tmp/gwbin:$PATH PYTHONPATH=/root/stage:$ROOT PYTHONUNBUFFERED=1
-    timeout ${CAVEATS_TIMEOUT:-540} python3 benchmarks/caveats.py run --backend cuda --root /tmp/caveats-gpu --configs "$@" 2>&1 | tee "$OUT/caveats-gpu.log"
-    tar -czf "$OUT/caveats-gpu.tar.gz" -C /tmp/caveats-gpu --exclude '*.tmp*' . && ls -la "$OUT" ;;
+    root=/tmp/caveats-gpu${CAVEATS_RUNS:-}
+    timeout ${CAVEATS_TIMEOUT:-540} python3 benchmarks/caveats.py run --backend cuda --root $root ${CAVEATS_RUNS:+--runs $CAVEATS_RUNS} --configs "$@" 2>&1 | tee "$OUT/caveats-gpu.log"
+    # at most 16 MiB a file comes back
+    (cd $root && tar -czf - --exclude '*.tmp*' . | split -b 15m - "$OUT/caveats-gpu.tgz.part-") && ls -la "$OUT" ;;
   profile)
     rows=${1:-2000}; piles=${2:-396}
     export PYTHONPATH=/root/stage:$ROOT
