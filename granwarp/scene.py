@@ -753,7 +753,40 @@ def _read_sweep(data: dict, problems: list) -> tuple:
             f"{MAX_SWEEP_RUNS} (split it into several scenes)"
         )
         return ()
+    for key, values in sweep:
+        if (twice := _repeated(values)) is not None:
+            problems.append(
+                f"sweep.{key}: the value {shown(twice)} is given more than once; each value once (a sweep's "
+                f"file is the grid of its swept values, one sub-run at each point)"
+            )
     return tuple(sweep)
+
+
+def _repeated(values: tuple):
+    """A value that `values` holds more than once (1 and 1.0 are one value), or None. Values that cannot
+    be hashed (lists, tables) are left for the scene's checks to refuse."""
+    seen = set()
+    for v in values:
+        try:
+            if v in seen:
+                return v
+            seen.add(v)
+        except TypeError:
+            continue
+    return None
+
+
+def sweep_name(key: str) -> str:
+    """The one name a swept scene key has in files (a dimension and its coordinate, a sub-run's
+    attribute) and in a sub-run's params: `sweep_` and the key with its dots as underscores
+    (angles.max_deg: sweep_angles_max_deg), a name netCDF and CF readers take as it is."""
+    return "sweep_" + key.replace(".", "_")
+
+
+def swept_key(name: str) -> str:
+    """The scene key that sweep_name gives `name` (sweep_angles_max_deg: angles.max_deg); a name no
+    sweepable key gives, without its sweep_ prefix."""
+    return next((k for k in sorted(_sweepable()) if sweep_name(k) == name), name.removeprefix("sweep_"))
 
 
 def scene_from_dict(data: dict, source: str = "scene", text: str = "") -> Scene:

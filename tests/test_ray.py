@@ -101,7 +101,7 @@ def test_sweep_on_ray_writes_one_group_per_combination(tmp_path):
     for g in ("sweep_000", "sweep_001", "sweep_002", "sweep_003"):
         ds = xr.open_dataset(tmp_path / "rayrun.h5", engine="h5netcdf", group=g)
         groups.append(
-            (ds.attrs["sweep_angles.max_deg"], int(ds.attrs["sweep_rows"]), ds.sizes["row"], float(ds["lambda"]))
+            (ds.attrs["sweep_angles_max_deg"], int(ds.attrs["sweep_rows"]), ds.sizes["row"], float(ds["lambda"]))
         )
         assert ds.attrs["ray_workers"]
         ds.close()

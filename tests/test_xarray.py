@@ -1,5 +1,5 @@
 """Results as xarray: Result.to_xarray() and open_result agree with the file, CF links and axes, units
-that cf_xarray and pint read as granwarp's units, a sweep as a dimension."""
+that cf_xarray and pint read as granwarp's units, a sweep's file as a tree of its grid."""
 
 import builtins
 
@@ -105,25 +105,20 @@ def test_units_read_through_cf_xarray_and_pint(result, tmp_path):
     assert all(ds[n].attrs["units"] != "W" for n in ds.variables if "units" in ds[n].attrs)
 
 
-def test_a_sweep_is_a_dimension_and_a_tree(tmp_path):
+def test_xarray_reads_a_sweep_file_as_a_tree_of_its_grid(tmp_path):
     from granwarp.engine.ray import sweep_scenes
     from granwarp.io.summary import write_sweep
 
     s = gw.parse_scene('name = "sw"\nrows = 20\nruns = 2\n[sweep]\nrows = [20, 30]\n"angles.max_deg" = [50.0, 60.0]\n')
     runs = [(label, gw.simulate(sub), p) for label, sub, p in sweep_scenes(s)]
     path = write_sweep(tmp_path / "sw.h5", runs)
-    ds = gw.open_result(path)
-    assert ds.sizes["sweep"] == 4 and ds["lambda"].dims == ("sweep",)
-    np.testing.assert_array_equal(ds["sweep_rows"], [20, 20, 30, 30])
-    np.testing.assert_array_equal(ds["sweep_angles_max_deg"], [50.0, 60.0, 50.0, 60.0])
-    np.testing.assert_allclose(ds["lambda"], [r.lambda_ for _, r, _ in runs], rtol=1e-15)
-    # sub-runs of 20 rows have no rows 20 .. 29: NaN there on the joined row coordinate
-    assert ds.sizes["row"] == 30 and np.isnan(ds["width_mean"].sel(sweep=0, row=25))
-    assert float(ds["lambda"].sel(sweep=ds["sweep_rows"] == 30).max()) > 0
     tree = xr.open_datatree(path, engine="h5netcdf")
     assert sorted(tree.children) == [label for label, _, _ in runs]
-    assert tree.ds.sizes["sweep"] == 4 and list(tree.ds["sweep_group"].values) == sorted(tree.children)
+    assert tree.ds["sweep_group"].dims == ("sweep_rows", "sweep_angles_max_deg")
+    assert tree.ds["sweep_group"].values.tolist() == [["sweep_000", "sweep_001"], ["sweep_002", "sweep_003"]]
+    np.testing.assert_array_equal(tree.ds["sweep_rows"], [20, 30])
     assert float(tree["sweep_002"].ds["lambda"]) == runs[2][1].lambda_
+    assert tree["sweep_002"].ds.sizes["row"] == 30 and tree["sweep_002"].ds.attrs["sweep_angles_max_deg"] == 50.0
 
 
 def test_without_xarray_one_clear_error(result, monkeypatch):

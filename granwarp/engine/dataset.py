@@ -38,7 +38,6 @@ COORDS = {
     "bnd": ("the two ends of a bin (CF bounds)", "1", ""),
     "site": ("site of a stored pile network (flattened rows)", "1", ""),
     "model": ("the model a slice belongs to", "1", ""),
-    "sweep": ("sub-run of a parameter sweep", "1", ""),
 }
 
 

@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 from ..core.errors import GranwarpError
-from ..scene import Scene, scene_from_dict, scene_to_dict
+from ..scene import Scene, scene_from_dict, scene_to_dict, sweep_name
 from .checkpoints import ACCUMULATOR_FORMAT, Checkpoints, fingerprint
 from .ensemble import Result, auto_batch, run_shard, shard_expected
 
@@ -177,7 +177,8 @@ def _run(ray, claimed, log, stop_after, address):
 
 
 def sweep_scenes(scene: Scene) -> list[tuple[str, Scene, dict]]:
-    """Every combination of the scene's [sweep] values as (group name, sub-scene, {key: value})."""
+    """Every combination of the scene's [sweep] values, in the order of itertools.product over its keys
+    as the scene gives them, as (group name, sub-scene, {sweep_name(key): value})."""
     if not scene.sweep:
         return [("run", scene, {})]
     import itertools
@@ -192,5 +193,5 @@ def sweep_scenes(scene: Scene) -> list[tuple[str, Scene, dict]]:
             section, _, name = key.rpartition(".")
             (d.setdefault(section, {}) if section else d)[name] = value
         sub = scene_from_dict(d, source=f"sweep {dict(zip(keys, values))}", text=scene.text)
-        out.append((f"sweep_{n:03d}", sub, {f"sweep_{k}": v for k, v in zip(keys, values)}))
+        out.append((f"sweep_{n:03d}", sub, {sweep_name(k): v for k, v in zip(keys, values)}))
     return out

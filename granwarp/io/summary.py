@@ -1,7 +1,7 @@
 """The HDF5 summary: netCDF-4 compatible (dimension scales), written atomically.
 
 `xarray.open_dataset(path, engine="h5netcdf")` opens it with named dimensions (`open_result` opens any
-file granwarp writes, a sweep's along its `sweep` dimension); what it holds is the run's Table
+file granwarp writes, a sweep's as a grid of its swept keys: io/sweep.py); what it holds is the run's Table
 (engine/dataset.py), the same as `Result.to_xarray()`; the file's attributes hold the provenance of the run.
 """
 
@@ -27,7 +27,9 @@ from ..engine.dataset import (
     table,
 )
 from ..observables import ForceStats
+from ..scene import swept_key
 from ..stats.variables import UNITS_DEFINITIONS, Var
+from .sweep import coordinate, grid_points, group_grid, sweep_result, swept_names, text_array
 
 
 @contextmanager
@@ -107,38 +109,45 @@ def write_summary(
 
 
 def write_sweep(path: str | os.PathLike, runs: list[tuple[str, object, dict]], command_line: str | None = None) -> Path:
-    """A parameter sweep: one group per sub-run (name, result, attributes of its parameter values),
-    each a full summary (`xarray.open_dataset(path, engine="h5netcdf", group=name)`), and at the root
-    the `sweep` dimension: the groups' names and each swept key's values as its coordinates
-    (open_result gives the sub-runs as one Dataset along it)."""
+    """A parameter sweep: one group per sub-run (name, result, attributes: its swept values as
+    sweep_name names them, and any provenance), each a full summary
+    (`xarray.open_dataset(path, engine="h5netcdf", group=name)`), and at the root its grid (io/sweep.py):
+    one dimension per swept key and `sweep_group` over them. Sub-runs that are not every combination of
+    their swept values once are refused (GranwarpError) before anything is written."""
     path = Path(path)
+    root = sweep_table(runs)
     with _h5_in_memory(path) as f:
         for name, result, attrs in runs:
             write_table(f.create_group(name), result_table(result, command_line, extra_attrs=attrs))
-        write_table(f, sweep_table(runs))
+        write_table(f, root)
     return path
 
 
 def sweep_table(runs: list[tuple[str, object, dict]]) -> Table:
-    """The root of a sweep file: `sweep` (0 .. n - 1), `sweep_group` (each sub-run's group) and one
-    coordinate per swept key along it (the attribute sweep_<key> of each group, dots as underscores)."""
-    keys = list(runs[0][2]) if runs else []
-    coords = {"sweep": Var(("sweep",), np.arange(len(runs)), coord_attrs("sweep"))}
+    """The root of a sweep file: one dimension per swept key (sweep_rows, sweep_angles_max_deg, ...),
+    its values in the order the sub-runs first take them (the scene's), and `sweep_group` over all of
+    them, the group of the sub-run at each point."""
+    names = swept_names(runs[0][2]) if runs else []
+    values, index = grid_points([a for _, _, a in runs], names)
+    coords = {
+        k: Var((k,), coordinate(v), {"long_name": f"swept scene key {swept_key(k)}", **_text_attrs(v)})
+        for k, v in values.items()
+    }
+    grid = group_grid([n for n, _, _ in runs], index, tuple(len(v) for v in values.values()))
     coords["sweep_group"] = Var(
-        ("sweep",), np.array([n for n, _, _ in runs], dtype=object), {"long_name": "the group of the sub-run"}
+        tuple(names), text_array(grid), {"long_name": "group of the sub-run", "_Encoding": "utf-8"}
     )
-    for k in keys:
-        if k.startswith("sweep_"):
-            values = [a[k] for _, _, a in runs]
-            arr = np.array(values, dtype=object if isinstance(values[0], str) else None)
-            coords[k.replace(".", "_")] = Var(("sweep",), arr, {"long_name": f"swept scene key {k[6:]}"})
     attrs = {
         "granwarp_file": "sweep",
         "sweep_groups": ", ".join(name for name, _, _ in runs),
-        "scene_name": runs[0][1].scene.name if runs else "",
-        "title": f"granwarp sweep of scene {runs[0][1].scene.name if runs else ''}",
+        "scene_name": runs[0][1].scene.name,
+        "title": f"granwarp sweep of scene {runs[0][1].scene.name}",
     }
     return Table(coords, {}, {"Conventions": "CF-1.8", "units_definitions": UNITS_DEFINITIONS, **attrs})
+
+
+def _text_attrs(values: list) -> dict:
+    return {"_Encoding": "utf-8"} if any(isinstance(v, (str, bytes)) for v in values) else {}
 
 
 def write_datasets(
@@ -352,11 +361,13 @@ def legacy_pf(v: dict) -> bool:
 
 
 def open_result(path: str | os.PathLike):
-    """Any file granwarp writes as one xarray Dataset, read into memory (the file is closed again): a
-    summary, response, study or comparison as it is; a sweep's sub-runs along its `sweep` dimension
-    (joined on their coordinates: values a sub-run does not have are NaN). A file that is not one
-    granwarp wrote, or is damaged (links out of itself, a sweep group it names but lacks, variables
-    xarray cannot join) is a GranwarpError naming the file and what is wrong."""
+    """Any file granwarp writes, read into memory (the file is closed again): a summary, response, study
+    or comparison as one xarray Dataset as it is; a sweep as one Dataset with a dimension per swept key
+    (sweep_rows, sweep_angles_max_deg, ...) where its sub-runs share their coordinates, or as an
+    xarray.DataTree of one node per sub-run where they do not (a swept `rows`), never padded with NaN
+    (io/sweep.py; a sweep file of granwarp's earlier flat layout is read the same way). A file that is
+    not one granwarp wrote, or is damaged (links out of itself, a sweep group it names but lacks, a grid
+    that does not name each group once) is a GranwarpError naming the file and what is wrong."""
     xr = import_xarray()
     path = Path(path)
     if not path.is_file():
@@ -367,20 +378,11 @@ def open_result(path: str | os.PathLike):
             root = root.load()
         if groups is None:
             return root
-        parts = []
+        parts = {}
         for group in groups:
             with xr.open_dataset(path, engine="h5netcdf", group=group) as ds:
-                parts.append(ds.load())
-        joined = xr.concat(
-            parts,
-            dim="sweep",
-            join="outer",
-            combine_attrs="drop_conflicts",
-            data_vars="all",
-            coords="minimal",
-            compat="override",
-        )
-        return joined.assign_coords({n: root[n] for n in root.coords}).assign_attrs(root.attrs)
+                parts[group] = ds.load()
+        return sweep_result(path, root, parts)
     except (OSError, ValueError, KeyError, TypeError, AttributeError, IndexError, RuntimeError) as e:
         raise GranwarpError(f"{path}: not a granwarp HDF5 file, or a damaged one ({_why(e)})") from None
 

@@ -16,6 +16,7 @@ from ..core import plotting
 from ..core.errors import GranwarpError
 from ..core.text import SHOWN, cut, line
 from ..io.summary import legacy_pf, load_summary
+from ..io.sweep import swept_values
 from ..observables import REGISTRY
 from ..scene import MAX_SWEEP_RUNS
 
@@ -155,8 +156,8 @@ def _draw_sweep(path, summary, out: Path, fmt: str) -> tuple[list[Path], list[st
 
 def fig_sweep(plt, root: dict, groups: list[dict], out: Path, fmt: str = "png") -> Path:
     """sweep.png: lambda and the angle of repose of every sub-run against the swept values."""
-    keys = [k for k in root["vars"] if k.startswith("sweep_") and k != "sweep_group"]
-    labels = [", ".join(f"{k[6:]} = {_text(root['vars'][k][i])}" for k in keys) for i in range(len(groups))]
+    swept = [swept_values(g["attrs"]) for g in groups]
+    labels = [", ".join(f"{cut(k.removeprefix('sweep_'))} = {_text(v)}" for k, v in p.items()) for p in swept]
     fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.5))
     at = np.arange(len(groups))
     for ax, name, lab in ((a, "lambda", r"$\lambda$ at the bottom row"), (b, "alpha_deg", "angle of repose (deg)")):
