@@ -2,7 +2,7 @@
 
 Bad input (scene files, options) is reported as one line on stderr with exit status 2, before
 anything is written; nothing is left at the output path when a run fails or is interrupted. The
-commands live in simulate.py and commands.py, what they share in app.py and progress.py; the
+commands live in simulate.py, commands.py and info.py, what they share in app.py and progress.py; the
 guarantees of their outputs in granwarp.workflows.outputs (the API's as well); signals.py makes Ctrl-C
 and SIGTERM end a run the same way at any moment.
 
@@ -26,7 +26,7 @@ def __getattr__(name: str):
 
 
 def _app():
-    from . import commands, simulate  # noqa: F401  (importing them registers their commands on the app)
+    from . import commands, info, simulate  # noqa: F401  (importing them registers their commands on the app)
     from .app import app
 
     return app

@@ -251,10 +251,9 @@ def test_report_and_open_result_on_a_crafted_sweep_are_one_line(sweep, tmp_path,
             f.attrs["sweep_groups"] = "sweep_000, sweep_001, sweep_002"
     r = CliRunner().invoke(app, ["report", str(path), "--out", str(tmp_path / "figs")])
     assert want in one_line(r, path)
-    if case != "more groups than a sweep has":
-        with pytest.raises(GranwarpError, match="links to another file|" + want) as e:
-            gw.open_result(path)
-        assert str(path) in str(e.value) and "\n" not in str(e.value)
+    with pytest.raises(GranwarpError, match="links to another file|" + want) as e:
+        gw.open_result(path)
+    assert str(path) in str(e.value) and "\n" not in str(e.value)
 
 
 def test_open_result_on_a_damaged_file_is_one_line(summary, tmp_path):

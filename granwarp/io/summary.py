@@ -27,7 +27,7 @@ from ..engine.dataset import (
     table,
 )
 from ..observables import ForceStats
-from ..scene import swept_key
+from ..scene import MAX_SWEEP_RUNS, swept_key
 from ..stats.variables import UNITS_DEFINITIONS, Var
 from .sweep import coordinate, grid_points, group_grid, sweep_result, swept_names, text_array
 
@@ -399,6 +399,10 @@ def _sweep_groups(path: Path) -> list[str] | None:
             if names is None:
                 return None
             names = _attribute(str(path), "sweep_groups", names).split(", ")
+            if len(names) > MAX_SWEEP_RUNS:
+                raise GranwarpError(
+                    f"{path}: names {len(names)} sweep groups; a granwarp sweep has at most {MAX_SWEEP_RUNS}"
+                )
             for name in names:
                 if not isinstance(_member(f, name, str(path)), h5py.Group):
                     raise GranwarpError(f"{path}: no group {cut(name)!r} (its sweep_groups attribute names it)")
