@@ -69,7 +69,9 @@ def info(
         for p, n, b in removed:
             typer.echo(f"removed {p} ({n} files, {_size(b)})")
         total = sum(b for _, _, b in removed)
-        typer.echo(f"removed {len(removed)} kernel folders, {_size(total)}" if removed else "no kernel folders to remove")
+        typer.echo(
+            f"removed {len(removed)} kernel folders, {_size(total)}" if removed else "no kernel folders to remove"
+        )
         for why in left:
             typer.echo(f"left {why}")
     typer.echo("\n".join(_text(facts)))

@@ -8,7 +8,8 @@ Public API:
     run, save, sweep, Saved, SubRun     -- a run written as `granwarp simulate` writes it (the output checked
                                            first, another run's file refused, the lock, the pair commit),
                                            a result saved so, and the sub-runs of a scene's [sweep]
-    open_result                         -- any file granwarp writes as one xarray Dataset
+    open_result                         -- any file granwarp writes as one xarray Dataset (a sweep's as a
+                                           DataTree over the grid of its swept keys)
     define_units                        -- granwarp's units (grain_weight, grain_diameter) in a pint registry
     simulate_response, write_response   -- the response to a point force (docs/response.md)
     angles_numpy, pile_field            -- an angle field, on the host, bit for bit as the kernels draw it

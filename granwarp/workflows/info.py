@@ -24,7 +24,11 @@ def versions() -> dict[str, str | None]:
 
     import warp as wp
 
-    out: dict[str, str | None] = {"granwarp": __version__, "python": platform.python_version(), "warp": wp.config.version}
+    out: dict[str, str | None] = {
+        "granwarp": __version__,
+        "python": platform.python_version(),
+        "warp": wp.config.version,
+    }
     for name, dist in PACKAGES:
         try:
             out[name] = metadata.version(dist)

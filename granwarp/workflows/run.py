@@ -39,7 +39,7 @@ __all__ = ["Saved", "SubRun", "finish_recording", "open_recorder", "run", "save"
 @dataclass
 class SubRun:
     """One combination of a [sweep]: its group in the file (sweep_000, ...), the swept keys' values
-    (as sweep_<key>) and its result."""
+    (by the names scene.sweep_name gives them, as in the file: sweep_angles_max_deg) and its result."""
 
     label: str
     params: dict
