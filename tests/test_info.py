@@ -105,3 +105,32 @@ def test_clear_cache_refuses_a_folder_not_named_for_this_warp(tmp_path, monkeypa
     with pytest.raises(GranwarpError, match=f"not a folder Warp names for its kernel cache .*{wp.config.version}"):
         info.clear_kernel_cache()
     assert (folder / "wp_keep" / "k.o").read_text() == "k"
+
+
+def test_a_gpu_is_named_with_its_architecture_and_memory(monkeypatch):
+    """The CUDA line from the attributes warp.Device has (name, arch, sm_count, total_memory), on a
+    machine without a GPU: a stand-in device beside the real CPU."""
+    from types import SimpleNamespace
+
+    from typer.testing import CliRunner
+
+    from granwarp.cli.main import app
+    from granwarp.workflows import info
+
+    gpu = SimpleNamespace(
+        alias="cuda:0", is_cuda=True, name="NVIDIA H100 80GB HBM3", arch=90, sm_count=132, total_memory=85_029_158_912
+    )
+    cpus = [d for d in wp.get_devices() if not d.is_cuda]
+    monkeypatch.setattr(wp, "get_devices", lambda: [*cpus, gpu])
+    monkeypatch.setattr(info, "kernel_cache", lambda: info.KernelCache(info.Path("/nowhere")))
+    assert info.devices()[-1] == {
+        "alias": "cuda:0",
+        "kind": "cuda",
+        "name": "NVIDIA H100 80GB HBM3",
+        "arch": "sm_90",
+        "multiprocessors": 132,
+        "memory_bytes": 85_029_158_912,
+    }
+    r = CliRunner().invoke(app, ["info"])
+    assert r.exit_code == 0, r.output
+    assert "  cuda:0  NVIDIA H100 80GB HBM3, sm_90, 132 multiprocessors, 79.2 GiB" in r.output

@@ -1,4 +1,4 @@
-"""A sweep's file as a grid (granwarp/io/sweep.py): one dimension per swept key, spelled one way
+"""A sweep's file as a grid (granwarp/io/sweep_grid.py): one dimension per swept key, spelled one way
 everywhere; open_result gives a DataTree whose root holds the shared variables over the grid, equal to
 the single runs' files, and one node per sub-run, never padded with NaN; files of the flat layout that
 granwarp 9e1b67d writes read the same way."""

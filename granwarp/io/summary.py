@@ -1,7 +1,7 @@
 """The HDF5 summary: netCDF-4 compatible (dimension scales), written atomically.
 
 `xarray.open_dataset(path, engine="h5netcdf")` opens it with named dimensions (`open_result` opens any
-file granwarp writes, a sweep's as a grid of its swept keys: io/sweep.py); what it holds is the run's Table
+file granwarp writes, a sweep's as a grid of its swept keys: io/sweep_grid.py); what it holds is the run's Table
 (engine/dataset.py), the same as `Result.to_xarray()`; the file's attributes hold the provenance of the run.
 """
 
@@ -29,7 +29,7 @@ from ..engine.dataset import (
 from ..observables import ForceStats
 from ..scene import MAX_SWEEP_RUNS, swept_key
 from ..stats.variables import UNITS_DEFINITIONS, Var
-from .sweep import coordinate, grid_points, group_grid, sweep_result, swept_names, text_array
+from .sweep_grid import coordinate, grid_points, group_grid, sweep_result, swept_names, text_array
 
 
 @contextmanager
@@ -111,7 +111,7 @@ def write_summary(
 def write_sweep(path: str | os.PathLike, runs: list[tuple[str, object, dict]], command_line: str | None = None) -> Path:
     """A parameter sweep: one group per sub-run (name, result, attributes: its swept values as
     sweep_name names them, and any provenance), each a full summary
-    (`xarray.open_dataset(path, engine="h5netcdf", group=name)`), and at the root its grid (io/sweep.py):
+    (`xarray.open_dataset(path, engine="h5netcdf", group=name)`), and at the root its grid (io/sweep_grid.py):
     one dimension per swept key and `sweep_group` over them. Sub-runs that are not every combination of
     their swept values once are refused (GranwarpError) before anything is written."""
     path = Path(path)
@@ -365,7 +365,7 @@ def open_result(path: str | os.PathLike):
     or comparison as one xarray Dataset as it is; a sweep as one Dataset with a dimension per swept key
     (sweep_rows, sweep_angles_max_deg, ...) where its sub-runs share their coordinates, or as an
     xarray.DataTree of one node per sub-run where they do not (a swept `rows`), never padded with NaN
-    (io/sweep.py; a sweep file of granwarp's earlier flat layout is read the same way). A file that is
+    (io/sweep_grid.py; a sweep file of granwarp's earlier flat layout is read the same way). A file that is
     not one granwarp wrote, or is damaged (links out of itself, a sweep group it names but lacks, a grid
     that does not name each group once) is a GranwarpError naming the file and what is wrong."""
     xr = import_xarray()

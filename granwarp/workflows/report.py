@@ -16,7 +16,7 @@ from ..core import plotting
 from ..core.errors import GranwarpError
 from ..core.text import SHOWN, cut, line
 from ..io.summary import legacy_pf, load_summary
-from ..io.sweep import swept_values
+from ..io.sweep_grid import swept_values
 from ..observables import REGISTRY
 from ..scene import MAX_SWEEP_RUNS
 
