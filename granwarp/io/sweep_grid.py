@@ -3,11 +3,13 @@
 The root of a sweep's file holds one dimension per swept key, named as `scene.sweep_name` names it
 (`sweep_rows`, `sweep_angles_max_deg`, ...) with the key's values in the scene's order, and
 `sweep_group` over all of them: the group (a full summary) of the sub-run at each point. A product
-sweep's sub-runs fill the grid, one at each point. `sweep_result` reads the groups back as one
-N-dimensional Dataset where they share their coordinates (the same `row`, `depth`, `x`, ...), or as a
-DataTree of one node per sub-run where they do not (a swept `rows`): never padded with NaN, so an
-integer histogram stays integer. Files of granwarp's earlier layout (a flat `sweep` dimension with
-one coordinate per swept key along it) are read the same way.
+sweep's sub-runs fill the grid, one at each point. `sweep_result` reads the groups back as an
+xarray.DataTree: at its root every variable the sub-runs share over coordinates that agree, stacked
+over the grid (one N-dimensional Dataset), below it one node per sub-run with all of its own. Nothing
+is padded with NaN: a variable over a coordinate that differs between sub-runs (`row` where `rows` is
+swept, the floor's `x`, which the piles' spread decides) stays in each node, and an integer histogram
+stays integer. Files of granwarp's earlier layout (a flat `sweep` dimension with one coordinate per
+swept key along it) are read the same way.
 """
 
 from __future__ import annotations
@@ -107,7 +109,7 @@ def sweep_result(path: Path, root, parts: dict):
         point = dict(zip(dims, index[name]))
         view = top[shared].isel(point).drop_vars(GROUP)
         node = p.drop_vars(shared).assign({v: view[v] for v in shared})[list(p.data_vars)]
-        nodes[name] = node.assign_coords(view.coords)
+        nodes[name] = node.assign_coords({d: top[d].values[i] for d, i in point.items()})
     return xr.DataTree.from_dict({"/": top, **nodes})
 
 
@@ -189,7 +191,8 @@ def _grid(path: Path, root, groups: list[str]) -> tuple:
         raise GranwarpError(f"{path}: a grid of {grid.size} sub-runs; a granwarp sweep has at most {MAX_SWEEP_RUNS}")
     index = {}
     for at in np.ndindex(grid.shape):
-        name = str(grid.values[at])
+        name = grid.values[at]
+        name = name.decode("utf-8", "replace") if isinstance(name, bytes) else str(name)
         if name in index or name not in groups:
             raise GranwarpError(
                 f"{path}: {GROUP} names {cut(name)!r} "
