@@ -26,7 +26,7 @@ def __getattr__(name: str):
 
 
 def _app():
-    from . import commands, simulate  # noqa: F401  (importing them registers their commands on the app)
+    from . import analyse, commands, simulate  # noqa: F401  (importing them registers their commands on the app)
     from .app import app
 
     return app

@@ -11,12 +11,12 @@ import typer
 from .app import fail, interrupted
 
 
-def run_with_progress(run, total: int, quiet: bool, on_abort=None):
+def run_with_progress(run, total: int, quiet: bool, on_abort=None, label: str = "simulating"):
     """run(progress) under a progress bar: a GranwarpError is one line and exit 2, an interrupt exit 130,
     and in both cases on_abort() first (a recording's temporary file) and nothing written."""
     from granwarp.core.errors import GranwarpError
 
-    bar = None if quiet else ProgressBar(total)
+    bar = None if quiet else ProgressBar(total, label)
     try:
         with bar or contextlib.nullcontext():
             return run(bar.update if bar else None)

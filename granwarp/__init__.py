@@ -9,6 +9,8 @@ Public API:
                                            first, another run's file refused, the lock, the pair commit),
                                            a result saved so, and the sub-runs of a scene's [sweep]
     open_result                         -- any file granwarp writes as one xarray Dataset
+    analyse, read_networks, save_analysis -- a summary's stored networks analysed again (other chain factor,
+                                           stress window, depths), without simulating; their VTU dump
     define_units                        -- granwarp's units (grain_weight, grain_diameter) in a pint registry
     simulate_response, write_response   -- the response to a point force (docs/response.md)
     angles_numpy, pile_field            -- an angle field, on the host, bit for bit as the kernels draw it
@@ -28,6 +30,9 @@ _WHERE = {
     "pile_field": ".model",
     "__version__": ".core.version",
     "open_result": ".io.summary",
+    "analyse": ".workflows.analyse",
+    "read_networks": ".workflows.analyse",
+    "save_analysis": ".workflows.analyse",
     "write_summary": ".io.summary",
     "DEFAULT_SCENE": ".scene",
     "Scene": ".scene",
@@ -60,6 +65,7 @@ __all__ = [
     "SceneError",
     "SolverError",
     "SubRun",
+    "analyse",
     "angles_numpy",
     "builtin_scene_names",
     "define_units",
@@ -67,8 +73,10 @@ __all__ = [
     "open_result",
     "parse_scene",
     "pile_field",
+    "read_networks",
     "run",
     "save",
+    "save_analysis",
     "simulate",
     "simulate_response",
     "solve_pile",
@@ -98,6 +106,7 @@ if TYPE_CHECKING:
     from .model import angles_numpy, pile_field
     from .scene import DEFAULT_SCENE, Scene, builtin_scene_names, load_scene, parse_scene
     from .stats.variables import define_units
+    from .workflows.analyse import analyse, read_networks, save_analysis
     from .workflows.response import simulate_response, write_response
     from .workflows.run import Saved, SubRun, run, save, sweep
     from .workflows.simulate import Result, simulate

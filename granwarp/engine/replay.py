@@ -92,13 +92,17 @@ def replay(
     with exact_device(device if device.startswith("cuda") else "cpu"):
         for b0 in range(0, len(ids), batch):
             group = ids[b0 : b0 + batch]
-            out = _replay_batch(plan, params, group, [networks[int(p)] for p in group], device, cap)
+
+            def rows_done(n: int, group=group) -> None:
+                nonlocal done
+                done += n * len(group)
+                if progress is not None:
+                    progress(done, len(ids) * scene.rows)
+
+            out = _replay_batch(plan, params, group, [networks[int(p)] for p in group], device, cap, rows_done)
             sites += int(out.widths.sum())
             for a in acc.values():
                 a.add(out)
-            done += len(group) * scene.rows
-            if progress is not None:
-                progress(done, len(ids) * scene.rows)
     wall = time.perf_counter() - t0 - build
     return Result(scene, len(ids), sites, wall, device, acc, dict(networks), build)
 
@@ -129,7 +133,7 @@ def _stored(setup, rows_of: list[list[RowForces]], geometry: str):
     return s0, widths, values
 
 
-def _replay_batch(plan, params, pile_ids, rows_of, device, cap) -> BatchOutput:
+def _replay_batch(plan, params, pile_ids, rows_of, device, cap, rows_done) -> BatchOutput:
     setup, depth_slot = _setup(plan, params, pile_ids, device, cap, None)
     P, M, T = setup.P, setup.M, setup.T
     bt = buffer_types(T, REGISTRY, parts_of(plan))
@@ -145,7 +149,13 @@ def _replay_batch(plan, params, pile_ids, rows_of, device, cap) -> BatchOutput:
     net.s0 = wp.array(s0, dtype=wp.int32, device=device)
     for name, arr in values.items():
         setattr(net, name, wp.array(arr, dtype=T, device=device))
-    wp.launch(replay_kernel(plan, REGISTRY), dim=P, device=device, inputs=[0, M, m, st, out_b, net])
+    kernel = replay_kernel(plan, REGISTRY)
+    step = max(1, M // 20)  # rows per launch: progress in twentieths
+    for r0 in range(0, M, step):
+        r1 = min(M, r0 + step)
+        wp.launch(kernel, dim=P, device=device, inputs=[r0, r1, m, st, out_b, net])
+        wp.synchronize_device(device)
+        rows_done(r1 - r0)
     last = np.arange(P), np.full(P, M - 1)
     out = BatchOutput(
         plan=plan,

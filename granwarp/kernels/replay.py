@@ -55,16 +55,16 @@ def _stored_row(P):
 
 @functools.cache
 def replay_kernel(plan: Plan, observables: tuple):
-    """The kernel that replays rows [r_begin, r_end) of every pile of a batch from `net` (row r at
-    r - r_begin), filling the plan's observables in `out`."""
+    """The kernel that replays rows [r_begin, r_end) of every pile of a batch from `net` (which holds
+    every row: row r at index r), filling the plan's observables in `out`."""
     P = row_phases(plan, observables, CACHES_TRIG)
     zero, obs = P.zero, P.obs
     load_row, load_pushes, stored_site = _stored_row(P)
     keep_forces = obs.keeps_row_forces
 
     @wp.func
-    def observe_row(p: int, pid: int, r: int, r_begin: int, m: P.Model, st: P.State, out: P.Outputs, net: P.Network):
-        i = r - r_begin
+    def observe_row(p: int, pid: int, r: int, m: P.Model, st: P.State, out: P.Outputs, net: P.Network):
+        i = r
         par = r % 2
         cur = par * m.cap
         s0 = net.s0[p, i]
@@ -79,7 +79,7 @@ def replay_kernel(plan: Plan, observables: tuple):
         d = int(-1)
         if wp.static(obs.uses_depths):
             d = m.depth_slot[r]
-        rc = obs.row_ctx(p, pid, r, r_begin, par, s0, n, cur, d, vmax, m.tol * vmax, W, 0, m)
+        rc = obs.row_ctx(p, pid, r, 0, par, s0, n, cur, d, vmax, m.tol * vmax, W, 0, m)
         sums = obs.vecS()
         maxs = obs.vecM()
         check = zero
@@ -105,6 +105,6 @@ def replay_kernel(plan: Plan, observables: tuple):
         p = wp.tid()
         pid = m.pile_ids[p]
         for r in range(r_begin, r_end):
-            observe_row(p, pid, r, r_begin, m, st, out, net)
+            observe_row(p, pid, r, m, st, out, net)
 
     return replay_rows
