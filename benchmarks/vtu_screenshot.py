@@ -6,7 +6,7 @@ Simulates one pile of `paper-fig2-quick` (its network stored), dumps it with `gr
 reads the dump back with pyvista (VTK's own reader, the one ParaView uses) and renders it offscreen:
 every bond coloured by its force over its row's mean, the force chains (cell data `chain` = 1) drawn
 thick in black, the sites that roll (point data `rolled`) as red (right) and blue (left) points. Writes
-`<out>/pile-network.png` and `<out>/pile-network-zoom.png` (the apex region). Needs pyvista (pip install
+`<out>/pile-network.png` and `<out>/pile-network-top.png` (its top 24 rows). Needs pyvista (pip install
 pyvista) and a way to render without a display: VTK's OSMesa or EGL build, or Debian's xvfb
 (`xvfb-run -a python benchmarks/vtu_screenshot.py`).
 """
@@ -35,31 +35,44 @@ def dump(rows: int, chain_factor: float, folder: Path) -> Path:
     return vtu
 
 
-def render(vtu: Path, png: Path, zoom: float = 1.0) -> None:
+def render(vtu: Path, png: Path, chain_factor: float, rows: int | None = None) -> None:
+    """The dump rendered to `png`: the whole pile, or its top `rows` rows."""
     import pyvista as pv
 
     pv.OFF_SCREEN = True
     grid = pv.read(vtu)
+    if rows is not None:
+        grid = grid.extract_points(grid.point_data["row"] <= rows, adjacent_cells=False)
     bonds = grid.copy()
     bonds.cell_data["force / row mean"] = grid.cell_data["relative"]
     chains = grid.extract_cells(grid.cell_data["chain"] == 1)
     rolled = grid.point_data["rolled"]
-    plot = pv.Plotter(off_screen=True, window_size=(1400, 1000))
+    plot = pv.Plotter(off_screen=True, window_size=(1600, 900) if rows is None else (1200, 900))
     plot.set_background("white")
-    plot.add_mesh(bonds, scalars="force / row mean", cmap="viridis", clim=(0, 3), line_width=1.5)
+    bar = dict(vertical=True, position_x=0.87, position_y=0.12, height=0.76, width=0.035, color="black")
+    plot.add_mesh(
+        bonds,
+        scalars="force / row mean",
+        cmap="viridis",
+        clim=(0, 3),
+        line_width=1.0 if rows is None else 2.5,
+        scalar_bar_args=dict(bar, title="force / row mean"),
+    )
     if chains.n_cells:
-        plot.add_mesh(chains, color="black", line_width=4)
+        plot.add_mesh(chains, color="black", line_width=3 if rows is None else 6)
     for sign, colour in ((1, "red"), (-1, "blue")):
         pts = grid.points[rolled == sign]
         if len(pts):
-            plot.add_points(pts, color=colour, point_size=7, render_points_as_spheres=True)
+            plot.add_points(pts, color=colour, point_size=3 if rows is None else 9, render_points_as_spheres=True)
     plot.view_xy()
-    plot.camera.zoom(zoom)
-    if zoom > 1:
-        top = grid.points[grid.point_data["row"] == 0][0]
-        height = float(-grid.points[:, 1].min())
-        plot.camera.focal_point = (top[0], top[1] - height / (2 * zoom), 0)
-        plot.camera.position = (top[0], top[1] - height / (2 * zoom), 10 * height)
+    plot.camera.tight(padding=0.04)
+    plot.camera.zoom(0.86)  # room at the right for the colour bar
+    what = "whole pile" if rows is None else f"top {rows} rows"
+    plot.add_text(
+        f"{what}: chains (black) above {chain_factor:g} x their row's mean; rolling sites red (right), blue (left)",
+        font_size=10,
+        color="black",
+    )
     plot.screenshot(str(png))
     plot.close()
     print(f"wrote {png}")
@@ -74,8 +87,8 @@ def main() -> None:
     a.out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as d:
         vtu = dump(a.rows, a.chain_factor, Path(d))
-        render(vtu, a.out / "pile-network.png")
-        render(vtu, a.out / "pile-network-zoom.png", zoom=4.0)
+        render(vtu, a.out / "pile-network.png", a.chain_factor)
+        render(vtu, a.out / "pile-network-top.png", a.chain_factor, rows=24)
 
 
 if __name__ == "__main__":

@@ -273,6 +273,7 @@ def stale(ix: Index):
 # CamelCase and backquoted words that are not Python names of the tree: products, formats, libraries' names
 KNOWN_WORDS = {
     "NumPy",
+    "ParaView",
     "PyPI",
     "GitHub",
     "HDF5",

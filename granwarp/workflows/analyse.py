@@ -6,8 +6,9 @@ as untrusted: every check below is one GranwarpError naming the file) and recomp
 the stored scene with other observable keys (chain_factor, window, depths, tail_from; any
 [observables] key of a registered observable) by replaying the rows through the run's own observable
 hooks (engine/replay.py). The Result is the one `simulate` gives for the *analysed scene* (the stored
-scene with runs = network_piles = N and those keys), bit for bit, but for the diagnostics, which only a
-solve gives (off in the analysed scene).
+scene with runs = network_piles = N and those keys), bit for bit where that run uses the thread strategy
+(whose row the replay is; the block strategy sums a row's sites in another order: round-off), but for
+the diagnostics, which only a solve gives (off in the analysed scene).
 """
 
 from __future__ import annotations
