@@ -4,7 +4,6 @@ simulating (granwarp.workflows.analyse), and their per-site VTU dump."""
 from __future__ import annotations
 
 import shlex
-import sys
 from pathlib import Path
 
 import typer
@@ -28,6 +27,15 @@ def parse_settings(settings: list[str]) -> dict:
         except tomllib.TOMLDecodeError:
             fail(f'--set {key}: the value must be a TOML value (true, 3.5, 10, [10, 20], "text"), got {value!r}')
     return out
+
+
+def _command_line(result: Path, settings: list[str], named: dict) -> str:
+    """The analysis as a command line, for its summary's provenance (a list of depths comma separated)."""
+    words = ["granwarp", "analyse", str(result)] + [w for item in settings for w in ("--set", item)]
+    for option, value in named.items():
+        if value is not None:
+            words += [option, ",".join(map(str, value)) if isinstance(value, list) else str(value)]
+    return shlex.join(words)
 
 
 @app.command()
@@ -81,7 +89,9 @@ def analyse(
         quiet,
         label="analysing",
     )
-    command_line = shlex.join(["granwarp", "analyse", *sys.argv[2:]]) if len(sys.argv) > 1 else "granwarp analyse"
+    named = {"--out": out, "--backend": backend, "--vtu": vtu, "--pile": pile}
+    named.update({"--" + k.replace("_", "-"): v for k, v in given.items()})
+    command_line = _command_line(result, settings, named)
     target = out or an.default_target(result)
     paths = [target] + ([vtu] if vtu else [])
     with written(*paths):

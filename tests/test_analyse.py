@@ -127,7 +127,7 @@ BAD_FILES = {
     "lengths differ": (_set("net_V", lambda a: a[:-1]), "all of one length"),
     "a site moved": (_set("net_k", lambda a: np.where(np.arange(len(a)) == 40, a + 2, a)), "consecutive"),
     "piles out of order": (_set("net_pile", lambda a: a[::-1].copy()), "piles 0 .. N - 1"),
-    "a row out of its pile": (_set("net_k", lambda a: np.where(np.arange(len(a)) < 1, a + 2, a)), "apex"),
+    "a pile off its apex": (lambda f: _shift_pile(f, 0, 2), "apex"),
     "a NaN force": (_set("net_f1", lambda a: np.where(np.arange(len(a)) == 3, np.nan, a)), "finite"),
     "text forces": (_set("net_f2", lambda a: np.array([b"x"] * len(a))), "finite numbers"),
     "another file kind": (lambda f: f.attrs.__setitem__("granwarp_file", "response"), "not a summary"),
@@ -137,6 +137,14 @@ BAD_FILES = {
         "reaches 2000 sites either side of its apex",
     ),
 }
+
+
+def _shift_pile(f, pile, dk):
+    """Every site of one pile moved by dk: rows that still grow one from the next, but not from k = 0."""
+    k = f["net_k"][()]
+    k[f["net_pile"][()] == pile] += dk
+    del f["net_k"]
+    f["net_k"] = k
 
 
 def _widen_last_row(f, half):
@@ -198,8 +206,14 @@ def test_the_input_and_any_existing_file_are_replaced_only_with_overwrite(small,
     assert src.read_bytes() == before
     r = CliRunner().invoke(app, ["analyse", str(src), "--out", str(src), "--window", "9", "-q", "--overwrite"])
     assert r.exit_code == 0, r.output
-    assert load_summary(src)["attrs"]["analysed_from"] == "in.h5"
+    got = load_summary(src)["attrs"]
+    assert got["analysed_from"] == "in.h5" and got["command_line"] == f"granwarp analyse {src} --out {src} --window 9"
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no temporary, no lock left
+    # the API refuses the same way: the input is a file there
+    before = src.read_bytes()
+    with pytest.raises(gw.OutputError, match="exists"):
+        gw.save_analysis(gw.analyse(src), src, src)
+    assert src.read_bytes() == before
 
 
 @pytest.mark.parametrize("what", ["fifo", "link"])
