@@ -532,9 +532,23 @@ def test_a_recording_that_is_a_folder_is_named_as_not_a_regular_file(summary, tm
     assert said is not None and "is not a regular file" in said, said
 
 
-@pytest.mark.parametrize("command, name", [("simulate", "s.toml"), ("report", "q.h5")])
+@pytest.mark.parametrize("command, name", [("simulate", "s.toml"), ("report", "q.h5"), ("analyse", "a.h5")])
 def test_a_fifo_given_as_the_input_is_not_a_regular_file_not_missing(tmp_path, command, name):
     os.mkfifo(tmp_path / name)
     r = CliRunner().invoke(app, [command, str(tmp_path / name)])
     err = one_line(r, tmp_path / name)
     assert "not a regular file" in err and "no such" not in err, err
+
+
+def test_analyse_reads_a_crafted_summary_as_untrusted(summary, tmp_path):
+    """A summary whose stored-network variables link to another file, or whose scene text is huge, is one
+    line (analyse reads through load_summary's checks; its own are in tests/test_analyse.py)."""
+    other = tmp_path / "other.h5"
+    with h5py.File(other, "w") as f:
+        f["x"] = np.arange(3)
+    linked = crafted(summary, tmp_path / "l.h5", lambda f: f.__setitem__("net_k", h5py.ExternalLink(str(other), "x")))
+    err = one_line(CliRunner().invoke(app, ["analyse", str(linked)]), linked)
+    assert "links to another file" in err, err
+    huge = crafted(summary, tmp_path / "h.h5", lambda f: f.attrs.__setitem__("scene_toml", "x" * (SCENE_TEXT + 10)))
+    err = one_line(CliRunner().invoke(app, ["analyse", str(huge)]), huge)
+    assert "scene_toml" in err, err
