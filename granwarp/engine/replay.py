@@ -52,8 +52,8 @@ def replay_problem(scene: Scene) -> str | None:
     return None
 
 
-def slots(geometry: str, k: np.ndarray, row: int, cap: int) -> np.ndarray:
-    """The row-buffer slots of lattice indices k (kernels/lattice.py slot_k, inverted)."""
+def slots(geometry: str, k: np.ndarray, row, cap: int) -> np.ndarray:
+    """The row-buffer slots of lattice indices k in rows `row` (kernels/lattice.py slot_k, inverted)."""
     par = row % 2
     return (k - par) // 2 if geometry == "layer" else (k + cap - par) // 2
 
@@ -62,7 +62,8 @@ def capacity_for(scene: Scene, networks: dict[int, list[RowForces]]) -> int:
     """Row-buffer slots that hold every stored row (a layer: its width)."""
     if scene.geometry == "layer":
         return scene.layer_width
-    widest = max(int(np.abs(row.k).max()) for rows in networks.values() for row in rows)
+    # a row's sites are consecutive: its ends are its widest
+    widest = max(max(abs(int(row.k[0])), abs(int(row.k[-1]))) for rows in networks.values() for row in rows)
     cap = widest + 4
     return cap + cap % 2
 
@@ -124,12 +125,13 @@ def _stored(setup, rows_of: list[list[RowForces]], geometry: str):
     widths = np.zeros((P, M), np.int32)
     values = {name: np.zeros((P, M, cap), dt) for name in ("V", "Ax", "f1", "f2", "R", "L")}
     for p, rows in enumerate(rows_of):
-        for r, row in enumerate(rows):
-            n = len(row.k)
-            s0[p, r] = slots(geometry, row.k[:1], r, cap)[0]
-            widths[p, r] = n
-            for name, arr in values.items():
-                arr[p, r, :n] = getattr(row, name)
+        n = np.array([len(row.k) for row in rows])
+        firsts = np.array([row.k[0] for row in rows])
+        widths[p] = n
+        s0[p] = slots(geometry, firsts, np.arange(M), cap)
+        at = np.repeat(np.arange(M), n), np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
+        for name, arr in values.items():
+            arr[p][at] = np.concatenate([getattr(row, name) for row in rows])
     return s0, widths, values
 
 
@@ -148,7 +150,8 @@ def _replay_batch(plan, params, pile_ids, rows_of, device, cap, rows_done) -> Ba
     net = bt.Network()
     net.s0 = wp.array(s0, dtype=wp.int32, device=device)
     for name, arr in values.items():
-        setattr(net, name, wp.array(arr, dtype=T, device=device))
+        # on the CPU the kernel reads the host arrays in place (they outlive the launches)
+        setattr(net, name, wp.array(arr, dtype=T, device=device, copy=device != "cpu"))
     kernel = replay_kernel(plan, REGISTRY)
     step = max(1, M // 20)  # rows per launch: progress in twentieths
     for r0 in range(0, M, step):
