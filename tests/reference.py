@@ -50,6 +50,118 @@ def _solve_row(ks, Ax, V, c1, c2, periodic, tol, max_sweeps):
     raise RuntimeError("reference row did not converge")
 
 
+def _solve_row_tilted(Ax, V, t1, t2, phl, phr, tol, max_sweeps):
+    """A line's row with links at angles (docs/model.md, "Non-horizontal links"), from the vector balance of
+    each site: the link to the right of site i has direction (cos phr[i], sin phr[i]) and carries the
+    compression C_i = R_i + L_{i+1}; site i's bonds carry its load with the links' forces on it. A site
+    whose bond would pull with its own pushes zero pushes along its link just enough to unload that bond."""
+    n = len(V)
+    R = np.zeros(n)
+    L = np.zeros(n)
+
+    def bond_load(i, Ri, Li):
+        # (gx, V') the bonds of site i carry with its own pushes (Ri, Li) and the neighbours' as they are
+        cl = (R[i - 1] if i > 0 else 0.0) + Li
+        cr = Ri + (L[i + 1] if i + 1 < n else 0.0)
+        gx = Ax[i] + cl * math.cos(phl[i]) - cr * math.cos(phr[i])
+        vy = V[i] - cl * math.sin(phl[i]) + cr * math.sin(phr[i])
+        return gx, vy
+
+    def forces(i, gx, vy):
+        s12 = math.sin(t1[i] + t2[i])
+        return (vy * math.cos(t2[i]) - gx * math.sin(t2[i])) / s12, (vy * math.cos(t1[i]) + gx * math.sin(t1[i])) / s12
+
+    def update(i):
+        # f1 grows with R_i at the rate sin(theta2 + phi_right) / s12, f2 with L_i at sin(theta1 - phi_left) / s12
+        f1, f2 = forces(i, *bond_load(i, 0.0, 0.0))
+        s12 = math.sin(t1[i] + t2[i])
+        r = max(0.0, -f1 * s12 / math.sin(t2[i] + phr[i]))
+        lft = max(0.0, -f2 * s12 / math.sin(t1[i] - phl[i]))
+        return r, lft
+
+    vmax = max(V)
+    for sweep in range(max_sweeps):
+        order = range(n) if sweep % 2 == 0 else range(n - 1, -1, -1)
+        for i in order:
+            R[i], L[i] = update(i)
+        res = max(max(abs(R[i] - a), abs(L[i] - b)) for i, (a, b) in enumerate(update(i) for i in range(n)))
+        if res <= tol * vmax:
+            SWEEPS.append(sweep + 1)
+            return R, L, bond_load, forces
+    raise RuntimeError("reference row did not converge")
+
+
+def tilt_field(seed: int, pile: int, rows: int, half_width: int, phi_max: float):
+    """phi (rows, 2 half_width + 1), column k + half_width: the angle of the link from site (r, k) to
+    (r, k + 2), uniform on [-phi_max, phi_max) from stream 5 of site (r, k)."""
+    K = 2 * half_width + 1
+    phi = np.zeros((rows, K))
+    for r in range(rows):
+        for c in range(K):
+            phi[r, c] = phi_max * (2 * _site_uniform(seed, pile, r, c - half_width, 5) - 1)
+    return phi
+
+
+def reference_tilted_pile(theta1, theta2, phi, *, weight=1.0, tol=1e-13, max_sweeps=200_000):
+    """Rows of a pile with links at angles phi (M, K) (tilt_field's layout), with the rollover: list of
+    dicts k, V, Ax, gx, Vb (the vertical load the bonds carry), f1, f2, R, L."""
+    M, K = theta1.shape
+    H = K // 2
+    loads = {0: (0.0, weight)}
+    out = []
+    for r in range(M):
+        while True:
+            ks = sorted(loads)
+            Ax = [loads[k][0] for k in ks]
+            V = [loads[k][1] for k in ks]
+            t1 = [float(theta1[r, k + H]) for k in ks]
+            t2 = [float(theta2[r, k + H]) for k in ks]
+            phl = [float(phi[r, k - 2 + H]) for k in ks]
+            phr = [float(phi[r, k + H]) for k in ks]
+            R, L, bond_load, forces = _solve_row_tilted(Ax, V, t1, t2, phl, phr, tol, max_sweeps)
+            thr = 1e-12 * max(V)
+            if R[-1] > thr:
+                loads[ks[-1] + 2] = (0.0, weight)
+                continue
+            if L[0] > thr:
+                loads[ks[0] - 2] = (0.0, weight)
+                continue
+            break
+        R[-1] = 0.0
+        L[0] = 0.0
+        gx, vb, f1, f2 = [], [], [], []
+        for i in range(len(ks)):
+            g, v = bond_load(i, R[i], L[i])
+            a, b = forces(i, g, v)
+            gx.append(g)
+            vb.append(v)
+            f1.append(a)
+            f2.append(b)
+        out.append(
+            dict(
+                k=np.array(ks),
+                V=np.array(V),
+                Ax=np.array(Ax),
+                gx=np.array(gx),
+                Vb=np.array(vb),
+                f1=np.array(f1),
+                f2=np.array(f2),
+                R=np.array(R),
+                L=np.array(L),
+            )
+        )
+        nxt = {}
+        for i, k in enumerate(ks):
+            for kk in (k - 1, k + 1):
+                nxt.setdefault(kk, [0.0, weight])
+            nxt[k - 1][0] -= f1[i] * math.cos(t1[i])
+            nxt[k - 1][1] += f1[i] * math.sin(t1[i])
+            nxt[k + 1][0] += f2[i] * math.cos(t2[i])
+            nxt[k + 1][1] += f2[i] * math.sin(t2[i])
+        loads = {k: tuple(v) for k, v in nxt.items()}
+    return out
+
+
 def _turn(angle, eps):
     # a rolled grain's unbroken bond, turned towards the vertical by the fraction eps of what is left
     return angle + eps * (math.pi / 2 - angle)
