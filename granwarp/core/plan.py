@@ -37,6 +37,7 @@ class FieldMode(StrEnum):
 
 class ContactMode(StrEnum):
     HORIZONTAL = "horizontal"  # the horizontal link of SPEC section 3
+    TILTED = "tilted"  # links at random angles (model/tilted.py)
 
 
 class RolloverMode(StrEnum):

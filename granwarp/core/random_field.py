@@ -18,6 +18,7 @@ STREAM_THETA2 = 1
 STREAM_Q = 2
 STREAM_XI_X = 3  # the displaced field: a grain's displacement along x and y
 STREAM_XI_Y = 4
+STREAM_TILT = 5  # the tilted links: the angle of the link from a site to its right neighbour
 
 _M = 0x45D9F3B  # multiplier of the 32-bit integer hash (below 2**31: Warp types it as int32 otherwise)
 _GOLD = 0x3C6EF372

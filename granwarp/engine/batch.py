@@ -216,7 +216,10 @@ def _state(bt, setup: BatchSetup, strat):
     P, cap, T, plan, empty = setup.P, setup.cap, setup.T, setup.plan, setup.empty
     st = bt.State()
     st.V, st.Ax = empty((P, 2 * cap), T), empty((P, 2 * cap), T)
-    st.hi, st.lo, st.R, st.L = (empty((P, cap), T) for _ in range(4))
+    # tilted links (model/tilted.py) keep a site's slopes beside its capacities, and its right link's cos, sin
+    tilted = parts_of(plan).contact.tilted
+    st.hi, st.lo = (empty((P, 2 * cap if tilted else cap), T) for _ in range(2))
+    st.R, st.L = (empty((P, cap), T) for _ in range(2))
     trig = strat.caches_trig
     # re-angling starts from the angles, so a strategy that keeps cos and sin keeps them too
     reangles = parts_of(plan).rollover.reangles
@@ -231,6 +234,8 @@ def _state(bt, setup: BatchSetup, strat):
     st.err_value, st.res_max = empty(P, wp.float64), empty(P, wp.float64)
     if reangles:
         st.ra, st.ra_count = empty((P, cap), wp.int32), empty((P, 2), wp.int32)
+    if tilted:
+        st.tc, st.ts = empty((P, cap), T), empty((P, cap), T)
     return st
 
 

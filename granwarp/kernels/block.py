@@ -106,7 +106,7 @@ def _reductions(T):
 
 def _mapping(P, BD: int, CNT: bool):
     T, zero, periodic, solver = P.T, P.zero, P.periodic, P.solver
-    push_residual = P.contact.push_residual
+    push_residual = getattr(P.contact, "push_residual", None)
     barrier_max, barrier_sum_i, _ = _reductions(T)
     tick = _tick(P)
     r_left, l_right = solver.push_left_of, solver.push_right_of
@@ -116,11 +116,15 @@ def _mapping(P, BD: int, CNT: bool):
     @wp.func
     def site_residual(p: int, j: int, s0: int, n: int, cur: int, loc: T, chk: T, st: P.State):
         s = s0 + j
-        g = solver.received_x(p, j, s0, n, cur, st.Ax, st.R, st.L)
-        return (
-            wp.max(loc, push_residual(st.R[p, s], st.L[p, s], g, st.hi[p, s], st.lo[p, s])),
-            chk + g + st.hi[p, s] + st.lo[p, s],
-        )
+        if wp.static(P.parts.contact.tilted):
+            lj, cj = solver.link_site(p, j, s0, n, st.hi, st.lo, st.R, st.L)
+            return wp.max(loc, lj), chk + cj
+        else:
+            g = solver.received_x(p, j, s0, n, cur, st.Ax, st.R, st.L)
+            return (
+                wp.max(loc, push_residual(st.R[p, s], st.L[p, s], g, st.hi[p, s], st.lo[p, s])),
+                chk + g + st.hi[p, s] + st.lo[p, s],
+            )
 
     @wp.func
     def lane_run(lane: int, n: int):

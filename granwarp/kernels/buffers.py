@@ -16,7 +16,9 @@ and the plan's model components (model.parts_of):
 
 Where the plan's rollover rule re-angles rolled grains (model/reangle.py), State also holds each site's
 mark (re-angled in its row, `ra`) and the row's count of re-angled sites and passes (`ra_count`), and
-Network the bond angles as solved (t1, t2).
+Network the bond angles as solved (t1, t2). Where the plan's contact law tilts its links
+(model/tilted.py), State holds the cos and sin of each site's right link (tc, ts), and the capacity arrays
+hi, lo are twice as wide: a site's slope of the rollover equations (cr, cl) at slot cap + s.
 
 Both strategies (thread.py, block.py) take (r_begin, r_end, Model, State, Outputs, Network),
 so a buffer is added in one place. Arrays a plan does not use are (1, ...) placeholders, never read:
@@ -43,12 +45,12 @@ def _struct(name: str, T, fields: dict, parts: tuple):
     )
 
 
-def _with_fields(cls, on: bool, **fields):
+def _with_fields(cls, on: bool, tag: str = "reangle", **fields):
     """cls with these fields added at its end where on (and a name of its own, so that Warp never takes it
     for the plain struct), else cls as it is."""
     if on:
         cls.__annotations__ = {**cls.__annotations__, **fields}
-        cls.__qualname__ = f"{cls.__qualname__}_reangle"
+        cls.__qualname__ = f"{cls.__qualname__}_{tag}"
     return cls
 
 
@@ -111,7 +113,12 @@ def buffer_types(T, observables: tuple, parts: tuple) -> BufferTypes:
         counts: wp.array2d(dtype=wp.int64)  # benchmark-only event counters (block.COUNTERS); unset
         # (null) in a run, touched only by a kernel built to count
 
-    State = wp.struct(_with_fields(State, reangles, ra=wp.array2d(dtype=wp.int32), ra_count=wp.array2d(dtype=wp.int32)))
+    State = _with_fields(State, reangles, ra=wp.array2d(dtype=wp.int32), ra_count=wp.array2d(dtype=wp.int32))
+    # tilted links (model/tilted.py): cos and sin of the link to each site's right; hi and lo are then
+    # (P, 2 cap), the slopes cr, cl at cap + s
+    State = wp.struct(
+        _with_fields(State, parts.contact.tilted, "tilted", tc=wp.array2d(dtype=T), ts=wp.array2d(dtype=T))
+    )
 
     fields = {"widths": wp.array2d(dtype=wp.int32)}  # (P, rows): always, the pile's shape and the sites solved
     for o in observables:

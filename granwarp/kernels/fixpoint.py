@@ -80,7 +80,7 @@ def make_fixpoint(P, residual, sweep, barrier, step, lane_sum):
                             fail(st, p, r, code)
                     elif grow != 0:
                         if lane == 0:
-                            rs.add_site(p, cur, sb, W, a1, a2, st)
+                            rs.add_site(p, pid, r, par, sb, W, a1, a2, m, st)
                         n = n + 1
                         if grow < 0:
                             s0 = s0 - 1

@@ -29,8 +29,9 @@ from .row_setup import row_setup
 
 
 @functools.cache
-def contexts(T):
-    """The structs a hook sees: the row (RowCtx) and one site of it (SiteCtx)."""
+def contexts(T, tilted: bool = False):
+    """The structs a hook sees: the row (RowCtx) and one site of it (SiteCtx); with tilted links
+    (model/tilted.py) a site also carries the vertical load its bonds carry and its pushes' stress."""
 
     @wp.struct
     class RowCtx:
@@ -69,6 +70,31 @@ def contexts(T):
         c2: T
         s2: T
 
+    if tilted:
+
+        @wp.struct
+        class SiteCtxTilted:
+            row: RowCtx
+            j: int
+            s: int
+            k: int
+            inner: int
+            V: T
+            gx: T
+            Rs: T
+            Ls: T
+            f1: T
+            f2: T
+            c1: T
+            s1: T
+            c2: T
+            s2: T
+            vb: T  # the vertical load the bonds carry (V with the links' vertical parts)
+            pxx: T  # the pushes' stress, each along its own link: R e_i e_i + L e_{i-1} e_{i-1}
+            pyy: T
+            pxy: T
+
+        SiteCtx = SiteCtxTilted
     return SimpleNamespace(RowCtx=RowCtx, SiteCtx=SiteCtx)
 
 
@@ -216,9 +242,11 @@ def _site_builders(plan, T, observables: tuple, cache_trig: bool) -> SimpleNames
     parts = parts_of(plan)
     bt = buffer_types(T, observables, parts)
     Model, State = bt.Model, bt.State
-    ctx = contexts(T)
+    tilted = parts.contact.tilted
+    ctx = contexts(T, tilted)
     RowCtx, SiteCtx = ctx.RowCtx, ctx.SiteCtx
     periodic = plan.geometry == Geometry.LAYER
+    law = parts.contact.funcs(T, periodic)
     lat = lattice_funcs(periodic)
     slot_k, is_inner = lat.slot_k, lat.is_inner
     rs = row_setup(T, periodic, parts, plan.rollover, observables, cache_trig)
@@ -282,18 +310,37 @@ def _site_builders(plan, T, observables: tuple, cache_trig: bool) -> SimpleNames
         c.s2 = s2
         return c
 
+    with_links = None
+    if tilted:
+
+        @wp.func
+        def with_links(c: SiteCtx, st: State) -> SiteCtx:
+            # tilted links: the site's bond load V' and its pushes' stress, from the stored row
+            rc = c.row
+            _, _, _, _, vb = rs.settled_loads(rc.p, c.j, rc.s0, rc.n, rc.cur, st)
+            cpl, spl, cpr, spr = rs.link_trig(rc.p, c.j, rc.s0, rc.n, st)
+            c.vb = vb
+            pxx, pyy, pxy = law.link_stress(c.Rs, c.Ls, cpl, spl, cpr, spr)
+            c.pxx = pxx
+            c.pyy = pyy
+            c.pxy = pxy
+            return c
+
     @wp.func
     def site_context(rc: RowCtx, j: int, st: State) -> SiteCtx:
         # a site of the solved row, rebuilt from the stored row (its bond forces from st.F1, st.F2)
         s = rc.s0 + j
-        V, gx, Rs, Ls = rs.settled_loads(rc.p, j, rc.s0, rc.n, rc.cur, st)
+        V, gx, Rs, Ls, _ = rs.settled_loads(rc.p, j, rc.s0, rc.n, rc.cur, st)
         c1 = T(0.0)
         s1 = T(1.0)
         c2 = T(0.0)
         s2 = T(1.0)
         if wp.static(not q_model):
             c1, s1, c2, s2 = rs.bond_trig(rc.p, s, st)
-        return make_site(rc, j, s, V, gx, Rs, Ls, st.F1[rc.p, s], st.F2[rc.p, s], c1, s1, c2, s2)
+        c = make_site(rc, j, s, V, gx, Rs, Ls, st.F1[rc.p, s], st.F2[rc.p, s], c1, s1, c2, s2)
+        if wp.static(tilted):
+            c = with_links(c, st)
+        return c
 
     @wp.func
     def bond_site(rc: RowCtx, j: int, st: State) -> SiteCtx:
@@ -304,7 +351,9 @@ def _site_builders(plan, T, observables: tuple, cache_trig: bool) -> SimpleNames
         z = T(0.0)
         return make_site(rc, j, s, st.V[rc.p, rc.cur + s], z, z, z, st.F1[rc.p, s], st.F2[rc.p, s], z, z, z, z)
 
-    return SimpleNamespace(row_ctx=row_ctx, make_site=make_site, site_context=site_context, bond_site=bond_site)
+    return SimpleNamespace(
+        row_ctx=row_ctx, make_site=make_site, site_context=site_context, bond_site=bond_site, with_links=with_links
+    )
 
 
 @functools.cache
@@ -313,7 +362,8 @@ def observers(plan, T, observables: tuple, cache_trig: bool = True) -> SimpleNam
     calls (see the module's text)."""
     bt = buffer_types(T, observables, parts_of(plan))
     Model, State, Outputs = bt.Model, bt.State, bt.Outputs
-    ctx = contexts(T)
+    tilted = parts_of(plan).contact.tilted
+    ctx = contexts(T, tilted)
     RowCtx, SiteCtx = ctx.RowCtx, ctx.SiteCtx
     sb = _site_builders(plan, T, observables, cache_trig)
 
@@ -335,6 +385,7 @@ def observers(plan, T, observables: tuple, cache_trig: bool = True) -> SimpleNam
             Outputs=Outputs,
             RowCtx=RowCtx,
             SiteCtx=SiteCtx,
+            tilted=tilted,  # tilted links (model/tilted.py): SiteCtx also has vb, pxx, pyy, pxy
         )
         hooks.append(o.hooks(T, plan, at))
         s, m_, s2 = s + o.n_sums, m_ + o.n_maxs, s2 + o.n_sums2
@@ -370,4 +421,5 @@ def observers(plan, T, observables: tuple, cache_trig: bool = True) -> SimpleNam
         make_site=sb.make_site,
         site_context=sb.site_context,
         bond_site=sb.bond_site,
+        with_links=sb.with_links,
     )

@@ -12,6 +12,12 @@ the size of the last update.
 (pile) the end sites have no outer neighbour; on a ring (periodic layer) pushes wrap around. They are
 built in four groups: the neighbours' pushes, the contact solve, the residual, and the sweeps (a sweep
 pair over the whole row, and a lane's run of contacts with its outer pushes held at a snapshot).
+
+A contact law with tilted links (model/tilted.py) has the same sweeps on its own equations: a site's
+rightward demand is u = cr R_{i-1} - hi, its leftward one v = cl L_{i+1} - lo, with the slopes cr, cl kept
+beside the capacities (hi[p, cap + s], lo[p, cap + s]); where a horizontal link reads a site's Ax (u = Ax +
+R_{i-1} - hi), a tilted one reads its slope, and the residual is the law's link_residual on the
+neighbours' pushes. What a plan's law does not have is not in its code (wp.static).
 """
 
 import functools
@@ -52,7 +58,21 @@ def _neighbours(T, periodic: bool):
 def _contacts(T, periodic: bool, contact):
     zero = T(0.0)
     contact_pushes = contact.funcs(T, periodic).contact_pushes
+    tilted = contact.tilted
     push_left_of, push_right_of = _neighbours(T, periodic)
+
+    @wp.func
+    def demand_right(ax: T, hi: T, Rl: T) -> T:
+        # what site a would push rightward if b did not push back; ax: its Ax, or with tilted links its slope cr
+        if wp.static(tilted):
+            return ax * Rl - hi
+        return ax + Rl - hi
+
+    @wp.func
+    def demand_left(ax: T, lo: T, Lr: T) -> T:
+        if wp.static(tilted):
+            return ax * Lr - lo
+        return -ax + Lr - lo
 
     @wp.func
     def pair_pushes(has_a: bool, has_b: bool, ax_a: T, hi_a: T, Rl: T, ax_b: T, lo_b: T, Lr: T):
@@ -61,9 +81,9 @@ def _contacts(T, periodic: bool, contact):
         u = zero
         v = zero
         if has_a:
-            u = ax_a + Rl - hi_a
+            u = demand_right(ax_a, hi_a, Rl)
         if has_b:
-            v = -ax_b + Lr - lo_b
+            v = demand_left(ax_b, lo_b, Lr)
         Ra = zero
         Lb = zero
         if has_a and has_b:
@@ -76,15 +96,19 @@ def _contacts(T, periodic: bool, contact):
 
     @wp.func
     def left_site(p: int, a: int, s0: int, base: int, Ax: wp.array2d(dtype=T), hi: wp.array2d(dtype=T)):
-        # (Ax, hi) of a contact's left site, zeros where there is none (a = -1)
+        # (Ax, hi) of a contact's left site, zeros where there is none (a = -1); tilted links: (cr, hi)
         if a >= 0:
+            if wp.static(tilted):
+                return hi[p, hi.shape[1] // 2 + s0 + a], hi[p, s0 + a]
             return Ax[p, base + s0 + a], hi[p, s0 + a]
         return zero, zero
 
     @wp.func
     def right_site(p: int, b: int, s0: int, n: int, base: int, Ax: wp.array2d(dtype=T), lo: wp.array2d(dtype=T)):
-        # (Ax, lo) of a contact's right site, zeros where there is none (b = n)
+        # (Ax, lo) of a contact's right site, zeros where there is none (b = n); tilted links: (cl, lo)
         if b < n:
+            if wp.static(tilted):
+                return lo[p, lo.shape[1] // 2 + s0 + b], lo[p, s0 + b]
             return Ax[p, base + s0 + b], lo[p, s0 + b]
         return zero, zero
 
@@ -114,10 +138,16 @@ def _contacts(T, periodic: bool, contact):
             b = (t + 1) % n
         u = zero
         v = zero
-        if a >= 0:
-            u = Ax[p, base + s0 + a] + Rl - hi[p, s0 + a]
-        if b < n:
-            v = -Ax[p, base + s0 + b] + Lr - lo[p, s0 + b]
+        if wp.static(tilted):
+            if a >= 0:
+                u = demand_right(hi[p, hi.shape[1] // 2 + s0 + a], hi[p, s0 + a], Rl)
+            if b < n:
+                v = demand_left(lo[p, lo.shape[1] // 2 + s0 + b], lo[p, s0 + b], Lr)
+        else:
+            if a >= 0:
+                u = Ax[p, base + s0 + a] + Rl - hi[p, s0 + a]
+            if b < n:
+                v = -Ax[p, base + s0 + b] + Lr - lo[p, s0 + b]
         Ra = zero
         Lb = zero
         if a >= 0 and b < n:
@@ -170,7 +200,10 @@ def _contacts(T, periodic: bool, contact):
 @functools.cache
 def _residual(T, periodic: bool, contact):
     zero = T(0.0)
-    push_residual = contact.funcs(T, periodic).push_residual
+    tilted = contact.tilted
+    law = contact.funcs(T, periodic)
+    push_residual = getattr(law, "push_residual", None)
+    link_residual = getattr(law, "link_residual", None)
     lat = lattice_funcs(periodic)
     left_of, right_of = lat.left_of, lat.right_of
 
@@ -198,6 +231,35 @@ def _residual(T, periodic: bool, contact):
         return g
 
     @wp.func
+    def link_site(
+        p: int,
+        j: int,
+        s0: int,
+        n: int,
+        hi: wp.array2d(dtype=T),
+        lo: wp.array2d(dtype=T),
+        R: wp.array2d(dtype=T),
+        L: wp.array2d(dtype=T),
+    ):
+        # tilted links: site j's residual and its finiteness term (the neighbours' pushes, its capacities)
+        s = s0 + j
+        Rl = zero
+        Lr = zero
+        if wp.static(periodic):
+            Rl = R[p, s0 + left_of(j, n)]
+            Lr = L[p, s0 + right_of(j, n)]
+        else:
+            if j > 0:
+                Rl = R[p, s - 1]
+            if j + 1 < n:
+                Lr = L[p, s + 1]
+        h = hi[p, s]
+        lw = lo[p, s]
+        cr = hi[p, hi.shape[1] // 2 + s]
+        cl = lo[p, lo.shape[1] // 2 + s]
+        return link_residual(R[p, s], L[p, s], Rl, Lr, h, lw, cr, cl), Rl + Lr + h + lw + cr + cl
+
+    @wp.func
     def row_residual(
         p: int,
         s0: int,
@@ -212,21 +274,29 @@ def _residual(T, periodic: bool, contact):
         res = zero
         check = zero
         for j in range(n):
-            Gx = received_x(p, j, s0, n, base, Ax, R, L)
-            res = wp.max(res, push_residual(R[p, s0 + j], L[p, s0 + j], Gx, hi[p, s0 + j], lo[p, s0 + j]))
-            check = check + Gx + hi[p, s0 + j] + lo[p, s0 + j]
+            if wp.static(tilted):
+                loc, chk = link_site(p, j, s0, n, hi, lo, R, L)
+                res = wp.max(res, loc)
+                check = check + chk
+            else:
+                Gx = received_x(p, j, s0, n, base, Ax, R, L)
+                res = wp.max(res, push_residual(R[p, s0 + j], L[p, s0 + j], Gx, hi[p, s0 + j], lo[p, s0 + j]))
+                check = check + Gx + hi[p, s0 + j] + lo[p, s0 + j]
         # a NaN compares false and would look converged: hand a non-finite residual to the caller
         if not wp.isfinite(check):
             res = check
         return res
 
-    return received_x, row_residual
+    return received_x, row_residual, link_site
 
 
 @functools.cache
 def _runs(T, periodic: bool, contact):
     zero = T(0.0)
-    push_residual = contact.funcs(T, periodic).push_residual
+    tilted = contact.tilted
+    law = contact.funcs(T, periodic)
+    push_residual = getattr(law, "push_residual", None)
+    link_residual = getattr(law, "link_residual", None)
     push_left_of, push_right_of = _neighbours(T, periodic)
     pair_pushes, left_site, right_site, _, _, solve_contact = _contacts(T, periodic, contact)
 
@@ -294,7 +364,10 @@ def _runs(T, periodic: bool, contact):
             Ra, Lb = pair_pushes(t >= 0, b < n, ax_a, hi_a, Rl, ax_b, lo_b, Lr)
             if t + 1 < c_hi:
                 # the next contact's left site is b (inside the row: t + 1 < c_hi <= n on a line)
-                ax_a = ax_b
+                if wp.static(tilted):
+                    ax_a = hi[p, hi.shape[1] // 2 + s0 + b]
+                else:
+                    ax_a = ax_b
                 hi_a = hi[p, s0 + b]
                 ax_b, lo_b = right_site(p, wrap(t + 2, n), s0, n, base, Ax, lo)
                 Lr = lb
@@ -327,6 +400,7 @@ def _runs(T, periodic: bool, contact):
         chk = zero
         Ra_prev = zero
         hi_prev = zero
+        ax_prev = zero
         t0 = c_hi - 1
         ax_b, lo_b = right_site(p, wrap(t0 + 1, n), s0, n, base, Ax, lo)
         ax_a, hi_a = left_site(p, t0, s0, base, Ax, hi)
@@ -339,19 +413,35 @@ def _runs(T, periodic: bool, contact):
             b = wrap(t + 1, n)
             Ra, Lb = pair_pushes(t >= 0, b < n, ax_a, hi_a, Rl, ax_b, lo_b, Lr)
             if i >= 1:
-                # site b = t + 1 < n: Gx_b = Ax_b + R_t - L_{t+2}, the same sums as received_x
-                g = ax_b
-                if wp.static(periodic) or t >= 0:
-                    g = g + Ra
-                if wp.static(periodic) or b + 1 < n:
-                    g = g - Lr
-                loc = wp.max(loc, push_residual(Ra_prev, Lb, g, hi_prev, lo_b))
-                chk = chk + g + hi_prev + lo_b
+                if wp.static(tilted):
+                    # site b = t + 1 < n, its neighbours' pushes R_t and L_{t+2}, the same sums as link_site
+                    Rl_b = zero
+                    Lr_b = zero
+                    if wp.static(periodic) or t >= 0:
+                        Rl_b = Ra
+                    if wp.static(periodic) or b + 1 < n:
+                        Lr_b = Lr
+                    loc = wp.max(loc, link_residual(Ra_prev, Lb, Rl_b, Lr_b, hi_prev, lo_b, ax_prev, ax_b))
+                    chk = chk + (Rl_b + Lr_b + hi_prev + lo_b + ax_prev + ax_b)
+                else:
+                    # site b = t + 1 < n: Gx_b = Ax_b + R_t - L_{t+2}, the same sums as received_x
+                    g = ax_b
+                    if wp.static(periodic) or t >= 0:
+                        g = g + Ra
+                    if wp.static(periodic) or b + 1 < n:
+                        g = g - Lr
+                    loc = wp.max(loc, push_residual(Ra_prev, Lb, g, hi_prev, lo_b))
+                    chk = chk + g + hi_prev + lo_b
             Ra_prev = Ra
             hi_prev = hi_a
+            if wp.static(tilted):
+                ax_prev = ax_a
             if t - 1 >= c_lo:
                 # the next contact's right site is t (so t >= 0)
-                ax_b = ax_a
+                if wp.static(tilted):
+                    ax_b = lo[p, lo.shape[1] // 2 + s0 + t]
+                else:
+                    ax_b = ax_a
                 lo_b = lo[p, s0 + t]
                 ax_a, hi_a = left_site(p, t - 1, s0, base, Ax, hi)
                 Rl = rb
@@ -371,7 +461,7 @@ def _runs(T, periodic: bool, contact):
 def make_row_solver(T, periodic: bool, contact):
     push_left_of, push_right_of = _neighbours(T, periodic)
     _, _, _, contact_values, update_contact, _ = _contacts(T, periodic, contact)
-    received_x, row_residual = _residual(T, periodic, contact)
+    received_x, row_residual, link_site = _residual(T, periodic, contact)
     sweep_pair, run_forward, run_backward = _runs(T, periodic, contact)
     return _RowSolver(
         sweep_pair,
@@ -383,6 +473,7 @@ def make_row_solver(T, periodic: bool, contact):
         push_right_of,
         run_forward,
         run_backward,
+        link_site,
     )
 
 
@@ -400,7 +491,9 @@ class _RowSolver:
         push_right_of,
         run_forward,
         run_backward,
+        link_site,
     ):
+        self.link_site = link_site  # tilted links: a site's residual and finiteness term
         self.run_forward = run_forward
         self.run_backward = run_backward
         self.sweep_pair = sweep_pair

@@ -42,7 +42,9 @@ def _setup_sites(plan: Plan, T, periodic: bool, lat, rs, parts, Model, State):
     zero = T(0.0)
     slot_k = lat.slot_k
     draw_angles = parts.field.funcs(T, periodic).draw_angles
-    push_residual = parts.contact.funcs(T, periodic).push_residual
+    law = parts.contact.funcs(T, periodic)
+    push_residual = getattr(law, "push_residual", None)
+    tilted = parts.contact.tilted
 
     @wp.func
     def setup_sites(
@@ -62,9 +64,13 @@ def _setup_sites(plan: Plan, T, periodic: bool, lat, rs, parts, Model, State):
                 if good == 0:
                     bad = 1
                 V = st.V[p, cur + s]
-                hi, lo = rs.setup_site(p, s, V, a1, a2, st)
+                hi, lo, cr, cl = rs.setup_site(p, pid, r, par, s, V, a1, a2, m, st)
                 local_max = wp.max(local_max, V)
-                if wp.static(plan.rollover):
+                if wp.static(tilted):
+                    # with every push zero: the sums of solver.link_site
+                    loc = wp.max(loc, law.link_residual(zero, zero, zero, zero, hi, lo, cr, cl))
+                    chk = chk + (zero + zero + hi + lo + cr + cl)
+                elif wp.static(plan.rollover):
                     # the site's residual with every push zero: the sums of solver.received_x and push_residual
                     g = st.Ax[p, cur + s]
                     if wp.static(periodic):
@@ -90,6 +96,7 @@ def row_phases(plan: Plan, observables: tuple, cache_trig: bool) -> SimpleNamesp
     q_model = plan.model == ModelKind.Q
     zero = T(0.0)
     parts = parts_of(plan)
+    tilted = parts.contact.tilted
     bt = buffer_types(T, observables, parts)
     Model, State, Outputs, Network = bt.Model, bt.State, bt.Outputs, bt.Network
     lat = lattice_funcs(periodic)
@@ -125,7 +132,7 @@ def row_phases(plan: Plan, observables: tuple, cache_trig: bool) -> SimpleNamesp
     @wp.func
     def site_bonds(p: int, pid: int, r: int, par: int, j: int, s0: int, n: int, cur: int, m: Model, st: State):
         s = s0 + j
-        V, gx, Rs, Ls = rs.settled_loads(p, j, s0, n, cur, st)
+        V, gx, Rs, Ls, Vb = rs.settled_loads(p, j, s0, n, cur, st)
         c1 = zero
         s1 = T(1.0)
         c2 = zero
@@ -141,7 +148,8 @@ def row_phases(plan: Plan, observables: tuple, cache_trig: bool) -> SimpleNamesp
             f2 = V - f1
         else:
             c1, s1, c2, s2 = rs.bond_trig(p, s, st)
-            f1, f2 = bond_forces(V, gx, c1, s1, c2, s2)
+            # the vertical load the bonds carry: V, or with tilted links V with the links' vertical parts
+            f1, f2 = bond_forces(Vb, gx, c1, s1, c2, s2)
         return V, gx, Rs, Ls, f1, f2, c1, s1, c2, s2
 
     @wp.func
@@ -168,6 +176,8 @@ def row_phases(plan: Plan, observables: tuple, cache_trig: bool) -> SimpleNamesp
         s = rc.s0 + j
         if wp.static(obs.has_site):
             c = obs.make_site(rc, j, s, V, gx, Rs, Ls, f1, f2, c1, s1, c2, s2)
+            if wp.static(tilted):
+                c = obs.with_links(c, st)
             sums, maxs = obs.site(c, m, st, out, sums, maxs)
         if wp.static(plan.network):
             bt.store_network(net, rc.p, rc.i_row, j, V, st.Ax[rc.p, rc.cur + s], f1, f2, Rs, Ls)

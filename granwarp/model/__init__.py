@@ -2,7 +2,7 @@
 
 A component (base.Component says what it declares) is one interchangeable piece of the physics: the
 angle field (angle_field.py: today's independent, constant and given fields; displaced.py), the contact
-law (contact.py), the rollover rule (rollover.py). A Plan names one of each (Plan.field_mode,
+law (contact.py: horizontal links; tilted.py), the rollover rule (rollover.py). A Plan names one of each (Plan.field_mode,
 Plan.contact, Plan.rollover_rule); `parts_of(plan)` gives the kernels their instances, and scene.py
 reads, checks and writes back their keys generically. Adding a variant is its class and one line of
 REGISTRY, or `register(ToyField())` from outside the package as tests/toy_field.py does
@@ -22,6 +22,7 @@ from .contact import HorizontalLink
 from .displaced import DisplacedField, displacement_bound
 from .reangle import ReangleRollover
 from .rollover import StandardRollover
+from .tilted import TiltedLink
 
 REGISTRY: list[Component] = [
     IndependentField(),
@@ -29,6 +30,7 @@ REGISTRY: list[Component] = [
     ArrayField(),
     DisplacedField(),
     HorizontalLink(),
+    TiltedLink(),
     StandardRollover(),
     ReangleRollover(),
 ]

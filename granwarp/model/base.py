@@ -100,9 +100,13 @@ class ContactLaw(Component):
     funcs(T, periodic) gives
       contact_pushes(u, v) -> (R, L): one contact solved exactly with its outer neighbours held;
       push_residual(R, L, Gx, hi, lo): how far (R, L) are from the rollover equations.
+    A law whose links are not horizontal says so with `tilted` (model/tilted.py: its funcs say what it
+    gives instead); the kernels build its seams (kernels/row_solver.py, row_setup.py) only where a plan's
+    law has it.
     """
 
     kind = ComponentKind.CONTACT
+    tilted: bool = False
 
 
 class RolloverRule(Component):

@@ -46,7 +46,11 @@ class DiagnosticsObservable(Observable):
                     a[wp.static(at.s)] = a[wp.static(at.s)] + wp.float64(1.0)
             # in the kernel's precision: what float32 costs shows here
             bx = wp.abs(c.f2 * c.c2 - c.f1 * c.c1 - c.gx)
-            by = wp.abs(c.f1 * c.s1 + c.f2 * c.s2 - c.V)
+            if wp.static(at.tilted):
+                # tilted links: the bonds carry V' (V with the links' vertical parts)
+                by = wp.abs(c.f1 * c.s1 + c.f2 * c.s2 - c.vb)
+            else:
+                by = wp.abs(c.f1 * c.s1 + c.f2 * c.s2 - c.V)
             b[wp.static(at.m)] = wp.max(b[wp.static(at.m)], wp.float64(wp.max(bx, by) / c.row.vmax))
             return a, b
 

@@ -43,7 +43,11 @@ class FloorObservable(Observable):
         def site(c: at.SiteCtx, m: at.Model, st: at.State, out: at.Outputs, sums: at.vecS, maxs: at.vecM):
             if c.row.last == 1:
                 out.floor.fx[c.row.p, c.s] = c.gx
-                out.floor.v[c.row.p, c.s] = c.V
+                if wp.static(at.tilted):
+                    # tilted links: the vertical load the bonds carry to the floor
+                    out.floor.v[c.row.p, c.s] = c.vb
+                else:
+                    out.floor.v[c.row.p, c.s] = c.V
             return sums, maxs
 
         return SimpleNamespace(site=site)

@@ -84,7 +84,14 @@ class StressObservable(Observable):
 
         @wp.func
         def seg_add(c: at.SiteCtx, w: int, m: at.Model, st: at.State, out: at.Outputs):
-            sxx, syy, sxy = site_stress(c.f1, c.f2, c.c1, c.s1, c.c2, c.s2, c.Rs + c.Ls)
+            if wp.static(at.tilted):
+                # tilted links: each push along its own link (docs/model.md, "Non-horizontal links")
+                bxx, byy, bxy = site_stress(c.f1, c.f2, c.c1, c.s1, c.c2, c.s2, type(c.f1)(0.0))
+                sxx = bxx + c.pxx
+                syy = byy + c.pyy
+                sxy = bxy + c.pxy
+            else:
+                sxx, syy, sxy = site_stress(c.f1, c.f2, c.c1, c.s1, c.c2, c.s2, c.Rs + c.Ls)
             inv = wp.float64(1.0) / wp.float64(out.stress.window)
             p = c.row.p
             d = c.row.d
