@@ -38,6 +38,10 @@ Schema (defaults in brackets):
     reangle = 0.0                     # epsilon in [0, 1): a rolled grain's unbroken bond turns towards the
                                       # vertical by this fraction of what is left to it [0: it keeps its angle]
 
+    [contact]                         # the contact law's variants (model/; docs/model.md section 3)
+    tilt_deg = 0.0                    # phi_max in degrees: each link between neighbours of a row at an angle
+                                      # uniform on [-phi_max, phi_max), below the smallest bond angle [0: horizontal]
+
     [observables]                     # each registered observable's keys (observables/, Observable.scene_keys:
                                       # the one named like its flag turns it on), and the keys they share:
     depths = [400]                    # rows (counted 1 .. rows) where the measured observables measure [rows]
