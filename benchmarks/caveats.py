@@ -44,7 +44,7 @@ DIP_WINDOW = 100  # grain diameters per window of the dip measure (5 stress wind
 class Config:
     name: str  # the folder under ROOT
     scene: str  # the built-in scene
-    variant: str  # "baseline", "displaced" or "reangle"
+    variant: str  # "baseline", "displaced", "reangle" or "tilt"
     strength: str  # as the page prints it
 
     @property
@@ -60,6 +60,9 @@ CONFIGS = [
     Config("reangle-0.15", "caveat-reangle-15", "reangle", "epsilon = 0.15"),
     Config("reangle-0.30", "caveat-reangle-30", "reangle", "epsilon = 0.30"),
     Config("reangle-0.50", "caveat-reangle-50", "reangle", "epsilon = 0.50"),
+    Config("tilt-2", "caveat-tilt-2", "tilt", "phi_max = 2 deg"),
+    Config("tilt-5", "caveat-tilt-5", "tilt", "phi_max = 5 deg"),
+    Config("tilt-10", "caveat-tilt-10", "tilt", "phi_max = 10 deg"),
 ]
 BY_NAME = {c.name: c for c in CONFIGS}
 
