@@ -163,6 +163,8 @@ def _width(scene: Scene) -> int:
 def _per_pile_bytes(scene: Scene) -> int:
     width = _width(scene)
     per_pile = width * 8 * (4 + 8) + scene.rows * 12
+    if parts_of(scene.plan()).contact.tilted:
+        per_pile += width * 8 * 4  # the slopes beside the capacities, the links' cos and sin (model/tilted.py)
     if scene.backend == "cuda":
         per_pile += width * 8 * 2 + scene.rows * 8  # the block strategy's row forces, per-row outputs
     return per_pile

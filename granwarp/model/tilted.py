@@ -12,9 +12,8 @@ L_i = max(0, v_i - R_{i-1}), with u_i = cr_i R_{i-1} - hi_i, v_i = cl_i L_{i+1} 
 
 (`link_setup`). The kernels keep hi and cr of slot s at hi[p, s] and hi[p, cap + s] (lo, cl alike), and the
 cos and sin of the link to a site's right (State.tc, State.ts). A site that rolls and is lifted by the
-pushes it receives (V' < 0) keeps a pulling bond: on 6 piles of 150 rows at phi_max = 5 degrees, 14 of
-115,141 sites, by at most 0.02 of their row's largest V (tests/reference.py's reference_tilted_pile, seed
-7, piles 0 .. 5, angles 30 .. 60 degrees). At phi_max = 0 a scene runs the horizontal law.
+pushes it receives (V' < 0) keeps a pulling bond, a few sites in 10,000 (benchmarks/tilt_lift.py). At
+phi_max = 0 a scene runs the horizontal law.
 """
 
 import functools
