@@ -1,6 +1,6 @@
 """Registers per thread of the CUDA block sweep, without a GPU: compile for sm_90 here and ask ptxas.
 
-    python benchmarks/kernel_registers.py [--precision float64] [--block-dim 128] [--max-registers 0]
+    python benchmarks/kernel_registers.py [--precision float64] [--block-dim 128] [--max-registers 0] [--tilt 0]
 
 Warp compiles the kernel to PTX with its bundled NVRTC (no device needed, wp.compile_aot_module);
 ptxas (CUDA toolkit, on PATH) assembles it for sm_90 and reports registers and spills. The PTX's
@@ -61,11 +61,15 @@ def main() -> None:
     ap.add_argument("--precision", default="float64")
     ap.add_argument("--block-dim", type=int, default=128)
     ap.add_argument("--max-registers", type=int, default=0)
+    ap.add_argument("--tilt", type=float, default=0.0, help="contact.tilt_deg: links at an angle (0: horizontal)")
     a = ap.parse_args()
     if shutil.which("ptxas") is None:
         raise SystemExit("needs ptxas (the CUDA toolkit) on PATH")
     init_warp()
-    s = gw.parse_scene(f'name = "r"\nrows = 100\nruns = 2\n[observables]\n{OBS}[run]\nprecision = "{a.precision}"\n')
+    tilt = f"[contact]\ntilt_deg = {a.tilt}\n" if a.tilt else ""
+    s = gw.parse_scene(
+        f'name = "r"\nrows = 100\nruns = 2\n{tilt}[observables]\n{OBS}[run]\nprecision = "{a.precision}"\n'
+    )
     plain, full = row_plans(s.plan())
     for name, plan in (("rows without measured observables", plain), ("measured rows and the bottom row", full)):
         show(name, plan, a)

@@ -10,10 +10,10 @@ L_i = max(0, v_i - R_{i-1}), with u_i = cr_i R_{i-1} - hi_i, v_i = cl_i L_{i+1} 
     hi = (V cos theta2 - Ax sin theta2) / sin(theta2 + phi_i)    cr = sin(theta2 + phi_{i-1}) / sin(theta2 + phi_i)
     lo = (V cos theta1 + Ax sin theta1) / sin(theta1 - phi_{i-1})  cl = sin(theta1 - phi_i) / sin(theta1 - phi_{i-1})
 
-(`link_setup`). The kernels keep hi and cr of slot s at hi[p, s] and hi[p, cap + s] (lo, cl alike), and the
-cos and sin of the link to a site's right (State.tc, State.ts). A site that rolls and is lifted by the
-pushes it receives (V' < 0) keeps a pulling bond, a few sites in 10,000 (benchmarks/tilt_lift.py). At
-phi_max = 0 a scene runs the horizontal law.
+(`link_setup`). The kernels keep hi and cr of slot s at hi[p, s] and hi[p, cap + s] (lo, cl alike), and
+the cos and sin of the link to a site's right (the tilted State's tc, ts: kernels/buffers.py). A site that
+rolls and is lifted by the pushes it receives (V' < 0) keeps a pulling bond, a few sites in 10,000
+(benchmarks/tilt_lift.py). At phi_max = 0 a scene runs the horizontal law.
 """
 
 import functools
