@@ -10,6 +10,7 @@ Public API:
                                            a result saved so, and the sub-runs of a scene's [sweep]
     open_result                         -- any file granwarp writes as one xarray Dataset
     define_units                        -- granwarp's units (grain_weight, grain_diameter) in a pint registry
+    jackknife, bootstrap                -- the standard error of any statistic of per-pile tables, over piles
     simulate_response, write_response   -- the response to a point force (docs/response.md)
     angles_numpy, pile_field            -- an angle field, on the host, bit for bit as the kernels draw it
     SceneError, SolverError, GranwarpError, OutputError
@@ -35,6 +36,8 @@ _WHERE = {
     "load_scene": ".scene",
     "parse_scene": ".scene",
     "define_units": ".stats.variables",
+    "bootstrap": ".stats.resample",
+    "jackknife": ".stats.resample",
     "simulate_response": ".workflows.response",
     "write_response": ".workflows.response",
     "Result": ".workflows.simulate",
@@ -61,8 +64,10 @@ __all__ = [
     "SolverError",
     "SubRun",
     "angles_numpy",
+    "bootstrap",
     "builtin_scene_names",
     "define_units",
+    "jackknife",
     "load_scene",
     "open_result",
     "parse_scene",
@@ -97,6 +102,7 @@ if TYPE_CHECKING:
     from .io.summary import open_result, write_summary
     from .model import angles_numpy, pile_field
     from .scene import DEFAULT_SCENE, Scene, builtin_scene_names, load_scene, parse_scene
+    from .stats.resample import bootstrap, jackknife
     from .stats.variables import define_units
     from .workflows.response import simulate_response, write_response
     from .workflows.run import Saved, SubRun, run, save, sweep

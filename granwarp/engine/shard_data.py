@@ -70,8 +70,9 @@ class Expected:
         """The most bytes a shard of this plan can hold: its file is refused above that, unread."""
         total, members = 1 << 20, 1  # the JSON member of plain values
         for acc in self.accumulators().values():
+            spans, piles = getattr(acc, "spans", {}), getattr(acc, "pile_axes", {})
             for f in acc.state_fields:
-                n, m = _bound(getattr(acc, f), getattr(acc, "spans", {}).get(f), self)
+                n, m = _bound(getattr(acc, f), _Axes(spans.get(f), piles.get(f)), self)
                 total, members = total + n, members + m
         per_row = 8 + 8 * (1 + len(FORCES)) * self.widest  # width, iterations; k and forces of each slot
         total += len(self.network_piles) * (self.rows * per_row + 4 * _MEMBER)
@@ -191,28 +192,46 @@ def _read(r: _Reader, want: Expected) -> Shard:
         prov = {"host": r.text("host", 255), "pid": r.integer("pid", 0, 1 << 31), "piles": [lo, hi]}
     observables = {}
     for name, acc in want.accumulators().items():
-        spans = getattr(acc, "spans", {})
+        spans, piles = getattr(acc, "spans", {}), getattr(acc, "pile_axes", {})
         for f in acc.state_fields:
-            setattr(acc, f, _restore(getattr(acc, f), f"obs.{name}.{f}", r, want, spans.get(f)))
+            axes = _Axes(spans.get(f), piles.get(f))
+            setattr(acc, f, _restore(getattr(acc, f), f"obs.{name}.{f}", r, want, axes))
         lengths = {f: getattr(acc, f).shape[axis] for f, axis in spans.items()}
         if len(set(lengths.values())) > 1:
             raise ShardError(f"the spans of obs.{name} disagree ({lengths})")
+        if piles and not np.array_equal(acc.ids, np.arange(lo, hi)):
+            raise ShardError(f"obs.{name}.ids are not the piles {lo} .. {hi - 1}, each once, in order")
         observables[name] = acc
     networks = {p: _network(r, f"net.{p}", want) for p in want.network_piles}
     return Shard(n_piles, sites, wall, device, observables, networks, build, prov)
 
 
-def _dims(shape: tuple, span_axis: int | None, span: int) -> tuple:
-    """Each axis as (least, most) length: the template's, or up to `span` along an axis that grows."""
-    return tuple((0, span) if i == span_axis else (d, d) for i, d in enumerate(shape))
+@dataclass(frozen=True)
+class _Axes:
+    """The axes of a field that are not the template's: one that grows as piles come (up to the run's
+    span), one with a row per pile (exactly the shard's piles)."""
+
+    span: int | None = None
+    pile: int | None = None
 
 
-def _restore(tmpl, key: str, r: _Reader, want: Expected, span_axis: int | None):
+_FIXED = _Axes()
+
+
+def _dims(shape: tuple, axes: _Axes, want: Expected | None) -> tuple:
+    """Each axis as (least, most) length: the template's, up to the run's span along an axis that
+    grows, the shard's piles along a pile axis."""
+    n = 0 if want is None else want.piles[1] - want.piles[0]
+    span = 0 if want is None else want.span
+    return tuple((0, span) if i == axes.span else (n, n) if i == axes.pile else (d, d) for i, d in enumerate(shape))
+
+
+def _restore(tmpl, key: str, r: _Reader, want: Expected, axes: _Axes):
     """The value of field `key` read as the template's kind, dtype and shape."""
     if isinstance(tmpl, ExactSum):
-        ints = r.array(key + ".ints", np.int64, _dims(tmpl.shape, span_axis, want.span))
-        special = r.array(key + ".special", np.float64, _dims(ints.shape, None, 0))
-        limbs = r.array(key + ".limbs", np.int64, (*_dims(ints.shape, None, 0), (0, MAX_LIMBS)))
+        ints = r.array(key + ".ints", np.int64, _dims(tmpl.shape, axes, want))
+        special = r.array(key + ".special", np.float64, _dims(ints.shape, _FIXED, None))
+        limbs = r.array(key + ".limbs", np.int64, (*_dims(ints.shape, _FIXED, None), (0, MAX_LIMBS)))
         base = r.integer(key + ".base", -2 * K_SPAN, 2 * K_SPAN)
         try:
             return ExactSum.from_parts(base, limbs, ints, special)
@@ -220,13 +239,13 @@ def _restore(tmpl, key: str, r: _Reader, want: Expected, span_axis: int | None):
             raise ShardError(f"{key}: {e}") from None
     if isinstance(tmpl, (Moments, VectorMoments)):
         n = r.integer(key + ".n", 0, want.ints)
-        S1 = _restore(tmpl.S1, key + ".S1", r, want, span_axis)
-        S2 = _restore(tmpl.S2, key + ".S2", r, want, span_axis)
+        S1 = _restore(tmpl.S1, key + ".S1", r, want, axes)
+        S2 = _restore(tmpl.S2, key + ".S2", r, want, axes)
         if S1.shape[:-1] != S2.shape[:-1] or (isinstance(tmpl, Moments) and S1.shape != S2.shape):
             raise ShardError(f"{key}: its sums {S1.shape} and sums of products {S2.shape} disagree")
         return Moments(n, S1, S2) if isinstance(tmpl, Moments) else VectorMoments(n, S1, S2, tmpl.d)
     if isinstance(tmpl, np.ndarray):
-        return r.array(key, tmpl.dtype, _dims(tmpl.shape, span_axis, want.span))
+        return r.array(key, tmpl.dtype, _dims(tmpl.shape, axes, want))
     if isinstance(tmpl, (int, np.integer)) and not isinstance(tmpl, bool):
         return r.integer(key, -want.ints, want.ints)
     if isinstance(tmpl, (float, np.floating)):
@@ -234,16 +253,16 @@ def _restore(tmpl, key: str, r: _Reader, want: Expected, span_axis: int | None):
     raise TypeError(f"{key}: a {type(tmpl).__name__} (a shard holds arrays, ints, floats and exact sums)")
 
 
-def _bound(tmpl, span_axis: int | None, want: Expected) -> tuple[int, int]:
+def _bound(tmpl, axes: _Axes, want: Expected) -> tuple[int, int]:
     """(most bytes, members) that field `tmpl` takes in a shard."""
     if isinstance(tmpl, ExactSum):
-        n = math.prod(hi for _, hi in _dims(tmpl.shape, span_axis, want.span))
+        n = math.prod(hi for _, hi in _dims(tmpl.shape, axes, want))
         return 8 * n * (MAX_LIMBS + 2), 3
     if isinstance(tmpl, (Moments, VectorMoments)):
-        (a, i), (b, j) = _bound(tmpl.S1, span_axis, want), _bound(tmpl.S2, span_axis, want)
+        (a, i), (b, j) = _bound(tmpl.S1, axes, want), _bound(tmpl.S2, axes, want)
         return a + b, i + j
     if isinstance(tmpl, np.ndarray):
-        return tmpl.dtype.itemsize * math.prod(hi for _, hi in _dims(tmpl.shape, span_axis, want.span)), 1
+        return tmpl.dtype.itemsize * math.prod(hi for _, hi in _dims(tmpl.shape, axes, want)), 1
     return 0, 0
 
 

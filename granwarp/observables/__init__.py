@@ -14,6 +14,7 @@ from .diagnostics import DiagnosticsObservable, DiagnosticStats
 from .fabric import FabricObservable, FabricStats
 from .floor import FloorObservable, FloorStats
 from .force_distribution import ForcesObservable, ForceStats, mean_field_tail_slope
+from .piles import PilesObservable, PileTable
 from .response import ResponseObservable
 from .stress import StressObservable, StressStats, mohr_coulomb, stress_ratio
 from .widths import WidthsObservable, WidthStats
@@ -27,6 +28,7 @@ REGISTRY: tuple[Observable, ...] = (
     ChainsObservable(),
     ResponseObservable(),
     FabricObservable(),
+    PilesObservable(),
 )
 
 
@@ -49,4 +51,5 @@ __all__ = [
     "ForceStats",
     "ChainStats",
     "FabricStats",
+    "PileTable",
 ]

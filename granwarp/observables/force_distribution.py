@@ -364,6 +364,8 @@ def fig_pf(plt, v, attrs, out, fmt="png"):
         lab = f"depth {depth}"
         if "tail_slope" in v:
             lab += rf", tail slope {v['tail_slope'][d]:.3f} $\pm$ {v['tail_slope_se'][d]:.3f}"
+            if "tail_slope_se_over_piles" in v:
+                lab += f" (jackknife over {int(v['tail_slope_se_over_piles'])} piles)"
         plotting.log_errorbar(a, f[ok], P[ok], se[ok], fmt="o-", ms=3, capsize=2, label=lab)
         fl, Pl = v["f_log"], v["pf_log"][d]
         Pl_se = v["pf_log_se"][d] if "pf_log_se" in v else None

@@ -17,9 +17,11 @@ from ..core.errors import GranwarpError
 from ..core.text import SHOWN, cut, line
 from ..io.summary import legacy_pf, load_summary
 from ..observables import REGISTRY
+from ..observables.piles import SUM_NAMES, tail_slope
 from ..scene import MAX_SWEEP_RUNS
+from ..stats.resample import jackknife
 
-__all__ = ["compare_report", "figures", "legacy_pf", "load_summary", "report"]
+__all__ = ["compare_report", "errors_over_piles", "figures", "legacy_pf", "load_summary", "report"]
 
 
 def figures() -> list:
@@ -45,8 +47,28 @@ def file_kind(attrs: dict, v: dict) -> str:
     return "summary"
 
 
+def errors_over_piles(v: dict, attrs: dict) -> dict:
+    """The variables with the errors of the statistics whose file errors are not over piles replaced by
+    a jackknife over the file's per-pile tables (observables.per_pile): the tail slope's s / sqrt(n)
+    takes the sites as independent, the sites of one pile are not. Without the tables, v as it is."""
+    need = ["pile_v_histogram", "v_scale", "tail_slope", *(f"pile_{n}" for n in SUM_NAMES)]
+    if not all(n in v for n in need) or np.shape(v["pile_v_histogram"])[0] < 2:
+        return v
+    import tomllib
+
+    scene = tomllib.loads(str(attrs["scene_toml"]))
+    f0 = float(scene["observables"]["tail_from"])
+    weight = float(scene.get("weight", 1.0)) if scene.get("effects", {}).get("weight", True) else 0.0
+    sums = np.stack([np.asarray(v[f"pile_{n}"], dtype=np.float64) for n in SUM_NAMES], axis=-1)
+    hist = np.asarray(v["pile_v_histogram"])
+    scale = np.asarray(v["v_scale"], dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        jk = jackknife(lambda h, m: tail_slope(h, m, scale, weight, f0), hist, sums, groups=min(len(hist), 200))
+    return {**v, "tail_slope_se": jk.se, "tail_slope_se_over_piles": np.int64(len(hist))}
+
+
 def _draw(figures, summary, out: Path, fmt: str, where) -> tuple[list[Path], list[str]]:
-    v, attrs = summary["vars"], summary["attrs"]
+    v, attrs = errors_over_piles(summary["vars"], summary["attrs"]), summary["attrs"]
     todo = [(fig, needs) for fig, needs in figures if all(n in v for n in needs)]
     skipped = [fig.__name__[4:] for fig, needs in figures if (fig, needs) not in todo]
     if not todo:
