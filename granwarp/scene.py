@@ -42,6 +42,8 @@ Schema (defaults in brackets):
                                       # the one named like its flag turns it on), and the keys they share:
     depths = [400]                    # rows (counted 1 .. rows) where the measured observables measure [rows]
     network_piles = 0                 # store the full network of the first N piles (figures, recordings) [0]
+    per_pile = false                  # keep each pile's own numbers: per-pile tables along a `pile` dimension of
+                                      # the summary, for resampling over piles (docs/outputs.md) [false]
 
     [solver]
     tolerance = 1e-12                 # relative to a row's largest V [1e-12 float64, 1e-5 float32]

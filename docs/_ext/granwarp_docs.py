@@ -275,6 +275,7 @@ stress = true
 force_distribution = true
 chains = true
 fabric = true
+per_pile = true
 network_piles = 1
 """
 _RESPONSE = """name = "response"

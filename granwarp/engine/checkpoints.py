@@ -36,7 +36,9 @@ from ..scene import Scene, result_key, scene_to_toml
 from .shard_data import Expected, ShardError, decode, encode
 
 # the format of the shards and of the fingerprint: checkpoints of another format are refused, not half-read
-ACCUMULATOR_FORMAT = 6  # 5: a pickle of the result; 6: its numbers as data (shard_data.py)
+ACCUMULATOR_FORMAT = (
+    7  # 5: a pickle of the result; 6: its numbers as data (shard_data.py); 7: per-pile moments of the fractions
+)
 
 MARK = ".granwarp-folder"  # in a folder granwarp made: it may remove the folder once it is empty
 _MAGIC = b"granwarp-shard "

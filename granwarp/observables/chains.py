@@ -13,7 +13,7 @@ import numpy as np
 import warp as wp
 
 from ..core import plotting
-from ..stats.moments import Moments
+from ..stats.moments import Moments, VectorMoments, delta_method
 from ..stats.variables import Var, cf_attrs
 from .base import Observable
 
@@ -93,7 +93,7 @@ class ChainStats:
 
     name = "chains"
     # what a checkpoint's shard saves (engine/shard_data.py); the other attributes come from the scene
-    state_fields = ("m", "sites", "inner_sites")
+    state_fields = ("m", "sites", "inner_sites", "totals")
 
     def __init__(self, rows: int, factor: float, geometry: str = "pile"):
         self.factor = factor
@@ -101,6 +101,8 @@ class ChainStats:
         self.m = Moments.zeros((rows, 2))
         self.sites = 0.0
         self.inner_sites = 0.0
+        # per pile: (chain bonds, of inner sites, sites, inner sites), for the fractions' errors over piles
+        self.totals = VectorMoments.zeros((), 4)
 
     def add(self, out) -> None:
         self.m.add(out.data["chains"]["counts"])
@@ -108,12 +110,15 @@ class ChainStats:
         rows = out.widths.shape[1]
         inner = np.minimum(np.arange(1, rows + 1)[None, :], out.widths) if self.geometry == "pile" else out.widths
         self.inner_sites += float(inner.sum())
+        counts = out.data["chains"]["counts"].sum(axis=1)
+        self.totals.add(np.stack([counts[:, 0], counts[:, 1], out.widths.sum(axis=1), inner.sum(axis=1)], axis=-1))
 
     def merge(self, other: "ChainStats") -> "ChainStats":
         c = ChainStats(self.m.shape[0], self.factor, self.geometry)
         c.m = self.m.merged(other.m)
         c.sites = self.sites + other.sites
         c.inner_sites = self.inner_sites + other.inner_sites
+        c.totals = self.totals.merged(other.totals)
         return c
 
     def inner_fraction(self) -> float:
@@ -137,12 +142,23 @@ class ChainStats:
                 np.float64(self.inner_fraction()),
                 cf_attrs("1", "fraction of all chain bonds that the inner region emits"),
             ),
+            "chain_inner_fraction_se": Var(
+                (), self._fraction_se(1, 0), cf_attrs("1", "standard error of chain_inner_fraction, delta method")
+            ),
             "inner_site_fraction": Var(
                 (),
                 np.float64(self.inner_sites / max(self.sites, 1)),
                 cf_attrs("1", "fraction of all sites in the inner region (what chains spread evenly would give)"),
             ),
+            "inner_site_fraction_se": Var(
+                (), self._fraction_se(3, 2), cf_attrs("1", "standard error of inner_site_fraction, delta method")
+            ),
         }
+
+    def _fraction_se(self, num: int, den: int) -> np.float64:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            _, se = delta_method(lambda x: x[..., num] / x[..., den], self.totals.mean(), self.totals.cov_of_mean())
+        return np.float64(se)
 
 
 # ---- its figure for `granwarp report` (report.py draws it where a summary has the variables it needs) ----

@@ -15,7 +15,7 @@ import numpy as np
 import warp as wp
 
 from ..model import ComponentKind, parts_of
-from ..stats.moments import Moments
+from ..stats.moments import Moments, VectorMoments, delta_method
 from ..stats.variables import Var, cf_attrs
 from .base import Observable
 
@@ -94,24 +94,33 @@ def _data_type():
     return DiagnosticsData
 
 
+def fraction_se(m: VectorMoments) -> np.ndarray:
+    """The standard error over piles of sum(a) / sum(b), m the per-pile moments of (a, b): delta method."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return delta_method(lambda x: x[..., 0] / x[..., 1], m.mean(), m.cov_of_mean())[1]
+
+
 class DiagnosticStats:
     """Fraction of sites that roll per row, fixpoint sweep pairs per row, largest residual."""
 
     name = "diagnostics"
     # what a checkpoint's shard saves (engine/shard_data.py); the other attributes come from the scene
-    state_fields = ("rolled", "sites", "iters", "iters_max", "residual_max", "site_balance_max")
+    state_fields = ("rolled", "sites", "iters", "iters_max", "residual_max", "site_balance_max", "rolled_m")
 
     def __init__(self, rows: int, reangle: bool = False):
         self.reangle = reangle
         if reangle:
             # the re-angling rule's counts are saved in a shard too
-            self.state_fields = DiagnosticStats.state_fields + ("reangled", "passes")
+            self.state_fields = DiagnosticStats.state_fields + ("reangled", "passes", "reangled_m")
             self.reangled = np.zeros(rows)
             self.passes = Moments.zeros(rows)
+            self.reangled_m = VectorMoments.zeros(rows, 2)
         self.rolled = np.zeros(rows)
         self.sites = np.zeros(rows)
         self.iters = Moments.zeros(rows)
         self.iters_max = np.zeros(rows, dtype=np.int64)
+        # per pile and row: (sites that roll, sites), whose covariance gives the fraction's error over piles
+        self.rolled_m = VectorMoments.zeros(rows, 2)
         self.residual_max = 0.0
         self.site_balance_max = 0.0
 
@@ -120,21 +129,25 @@ class DiagnosticStats:
         self.site_balance_max = max(self.site_balance_max, float(mine["site_balance"].max()))
         self.rolled += mine["rolled"].sum(axis=0)
         self.sites += out.widths.sum(axis=0)
+        self.rolled_m.add(np.stack([mine["rolled"], out.widths], axis=-1))
         self.iters.add(mine["iterations"])
         self.iters_max = np.maximum(self.iters_max, mine["iterations"].max(axis=0))
         self.residual_max = max(self.residual_max, float(out.res_max.max()))
         if self.reangle:
             self.reangled += mine["reangled"].sum(axis=0)
             self.passes.add(mine["reangle_passes"])
+            self.reangled_m.add(np.stack([mine["reangled"], out.widths], axis=-1))
 
     def merge(self, other: "DiagnosticStats") -> "DiagnosticStats":
         m = DiagnosticStats(len(self.rolled), self.reangle)
         if self.reangle:
             m.reangled = self.reangled + other.reangled
             m.passes = self.passes.merged(other.passes)
+            m.reangled_m = self.reangled_m.merged(other.reangled_m)
         m.rolled = self.rolled + other.rolled
         m.sites = self.sites + other.sites
         m.iters = self.iters.merged(other.iters)
+        m.rolled_m = self.rolled_m.merged(other.rolled_m)
         m.iters_max = np.maximum(self.iters_max, other.iters_max)
         m.residual_max = max(self.residual_max, other.residual_max)
         m.site_balance_max = max(self.site_balance_max, other.site_balance_max)
@@ -150,10 +163,16 @@ class DiagnosticStats:
                 self.reangled / np.maximum(self.sites, 1),
                 cf_attrs("1", "fraction of sites in row r whose unbroken bond was re-angled (rollover.reangle)"),
             ),
+            "reangled_fraction_se": Var(
+                ("row",), fraction_se(self.reangled_m), cf_attrs("1", "standard error of reangled_fraction")
+            ),
             "reangle_passes_mean": Var(
                 ("row",),
                 self.passes.mean(),
                 cf_attrs("1", "mean re-angling passes in row r that re-angled a site (rollover.reangle)"),
+            ),
+            "reangle_passes_mean_se": Var(
+                ("row",), self.passes.stderr(), cf_attrs("1", "standard error of reangle_passes_mean")
             ),
         }
 
@@ -164,8 +183,14 @@ class DiagnosticStats:
                 self.rolled / np.maximum(self.sites, 1),
                 cf_attrs("1", "fraction of sites in row r that roll (R > 0 or L > 0)"),
             ),
+            "rolling_fraction_se": Var(
+                ("row",), fraction_se(self.rolled_m), cf_attrs("1", "standard error of rolling_fraction")
+            ),
             "iterations_mean": Var(
                 ("row",), self.iters.mean(), cf_attrs("1", "mean rollover fixpoint sweep pairs in row r")
+            ),
+            "iterations_mean_se": Var(
+                ("row",), self.iters.stderr(), cf_attrs("1", "standard error of iterations_mean")
             ),
             "iterations_max": Var(("row",), self.iters_max, cf_attrs("1", "most fixpoint sweep pairs in row r")),
             "residual_max": Var(

@@ -180,6 +180,12 @@ class FloorStats:
         se = np.sqrt(np.maximum(cov_of_means(A, sa, A, sa, C, sc, self.v_count), 0.0))
         return mean, se
 
+    def occupancy_se(self) -> np.ndarray:
+        """sqrt(p (1 - p) / (n - 1)): the error over piles of a mean of 0/1 per pile, as Moments.stderr."""
+        n = self.n_piles
+        p = self.v_count / max(n, 1)
+        return np.sqrt(p * (1 - p) / (n - 1)) if n >= 2 else np.full(p.shape, np.nan)
+
     def variables(self) -> dict[str, Var]:
         v, v_se = self.v_mean()
         W = "W"
@@ -195,6 +201,7 @@ class FloorStats:
                 self.v_count / max(self.n_piles, 1),
                 cf_attrs("1", "fraction of piles with a bottom-row grain at x"),
             ),
+            "floor_occupancy_se": Var(("x",), self.occupancy_se(), cf_attrs("1", "standard error of floor_occupancy")),
             "floor_balance_max": Var(
                 (),
                 np.float64(self.balance_max),

@@ -321,11 +321,14 @@ def adjacent_correlation(sums: np.ndarray) -> np.ndarray:
 
 def tail_slope(hist: np.ndarray, sums: np.ndarray, v_scale, weight: float, f0: float) -> np.ndarray:
     """The maximum-likelihood tail slope of P(f) for f > f0, per depth, from the coarse histograms of
-    some piles (hist: (piles, depth, slots)) and their sums: as ForceStats.tail_slope, on coarse bins."""
+    some piles (hist: (piles, depth, slots)) and their sums: ForceStats.tail_slope's estimate, on coarse
+    bins. A coarse bin is 4.4% wide in f, where an exponential of slope s is not flat: each bin's sites
+    are placed at their mean under exp(-s f), s iterated from the bins' midpoints (the fine bins'
+    midpoints the file uses are within 0.03%)."""
     h, s = hist.sum(axis=0), sums.sum(axis=0)
     mv = s[..., 1] / s[..., 0]
     e = coarse_edges()
-    out = np.zeros(h.shape[0])
+    out = np.full(h.shape[0], np.nan)
     for d in range(h.shape[0]):
         edges = e * v_scale[d] / mv[d]
         lo, hi, c = edges[1:-1], edges[2:], h[d, 1:-1].astype(np.float64)
@@ -333,7 +336,20 @@ def tail_slope(hist: np.ndarray, sums: np.ndarray, v_scale, weight: float, f0: f
         part = np.where(hi > f0, c * (hi - a) / (hi - lo), 0.0)
         n, excess = part.sum() + h[d, -1], (part * (0.5 * (a + hi) - f0)).sum()
         fa = weight / mv[d]
-        if fa > f0:
-            n, excess = n + s[d, 5], excess + s[d, 5] * (fa - f0)
-        out[d] = n / excess if n > 0 else np.nan
+        arch = s[d, 5] if fa > f0 else 0.0
+        n, excess = n + arch, excess + arch * (fa - f0)
+        if n <= 0 or excess <= 0:
+            continue
+        slope, on = n / excess, part > 0
+        for _ in range(50):
+            width = (hi - a)[on]
+            x = slope * width
+            # the mean of f - a over [a, hi] under exp(-slope f): 1 / slope - width / (e^x - 1)
+            inside = np.where(x > 1e-8, 1 / slope - width / np.expm1(np.maximum(x, 1e-300)), width / 2)
+            slope_new = n / ((part[on] * (a[on] - f0 + inside)).sum() + arch * (fa - f0))
+            converged = abs(slope_new - slope) <= 1e-13 * slope
+            slope = slope_new
+            if converged:
+                break
+        out[d] = slope
     return out

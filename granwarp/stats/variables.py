@@ -61,3 +61,46 @@ def define_units(registry=None):
         if name not in registry:
             registry.define(line)
     return registry
+
+
+# Every statistic a summary writes without a `<name>_se` beside it, and why it needs none: each is
+# exact for the piles of the run (a count, a maximum, a scale fixed before the run, a bin edge, a
+# pile's own value), not an estimate of an ensemble mean with a sampling error. A trailing "*" covers
+# every name with that prefix. tests/test_per_pile.py checks that every variable a run writes has its
+# `_se` or a row here, and docs/outputs.md lists them.
+EXACT = {
+    "f_linear_bounds": "the edges of the linear bins of f, fixed",
+    "f_log_bounds": "the edges of the logarithmic bins of f, fixed",
+    "v_scale": "the histogram's unit of V, fixed before the run",
+    "v_histogram": "counts of the run's inner sites",
+    "tail_samples": "a count of the run's inner sites above tail_from (a straddled bin split by overlap)",
+    "floor_balance_max": "the largest floor-balance error over the run's piles (a check: round-off)",
+    "residual_max": "the largest fixpoint residual over the run's piles (a check: below the tolerance)",
+    "site_balance_max": "the largest site-balance error over the run's piles (a check: round-off)",
+    "iterations_max": "the most fixpoint sweep pairs over the run's piles (a cost, not an estimate)",
+    "net_*": "a stored pile's own forces",
+    "pile_*": "a pile's own value (the per-pile tables: resample them for errors, granwarp.stats.resample)",
+}
+
+# statistics of the response file that have no error yet (its noise floors are to give them one)
+NO_SE_YET = {
+    "response_peak_left": "position of the left peak of the mean response",
+    "response_peak_right": "position of the right peak of the mean response",
+    "response_peak_separation": "distance between the peaks",
+    "response_changed_fraction": "fraction of piles whose response changed",
+    "response_nonlinearity": "the response's departure from linearity in dF",
+    "response_fy_spread": "pile-to-pile standard deviation of dV",
+    "response_fx_spread": "pile-to-pile standard deviation of dAx",
+    "response_balance_max": "the largest response-balance error (a check: round-off; exact)",
+}
+
+
+def error_note(name: str) -> str | None:
+    """Why variable `name` has no `_se` (EXACT, NO_SE_YET), or None where it should have one."""
+    for table in (EXACT, NO_SE_YET):
+        if name in table:
+            return table[name]
+        for key, why in table.items():
+            if key.endswith("*") and name.startswith(key[:-1]):
+                return why
+    return None
