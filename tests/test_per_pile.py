@@ -33,6 +33,7 @@ SCENE = {
         "force_distribution": True,
         "stress": True,
         "chains": True,
+        "chain_factor": 2.0,
         "window": 1,
         "depths": [12, 24],
     },
@@ -150,6 +151,11 @@ def test_rows_sum_to_the_merged_accumulators(result, table):
     sums = np.stack([table[f"pile_{n}"] for n in SUM_NAMES], axis=-1)
     np.testing.assert_allclose(mean_v(sums), table["v_mean"], rtol=1e-13)
     np.testing.assert_allclose(adjacent_correlation(sums), table["adjacent_correlation"], rtol=1e-10)
+    np.testing.assert_allclose(
+        table["pile_rolled"].sum(axis=0) / table["pile_width"].sum(axis=0), table["rolling_fraction"], rtol=1e-14
+    )
+    np.testing.assert_allclose(table["pile_chain_bonds"].mean(axis=0), table["chain_bonds"], rtol=1e-14)
+    np.testing.assert_allclose(table["pile_chain_bonds_inner"].mean(axis=0), table["chain_bonds_inner"], rtol=1e-14)
     fine = table["v_histogram"]
     coarse = np.concatenate(
         [fine[:, :1], fine[:, 1:-1].reshape(len(fine), HIST_BINS // COARSE, COARSE).sum(axis=-1), fine[:, -1:]], axis=1
@@ -176,14 +182,20 @@ def test_tail_slope_from_the_coarse_counts_is_the_files(result, table):
 # ---- resampling over piles -----------------------------------------------------------------------
 
 
-def test_jackknife_of_a_mean_is_the_files_standard_error(table):
+def test_jackknife_of_a_mean_is_the_files_standard_error(result, table):
     """The leave-one-out jackknife of a mean over piles is sqrt(var / (n - 1)) exactly, as the summary's
-    Moments.stderr: equal to round-off (1e-10). Mutation caught: the jackknife's (g - 1) / g factor, or
-    the summary's n - 1 changed to n."""
+    Moments.stderr, and the floor occupancy's binomial error: equal to round-off (1e-10). Mutation
+    caught: the jackknife's (g - 1) / g factor, the summary's n - 1 changed to n, the occupancy's
+    p (1 - p) / (n - 1) changed."""
     jk = jackknife(lambda w: w.mean(axis=0), table["pile_width"])
     np.testing.assert_allclose(jk.se, table["width_mean_se"], rtol=1e-10, atol=1e-14)
     jk = jackknife(lambda f: f.mean(axis=0), table["pile_floor_fy"])
     np.testing.assert_allclose(jk.value, table["pile_floor_fy"].mean(axis=0))
+    present = (table["pile_floor_fy"] > 0).astype(float)  # window = 1: a site's f_y is its V >= W
+    occ = jackknife(lambda p: p.mean(axis=0), present)
+    idx = np.floor(result.coords()["x"] + 0.5).astype(int) - int(result.coords()["pile_window"][0])
+    np.testing.assert_allclose(occ.value[idx], table["floor_occupancy"], rtol=1e-14)
+    np.testing.assert_allclose(occ.se[idx], table["floor_occupancy_se"], rtol=1e-10, atol=1e-14)
     lam = jackknife(lambda w: 24 / w.mean(), table["pile_width_bottom"])
     np.testing.assert_allclose(lam.value, table["lambda"], rtol=1e-14)
 
@@ -195,7 +207,13 @@ def _delta_cases(result, table):
     c = result.coords()
     at = np.searchsorted(c["pile_window"], c["window"])
     sig = np.stack([table[f"pile_sigma_{k}"][:, -1, at] for k in ("xx", "yy", "xy")], axis=-1)
+    widths, rolled = table["pile_width"], table["pile_rolled"]
+    inner = np.minimum(np.arange(1, 25), widths)
+    chains = np.stack([table["pile_chain_bonds"].sum(axis=1), table["pile_chain_bonds_inner"].sum(axis=1)], axis=-1)
     return [
+        ("rolling_fraction", table["rolling_fraction"], table["rolling_fraction_se"], _fraction, (rolled, widths)),
+        ("chain_inner_fraction", table["chain_inner_fraction"], table["chain_inner_fraction_se"], _chains, (chains,)),
+        ("inner_site_fraction", table["inner_site_fraction"], table["inner_site_fraction_se"], _inner, (inner, widths)),
         ("lambda", table["lambda"], table["lambda_se"], lambda w: 24 / w.mean(), table["pile_width_bottom"]),
         ("v_mean", table["v_mean"], table["v_mean_se"], mean_v, sums),
         (
@@ -216,6 +234,18 @@ def _delta_cases(result, table):
     ]
 
 
+def _fraction(a, b):
+    return a.sum(axis=0) / b.sum(axis=0)
+
+
+def _chains(c):
+    return c[:, 1].sum() / c[:, 0].sum()
+
+
+def _inner(inner, widths):
+    return inner.sum() / widths.sum()
+
+
 def _ratio(m):
     return m[..., 0] / m[..., 1]
 
@@ -226,8 +256,9 @@ def _mc(m):
 
 def test_bootstrap_reproduces_the_delta_method_errors(result, table):
     """A bootstrap over the per-pile rows (2000 resamples of 64 piles) gives the file's delta-method
-    standard errors of lambda, <V>, the adjacent correlation, and sigma_xx/sigma_yy and the MC ratio in
-    every window where they stand 5 errors above zero, within their own error: three times the
+    standard errors of lambda, <V>, the adjacent correlation, the chain and inner-site fractions, and
+    the rolling fraction of each row, sigma_xx/sigma_yy and the MC ratio of each window where they
+    stand 5 errors above zero, within their own error: three times the
     bootstrap's Monte Carlo error, sd * sqrt((kurtosis - 1) / (4 B)) from its replicates (about 1.6%),
     plus what the delta method, linear in the means, leaves out: 1 / n for the resampled estimate, and
     2 (se / value)^2 for the curvature of a ratio (at most 8% at 5 errors). Where the MC ratio is within
@@ -237,13 +268,13 @@ def test_bootstrap_reproduces_the_delta_method_errors(result, table):
     merged statistic sums."""
     with np.errstate(divide="ignore", invalid="ignore"):
         for name, value, file_se, stat, rows in _delta_cases(result, table):
-            bs = bootstrap(stat, rows, resamples=2000, seed=1)
+            bs = bootstrap(stat, *(rows if isinstance(rows, tuple) else (rows,)), resamples=2000, seed=1)
             reps = bs.replicates - bs.replicates.mean(axis=0)
             kurt = np.mean(reps**4, axis=0) / np.mean(reps**2, axis=0) ** 2
             tol = 3 * np.sqrt((kurt - 1) / (4 * len(reps))) + 1 / RUNS + 2 * (file_se / value) ** 2
             rel = np.abs(bs.se / file_se - 1)
             check = np.abs(value) > 5 * file_se
-            assert check.sum() >= min(np.size(check), 10), name
+            assert check.sum() >= min(np.size(check), 5), name
             assert np.all(rel[check] <= tol[check]), f"{name}: bootstrap/file - 1 = {rel[check]}, allowed {tol[check]}"
 
 

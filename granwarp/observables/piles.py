@@ -6,7 +6,8 @@ floor forces and, where the stress is measured, its stresses, both in windows of
 sites; at each measured depth of the force distribution its six sums of the inner sites (count, sum of
 V, of V^2, of neighbour products, neighbour pairs, sites that carry only their weight); and at every
 measured depth a coarse histogram of the inner sites' V / v_scale (16 bins per octave: with the sums,
-the counts a tail fit needs). A bootstrap or jackknife
+the counts a tail fit needs); and per row its sites that roll and its chain bonds (all, and the inner
+sites'), where the diagnostics and the chains run. A bootstrap or jackknife
 over these rows (granwarp.stats.resample) gives the error of any statistic of the ensemble.
 
 Device: only the histogram (of the force distribution's inner sites, at the measured depths); the rest
@@ -110,6 +111,7 @@ def pile_bytes(plan, rows: int, depths: int, windows: int) -> int:
     n += 16 * windows if plan.has("floor") else 0
     n += 24 * depths * windows if plan.has("stress") else 0
     n += depths * (4 * COARSE_SLOTS + (8 * FORCE_SUMS if plan.has("force_distribution") else 0))
+    n += 4 * rows * (plan.has("diagnostics") + 2 * plan.has("chains"))
     return n
 
 
@@ -176,8 +178,17 @@ class PileTable:
             "stress": np.zeros((0, D, 0, 3)),
             "sums": np.zeros((0, D, FORCE_SUMS)),
             "hist": np.zeros((0, D, COARSE_SLOTS), np.int32),
+            "rolled": np.zeros((0, rows), np.int32),
+            "chains": np.zeros((0, rows, 2), np.int32),
         }
-        flag = {"widths": "widths", "floor": "floor", "stress": "stress", "sums": "force_distribution"}
+        flag = {
+            "widths": "widths",
+            "floor": "floor",
+            "stress": "stress",
+            "sums": "force_distribution",
+            "rolled": "diagnostics",
+            "chains": "chains",
+        }
         keep = [f for f in fields if f not in flag or plan.has(flag[f])]
         for f in keep:
             setattr(self, f, fields[f])
@@ -239,6 +250,10 @@ class PileTable:
         if "sums" in self.state_fields:
             rows["sums"] = out.data["forces"]["sums"]
         rows["hist"] = out.data["piles"]["hist"]
+        if "rolled" in self.state_fields:
+            rows["rolled"] = out.data["diagnostics"]["rolled"]
+        if "chains" in self.state_fields:
+            rows["chains"] = out.data["chains"]["counts"]
         self._append(ids, rows, firsts)
         self._sort()
 
@@ -290,6 +305,17 @@ class PileTable:
                 unit = {"v_sum": "W", "v2_sum": "W", "vv_sum": "W"}.get(name, "1")
                 what = f"the pile's inner sites at the depth: {name.replace('_', ' ')}"
                 out[f"pile_{name}"] = Var(D, self.sums[..., i], cf_attrs(unit, what))
+        if "rolled" in self.state_fields:
+            out["pile_rolled"] = Var(
+                ("pile", "row"), self.rolled, cf_attrs("sites", "sites of row r of the pile that roll")
+            )
+        if "chains" in self.state_fields:
+            out["pile_chain_bonds"] = Var(
+                ("pile", "row"), self.chains[..., 0], cf_attrs("bonds", "chain bonds of row r of the pile")
+            )
+            out["pile_chain_bonds_inner"] = Var(
+                ("pile", "row"), self.chains[..., 1], cf_attrs("bonds", "chain bonds of row r's inner sites")
+            )
         out["pile_v_histogram"] = Var(
             ("pile", "depth", "v_coarse"),
             self.hist,
