@@ -96,8 +96,7 @@ def test_per_pile_refused_when_not_a_boolean(value, shown):
 
 
 def test_rows_identical_in_other_batches_and_workers(result):
-    """Mutation caught: a pile's floor or stress windows depending on its batch (windows placed by the
-    batch's slots), rows kept in batch order instead of by pile, a batch's rows dropped."""
+    """Mutation caught: a pile's rows keyed by its place in the batch rather than its index."""
     other = run_ensemble(_scene(batch=3, workers=2))
     assert np.array_equal(result.stats("piles").ids, np.arange(RUNS))
     _same_rows(_pile_rows(result), _pile_rows(other))
@@ -105,8 +104,7 @@ def test_rows_identical_in_other_batches_and_workers(result):
 
 def test_rows_identical_in_a_resumed_checkpointed_run(result, tmp_path):
     """A checkpointed run, one of its shards lost and solved again, the others loaded: the same rows.
-    Mutation caught: a field missing from state_fields (lost on resume), the shard's pile axis read
-    short, the merge reordering piles."""
+    Mutation caught: a field missing from state_fields (lost on resume)."""
     scene = _scene()
     folder = tmp_path / "ck"
     first, ck, loaded = run_checkpointed(scene, folder=folder, shard_piles=24, log=lambda *_: None)
@@ -133,9 +131,9 @@ def test_a_shard_whose_piles_are_not_its_own_is_refused(result):
 
 
 def test_rows_sum_to_the_merged_accumulators(result, table):
-    """To round-off (1e-12 relative). Mutation caught: a pile's windows shifted by one (floor or stress),
-    f_x and f_y swapped, a sum of the force distribution taken from the wrong column, the coarse bin
-    of the histogram mapped wrong (its counts are compared exactly)."""
+    """To round-off (1e-12 relative). Mutation caught: a pile's floor or stress windows shifted by one,
+    f_x and f_y swapped, a per-pile sum named for another column, the coarse bin of the histogram
+    mapped wrong (its counts are compared exactly)."""
     c = result.coords()
     assert np.array_equal(table["pile_width"].mean(axis=0), table["width_mean"])
     # window = 1: each floor window holds one bottom-row site, window w the site at x in [w - 1/2, w + 1/2)
@@ -148,6 +146,10 @@ def test_rows_sum_to_the_merged_accumulators(result, table):
     for comp in ("xx", "yy", "xy"):
         mean = table[f"pile_sigma_{comp}"].mean(axis=0)[:, at]
         np.testing.assert_allclose(mean, table[f"sigma_{comp}"], rtol=1e-12, atol=1e-13)
+    # each named sum against the force distribution's own column (force_distribution.FORCE_SUMS)
+    merged = result.stats("forces").sums.S1.value()
+    for i, name in enumerate(("inner_sites", "v_sum", "v2_sum", "vv_sum", "pairs", "arching_sites")):
+        np.testing.assert_allclose(table[f"pile_{name}"].sum(axis=0), merged[:, i], rtol=1e-13)
     sums = np.stack([table[f"pile_{n}"] for n in SUM_NAMES], axis=-1)
     np.testing.assert_allclose(mean_v(sums), table["v_mean"], rtol=1e-13)
     np.testing.assert_allclose(adjacent_correlation(sums), table["adjacent_correlation"], rtol=1e-10)
@@ -167,9 +169,9 @@ def test_tail_slope_from_the_coarse_counts_is_the_files(result, table):
     """The tail refit from the per-pile counts (16 bins per octave) agrees with the file's fine-binned
     fit within what the coarse bins lose: where in its bin each tail site lies. That moves the mean
     excess by about (bin width / sqrt(12)) / sqrt(n) for n tail sites, a bin being 2^(1/16) - 1 = 4.4%
-    of f near f0 + 1 / s: allowed three times that, relative to 1 / s. Mutation caught: the point mass
-    at f = W / <V> or the overflow slot left out of the refit, the edges off by a slot, the within-bin
-    mean of the exponential dropped (3% off at slope 7)."""
+    of f near f0 + 1 / s: allowed three times that, relative to 1 / s. Mutation caught: the bin edges
+    off by a slot. (At these sizes the point mass W / <V> lies below f0 and the overflow slot is
+    empty, so leaving either out of the refit changes nothing here.)"""
     sums = np.stack([table[f"pile_{n}"] for n in SUM_NAMES], axis=-1)
     f0 = result.scene.option("tail_from")
     got = tail_slope(table["pile_v_histogram"], sums, table["v_scale"], 1.0, f0)
@@ -264,8 +266,10 @@ def test_bootstrap_reproduces_the_delta_method_errors(result, table):
     2 (se / value)^2 for the curvature of a ratio (at most 8% at 5 errors). Where the MC ratio is within
     a few errors of its minimum 0 (the axis) the linear method fails: the bootstrap's error is 1.5 to 9
     times the file's there (docs/outputs.md). Mutation caught: a delta-method gradient or covariance
-    wrong by 15% or more (a dropped covariance term, a wrong n), a per-pile column that is not what the
-    merged statistic sums."""
+    wrong by 15% or more (the covariance scaled by 0.8 for the MC ratio, 0.75 for the force
+    distribution's ratios), the inner-site fraction's error taken of its inverse, a per-pile column that is not what the
+    merged statistic sums. (Dropping the covariance of a fraction's numerator and denominator is not
+    caught: rows' widths vary too little from pile to pile for it to matter here.)"""
     with np.errstate(divide="ignore", invalid="ignore"):
         for name, value, file_se, stat, rows in _delta_cases(result, table):
             bs = bootstrap(stat, *(rows if isinstance(rows, tuple) else (rows,)), resamples=2000, seed=1)
