@@ -20,7 +20,7 @@ from granwarp.observables.force_distribution import HIST_BINS
 from granwarp.observables.piles import COARSE, SUM_NAMES, adjacent_correlation, mean_v, tail_slope
 from granwarp.scene import parse_scene, result_key, scene_from_dict, scene_to_dict
 from granwarp.stats.variables import error_note
-from granwarp.workflows.report import errors_over_piles
+from granwarp.workflows.report import errors_over_piles, report
 
 RUNS = 64
 SCENE = {
@@ -295,8 +295,8 @@ def test_resampling_refuses_arrays_of_other_piles():
 
 def test_file_has_a_pile_dimension_and_the_report_uses_it(result, tmp_path):
     """open_result gives the per-pile tables along `pile`; the report's tail-slope error is the jackknife
-    over them (not s / sqrt(n)). Mutation caught: the pile coordinate missing, errors_over_piles keeping
-    the file's error, or reading the rows of another variable."""
+    over them (not s / sqrt(n)), its MC ratio's error the bootstrap, and it draws with them. Mutation
+    caught: errors_over_piles keeping the file's error."""
     path = write_summary(tmp_path / "p.h5", result)
     ds = open_result(path)
     assert ds["pile_lambda"].dims == ("pile",)
@@ -309,8 +309,19 @@ def test_file_has_a_pile_dimension_and_the_report_uses_it(result, tmp_path):
     jk = jackknife(lambda h, m: tail_slope(h, m, s["vars"]["v_scale"], 1.0, f0), s["vars"]["pile_v_histogram"], sums)
     np.testing.assert_allclose(v["tail_slope_se"], jk.se, rtol=1e-12)
     assert not np.allclose(v["tail_slope_se"], s["vars"]["tail_slope_se"], rtol=0.01)
-    plain = {k: x for k, x in s["vars"].items() if not k.startswith("pile_")}
+    # the MC ratio's error: a bootstrap of the MC ratio of the mean stresses, where the file has one
+    vv = s["vars"]
+    at = np.searchsorted(vv["pile_window"], vv["window"])
+    sig = np.stack([vv[f"pile_sigma_{k}"][..., at] for k in ("xx", "yy", "xy")], axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bs = bootstrap(lambda x: _mc(x.mean(axis=0)), sig, resamples=500, seed=0)
+    ok = np.isfinite(vv["mc_ratio_se"])
+    np.testing.assert_allclose(v["mc_ratio_se"][ok], bs.se[ok], rtol=1e-12)
+    assert np.isnan(v["mc_ratio_se"][~ok]).all()
+    plain = {k: x for k, x in s["vars"].items() if not k.startswith("pile")}
     assert errors_over_piles(plain, s["attrs"]) is plain
+    written, _ = report(path, tmp_path / "figures")
+    assert {"fig4_pf.png", "fig6_mohr_coulomb.png"} <= {p.name for p in written}
 
 
 def test_every_statistic_has_its_error_or_is_exact(table):

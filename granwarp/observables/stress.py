@@ -309,7 +309,10 @@ def fig_mc(plt, v, attrs, out, fmt="png"):
     x, depths = v["window"], v["depth"]
     d = len(depths) - 1
     fig, ax = plt.subplots(figsize=(8, 4.5))
-    ax.errorbar(x, v["mc_ratio"][d], yerr=v["mc_ratio_se"][d], fmt="o-", ms=3, capsize=2, label="lattice")
+    over = (
+        f" (errors: bootstrap over {int(v['mc_ratio_se_over_piles'])} piles)" if "mc_ratio_se_over_piles" in v else ""
+    )
+    ax.errorbar(x, v["mc_ratio"][d], yerr=v["mc_ratio_se"][d], fmt="o-", ms=3, capsize=2, label="lattice" + over)
     if "alpha_deg" in v:
         s2 = math.sin(math.radians(float(v["alpha_deg"]))) ** 2
         ax.axhline(s2, color="k", ls="--", label=rf"$\sin^2\alpha$, $\alpha$ = {float(v['alpha_deg']):.1f} deg")

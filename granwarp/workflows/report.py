@@ -16,10 +16,10 @@ from ..core import plotting
 from ..core.errors import GranwarpError
 from ..core.text import SHOWN, cut, line
 from ..io.summary import legacy_pf, load_summary
-from ..observables import REGISTRY
+from ..observables import REGISTRY, mohr_coulomb
 from ..observables.piles import SUM_NAMES, tail_slope
 from ..scene import MAX_SWEEP_RUNS
-from ..stats.resample import jackknife
+from ..stats.resample import bootstrap, jackknife
 
 __all__ = ["compare_report", "errors_over_piles", "figures", "legacy_pf", "load_summary", "report"]
 
@@ -48,12 +48,23 @@ def file_kind(attrs: dict, v: dict) -> str:
 
 
 def errors_over_piles(v: dict, attrs: dict) -> dict:
-    """The variables with the errors of the statistics whose file errors are not over piles replaced by
-    a jackknife over the file's per-pile tables (observables.per_pile): the tail slope's s / sqrt(n)
-    takes the sites as independent, the sites of one pile are not. Without the tables, v as it is."""
-    need = ["pile_v_histogram", "v_scale", "tail_slope", *(f"pile_{n}" for n in SUM_NAMES)]
-    if not all(n in v for n in need) or np.shape(v["pile_v_histogram"])[0] < 2:
-        return v
+    """The variables with the errors that the delta method or a count cannot give replaced by resampling
+    the file's per-pile tables (observables.per_pile), where it has them: the tail slope's (s / sqrt(n)
+    takes the sites of a pile as independent; a jackknife over piles) and the MC ratio's (linear in the
+    mean stresses, it fails near the ratio's minimum 0 on the axis; a bootstrap over piles). Without
+    the tables, v as it is."""
+    out = dict(v)
+    n = np.shape(v["pile"])[0] if "pile" in v else 0
+    if n >= 2 and all(k in v for k in ("pile_v_histogram", "v_scale", "tail_slope", *(f"pile_{s}" for s in SUM_NAMES))):
+        out["tail_slope_se"] = _tail_jackknife(v, attrs)
+        out["tail_slope_se_over_piles"] = np.int64(n)
+    if n >= 2 and all(k in v for k in ("pile_sigma_xx", "pile_sigma_yy", "pile_sigma_xy", "mc_ratio_se", "window")):
+        out["mc_ratio_se"] = _mc_bootstrap(v)
+        out["mc_ratio_se_over_piles"] = np.int64(n)
+    return out if len(out) > len(v) else v
+
+
+def _tail_jackknife(v: dict, attrs: dict) -> np.ndarray:
     import tomllib
 
     scene = tomllib.loads(str(attrs["scene_toml"]))
@@ -63,8 +74,15 @@ def errors_over_piles(v: dict, attrs: dict) -> dict:
     hist = np.asarray(v["pile_v_histogram"])
     scale = np.asarray(v["v_scale"], dtype=np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
-        jk = jackknife(lambda h, m: tail_slope(h, m, scale, weight, f0), hist, sums, groups=min(len(hist), 200))
-    return {**v, "tail_slope_se": jk.se, "tail_slope_se_over_piles": np.int64(len(hist))}
+        return jackknife(lambda h, m: tail_slope(h, m, scale, weight, f0), hist, sums, groups=min(len(hist), 200)).se
+
+
+def _mc_bootstrap(v: dict) -> np.ndarray:
+    at = np.searchsorted(np.asarray(v["pile_window"]), np.asarray(v["window"]))
+    sig = np.stack([np.asarray(v[f"pile_sigma_{c}"], dtype=np.float64)[..., at] for c in ("xx", "yy", "xy")], axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        se = bootstrap(lambda s: mohr_coulomb(s.mean(axis=0)), sig, resamples=500, seed=0).se
+    return np.where(np.isnan(v["mc_ratio_se"]), np.nan, se)
 
 
 def _draw(figures, summary, out: Path, fmt: str, where) -> tuple[list[Path], list[str]]:
