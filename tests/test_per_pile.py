@@ -264,8 +264,8 @@ def test_bootstrap_reproduces_the_delta_method_errors(result, table):
     bootstrap's Monte Carlo error, sd * sqrt((kurtosis - 1) / (4 B)) from its replicates (about 1.6%),
     plus what the delta method, linear in the means, leaves out: 1 / n for the resampled estimate, and
     2 (se / value)^2 for the curvature of a ratio (at most 8% at 5 errors). Where the MC ratio is within
-    a few errors of its minimum 0 (the axis) the linear method fails: the bootstrap's error is 1.5 to 9
-    times the file's there (docs/outputs.md). Mutation caught: a delta-method gradient or covariance
+    a few errors of its minimum 0 (the axis) the linear method fails: the bootstrap's error is up to 9
+    times the file's there (docs/outputs.md, benchmarks/mc_error_axis.py). Mutation caught: a delta-method gradient or covariance
     wrong by 15% or more (the covariance scaled by 0.8 for the MC ratio, 0.75 for the force
     distribution's ratios), the inner-site fraction's error taken of its inverse, a per-pile column that is not what the
     merged statistic sums. (Dropping the covariance of a fraction's numerator and denominator is not
