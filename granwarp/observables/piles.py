@@ -1,18 +1,19 @@
 """Per-pile tables: each pile's own numbers behind the merged statistics, for resampling over piles.
 
 With `observables.per_pile = true` a run keeps, for every pile (a `pile` dimension in the summary),
-what the merged accumulators sum over piles: its row widths (so lambda and the bottom width), its
+what the merged accumulators sum over piles: its row widths (so lambda and the bottom width); its
 floor forces and, where the stress is measured, its stresses, both in windows of `observables.window`
 sites; at each measured depth of the force distribution its six sums of the inner sites (count, sum of
-V, of V^2, of neighbour products, neighbour pairs, sites that carry only their weight); and at every
+V, of V^2, of neighbour products, neighbour pairs, sites that carry only their weight); at every
 measured depth a coarse histogram of the inner sites' V / v_scale (16 bins per octave: with the sums,
 the counts a tail fit needs); and per row its sites that roll and its chain bonds (all, and the inner
-sites'), where the diagnostics and the chains run. A bootstrap or jackknife
-over these rows (granwarp.stats.resample) gives the error of any statistic of the ensemble.
+sites'), where the diagnostics and the chains run. A bootstrap or jackknife over these rows
+(granwarp.stats.resample) gives the error over piles of any statistic of the ensemble.
 
 Device: only the histogram (of the force distribution's inner sites, at the measured depths); the rest
-is read from the other observables' read-backs on the host, so each part is there when its observable is. A pile's rows depend only on (seed, pile), so
-they are the same whatever the batches, workers or shards, and are kept sorted by pile.
+is read from the other observables' read-backs on the host, so each part is there when its observable
+is. A pile's rows depend only on (seed, pile), so they are the same whatever the batches, workers or
+shards, and are kept sorted by pile.
 """
 
 import functools
@@ -54,7 +55,6 @@ class PilesObservable(Observable):
     flag = "per_pile"
     scene_keys = {"per_pile": (False, bool, None, "true or false")}
     measured = True
-
     uses_depths = True
 
     def special_rows(self, params):
