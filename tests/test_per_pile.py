@@ -336,3 +336,29 @@ def test_every_statistic_has_its_error_or_is_exact(table):
     assert not missing
     docs = (Path(__file__).parent.parent / "docs" / "outputs.md").read_text()
     assert all(f"`{name}`" in docs for name in EXACT)
+
+
+def test_a_layers_windows_tile_its_period():
+    """In a periodic layer the windows tile the width (the one at x = W holds x near 0, as the stress's):
+    each pile's floor windows carry its whole weight, rows x width x W, to round-off, and its stress
+    windows average to the file's. Mutation caught: the window at x = W not wrapped to x = 0."""
+    d = {
+        "name": "layer",
+        "geometry": "layer",
+        "rows": 16,
+        "runs": 10,
+        "layer": {"width": 12},
+        "observables": {"per_pile": True, "stress": True, "window": 3},
+        "run": {"batch": 4, "workers": 1},
+    }
+    res = run_ensemble(scene_from_dict(d, source="test"))
+    v = {n: np.asarray(x.data) for n, x in res.variables().items()}
+    c = res.coords()
+    assert np.array_equal(c["pile_window"], c["window"])
+    np.testing.assert_allclose(v["pile_floor_fy"].sum(axis=1) * 3, 16 * 12, rtol=1e-13)
+    np.testing.assert_allclose(v["pile_floor_fx"].sum(axis=1), 0, atol=1e-12)
+    # window w holds x in [(w - 1/2) 3, (w + 1/2) 3), modulo the width 12: the file's floor bins so grouped
+    w = np.floor((c["x"] + 1.5) / 3).astype(int) % 4
+    expected = np.array([v["floor_fy"][w == i].sum() / 3 for i in range(4)])
+    np.testing.assert_allclose(v["pile_floor_fy"].mean(axis=0), expected, rtol=1e-12)
+    np.testing.assert_allclose(v["pile_sigma_yy"].mean(axis=0), v["sigma_yy"], rtol=1e-12)
