@@ -36,6 +36,9 @@ COORDS = {
         "",
     ),
     "bnd": ("the two ends of a bin (CF bounds)", "1", ""),
+    "pile": ("pile index (its random field)", "1", ""),
+    "pile_window": ("centre x of a window of a per-pile profile", "grain diameter", "X"),
+    "v_coarse": ("lower edge of a coarse bin of V / v_scale (log2 bins, 16 per octave; the last: overflow)", "1", ""),
     "site": ("site of a stored pile network (flattened rows)", "1", ""),
     "model": ("the model a slice belongs to", "1", ""),
 }
