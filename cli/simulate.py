@@ -45,6 +45,12 @@ def simulate(
         metavar="",
         help="write the rerun recording <out>/<scene>.rrd (default: the scene's)",
     ),
+    record_detail: bool = typer.Option(
+        False,
+        "--record-detail",
+        metavar="",
+        help="record grains, bonds, pushes and rolled grains too (implies --record; several MB a 400-row pile)",
+    ),
     live: bool = typer.Option(False, "--live", metavar="", help="also stream the recording to a running rerun viewer"),
     viewer_url: str = typer.Option(
         "rerun+http://127.0.0.1:9876/proxy", "--viewer-url", help="the viewer's gRPC address for --live"
@@ -115,7 +121,8 @@ def simulate(
         backend=backend,
         precision=precision,
         output_dir=str(out) if out is not None else None,
-        recording=record,
+        recording=True if record_detail else record,
+        recording_detail=True if record_detail else None,
     )
     use_ray = use_ray or bool(ray_address)
     no_recording = _check_simulate_options(

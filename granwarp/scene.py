@@ -71,7 +71,8 @@ Schema (defaults in brackets):
     [recording]                       # a rerun recording <name>.rrd of the first piles
     enabled = false                   # [false; true in the default scene]
     piles = 1                         # how many piles to record [1]
-    max_sites = 1000000               # sites per pile recorded with grains: the first 30,000 keep everything, rows up to max_sites keep grains and strong bonds, deeper rows their force chains only
+    max_sites = 1000000               # with detail: sites per pile recorded with grains: the first 30,000 keep everything, rows up to max_sites keep grains and strong bonds, deeper rows their force chains only
+    detail = false                    # also record grains, bonds, pushes and rolled grains (most of a recording's bytes) [false]
 """
 
 from __future__ import annotations
@@ -116,7 +117,7 @@ _SECTIONS = {
     "solver": {"tolerance", "max_iterations"},
     "run": {"backend", "precision", "batch", "capacity", "workers", "strategy", "block_dim", "max_registers"},
     "output": {"dir", "hdf5"},
-    "recording": {"enabled", "piles", "max_sites"},
+    "recording": {"enabled", "piles", "max_sites", "detail"},
     # and each registered observable's own section (Observable.section, section_keys), as [response]
     "sweep": None,  # any scene key (dotted, e.g. "angles.max_deg") -> a list of values
 }
@@ -189,6 +190,7 @@ class Scene:
     recording: bool = False
     recording_piles: int = 1
     recording_max_sites: int = 1_000_000
+    recording_detail: bool = False
     sweep: tuple = ()  # ((key, (values...)), ...)
     # ((key, value), ...): the registered observables' [observables] keys (Observable.scene_keys) and
     # the keys of their own sections as "section.key" (Observable.section_keys); a key left out has its
@@ -325,6 +327,7 @@ class Scene:
             "max_registers": "run",
             "output_dir": ("output", "dir"),
             "recording": ("recording", "enabled"),
+            "recording_detail": ("recording", "detail"),
             "depths": ("observables", "depths"),
         }
         if overrides.get("rows") is not None and overrides.get("depths") is None and self.depths:
@@ -430,7 +433,9 @@ def scene_to_dict(s: Scene) -> dict:
             "max_registers": s.max_registers,
         },
         "output": {"dir": s.output_dir, "hdf5": s.hdf5},
-        "recording": {"enabled": s.recording, "piles": s.recording_piles, "max_sites": s.recording_max_sites},
+        "recording": {"enabled": s.recording, "piles": s.recording_piles, "max_sites": s.recording_max_sites}
+        # at its default left out: a scene's text stays as it was
+        | ({"detail": True} if s.recording_detail else {}),
     }
     for o in REGISTRY:
         if o.section and o.section_dict(s):
@@ -699,6 +704,7 @@ def _read_run(c: _Checker, model: str, problems: list) -> dict:
         recording=c.get("recording.enabled", False, bool, None, "true or false"),
         recording_piles=c.get("recording.piles", 1, int, pos_int, "an integer >= 1"),
         recording_max_sites=c.get("recording.max_sites", 1_000_000, int, pos_int, "an integer >= 1"),
+        recording_detail=c.get("recording.detail", False, bool, None, "true or false"),
     )
     return out
 
