@@ -2,8 +2,10 @@
 
     python benchmarks/recording_cost.py [--repeats 5]
 
-Prints, as medians: the simulation's wall time, the seconds spent recording, and the wall time of the
-whole `granwarp simulate` command with --record and --no-record (fresh processes, kernels cached).
+Prints the recording's size and chunks, without and with its detail ([recording] detail: grains, bonds,
+pushes, rolled grains), then, as medians: the simulation's wall time, the seconds spent recording, and
+the wall time of the whole `granwarp simulate` command with --record and --no-record (fresh processes,
+kernels cached).
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ import subprocess
 import sys
 import tempfile
 import time
+
+from rerun.chunk import RrdReader
 
 import granwarp as gw
 from granwarp.io.recording import Recorder
@@ -29,6 +33,12 @@ def main() -> None:
     gw.simulate(scene, runs=1)
     rec_s = []
     with tempfile.TemporaryDirectory() as d:
+        for detail in (False, True):
+            path = os.path.join(d, f"size-{detail}.rrd")
+            rec = Recorder(scene, path, piles=[0], detail=detail)
+            rec.finish(gw.simulate(scene.with_overrides(runs=1), recorder=rec))
+            chunks = sum(1 for _ in RrdReader(path).stream())
+            print(f"recording, detail={detail!s:5}: {os.path.getsize(path) / 1e6:6.3f} MB, {chunks} chunks")
         for _ in range(a.repeats):
             rec = Recorder(scene, os.path.join(d, "r.rrd"), piles=[0])
             res = gw.simulate(scene, recorder=rec)

@@ -88,39 +88,87 @@ def by_row(batches, column):
     return out
 
 
+def chunks_of(path, entity):
+    """The (first, last) row of every timed chunk of an entity, in file order."""
+    from rerun.chunk import RrdReader
+
+    out = []
+    for ch in RrdReader(path).stream():
+        if ch.entity_path == entity and not ch.is_static:
+            rows = ch.to_record_batch().column("row").to_pylist()
+            out.append((rows[0], rows[-1]))
+    return out
+
+
+def last_chains(chunks, entity="/piles/0/chains"):
+    """The last snapshot of a pile's chains: {component: its values}, one value per chain."""
+    best = None
+    for rb in chunks[entity]:
+        rows = rb.column("row").to_pylist()
+        for i, r in enumerate(rows):
+            if best is None or r > best[0]:
+                best = (r, {n: rb.column(n).to_pylist()[i] for n in rb.schema.names if not n.startswith("rerun.")})
+    return best
+
+
+def chains_of(scene, rows):
+    """(row, k, to_k, force, force / row mean) of every bond above chain_factor x its row's mean."""
+    out = []
+    for r, row in enumerate(rows):
+        mean = (row.f1.sum() + row.f2.sum()) / (2 * len(row.k))
+        for i, k in enumerate(row.k):
+            for f, to in ((row.f1[i], k - 1), (row.f2[i], k + 1)):
+                if f > scene.option("chain_factor") * mean:
+                    out.append((r, int(k), int(to), float(f), float(f / mean)))
+    return out
+
+
+def record(scene, path, **kw):
+    rec = Recorder(scene, path, piles=[0], max_sites=scene.recording_max_sites, **kw)
+    res = gw.simulate(scene, recorder=rec, networks=1)
+    left = rec.finish(res)
+    return rec, res, left
+
+
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     d = tmp_path_factory.mktemp("rrd")
     scene = gw.parse_scene(SCENE)
-    rec = Recorder(scene, d / "rec.rrd", piles=[0])
-    res = gw.simulate(scene, recorder=rec, networks=1)
-    left = rec.finish(res)
+    _, res, left = record(scene, d / "rec.rrd")
     return scene, res, d / "rec.rrd", left
 
 
-def test_entities_blueprint_and_static_data(recorded):
+@pytest.fixture(scope="module")
+def detailed(tmp_path_factory):
+    d = tmp_path_factory.mktemp("rrd")
+    scene = gw.parse_scene(SCENE + "detail = true\n")
+    _, res, left = record(scene, d / "rec.rrd")
+    return scene, res, d / "rec.rrd", left
+
+
+def test_entities_blueprint_and_static_data(recorded, detailed):
     scene, res, path, left = recorded
     reader, chunks = read(path)
     assert len(reader.recordings()) == 1 and len(reader.blueprints()) == 1
-    for entity in ("grains", "rolled", "bonds", "pushes", "chains", "floor"):
+    for entity in ("body", "outline", "chains", "floor"):
         assert f"/piles/0/{entity}" in chunks
-    for entity in (
-        "/ensemble/lambda",
-        "/ensemble/floor/f_y",
-        "/ensemble/stress/sigma_yy",
-        f"/ensemble/pf/depth_{scene.rows}",
-    ):
-        assert entity in chunks, entity
+    # the default recording leaves the detail out, and says how to ask for it
+    for entity in ("grains", "rolled", "bonds", "pushes"):
+        assert f"/piles/0/{entity}" not in chunks and f"/piles/0/{entity}" not in chunks["#draw_order"]
+    assert "detail = true" in static(chunks, "/notes", "TextDocument:text")[0]
+    for fig in ("lambda", "floor", "stress", "pf"):
+        assert f"/plots/{fig}/frame" in chunks["#static"], fig
     assert left == []
     assert 'name = "rec"' in static(chunks, "/scene", "TextDocument:text")[0]
     assert "Nothing was left out" in static(chunks, "/notes", "TextDocument:text")[0]
-    # per-row data lives on the row timeline, not as static data
-    assert "row" in chunks["/piles/0/grains"][0].schema.names
     assert "/scene" not in chunks
+    _, chunks = read(detailed[2])
+    for entity in ("grains", "rolled", "bonds", "pushes"):
+        assert "row" in chunks[f"/piles/0/{entity}"][0].schema.names, entity  # on the row timeline
 
 
-def test_grains_and_bonds_per_row_follow_the_pile(recorded):
-    scene, res, path, _ = recorded
+def test_grains_and_bonds_per_row_follow_the_pile(detailed):
+    scene, res, path, _ = detailed
     _, chunks = read(path)
     rows = res.networks[0]
     grains = by_row(chunks["/piles/0/grains"], "Points2D:positions")
@@ -144,17 +192,50 @@ def test_grains_and_bonds_per_row_follow_the_pile(recorded):
         np.testing.assert_array_equal(got, want)
 
 
-def test_chains_are_exactly_the_bonds_over_threshold(recorded):
+def test_each_chain_is_one_instance_with_its_force_row_and_sites(recorded):
+    """The last snapshot of the chains holds every bond above the threshold once (instance keys unique
+    across the pile), each with its force, force over its row's mean, row and sites, and a radius in UI
+    points (negative: it reads as a line at the overview and at any zoom)."""
     scene, res, path, _ = recorded
     _, chunks = read(path)
-    chains = by_row(chunks["/piles/0/chains"], "LineStrips2D:strips")
-    for r, row in enumerate(res.networks[0]):
-        mean = (row.f1.sum() + row.f2.sum()) / (2 * len(row.k))
-        thr = scene.option("chain_factor") * mean
-        want = sorted([(k / 2, -0.5) for k in row.k[row.f1 > thr]] + [(k / 2, 0.5) for k in row.k[row.f2 > thr]])
-        got = sorted((round(s[0][0], 4), round(s[1][0] - s[0][0], 4)) for s in chains.get(r, []))
-        assert got == [(round(x, 4), round(d, 4)) for x, d in want], f"row {r}"
-    assert sum(len(v) for v in chains.values()) > 0
+    want = chains_of(scene, res.networks[0])
+    assert len(want) > 10
+    row, got = last_chains(chunks)
+    assert row == scene.rows - 1
+    strips = got["LineStrips2D:strips"]
+    assert len(strips) == len(want) == len(got["force"]) == len(got["bond_row"]) == len(got["sites"])
+    h = np.tan(scene.theta_mean) / 2
+    order = sorted(range(len(want)), key=lambda i: want[i][:3])
+    have = sorted(
+        range(len(strips)), key=lambda i: (got["bond_row"][i], round(2 * strips[i][0][0]), round(2 * strips[i][1][0]))
+    )
+    for i, j in zip(order, have):
+        r, k, to, f, rel = want[i]
+        np.testing.assert_allclose(strips[j], [[k / 2, r * h], [to / 2, (r + 1) * h]], atol=1e-5)
+        assert got["bond_row"][j] == r and got["force"][j] == pytest.approx(f, rel=1e-12)
+        assert got["force_over_row_mean"][j] == pytest.approx(rel, rel=1e-6)
+        assert got["sites"][j] == f"({r}, {k / 2:g}) -> ({r + 1}, {to / 2:g})"
+    assert all(x < 0 for x in got["LineStrips2D:radii"])
+
+
+def test_chunks_do_not_depend_on_how_the_run_hands_over_its_rows(tmp_path):
+    """Rows handed over 7 at a time (a progress bar's batches) or all at once: the same chunks, in whole
+    blocks of CHUNK_ROWS rows, and the same chains."""
+    from granwarp.io.recording import CHUNK_ROWS
+
+    scene = gw.parse_scene(SCENE.replace("rows = 40", "rows = 130"))
+    res = gw.simulate(scene, networks=1)
+    rows = res.networks[0]
+    layouts = []
+    for step in (len(rows), 7):
+        path = tmp_path / f"r{step}.rrd"
+        rec = Recorder(scene, path, piles=[0])
+        for i in range(0, len(rows), step):
+            rec.rows(0, i, rows[i : i + step])
+        rec.finish(res)
+        layouts.append({e: chunks_of(path, e) for e in ("/piles/0/body", "/piles/0/outline", "/piles/0/chains")})
+    assert layouts[0] == layouts[1]
+    assert layouts[0]["/piles/0/body"] == [(0, CHUNK_ROWS - 1), (CHUNK_ROWS, scene.rows - 1)]
 
 
 def test_floor_arrows_are_the_bottom_row_forces(recorded):
@@ -174,18 +255,16 @@ def test_floor_arrows_are_the_bottom_row_forces(recorded):
 
 
 def test_large_pile_keeps_chains_only_past_the_budget_and_says_so(tmp_path):
-    scene = gw.parse_scene(SCENE.replace("enabled = true", "enabled = true\nmax_sites = 300"))
-    rec = Recorder(scene, tmp_path / "big.rrd", piles=[0], max_sites=scene.recording_max_sites)
-    res = gw.simulate(scene, recorder=rec, networks=1)
-    left = rec.finish(res)
+    scene = gw.parse_scene(SCENE.replace("enabled = true", "enabled = true\nmax_sites = 300\ndetail = true"))
+    _, res, left = record(scene, tmp_path / "big.rrd")
     _, chunks = read(tmp_path / "big.rrd")
     grains = by_row(chunks["/piles/0/grains"], "Points2D:positions")
     widths = [len(r.k) for r in res.networks[0]]
     full = int(np.searchsorted(np.cumsum(widths), 300, side="right"))
     assert sorted(grains) == list(range(full))
-    assert max(by_row(chunks["/piles/0/chains"], "LineStrips2D:strips")) > full
+    assert max(last_chains(chunks)[1]["bond_row"]) > full
     assert max(by_row(chunks["/piles/0/pushes"], "LineStrips2D:strips")) < full
-    assert len(left) == 1 and f"rows {full}..{scene.rows - 1} keep only their force chains" in left[0]
+    assert len(left) == 1 and f"rows {full}..{scene.rows - 1} keep only their body, outline and force chains" in left[0]
     notes = static(chunks, "/notes", "TextDocument:text")[0]
     assert f"rows {full}..{scene.rows - 1}" in notes
 
@@ -204,49 +283,40 @@ def test_cli_writes_recording_for_the_default_scene_and_none_on_failure(tmp_path
     assert r.exit_code == 2 and "--live: this run writes no recording" in r.stderr
 
 
-def test_the_view_reads_like_the_papers_figure(recorded):
-    """What a reader sees first: the top row above the floor in rerun's 2D convention (y down); the
-    chains over everything, their width in grain diameters (it follows the zoom) and wider than a bond;
-    the faint body and the outline for the overview; a key naming the colours in the view; grains,
-    bonds, pushes and rolled grains hidden but present; the view opening on the pile; panels collapsed."""
-    from granwarp.io.recording import CHAIN_COLOR, ROLLED_COLOR
+def test_the_view_reads_like_the_papers_figure(recorded, detailed):
+    """What a reader sees first: the finished pile (the time panel follows the newest row), the top row
+    above the floor in rerun's 2D convention (y down); the chains over everything, their width in UI
+    points; the faint body and the outline, which grow with the cursor; a key naming the colours in the
+    view; with detail, grains, bonds, pushes and rolled grains hidden but present; panels collapsed."""
+    from granwarp.io.recording import CHAIN_COLOR
 
     scene, res, path, _ = recorded
     _, chunks = read(path)
-    grains = by_row(chunks["/piles/0/grains"], "Points2D:positions")
-    top, bottom = np.array(grains[0]), np.array(grains[scene.rows - 1])
-    assert top[:, 1].max() < bottom[:, 1].min()  # y grows downwards in the view: top row on top
+    assert blueprint_values(path, "TimePanelBlueprint:play_state") == {"/time_panel": [3]}  # 3: following
+    body = by_row(chunks["/piles/0/body"], "LineStrips2D:strips")
+    top, bottom = body[0][0], body[scene.rows - 1][0]
+    assert top[0][1] < bottom[0][1]  # y grows downwards in the view: top row on top
     floor = chunks["/piles/0/floor"][0]
     origin_y = np.array(floor.column("Arrows2D:origins").to_pylist()[0])[:, 1]
-    assert origin_y.min() > bottom[:, 1].max()  # the floor is under the bottom row
+    assert origin_y.min() > bottom[0][1]  # the floor is under the bottom row
     order = chunks["#draw_order"]
-    assert order["/piles/0/chains"] > max(
-        order[f"/piles/0/{e}"] for e in ("bonds", "grains", "pushes", "rolled", "body", "outline")
-    )
-    assert order["/piles/0/body"] < order["/piles/0/grains"]
-    radii = [x for v in by_row(chunks["/piles/0/chains"], "LineStrips2D:radii").values() for x in v]
-    bond_radii = [x for v in by_row(chunks["/piles/0/bonds"], "LineStrips2D:radii").values() for x in v]
-    assert radii and min(radii) > 2 * max(bond_radii) > 0  # grain diameters, wider than any bond
+    assert order["/piles/0/chains"] > max(order[f"/piles/0/{e}"] for e in ("body", "outline"))
 
     def packed(c):
         return (c[0] << 24) | (c[1] << 16) | (c[2] << 8) | c[3]
 
-    colors = {}
-    for entity in ("rolled", "bonds", "pushes", "chains", "outline", "body"):
-        kind = "Points2D" if entity == "rolled" else "LineStrips2D"
-        colors[entity] = {c for v in by_row(chunks[f"/piles/0/{entity}"], f"{kind}:colors").values() for c in v}
-    assert colors["rolled"] == {packed(ROLLED_COLOR)} and colors["chains"] == {packed(CHAIN_COLOR)}
-    for entity, cs in colors.items():
-        if entity != "rolled":
-            assert packed(ROLLED_COLOR) not in cs, entity
-        if entity != "chains":
-            assert packed(CHAIN_COLOR) not in cs, entity
-    # the body: one band per row from the row's first site to its last
-    body = by_row(chunks["/piles/0/body"], "LineStrips2D:strips")
+    assert last_chains(chunks)[1]["LineStrips2D:colors"] == [packed(CHAIN_COLOR)]
+    for entity in ("outline", "body"):
+        cs = {c for v in by_row(chunks[f"/piles/0/{entity}"], "LineStrips2D:colors").values() for c in v}
+        assert packed(CHAIN_COLOR) not in cs, entity
+    # the body: one band per row from the row's first site to its last, overlapping the next row's
+    h = np.tan(scene.theta_mean) / 2
+    radii = by_row(chunks["/piles/0/body"], "LineStrips2D:radii")
     for r, row in enumerate(res.networks[0]):
         (seg,) = body[r]
         assert seg[0][0] <= row.k.min() / 2 and seg[1][0] >= row.k.max() / 2
-    # the outline: four segments per row (two flanks, two inner-region boundaries at |x| = r/2)
+        assert radii[r][0] > h / 2
+    # the outline: four segments per row (two flanks, two inner-region boundaries at |x| = r/2), in UI points
     outline = by_row(chunks["/piles/0/outline"], "LineStrips2D:strips")
     r = scene.rows - 1
     segs = np.array(outline[r])
@@ -254,78 +324,101 @@ def test_the_view_reads_like_the_papers_figure(recorded):
     row = res.networks[0][r]
     ends = sorted(np.round(segs[:, 1, 0], 6))
     assert ends == sorted(np.round([row.k.min() / 2, row.k.max() / 2, -r / 2, r / 2], 6))
+    assert all(x < 0 for v in by_row(chunks["/piles/0/outline"], "LineStrips2D:radii").values() for x in v)
     # the key, in the view: one labelled point per colour, the chains' colour first
     labels = static(chunks, "/piles/0/key", "Points2D:labels")
-    key_colors = static(chunks, "/piles/0/key", "Points2D:colors")
-    assert "force chain" in labels[0] and key_colors[0] == packed(CHAIN_COLOR)
-    assert any("buttress" in t for t in labels) and any("flanks" in t for t in labels)
-    # hidden in the first view, one click away; the view opens on the pile; side panels collapsed
-    hidden = blueprint_values(path, "EntityBehavior:visible")
-    for entity in ("grains", "bonds", "pushes", "rolled"):
-        (value,) = [v for p, v in hidden.items() if p.endswith(f"/overrides/piles/0/{entity}/visualizers")]
-        assert value == [False], entity
-    assert not any("/chains/" in p or "/outline/" in p for p in hidden)
-    (bounds,) = blueprint_values(path, "VisualBounds2D:range").values()
+    swatches = static(chunks, "/piles/0/key_swatches", "Points2D:colors")
+    assert "force chain" in labels[0] and swatches[0] == packed(CHAIN_COLOR)
+    assert any("inner region" in t for t in labels) and any("flanks" in t for t in labels)
+    assert not any("hidden" in t for t in labels)  # nothing hidden without the detail
+    # body and outline grow with the cursor; the chains are the latest snapshot
+    ranges = blueprint_values(path, "VisibleTimeRanges:ranges")
+    grown = {p.split("/overrides/")[1].rsplit("/visualizers")[0] for p in ranges}
+    assert {"piles/0/body", "piles/0/outline", "piles/0/floor"} <= grown and "piles/0/chains" not in grown
+    views = _view_paths(path, "pile 0")
+    (bounds,) = [v for p, v in blueprint_values(path, "VisualBounds2D:range").items() if p.rsplit("/", 1)[0] in views]
     (x0, x1), (y0, y1) = bounds[0]["x_range"], bounds[0]["y_range"]
     xs = np.concatenate([r.k / 2 for r in res.networks[0]])
-    assert x0 < xs.min() < xs.max() < x1 and x1 - x0 < 1.5 * (xs.max() - xs.min()) + 4
+    assert x0 < xs.min() < xs.max() < x1
     key = np.array(static(chunks, "/piles/0/key", "Points2D:positions"))
     assert y0 < 0 and origin_y.max() < key[:, 1].min() and key[:, 1].max() < y1  # the key under the floor
     assert x0 < key[:, 0].min() and key[:, 0].max() < x1
     panels = blueprint_values(path, "PanelBlueprint:state")
     assert panels == {"/blueprint_panel": [2], "/selection_panel": [2]}  # 2: collapsed
+    # with detail: grains, bonds, pushes and rolled grains hidden in the first view, one click away
+    hidden = blueprint_values(detailed[2], "EntityBehavior:visible")
+    for entity in ("grains", "bonds", "pushes", "rolled"):
+        (value,) = [v for p, v in hidden.items() if p.endswith(f"/overrides/piles/0/{entity}/visualizers")]
+        assert value == [False], entity
+    assert not any("/chains/" in p or "/outline/" in p for p in hidden)
+    _, chunks = read(detailed[2])
+    assert any("buttress" in t for t in static(chunks, "/piles/0/key", "Points2D:labels"))
 
 
-def test_profiles_are_plots_with_named_axes(recorded):
-    """Floor forces and stress against the k timeline (k = 2x), log10 P(f) against f_percent (100 f): rerun's
-    time-series views draw them with axes and ticks; series names carry the units, view names the axes and
-    the depth."""
+def _view_paths(path, name_start):
+    """The blueprint paths (/view/<id>) of the views whose name starts with name_start."""
+    names = blueprint_values(path, "ViewBlueprint:display_name")
+    return {p for p, v in names.items() if v and v[0].startswith(name_start)}
+
+
+def test_figures_have_titled_axes_and_hold_the_profiles(recorded):
+    """Each profile is a figure: axis titles with units, tick labels, one line per series named in its
+    legend, drawn from the result's own values (data_x, data_y), P(f) on a log axis."""
+    from granwarp.io import plots
+    from granwarp.io.recording import blueprint, figures
+
     scene, res, path, _ = recorded
     _, chunks = read(path)
+    st = chunks["#static"]
+    figs = {f.origin: f for f in figures(scene)}
+    assert set(figs) == {"plots/lambda", "plots/floor", "plots/stress", "plots/pf"}
+    for origin, f in figs.items():
+        titles = static(chunks, f"/{origin}/titles", "Points2D:labels")
+        # units in brackets on both axes (a row number has none)
+        assert titles == [f.xlabel, f.ylabel] and all(t.endswith("]") or t == "row r" for t in titles), titles
+        assert len(static(chunks, f"/{origin}/ticks", "Points2D:labels")) >= 4
+        legend = static(chunks, f"/{origin}/legend", "Points2D:labels")
+        for name in legend:
+            assert f"/{origin}/{plots.slug(name)}" in st, (origin, name)
+    assert figs["plots/pf"].log_y and not figs["plots/floor"].log_y
     v = res.variables()
-
-    def series(entity, timeline):
-        (rb,) = chunks[entity]
-        assert "row" not in rb.schema.names
-        return np.array(rb.column(timeline).to_pylist()), np.array(
-            [x[0] for x in rb.column("Scalars:scalars").to_pylist()]
-        )
-
-    k, fy = series("/ensemble/floor/f_y", "k")
     x = res.stats("floor").x
     ok = np.isfinite(v["floor_fy"].data)
-    np.testing.assert_array_equal(k, np.round(2 * x[ok]).astype(int))
-    np.testing.assert_allclose(fy, v["floor_fy"].data[ok])
-    assert static(chunks, "/ensemble/floor/f_y", "SeriesLines:names") == ["f_y [W]"]
-    k, _ = series("/ensemble/stress/sigma_yy", "k")
-    np.testing.assert_array_equal(
-        k, np.round(2 * res.stats("stress").x).astype(int)[np.isfinite(v["sigma_yy"].data[-1])]
-    )
-    assert static(chunks, "/ensemble/stress/sigma_xx", "SeriesLines:names") == ["sigma_xx [W per grain]"]
-    f, logp = series(f"/ensemble/pf/depth_{scene.rows}", "f_percent")
-    P = v["pf_linear"].data[0]
-    edges = res.stats("forces").LINEAR_EDGES
-    np.testing.assert_array_equal(f, np.round(50 * (edges[1:] + edges[:-1])).astype(int)[P > 0])
-    np.testing.assert_allclose(logp, np.log10(P[P > 0]))
-    # the same profiles as static bar charts over x (they show whatever the timeline): x and values
-    bars = {e: rbs for e, rbs in chunks["#static"].items() if any("BarChart:values" in rb.schema.names for rb in rbs)}
-    assert set(bars) >= {"/ensemble/floor/f_y", "/ensemble/stress/sigma_yy", f"/ensemble/pf/depth_{scene.rows}"}
-    np.testing.assert_allclose(static(chunks, "/ensemble/floor/f_y", "BarChart:abscissa")[0]["buffer"], x[ok])
-    np.testing.assert_allclose(static(chunks, "/ensemble/floor/f_y", "BarChart:values")[0]["buffer"], fy)
+    np.testing.assert_allclose(static(chunks, "/plots/floor/f_y", "data_x"), x[ok])
+    np.testing.assert_allclose(static(chunks, "/plots/floor/f_y", "data_y"), v["floor_fy"].data[ok])
+    assert static(chunks, "/plots/stress/legend", "Points2D:labels") == ["sigma_yy", "sigma_xx", "sigma_xy"]
     np.testing.assert_allclose(
-        static(chunks, f"/ensemble/pf/depth_{scene.rows}", "BarChart:abscissa")[0]["buffer"],
-        0.5 * (edges[1:] + edges[:-1])[P > 0],
+        static(chunks, "/plots/stress/sigma_xx", "data_y"), v["sigma_xx"].data[-1][np.isfinite(v["sigma_xx"].data[-1])]
     )
-    from granwarp.io.recording import blueprint
-
+    P = v["pf_linear"].data[0]
+    np.testing.assert_allclose(static(chunks, f"/plots/pf/depth_{scene.rows}", "data_y"), P[P > 0])
+    # a log axis: the figure's heights are log10 P, linear in the plot box
+    strips = static(chunks, f"/plots/pf/depth_{scene.rows}", "LineStrips2D:strips")
+    ys = np.concatenate([np.array(s)[:, 1] for s in strips])
+    logp = np.log10(P[P > 0])
+    slope = np.polyfit(logp[: len(ys)], ys[: len(logp)], 1)
+    np.testing.assert_allclose(np.polyval(slope, logp[: len(ys)]), ys[: len(logp)], atol=1e-5)
+    assert slope[0] < 0  # y down in the view: larger P higher
+    # the lines are lines, and every figure has its own view
     names = dict(_views(blueprint([0], scene)))
-    assert any("floor forces f_y (blue), f_x (orange) [W]" in n and "vs x [grain diameters]" in n for n in names)
-    assert any(
-        f"stress at depth {scene.measured_depths[-1]} [W per grain]" in n and "vs x [grain diameters]" in n
-        for n in names
-    )
-    assert any("log10 P(f)" in n and "vs f = V/<V>" in n for n in names)
-    assert any("lambda(r)" in n and "vs row" in n for n in names)
+    for f in figs.values():
+        assert names.get(f.title) == f.origin
+
+
+def test_recording_ids_are_unique_per_run(tmp_path):
+    """Two seeds of one scene, and two runs of one seed, get recording ids of their own: opened together
+    they stay two recordings (rerun merges those of one id)."""
+    from rerun.chunk import RrdReader
+
+    ids = []
+    for i, seed in enumerate((1, 2, 2)):
+        scene = gw.parse_scene('name = "same"\nrows = 10\nruns = 1\n').with_overrides(seed=seed)
+        rec = Recorder(scene, tmp_path / f"{i}.rrd", piles=[0])
+        rec.finish(gw.simulate(scene, recorder=rec))
+        (store,) = RrdReader(tmp_path / f"{i}.rrd").recordings()
+        assert store.application_id == "granwarp" and store.recording_id.startswith(f"same-seed{seed}-")
+        ids.append(store.recording_id)
+    assert len(set(ids)) == 3, ids
 
 
 LAYER = """name = "strip"
@@ -343,10 +436,8 @@ enabled = true
 def test_a_layer_is_drawn_as_a_layer(tmp_path):
     """A layer's outline is its two sides; it has no inner region, no buttresses, no lambda; its words
     say layer."""
-    scene = gw.parse_scene(LAYER)
-    rec = Recorder(scene, tmp_path / "strip.rrd", piles=[0])
-    res = gw.simulate(scene, recorder=rec, networks=1)
-    rec.finish(res)
+    scene = gw.parse_scene(LAYER + "detail = true\n")
+    record(scene, tmp_path / "strip.rrd")
     _, chunks = read(tmp_path / "strip.rrd")
     outline = by_row(chunks["/piles/0/outline"], "LineStrips2D:strips")
     assert sorted(outline) == list(range(scene.rows))
@@ -359,7 +450,7 @@ def test_a_layer_is_drawn_as_a_layer(tmp_path):
     assert classes == {1}
     labels = static(chunks, "/piles/0/key", "Points2D:labels")
     assert not any("buttress" in t or "inner region" in t for t in labels) and any("sides" in t for t in labels)
-    assert "/ensemble/lambda" not in chunks and "/ensemble/rolling_fraction" in chunks
+    assert static(chunks, "/plots/lambda/legend", "Points2D:labels") == ["fraction that roll"]
     notes = static(chunks, "/notes", "TextDocument:text")[0]
     assert "layer" in notes and "pile" not in notes and "inner region" not in notes
     from granwarp.io.recording import blueprint
@@ -368,26 +459,27 @@ def test_a_layer_is_drawn_as_a_layer(tmp_path):
     assert names[0].startswith("layer 0") and not any("pile" in n or "lambda" in n for n in names), names
 
 
-def test_the_default_recording_keeps_to_its_budget(tmp_path):
-    """pile-400's recording: everything for the first DETAIL_SITES sites, then grains, rolled grains and
-    the bonds above twice their row's mean (no pushes), chains everywhere; a few MB, said in the notes."""
+def test_the_default_recording_is_small_and_the_detail_keeps_to_its_budget(tmp_path):
+    """pile-400's default recording is under 1 MB (no grains, bonds, pushes or rolled grains); with detail,
+    everything for the first DETAIL_SITES sites, then grains, rolled grains and the bonds above twice their
+    row's mean (no pushes), chains everywhere; a few MB, said in the notes."""
     scene = gw.load_scene("pile-400").with_overrides(runs=1)
-    rec = Recorder(scene, tmp_path / "pile-400.rrd", piles=[0], max_sites=scene.recording_max_sites)
-    res = gw.simulate(scene, recorder=rec, networks=1)
-    left = rec.finish(res)
+    _, res, left = record(scene, tmp_path / "pile-400.rrd")
     size = (tmp_path / "pile-400.rrd").stat().st_size
-    assert size < 3_000_000, size
+    assert size < 1_000_000, size
+    assert left == []
+    _, res, left = record(scene.with_overrides(recording_detail=True), tmp_path / "detail.rrd")
+    assert size < (tmp_path / "detail.rrd").stat().st_size < 4_000_000
     from granwarp.io.recording import DETAIL_SITES, STRONG_BOND
 
     rows = res.networks[0]
     detail = int(np.searchsorted(np.cumsum([len(r.k) for r in rows]), DETAIL_SITES, side="right"))
     assert 0 < detail < scene.rows
-    _, chunks = read(tmp_path / "pile-400.rrd")
+    _, chunks = read(tmp_path / "detail.rrd")
     bonds = by_row(chunks["/piles/0/bonds"], "LineStrips2D:strips")
     pushes = by_row(chunks["/piles/0/pushes"], "LineStrips2D:strips")
     grains = by_row(chunks["/piles/0/grains"], "Points2D:positions")
-    chains = by_row(chunks["/piles/0/chains"], "LineStrips2D:strips")
-    assert sorted(grains) == list(range(scene.rows)) and max(chains) > detail
+    assert sorted(grains) == list(range(scene.rows)) and max(last_chains(chunks)[1]["bond_row"]) > detail
     assert max(pushes) < detail
     for r in (detail - 1, detail, scene.rows - 1):
         row = rows[r]
@@ -401,8 +493,8 @@ def test_blueprint_names_only_views_with_data(tmp_path):
     from rerun.chunk import RrdReader
 
     for text, want, unwanted in (
-        (SCENE, ("stress at depth", "log10 P(f)"), ()),
-        ('name = "bare"\nrows = 20\nruns = 2\n[recording]\nenabled = true\n', (), ("stress", "log10 P(f)")),
+        (SCENE, ("stress at depth", "P(f)"), ()),
+        ('name = "bare"\nrows = 20\nruns = 2\n[recording]\nenabled = true\n', (), ("stress", "P(f)")),
     ):
         scene = gw.parse_scene(text)
         rec = Recorder(scene, tmp_path / f"{scene.name}.rrd", piles=[0])
@@ -413,7 +505,7 @@ def test_blueprint_names_only_views_with_data(tmp_path):
         from granwarp.io.recording import blueprint
 
         views = _views(blueprint([0], scene))
-        assert len(views) >= 4
+        assert len(views) >= 3
         names = [n for n, _ in views]
         origins = [o for _, o in views]
         for w in want:
@@ -561,12 +653,16 @@ depths = [20, 40]
 forces = [0.01, 1.0]
 depth = 5
 x = 1.0
+[recording]
+detail = true
 """
 
 
 def test_response_record_marks_the_force_and_draws_dv_row_by_row(tmp_path):
     """`granwarp response --record`: the pile with the smallest force, an arrow and a ring at its site, dV/dF
-    of every row below it as points (none above), and the ensemble's mean response on the k timeline."""
+    of every row below it as points (none above), dF's label beside the site, the scale of the cursor row's
+    curve, and the ensemble's mean response as one named line per depth; the notes count depths as the
+    scene does."""
     path = tmp_path / "poke.toml"
     path.write_text(RESPONSE)
     out = tmp_path / "o"
@@ -586,7 +682,10 @@ def test_response_record_marks_the_force_and_draws_dv_row_by_row(tmp_path):
     vec = np.array(arrow.column("Arrows2D:vectors").to_pylist()[0][0])
     np.testing.assert_allclose(origin + vec, [x0, r0 * h], atol=1e-5)  # the arrow ends on the site
     assert vec[1] > 0 and abs(vec[0]) < 1e-6  # vertical, down into the pile
-    assert "dF = 0.01 W" in arrow.column("Arrows2D:labels").to_pylist()[0][0]
+    (label,) = chunks["/piles/0/response/label"]
+    assert label.column("Points2D:labels").to_pylist()[0] == ["dF = 0.01 W (depth 5, x = 1)"]
+    (at,) = label.column("Points2D:positions").to_pylist()[0]
+    assert at[0] > x0 + 1 and at[1] < r0 * h  # right of the site and above it: it hides neither
     site = np.array(chunks["/piles/0/response/site"][0].column("Points2D:positions").to_pylist()[0])
     np.testing.assert_allclose(site, [[x0, r0 * h]], atol=1e-5)
     field = by_row(chunks["/piles/0/response/field"], "Points2D:positions")
@@ -606,21 +705,28 @@ def test_response_record_marks_the_force_and_draws_dv_row_by_row(tmp_path):
     prof = by_row(chunks["/piles/0/response/profile"], "LineStrips2D:strips")
     ys = np.array(prof[scene.rows - 1][0])[:, 1]
     assert np.max(np.abs(ys - (scene.rows - 1) * h)) == pytest.approx(6 * h, rel=1e-4)
+    scale = by_row(chunks["/piles/0/response/profile_scale"], "Points2D:labels")
+    assert sorted(scale) == sorted(prof) and scale[scene.rows - 1][0].startswith(f"depth {scene.rows}: 6 rows = ")
     # the ensemble's mean response at the measured depths, against k
     from granwarp.workflows.response import simulate_response
 
     res = simulate_response(scene)
+    assert static(chunks, "/plots/response/legend", "Points2D:labels") == [f"depth {d}" for d in scene.measured_depths]
+    titles = static(chunks, "/plots/response/titles", "Points2D:labels")
+    assert titles == ["x - x0 [grain diameters]", "dV/dF [1]"]
     for d, depth in enumerate(scene.measured_depths):
-        (rb,) = chunks[f"/ensemble/response/depth_{depth}"]
-        k = np.array(rb.column("k").to_pylist())
-        y = np.array([v[0] for v in rb.column("Scalars:scalars").to_pylist()])
         want = res.variables()["response_fy"].data[0, d] / 0.01
-        np.testing.assert_array_equal(k, np.round(2 * res.stats.x[want != 0]).astype(int))
-        np.testing.assert_allclose(y, want[want != 0])
-        assert static(chunks, f"/ensemble/response/depth_{depth}", "SeriesLines:names") == [f"dV/dF at depth {depth}"]
+        np.testing.assert_allclose(
+            static(chunks, f"/plots/response/depth_{depth}", "data_x"), res.stats.x[want != 0] - x0
+        )
+        np.testing.assert_allclose(static(chunks, f"/plots/response/depth_{depth}", "data_y"), want[want != 0])
+        strips = static(chunks, f"/plots/response/depth_{depth}", "LineStrips2D:strips")
+        assert max(len(s) for s in strips) > 2  # a line, not bars
     arrow_color = arrow.column("Arrows2D:colors").to_pylist()[0][0]
     assert arrow_color == (FORCE_COLOR[0] << 24) | (FORCE_COLOR[1] << 16) | (FORCE_COLOR[2] << 8) | FORCE_COLOR[3]
-    assert "extra force dF = 0.01 W" in static(chunks, "/notes", "TextDocument:text")[0]
+    notes = static(chunks, "/notes", "TextDocument:text")[0]
+    assert "extra force dF = 0.01 W" in notes and "at depth 5 (the scene's [response] depth" in notes
+    assert "force chains" not in notes
     # without --record, no recording
     r = CliRunner().invoke(app, ["response", str(path), "--out", str(tmp_path / "p"), "-q"])
     assert r.exit_code == 0 and not list((tmp_path / "p").rglob("*.rrd"))

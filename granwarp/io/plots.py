@@ -10,7 +10,8 @@ A figure at `path` logs, all static:
     path/ticks      the tick labels (labelled points)
     path/titles     the axis titles, with units
     path/legend     one labelled point per series, in the series' colour
-    path/<series>   each series as line strips (a gap where a value is missing), its name as a label
+    path/<series>   each series as line strips (a gap where a value is missing), with its name and its
+                    values (data_x, data_y: what the selection panel shows)
 rerun's 2D views draw y downwards: the figure's y is flipped so that larger values are higher.
 Labels have a fixed size on screen; their offsets are in units of the box for a plot at least
 MIN_SCALE pixels per unit (a smaller view overlaps them).
@@ -147,7 +148,7 @@ def figure(rec, rr, path: str, series: list[Series], *, xlabel: str, ylabel: str
             rec.log(
                 f"{path}/{slug(s.name)}",
                 rr.LineStrips2D(strips, colors=[s.color], radii=rr.Radius.ui_points(1.0)),
-                rr.AnyValues(series=s.name),
+                rr.AnyValues(series=s.name, data_x=s.x[ok], data_y=np.asarray(s.y, float)[ok]),
                 static=True,
             )
     # the legend inside the box, top right, one line per series

@@ -322,7 +322,7 @@ class Recorder:
                 ).partition([n]),
                 *rr.LineStrips2D.columns(colors=np.array([CHAIN_COLOR], np.uint8)),
                 *rr.AnyValues.columns(
-                    force=c["force"], force_over_row_mean=c["rel"], row=c["row"], sites=sites
+                    force=c["force"], force_over_row_mean=c["rel"], bond_row=c["row"], sites=sites
                 ).partition([n]),
             ],
         )
@@ -826,11 +826,11 @@ class Recorder:
                 ),
             ]
         if self.detail:
+            grains = "Grains (sand)" if self.layer else "Grains (sand: inner region, blue: buttresses)"
             notes += [
                 "",
-                "Grains (sand: inner region, blue: buttresses), rolled grains (white dots), bonds (viridis by "
-                "force over the row's mean) and the pushes of rolled grains (orange) are hidden: show each with "
-                "its eye in the blueprint panel (left).",
+                f"{grains}, rolled grains (white dots), bonds (viridis by force over the row's mean) and the "
+                "pushes of rolled grains (orange) are hidden: show each with its eye in the blueprint panel (left).",
             ]
         else:
             notes += [
@@ -840,11 +840,10 @@ class Recorder:
                 "--record-detail`, adds them.",
             ]
         if self.response is None:
+            titles = "; ".join(f.title for f in figures(self.scene))
             notes += [
                 "",
-                "The figures on the right hold the ensemble's profiles (whatever the timeline): lambda(r), the "
-                "floor forces f_y, f_x and the stress components against x, P(f) on a log axis, those the "
-                "scene computes.",
+                f"The figures on the right (whatever the timeline): {titles}. Click a line for its values.",
             ]
             if self.scene.option("response.forces"):
                 notes += [
@@ -909,11 +908,9 @@ class Recorder:
         series = []
         for d, depth in enumerate(s.depths):
             y = v["response_fy"].data[j, d] / s.forces[j]
-            series.append(
-                plots.Series(
-                    f"depth {depth}", s.x - self.response["k"] / 2, np.where(y != 0, y, np.nan), pal[d % len(pal)]
-                )
-            )
+            # a depth's sites lie on every other x of the profile (k of one parity): its line joins them
+            on = y != 0
+            series.append(plots.Series(f"depth {depth}", s.x[on] - self.response["k"] / 2, y[on], pal[d % len(pal)]))
         return {fig.origin: self._draw(rr, fig, series)}
 
     def abort(self) -> None:
