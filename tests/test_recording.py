@@ -9,7 +9,7 @@ from granwarp.cli.main import app
 from granwarp.io.recording import Recorder, force_colors
 
 SCENE = """name = "rec"
-rows = 40
+rows = 130
 runs = 3
 seed = 17
 [observables]
@@ -202,6 +202,7 @@ def test_each_chain_is_one_instance_with_its_force_row_and_sites(recorded):
     assert len(want) > 10
     row, got = last_chains(chunks)
     assert row == scene.rows - 1
+    assert len(chunks_of(path, "/piles/0/chains")) >= 2  # earlier snapshots: the last one holds them all
     strips = got["LineStrips2D:strips"]
     assert len(strips) == len(want) == len(got["force"]) == len(got["bond_row"]) == len(got["sites"])
     h = np.tan(scene.theta_mean) / 2
@@ -223,7 +224,7 @@ def test_chunks_do_not_depend_on_how_the_run_hands_over_its_rows(tmp_path):
     blocks of CHUNK_ROWS rows, and the same chains."""
     from granwarp.io.recording import CHUNK_ROWS
 
-    scene = gw.parse_scene(SCENE.replace("rows = 40", "rows = 130"))
+    scene = gw.parse_scene(SCENE)  # more rows than a block
     res = gw.simulate(scene, networks=1)
     rows = res.networks[0]
     layouts = []

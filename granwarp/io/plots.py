@@ -86,10 +86,12 @@ def figure(rec, rr, path: str, series: list[Series], *, xlabel: str, ylabel: str
     if not len(xs_all):
         xs_all, ys_all = np.zeros(1), np.zeros(1)
     xt = nice_ticks(xs_all.min(), xs_all.max())
+    lo, hi = (min(ys_all.min(), 0.0) if ys_all.min() >= 0 else ys_all.min()), ys_all.max()
+    # headroom for the legend in the top right corner: a quarter of the range (a decade on a log axis)
     yt = (
-        np.arange(math.floor(ys_all.min()), math.ceil(ys_all.max()) + 1.0)
+        np.arange(math.floor(ys_all.min()), math.ceil(hi) + 1.0 + (len(series) > 1))
         if log_y
-        else nice_ticks(min(ys_all.min(), 0.0) if ys_all.min() >= 0 else ys_all.min(), ys_all.max())
+        else nice_ticks(lo, hi + 0.25 * (hi - lo) * (len(series) > 1))
     )
     if log_y and len(yt) < 2:
         yt = np.array([yt[0] - 1, yt[0]])
@@ -126,8 +128,12 @@ def figure(rec, rr, path: str, series: list[Series], *, xlabel: str, ylabel: str
         ),
         static=True,
     )
-    longest = max(len(t) for t in ylabels)
-    titles = [(W / 2, H + tick + (LINE_PX + 6) * unit), (0.0, -(2 * LINE_PX + 6) * unit)]
+    left = (CHAR_PX * max(len(t) for t in ylabels) + 16) * unit + tick  # the tick labels' margin
+    # the y title above the axis, starting at the view's left edge: a long one is not cut there
+    titles = [
+        (W / 2, H + tick + (LINE_PX + 6) * unit),
+        (-left + (CHAR_PX * len(ylabel) / 2 + 2) * unit, -(2 * LINE_PX + 6) * unit),
+    ]
     rec.log(
         f"{path}/titles",
         rr.Points2D(
@@ -167,7 +173,6 @@ def figure(rec, rr, path: str, series: list[Series], *, xlabel: str, ylabel: str
             ),
             static=True,
         )
-    left = (CHAR_PX * longest + 16) * unit + tick
     return (-left, W + 8 * unit, -(2 * LINE_PX + 10) * unit, H + tick + (2 * LINE_PX + 12) * unit)
 
 
