@@ -162,6 +162,8 @@ def test_entities_blueprint_and_static_data(recorded, detailed):
     assert 'name = "rec"' in static(chunks, "/scene", "TextDocument:text")[0]
     assert "Nothing was left out" in static(chunks, "/notes", "TextDocument:text")[0]
     assert "/scene" not in chunks
+    # one timeline: the row (no wall-clock log_time, which the viewer shows as the file's age)
+    assert {t for ch in reader.stream() for t in ch.timeline_names} == {"row"}
     _, chunks = read(detailed[2])
     for entity in ("grains", "rolled", "bonds", "pushes"):
         assert "row" in chunks[f"/piles/0/{entity}"][0].schema.names, entity  # on the row timeline
@@ -727,7 +729,10 @@ def test_response_record_marks_the_force_and_draws_dv_row_by_row(tmp_path):
     assert arrow_color == (FORCE_COLOR[0] << 24) | (FORCE_COLOR[1] << 16) | (FORCE_COLOR[2] << 8) | FORCE_COLOR[3]
     notes = static(chunks, "/notes", "TextDocument:text")[0]
     assert "extra force dF = 0.01 W" in notes and "at depth 5 (the scene's [response] depth" in notes
-    assert "force chains" not in notes
+    # the response is the picture: the chains are hidden there, and the notes say so
+    hidden = blueprint_values(rrd, "EntityBehavior:visible")
+    assert [v for p, v in hidden.items() if p.endswith("/overrides/piles/0/chains/visualizers")] == [[False]]
+    assert "The force chains are hidden" in notes
     # without --record, no recording
     r = CliRunner().invoke(app, ["response", str(path), "--out", str(tmp_path / "p"), "-q"])
     assert r.exit_code == 0 and not list((tmp_path / "p").rglob("*.rrd"))

@@ -89,6 +89,7 @@ LINE_POINTS = 0.75  # the outline's radius in UI points: visible at any zoom, th
 KEY_VIEW_PX = (480, 400)  # the smallest pile view the key's labels are spaced for (a larger one spreads them)
 KEY_ROW_PX = 34  # a key's point and its label below it
 KEY_COLUMN_PX = 240  # a key column's width: labels up to about 32 characters
+RESPONSE_LABEL_PX = 250  # the width a response curve's scale label takes right of the pile
 
 
 def force_colors(rel: np.ndarray, top: float) -> np.ndarray:
@@ -238,6 +239,8 @@ class Recorder:
         # two recordings open together stay two: rerun merges those of one recording id
         self.recording_id = f"{scene.name}-seed{scene.seed}-{self.run_id}"
         self.rec = rr.RecordingStream("granwarp", recording_id=self.recording_id)
+        # one timeline, `row`: no wall-clock `log_time` beside it (the viewer shows its age as a latency)
+        self.rec.set_log_time_enabled(False)
         sinks = [rr.FileSink(str(self.tmp))]
         if live:
             sinks.append(rr.GrpcSink(live))
@@ -597,19 +600,33 @@ class Recorder:
                 ),
             ],
         )
-        # the curve's scale, at its right end: its height is six rows for the row's largest |dV/dF|
-        ends = np.array([[p[:, 0].max() + 1.0, r * self.h] for p, r in zip(prof, r_idx)], np.float32)
+        # the curve's scale beside its right end (the label is centred on its point): six rows high for
+        # the row's largest |dV/dF|; the view opens with room for it (_layout)
+        texts = [f"depth {r + 1}: 6 rows = |dV/dF| {t:.3g}" for r, t in zip(r_idx, tops)]
+        per_px = self._per_px(max(p[:, 0].max() - p[:, 0].min() for p in prof))
+        ends = np.array(
+            [
+                [p[:, 0].max() + (plots.CHAR_PX * len(t) / 2 + 8) * per_px, r * self.h]
+                for p, r, t in zip(prof, r_idx, texts)
+            ],
+            np.float32,
+        )
         self.rec.send_columns(
             f"piles/{pile}/response/profile_scale",
             indexes=[rr.TimeColumn("row", sequence=r_idx)],
             columns=rr.Points2D.columns(
                 positions=ends,
-                labels=[f"depth {r + 1}: 6 rows = |dV/dF| {t:.3g}" for r, t in zip(r_idx, tops)],
+                labels=texts,
                 colors=np.tile(np.array(FORCE_COLOR, np.uint8), (n, 1)),
                 radii=np.full(n, -1.0, np.float32),
                 show_labels=np.ones(n, bool),
             ),
         )
+
+    def _per_px(self, width: float) -> float:
+        """Grain diameters per pixel of the smallest pile view laid out for, for a pile `width` wide with
+        room on its right for a response's labels."""
+        return (width + 2.0) / (KEY_VIEW_PX[0] - (RESPONSE_LABEL_PX if self.response is not None else 0))
 
     # -- the end of the run --------------------------------------------------------------------------
     def _layout(self, p: int, n_key: int) -> tuple[tuple[float, float, float, float], np.ndarray, float]:
@@ -620,6 +637,8 @@ class Recorder:
         lo, hi = self.extent[p]
         H = max(self.rows_seen[p], 2) * self.h
         x0, x1, y0, y1 = lo - 1.0, hi + 1.0, -0.04 * H, 1.1 * H
+        if self.response is not None:  # room for the labels of the response's curve, right of the pile
+            x1 += RESPONSE_LABEL_PX * self._per_px(hi - lo)
         scale = min(KEY_VIEW_PX[0] / (x1 - x0), KEY_VIEW_PX[1] / (y1 - y0))  # pixels per grain diameter
         if self.layer and hi - lo < H:  # a tall layer has room beside it, a pile or a wide layer below
             scale = min(KEY_VIEW_PX[0] / (x1 - x0 + (KEY_COLUMN_PX + 20) / scale), KEY_VIEW_PX[1] / (y1 - y0))
@@ -649,6 +668,7 @@ class Recorder:
                 (MORE_LOAD_COLOR, "dV/dF > 0: more load"),
                 (LESS_LOAD_COLOR, "dV/dF < 0: less load"),
                 (FORCE_COLOR, "curve: dV/dF of the cursor's row"),
+                (CHAIN_COLOR, "force chain (hidden: chains)"),
             ]
         else:
             items = [(CHAIN_COLOR, f"force chain: bond > {c:g} x row mean")]
@@ -811,7 +831,10 @@ class Recorder:
             )
         else:
             r = self.response
-            notes[-1] += " and the floor forces of the bottom row (arrows)."
+            notes[-1] += (
+                " and the floor forces of the bottom row (arrows). The force chains are hidden: show them with "
+                "the eye of `chains` in the blueprint panel (left)."
+            )
             notes += [
                 "",
                 (

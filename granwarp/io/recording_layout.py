@@ -22,7 +22,7 @@ OUTER_COLOR = (96, 140, 196, 255)
 ROLLED_COLOR = (250, 250, 250, 255)  # a small white dot on the grain: its region colour stays a ring
 PUSH_COLOR = (255, 140, 0, 255)
 CHAIN_COLOR = (220, 20, 20, 255)
-FLOOR_COLOR = (190, 140, 0, 255)
+FLOOR_COLOR = (150, 100, 50, 255)
 FORCE_COLOR = (230, 120, 0, 255)
 MORE_LOAD_COLOR = (170, 30, 190, 255)
 LESS_LOAD_COLOR = (20, 150, 90, 255)
@@ -128,6 +128,8 @@ def blueprint(
             )
             over[f"piles/{p}/response/profile"] = at_cursor
             over[f"piles/{p}/response/profile_scale"] = at_cursor
+            # the response is the picture: the chains one click away
+            over[f"piles/{p}/chains"] = rrb.EntityBehavior(visible=False)
         b = bounds.get(p)
         pile_views.append(
             rrb.Spatial2DView(
