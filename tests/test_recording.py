@@ -286,6 +286,25 @@ def test_cli_writes_recording_for_the_default_scene_and_none_on_failure(tmp_path
     assert r.exit_code == 2 and "--live: this run writes no recording" in r.stderr
 
 
+def test_detail_is_asked_for_by_the_scene_or_the_command_line(tmp_path):
+    """--record-detail (or [recording] detail = true) adds grains, bonds, pushes and rolled grains; a
+    scene's detail that is not a boolean is refused with its key; at its default the key stays out of
+    the scene's text."""
+    out = tmp_path / "o"
+    r = CliRunner().invoke(
+        app, ["simulate", "perfect-pile", "--rows", "20", "--record-detail", "--out", str(out), "-q"]
+    )
+    assert r.exit_code == 0, r.output
+    _, chunks = read(out / "perfect-pile.rrd")
+    assert "/piles/0/grains" in chunks and "/piles/0/bonds" in chunks
+    assert "detail = true" in static(chunks, "/scene", "TextDocument:text")[0]
+    with pytest.raises(gw.GranwarpError, match=r"recording\.detail.*true or false"):
+        gw.parse_scene('name = "x"\nrows = 5\n[recording]\ndetail = 3\n')
+    from granwarp.scene import scene_to_toml
+
+    assert "detail" not in scene_to_toml(gw.parse_scene('name = "x"\nrows = 5\n'))
+
+
 def test_the_view_reads_like_the_papers_figure(recorded, detailed):
     """What a reader sees first: the finished pile (the time panel follows the newest row), the top row
     above the floor in rerun's 2D convention (y down); the chains over everything, their width in UI
