@@ -402,6 +402,9 @@ def test_figures_have_titled_axes_and_hold_the_profiles(recorded):
         legend = static(chunks, f"/{origin}/legend", "Points2D:labels")
         for name in legend:
             assert f"/{origin}/{plots.slug(name)}" in st, (origin, name)
+        # the legend beside the box, where it hides no line
+        box_right = max(p[0] for p in static(chunks, f"/{origin}/frame", "LineStrips2D:strips")[0])
+        assert all(p[0] > box_right for p in static(chunks, f"/{origin}/legend", "Points2D:positions"))
     assert figs["plots/pf"].log_y and not figs["plots/floor"].log_y
     v = res.variables()
     x = res.stats("floor").x

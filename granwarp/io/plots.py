@@ -9,7 +9,7 @@ A figure at `path` logs, all static:
     path/frame      the axes' box and its ticks (line strips)
     path/ticks      the tick labels (labelled points)
     path/titles     the axis titles, with units
-    path/legend     one labelled point per series, in the series' colour
+    path/legend     one labelled point per series, in the series' colour, right of the box
     path/<series>   each series as line strips (a gap where a value is missing), with its name and its
                     values (data_x, data_y: what the selection panel shows)
 rerun's 2D views draw y downwards: the figure's y is flipped so that larger values are higher.
@@ -87,12 +87,7 @@ def figure(rec, rr, path: str, series: list[Series], *, xlabel: str, ylabel: str
         xs_all, ys_all = np.zeros(1), np.zeros(1)
     xt = nice_ticks(xs_all.min(), xs_all.max())
     lo, hi = (min(ys_all.min(), 0.0) if ys_all.min() >= 0 else ys_all.min()), ys_all.max()
-    # headroom for the legend in the top right corner: a quarter of the range (a decade on a log axis)
-    yt = (
-        np.arange(math.floor(ys_all.min()), math.ceil(hi) + 1.0 + (len(series) > 1))
-        if log_y
-        else nice_ticks(lo, hi + 0.25 * (hi - lo) * (len(series) > 1))
-    )
+    yt = np.arange(math.floor(ys_all.min()), math.ceil(hi) + 1.0) if log_y else nice_ticks(lo, hi)
     if log_y and len(yt) < 2:
         yt = np.array([yt[0] - 1, yt[0]])
     x0, x1, y0, y1 = xt[0], xt[-1], yt[0], yt[-1]
@@ -157,10 +152,8 @@ def figure(rec, rr, path: str, series: list[Series], *, xlabel: str, ylabel: str
                 rr.AnyValues(series=s.name, data_x=s.x[ok], data_y=np.asarray(s.y, float)[ok]),
                 static=True,
             )
-    # the legend inside the box, top right, one line per series
-    legend = [
-        (W - (CHAR_PX * len(s.name) / 2 + 8) * unit, (6 + (LINE_PX + 6) * i) * unit) for i, s in enumerate(series)
-    ]
+    # the legend right of the box, from its top, one line per series: it hides no data
+    legend = [(W + (CHAR_PX * len(s.name) / 2 + 10) * unit, (LINE_PX + 6) * i * unit) for i, s in enumerate(series)]
     if series:
         rec.log(
             f"{path}/legend",
@@ -173,7 +166,8 @@ def figure(rec, rr, path: str, series: list[Series], *, xlabel: str, ylabel: str
             ),
             static=True,
         )
-    return (-left, W + 8 * unit, -(2 * LINE_PX + 10) * unit, H + tick + (2 * LINE_PX + 12) * unit)
+    right = (CHAR_PX * max([len(s.name) for s in series] + [0]) + 20) * unit
+    return (-left, W + right, -(2 * LINE_PX + 10) * unit, H + tick + (2 * LINE_PX + 12) * unit)
 
 
 def slug(name: str) -> str:

@@ -826,8 +826,8 @@ class Recorder:
                 "wide at any zoom, wider the stronger) and the floor forces of the bottom row (arrows, the "
                 "largest 5% of the base long). Click a chain for its force [W], its force over its row's mean, "
                 "its row and its two sites (row, x) in the selection panel (the panel's icon, top right). The "
-                "chains are snapshots of the pile so far, one each time their number has doubled and one at "
-                "the bottom row: while scrubbing they may lag the body."
+                f"chains are snapshots of the {word} so far, one each time their number has doubled and one "
+                "at the bottom row: while scrubbing they may lag the body."
             )
         else:
             r = self.response
