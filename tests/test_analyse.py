@@ -173,6 +173,20 @@ def test_a_summary_whose_networks_are_not_a_runs_is_one_line_naming_it(small, tm
 
 
 @pytest.mark.parametrize(
+    "extra, key",
+    [("[rollover]\nreangle = 0.3", "rollover.reangle"), ("[contact]\ntilt_deg = 5", "contact.tilt_deg")],
+    ids=["re-angled", "tilted links"],
+)
+def test_a_scene_whose_stored_networks_cannot_be_replayed_is_refused_by_name(tmp_path, extra, key):
+    text = PILE.format(extra=extra, diagnostics="false", **STORED)
+    path = gw.write_summary(tmp_path / "an.h5", gw.simulate(gw.parse_scene(text)))
+    r = CliRunner().invoke(app, ["analyse", str(path), "--chain-factor", "2"])
+    assert r.exit_code == 2, r.output
+    assert key in r.output and "Traceback" not in r.output
+    assert not (tmp_path / "an-analysed.h5").exists()
+
+
+@pytest.mark.parametrize(
     "args, want",
     [
         (["--window", "0"], "observables.window: must be an integer >= 1"),

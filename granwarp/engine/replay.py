@@ -16,7 +16,7 @@ import numpy as np
 import warp as wp
 
 from ..core.errors import GranwarpError
-from ..core.plan import Launch
+from ..core.plan import ContactMode, Launch
 from ..core.runtime import init_warp
 from ..kernels.buffers import buffer_types
 from ..kernels.replay import replay_kernel
@@ -48,6 +48,11 @@ def replay_problem(scene: Scene) -> str | None:
         return (
             "rollover.reangle: the stored networks keep the angles drawn, not those of re-angled grains; "
             "their observables cannot be recomputed (simulate again)"
+        )
+    if plan.contact != ContactMode.HORIZONTAL:
+        return (
+            f"contact.tilt_deg: the stored networks of a scene with {plan.contact} links are not replayed "
+            "(only horizontal links are); simulate again"
         )
     return None
 

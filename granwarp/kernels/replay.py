@@ -41,7 +41,7 @@ def _stored_row(P):
     @wp.func
     def stored_site(p: int, i: int, j: int, s0: int, n: int, cur: int, st: P.State, net: P.Network):
         # site_bonds (row_step.py) with the bond forces read, not solved
-        V, gx, Rs, Ls = P.rs.settled_loads(p, j, s0, n, cur, st)
+        V, gx, Rs, Ls, _ = P.rs.settled_loads(p, j, s0, n, cur, st)
         c1 = zero
         s1 = P.T(1.0)
         c2 = zero
