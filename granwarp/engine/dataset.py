@@ -3,7 +3,7 @@
 so that the file and the Dataset agree by construction.
 
 Every dimension has a coordinate (its values, `units`, `long_name`, and `axis` where it is a direction
-of the lattice); every value `name` with a standard error `name_se` links to it by CF
+of the lattice); every variable's attributes come from the table of stats/variables.py; every value `name` with a standard error `name_se` links to it by CF
 `ancillary_variables`, and the error carries the value's `standard_name` with the CF modifier
 `standard_error` where the value has a standard name.
 """
@@ -20,26 +20,7 @@ from ..core.errors import GranwarpError
 from ..core.version import __version__
 from ..observables import REGISTRY
 from ..scene import scene_to_toml
-from ..stats.variables import UNITS_DEFINITIONS, Var, cf_attrs
-
-# dimension -> (long name, units, CF axis or ""); a depth is a measured row counted from the top
-COORDS = {
-    "row": ("row index r, counted from the top", "1", "Z"),
-    "x": ("horizontal position x = k / 2 of a bottom-row site", "grain diameter", "X"),
-    "depth": ("measured depth: rows from the top, 1 .. rows (row index depth - 1)", "1", "Z"),
-    "window": ("centre x of a window of sites", "grain diameter", "X"),
-    "f_linear": ("centre of a linear bin of f = V / <V>", "1", ""),
-    "f_log": ("geometric centre of a logarithmic bin of f = V / <V>", "1", ""),
-    "v_bin": (
-        "lower edge of a fine bin of V / v_scale (log2 bins, 2048 per octave; the last bin counts overflow)",
-        "1",
-        "",
-    ),
-    "bnd": ("the two ends of a bin (CF bounds)", "1", ""),
-    "site": ("site of a stored pile network (flattened rows)", "1", ""),
-    "model": ("the model a slice belongs to", "1", ""),
-    "sweep": ("sub-run of a parameter sweep", "1", ""),
-}
+from ..stats.variables import UNITS_DEFINITIONS, Var, attributes, axis
 
 
 @dataclass
@@ -68,13 +49,12 @@ def import_xarray():
 
 
 def coord_attrs(name: str, units: str | None = None, long_name: str | None = None) -> dict:
-    """A coordinate's CF attributes: its entry of COORDS, or the units and long name given."""
-    known_name, known_units, axis = COORDS.get(name, (name, "1", ""))
-    attrs = cf_attrs(units if units is not None else known_units, long_name if long_name is not None else known_name)
-    if axis:
-        attrs["axis"] = axis
-        if axis == "Z":
-            attrs["positive"] = "down"
+    """A coordinate's CF attributes: its row of the table (stats/variables.py), else the units (pint's
+    name) and long name given; its CF `axis` where it is a direction of the lattice."""
+    given = {k: v for k, v in (("units", units), ("long_name", long_name)) if v is not None}
+    attrs = attributes(name, given or {"units": "1", "long_name": name})
+    if axis(name):
+        attrs["axis"] = axis(name)
     return attrs
 
 
@@ -111,18 +91,7 @@ def network_variables(result) -> dict[str, Var]:
             parts["row"].append(np.full(len(row.k), r))
             for name in ("k", "V", "Ax", "f1", "f2", "R", "L"):
                 parts[name].append(getattr(row, name))
-    meaning = {
-        "pile": ("1", "pile index of the site"),
-        "row": ("1", "row r of the site"),
-        "k": ("1", "lattice index k of the site (x = k / 2)"),
-        "V": ("W", "vertical load V on the site"),
-        "Ax": ("W", "horizontal load Ax on the site from above"),
-        "f1": ("W", "force in the left-down bond"),
-        "f2": ("W", "force in the right-down bond"),
-        "R": ("W", "push on the right neighbour"),
-        "L": ("W", "push on the left neighbour"),
-    }
-    return {f"net_{n}": Var(("site",), np.concatenate(v), cf_attrs(*meaning[n])) for n, v in parts.items()}
+    return {f"net_{n}": Var(("site",), np.concatenate(v)) for n, v in parts.items()}
 
 
 def provenance(result, command_line: str | None = None) -> dict:
@@ -174,7 +143,8 @@ def table(
     coord_meta: dict[str, tuple[str, str]] | None = None,
 ) -> Table:
     """A Table of these variables: the coordinates of the dimensions they use (coord_meta: name ->
-    (units, long name) for those COORDS does not describe), errors linked, nothing infinite."""
+    (units, long name) for those the table of stats/variables.py does not describe), each variable's
+    attributes from that table, errors linked, nothing infinite."""
     used = {d for v in variables.values() for d in v.dims}
     out = {}
     for d, values in coords.items():
@@ -190,7 +160,10 @@ def table(
             raise RuntimeError(f"variable {name} uses dimensions {bad} without coordinates")
         if np.asarray(var.data).dtype.kind == "f" and not np.all(np.isfinite(var.data) | np.isnan(var.data)):
             raise RuntimeError(f"variable {name} holds an infinite value")
-    variables = {n: Var(v.dims, v.data, dict(v.attrs)) for n, v in variables.items()}
+    variables = {n: Var(v.dims, v.data, attributes(n, v.attrs)) for n, v in variables.items()}
+    # text along one dimension labels it (a comparison's model_name): a coordinate, not a variable
+    labels = [n for n, v in variables.items() if len(v.dims) == 1 and np.asarray(v.data).dtype.kind in "OUS"]
+    out.update({n: variables.pop(n) for n in labels})
     return Table(
         out, link_errors(variables), {"Conventions": "CF-1.8", "units_definitions": UNITS_DEFINITIONS, **attrs}
     )

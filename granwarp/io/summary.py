@@ -27,7 +27,7 @@ from ..engine.dataset import (
     table,
 )
 from ..observables import ForceStats
-from ..stats.variables import UNITS_DEFINITIONS, Var
+from ..stats.variables import UNITS_DEFINITIONS, Var, attributes
 
 
 @contextmanager
@@ -48,20 +48,39 @@ def _h5_in_memory(path: Path):
             out.write(data)
 
 
-def _create(group, name, data):
-    """A dataset; large ones gzip-compressed with byte shuffling (h5py, h5netcdf and netCDF-4 read it)."""
-    data = np.asarray(data)
-    if data.dtype.kind in "OU":
-        import h5py
+NOT_A_VARIABLE = "This is a netCDF dimension but not a netCDF variable."
 
-        return group.create_dataset(name, data=data.astype(object), dtype=h5py.string_dtype())
+
+def _create(group, name, data):
+    """A dataset; large ones gzip-compressed with byte shuffling (h5py, h5netcdf and netCDF-4 read it).
+    Text is a fixed-length character array (CF strings), its last dimension `<name>_strlen`."""
+    data = np.asarray(data)
+    if data.dtype.kind in "OUS":
+        return _create_chars(group, name, data)
     if data.size >= 4096 and data.dtype.kind in "fiub":
         return group.create_dataset(name, data=data, compression="gzip", compression_opts=4, shuffle=True)
     return group.create_dataset(name, data=data)
 
 
+def _create_chars(group, name, data: np.ndarray):
+    """Text as netCDF characters: (..., n) single bytes of UTF-8, padded with NUL, along a dimension of
+    its own that is a netCDF dimension and not a variable."""
+    encoded = [str(v).encode("utf-8") for v in data.ravel()]
+    n = max([1, *map(len, encoded)])
+    chars = np.array(encoded, dtype=f"S{n}").reshape(data.shape).view("S1").reshape(*data.shape, n)
+    dim = f"{name}_strlen"
+    scale = group.create_dataset(dim, shape=(n,), dtype=">f4")
+    scale.make_scale(f"{NOT_A_VARIABLE}{n:10}")
+    ds = group.create_dataset(name, data=chars)
+    ds.dims[data.ndim].attach_scale(scale)
+    ds.attrs["_Encoding"] = "utf-8"
+    return ds
+
+
 def write_table(group, t: Table) -> None:
-    """A Table into an open h5py File or Group: coordinates as dimension scales, then the variables."""
+    """A Table into an open h5py File or Group: coordinates as dimension scales, then the variables; a
+    coordinate that is not a dimension's own is named in the `coordinates` attribute of each variable
+    along its dimension (CF auxiliary coordinates, as a label)."""
     dims = {n: c for n, c in t.coords.items() if c.dims == (n,)}
     for name, c in dims.items():
         ds = _create(group, name, c.data)
@@ -72,11 +91,11 @@ def write_table(group, t: Table) -> None:
         ds = _create(group, name, var.data)
         for i, d in enumerate(var.dims):
             ds.dims[i].attach_scale(group[d])
+        labels = [n for n, c in others.items() if n != name and set(c.dims) <= set(var.dims)]
         ds.attrs.update(var.attrs)
+        if labels and name in t.variables:
+            ds.attrs["coordinates"] = " ".join(labels)
     group.attrs.update(t.attrs)
-    if others:
-        # coordinates that are not a dimension's own: netCDF readers (xarray) take them from here
-        group.attrs["coordinates"] = " ".join(others)
 
 
 def write_summary(
@@ -124,14 +143,11 @@ def sweep_table(runs: list[tuple[str, object, dict]]) -> Table:
     coordinate per swept key along it (the attribute sweep_<key> of each group, dots as underscores)."""
     keys = list(runs[0][2]) if runs else []
     coords = {"sweep": Var(("sweep",), np.arange(len(runs)), coord_attrs("sweep"))}
-    coords["sweep_group"] = Var(
-        ("sweep",), np.array([n for n, _, _ in runs], dtype=object), {"long_name": "the group of the sub-run"}
-    )
+    coords["sweep_group"] = Var(("sweep",), np.array([n for n, _, _ in runs]), attributes("sweep_group"))
     for k in keys:
         if k.startswith("sweep_"):
             values = [a[k] for _, _, a in runs]
-            arr = np.array(values, dtype=object if isinstance(values[0], str) else None)
-            coords[k.replace(".", "_")] = Var(("sweep",), arr, {"long_name": f"swept scene key {k[6:]}"})
+            coords[k.replace(".", "_")] = Var(("sweep",), np.array(values), attributes(k.replace(".", "_")))
     attrs = {
         "granwarp_file": "sweep",
         "sweep_groups": ", ".join(name for name, _, _ in runs),
@@ -259,6 +275,10 @@ def _variable(where: str, name: str, ds) -> np.ndarray:
     kind = ds.dtype.kind
     if kind in "fiub":
         return ds[()]
+    if ds.dtype == np.dtype("S1") and ds.ndim >= 1:  # netCDF characters: text along the last dimension
+        chars = ds[()]
+        values = chars.view(f"S{chars.shape[-1]}")[..., 0] if chars.shape[-1] else np.zeros(chars.shape[:-1], "S1")
+        return np.vectorize(lambda b: cut(b.decode("utf-8", "replace"), KEPT), otypes=[object])(values)
     if h5py.check_string_dtype(ds.dtype) is not None:
         values = np.asarray(ds[()], dtype=object)
         return np.vectorize(lambda x: cut(x, KEPT), otypes=[object])(values) if values.size else values
@@ -364,9 +384,10 @@ def open_result(path: str | os.PathLike):
     groups = _sweep_groups(path)
     try:
         with xr.open_dataset(path, engine="h5netcdf") as root:
-            root = root.load()
+            root = _labelled(root.load())
         if groups is None:
             return root
+        root = root.set_coords([n for n in root.data_vars if root[n].dims == ("sweep",)])
         parts = []
         for group in groups:
             with xr.open_dataset(path, engine="h5netcdf", group=group) as ds:
@@ -383,6 +404,14 @@ def open_result(path: str | os.PathLike):
         return joined.assign_coords({n: root[n] for n in root.coords}).assign_attrs(root.attrs)
     except (OSError, ValueError, KeyError, TypeError, AttributeError, IndexError, RuntimeError) as e:
         raise GranwarpError(f"{path}: not a granwarp HDF5 file, or a damaged one ({_why(e)})") from None
+
+
+def _labelled(ds):
+    """A Dataset whose `model` dimension is labelled by its `model_name` (a comparison's) indexed by
+    the names, as `ds.sel(model="q")` wants; others as they are."""
+    if "model_name" in ds.variables and "model" in ds.dims:
+        ds = ds.assign_coords(model=("model", ds["model_name"].values.astype(str), dict(ds["model"].attrs)))
+    return ds
 
 
 def _sweep_groups(path: Path) -> list[str] | None:

@@ -14,7 +14,7 @@ import warp as wp
 
 from ..core import plotting
 from ..stats.moments import Moments
-from ..stats.variables import Var, cf_attrs
+from ..stats.variables import Var
 from .base import Observable
 
 
@@ -122,25 +122,18 @@ class ChainStats:
 
     def variables(self) -> dict[str, Var]:
         mean, se = self.m.mean(), self.m.stderr()
-        c = self.factor
         return {
-            "chain_bonds": Var(
-                ("row",), mean[:, 0], cf_attrs("bonds", f"mean number of bonds above {c} x their row's mean force")
-            ),
-            "chain_bonds_se": Var(("row",), se[:, 0], cf_attrs("bonds", "standard error of chain_bonds")),
-            "chain_bonds_inner": Var(
-                ("row",), mean[:, 1], cf_attrs("bonds", "chain bonds emitted by inner sites (|x| <= r/2)")
-            ),
-            "chain_bonds_inner_se": Var(("row",), se[:, 1], cf_attrs("bonds", "standard error of chain_bonds_inner")),
+            "chain_bonds": Var(("row",), mean[:, 0]),
+            "chain_bonds_se": Var(("row",), se[:, 0]),
+            "chain_bonds_inner": Var(("row",), mean[:, 1]),
+            "chain_bonds_inner_se": Var(("row",), se[:, 1]),
             "chain_inner_fraction": Var(
                 (),
                 np.float64(self.inner_fraction()),
-                cf_attrs("1", "fraction of all chain bonds that the inner region emits"),
             ),
             "inner_site_fraction": Var(
                 (),
                 np.float64(self.inner_sites / max(self.sites, 1)),
-                cf_attrs("1", "fraction of all sites in the inner region (what chains spread evenly would give)"),
             ),
         }
 

@@ -16,7 +16,7 @@ import warp as wp
 
 from ..model import ComponentKind, parts_of
 from ..stats.moments import Moments
-from ..stats.variables import Var, cf_attrs
+from ..stats.variables import Var
 from .base import Observable
 
 
@@ -148,12 +148,10 @@ class DiagnosticStats:
             "reangled_fraction": Var(
                 ("row",),
                 self.reangled / np.maximum(self.sites, 1),
-                cf_attrs("1", "fraction of sites in row r whose unbroken bond was re-angled (rollover.reangle)"),
             ),
             "reangle_passes_mean": Var(
                 ("row",),
                 self.passes.mean(),
-                cf_attrs("1", "mean re-angling passes in row r that re-angled a site (rollover.reangle)"),
             ),
         }
 
@@ -162,24 +160,15 @@ class DiagnosticStats:
             "rolling_fraction": Var(
                 ("row",),
                 self.rolled / np.maximum(self.sites, 1),
-                cf_attrs("1", "fraction of sites in row r that roll (R > 0 or L > 0)"),
             ),
-            "iterations_mean": Var(
-                ("row",), self.iters.mean(), cf_attrs("1", "mean rollover fixpoint sweep pairs in row r")
-            ),
-            "iterations_max": Var(("row",), self.iters_max, cf_attrs("1", "most fixpoint sweep pairs in row r")),
+            "iterations_mean": Var(("row",), self.iters.mean()),
+            "iterations_max": Var(("row",), self.iters_max),
             "residual_max": Var(
                 (),
                 np.float64(self.residual_max),
-                cf_attrs("1", "largest fixpoint residual relative to its row's largest V"),
             ),
             "site_balance_max": Var(
                 (),
                 np.float64(self.site_balance_max),
-                cf_attrs(
-                    "1",
-                    "largest force-balance error of a site (its bonds against its load), relative to its "
-                    "row's largest V, in the run's precision",
-                ),
             ),
         }

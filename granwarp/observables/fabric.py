@@ -18,7 +18,7 @@ import warp as wp
 
 from ..core import plotting
 from ..stats.moments import VectorMoments, delta_method
-from ..stats.variables import Var, cf_attrs
+from ..stats.variables import Var
 from .base import Observable
 
 
@@ -115,22 +115,19 @@ class FabricStats:
         mean, cov = self.m.mean(), self.m.cov_of_mean()
         out = {}
         with np.errstate(divide="ignore", invalid="ignore"):
-            for i, (name, what) in enumerate((("xx", "n_x^2"), ("yy", "n_y^2"), ("xy", "n_x n_y")), start=1):
+            for i, name in enumerate(("xx", "yy", "xy"), start=1):
                 v, se = delta_method(_component(i), mean, cov)
                 out[f"fabric_{name}"] = Var(
                     ("row",),
                     v,
-                    cf_attrs("1", f"fabric tensor F_{name} = <{what}> over the load-carrying bonds of row r"),
                 )
-                out[f"fabric_{name}_se"] = Var(
-                    ("row",), se, cf_attrs("1", f"standard error of fabric_{name}, delta method")
-                )
+                out[f"fabric_{name}_se"] = Var(("row",), se)
             v, se = delta_method(lambda m: (m[..., 2] - m[..., 1]) / m[..., 0], mean, cov)
-            out["fabric_anisotropy"] = Var(("row",), v, cf_attrs("1", "F_yy - F_xx of row r"))
-            out["fabric_anisotropy_se"] = Var(("row",), se, cf_attrs("1", "standard error of fabric_anisotropy"))
+            out["fabric_anisotropy"] = Var(("row",), v)
+            out["fabric_anisotropy_se"] = Var(("row",), se)
             v, se = delta_method(_carrying, mean, cov)
-            out["carrying_fraction"] = Var(("row",), v, cf_attrs("1", "fraction of row r's bonds that carry load"))
-            out["carrying_fraction_se"] = Var(("row",), se, cf_attrs("1", "standard error of carrying_fraction"))
+            out["carrying_fraction"] = Var(("row",), v)
+            out["carrying_fraction_se"] = Var(("row",), se)
         return out
 
 

@@ -14,7 +14,7 @@ import warp as wp
 from ..core import plotting
 from ..stats.exact import cov_of_means, exact_mean
 from ..stats.moments import Moments, _pad
-from ..stats.variables import Var, cf_attrs
+from ..stats.variables import Var
 from .base import Observable
 
 
@@ -182,23 +182,20 @@ class FloorStats:
 
     def variables(self) -> dict[str, Var]:
         v, v_se = self.v_mean()
-        W = "W"
         return {
-            "floor_fx": Var(("x",), self.fx.mean(), cf_attrs(W, "floor force f_x = F_x of the bottom row")),
-            "floor_fx_se": Var(("x",), self.fx.stderr(), cf_attrs(W, "standard error of floor_fx")),
-            "floor_fy": Var(("x",), self.fy.mean(), cf_attrs(W, "floor force f_y = -F_y of the bottom row")),
-            "floor_fy_se": Var(("x",), self.fy.stderr(), cf_attrs(W, "standard error of floor_fy")),
-            "floor_v": Var(("x",), v, cf_attrs(W, "mean vertical load V of bottom-row grains present at x")),
-            "floor_v_se": Var(("x",), v_se, cf_attrs(W, "standard error of floor_v")),
+            "floor_fx": Var(("x",), self.fx.mean()),
+            "floor_fx_se": Var(("x",), self.fx.stderr()),
+            "floor_fy": Var(("x",), self.fy.mean()),
+            "floor_fy_se": Var(("x",), self.fy.stderr()),
+            "floor_v": Var(("x",), v),
+            "floor_v_se": Var(("x",), v_se),
             "floor_occupancy": Var(
                 ("x",),
                 self.v_count / max(self.n_piles, 1),
-                cf_attrs("1", "fraction of piles with a bottom-row grain at x"),
             ),
             "floor_balance_max": Var(
                 (),
                 np.float64(self.balance_max),
-                cf_attrs("1", "largest |sum of floor forces - (0, -N W)| / (N W) over piles"),
             ),
         }
 

@@ -18,7 +18,7 @@ from ..core import plotting
 from ..core.plan import Geometry, v_scale_for
 from ..kernels.lattice import lattice_funcs
 from ..stats.moments import VectorMoments, delta_method
-from ..stats.variables import Var, cf_attrs
+from ..stats.variables import Var
 from .base import Observable
 
 # histogram of the inner-site loads at the measured depths, in fine bins of log2(V / v_scale):
@@ -304,51 +304,32 @@ class ForceStats:
         D = ("depth",)
         bounds = lambda e: np.stack([e[:-1], e[1:]], axis=1)  # noqa: E731
         return {
-            "v_mean": Var(D, mean, cf_attrs("W", "mean vertical load <V> of the inner sites")),
-            "v_mean_se": Var(D, mean_se, cf_attrs("W", "standard error of v_mean, delta method over piles")),
-            "adjacent_correlation": Var(D, corr, cf_attrs("1", "(<V_i V_i+1> - <V>^2) / var(V) over inner neighbours")),
-            "adjacent_correlation_se": Var(D, corr_se, cf_attrs("1", "standard error, delta method over piles")),
-            "arching_weight": Var(
-                D, arch, cf_attrs("1", "P(V = W): fraction of inner sites that carry only their own weight")
-            ),
-            "arching_weight_se": Var(D, arch_se, cf_attrs("1", "standard error, delta method over piles")),
+            "v_mean": Var(D, mean),
+            "v_mean_se": Var(D, mean_se),
+            "adjacent_correlation": Var(D, corr),
+            "adjacent_correlation_se": Var(D, corr_se),
+            "arching_weight": Var(D, arch),
+            "arching_weight_se": Var(D, arch_se),
             "pf_linear": Var(
                 ("depth", "f_linear"),
                 plin,
-                cf_attrs(
-                    "1", "P(f) of f = V / <V>: the fraction of inner sites in the bin over its width, linear bins"
-                ),
             ),
-            "pf_linear_se": Var(("depth", "f_linear"), plin_se, cf_attrs("1", "Poisson error of pf_linear")),
-            "f_linear_bounds": Var(
-                ("f_linear", "bnd"), bounds(self.LINEAR_EDGES), cf_attrs("1", "edges of the linear bins of f")
-            ),
+            "pf_linear_se": Var(("depth", "f_linear"), plin_se),
+            "f_linear_bounds": Var(("f_linear", "bnd"), bounds(self.LINEAR_EDGES)),
             "pf_log": Var(
                 ("depth", "f_log"),
                 plog,
-                cf_attrs(
-                    "1", "P(f) of f = V / <V>: the fraction of inner sites in the bin over its width, logarithmic bins"
-                ),
             ),
-            "pf_log_se": Var(("depth", "f_log"), plog_se, cf_attrs("1", "Poisson error of pf_log")),
-            "f_log_bounds": Var(
-                ("f_log", "bnd"), bounds(self.LOG_EDGES), cf_attrs("1", "edges of the logarithmic bins of f")
-            ),
-            "tail_slope": Var(
-                D, slope, cf_attrs("1", f"slope s of P(f) ~ exp(-s f) for f > {self.tail_from}, maximum likelihood")
-            ),
-            "tail_slope_se": Var(D, slope_se, cf_attrs("1", "standard error of tail_slope, s / sqrt(n)")),
-            "tail_samples": Var(D, n_tail, cf_attrs("1", f"inner sites with f > {self.tail_from}")),
+            "pf_log_se": Var(("depth", "f_log"), plog_se),
+            "f_log_bounds": Var(("f_log", "bnd"), bounds(self.LOG_EDGES)),
+            "tail_slope": Var(D, slope),
+            "tail_slope_se": Var(D, slope_se),
+            "tail_samples": Var(D, n_tail),
             "v_histogram": Var(
                 ("depth", "v_bin"),
                 self.hist,
-                cf_attrs(
-                    "1",
-                    f"counts of inner-site V / v_scale in fine bins of log2 ({HIST_PER_OCTAVE} per octave; the sites with "
-                    "V = W are not here but in arching_weight); first slot: below 2^-20, last: above 2^6",
-                ),
             ),
-            "v_scale": Var(D, self.v_scale, cf_attrs("W", "load scale of the V histogram at each depth")),
+            "v_scale": Var(D, self.v_scale),
         }
 
 

@@ -31,7 +31,7 @@ from ..core.plan import ERR_FORCE_SITE, slots_per_row
 from ..model import ComponentKind
 from ..stats.exact import row_sums
 from ..stats.moments import Moments, VectorMoments, delta_method
-from ..stats.variables import Var, cf_attrs
+from ..stats.variables import Var
 from .base import Observable
 
 EDGE_BAND = 0.4  # the outer band of the light cone |x - x0| <= t / 2 where the propagating peaks run
@@ -449,100 +449,61 @@ class ResponseStats:
         sep = pk[..., 1] - pk[..., 0]
         FDX, FD = ("force", "depth", "x"), ("force", "depth")
         out = {
-            "response_fy": Var(FDX, fy, cf_attrs("W", "mean vertical response dV = V(dF) - V(0) of the site at x")),
-            "response_fy_se": Var(FDX, fy_se, cf_attrs("W", "standard error of response_fy")),
-            "response_fx": Var(
-                FDX, fx, cf_attrs("W", "mean horizontal response dAx = Ax(dF) - Ax(0) of the site at x")
-            ),
-            "response_fx_se": Var(FDX, fx_se, cf_attrs("W", "standard error of response_fx")),
-            "response_fy_spread": Var(FDX, spread(fy_se), cf_attrs("W", "pile-to-pile standard deviation of dV")),
-            "response_fx_spread": Var(FDX, spread(fx_se), cf_attrs("W", "pile-to-pile standard deviation of dAx")),
-            "response_total_fy": Var(FD, tot[..., 0], cf_attrs("W", "sum over the row of dV (= dF cos(angle))")),
-            "response_total_fy_se": Var(FD, tot_se[..., 0], cf_attrs("W", "standard error of response_total_fy")),
-            "response_total_fx": Var(FD, tot[..., 1], cf_attrs("W", "sum over the row of dAx (= dF sin(angle))")),
-            "response_total_fx_se": Var(FD, tot_se[..., 1], cf_attrs("W", "standard error of response_total_fx")),
+            "response_fy": Var(FDX, fy),
+            "response_fy_se": Var(FDX, fy_se),
+            "response_fx": Var(FDX, fx),
+            "response_fx_se": Var(FDX, fx_se),
+            "response_fy_spread": Var(FDX, spread(fy_se)),
+            "response_fx_spread": Var(FDX, spread(fx_se)),
+            "response_total_fy": Var(FD, tot[..., 0]),
+            "response_total_fy_se": Var(FD, tot_se[..., 0]),
+            "response_total_fx": Var(FD, tot[..., 1]),
+            "response_total_fx_se": Var(FD, tot_se[..., 1]),
             "response_balance_max": Var(
                 (),
                 np.float64(self.balance_max),
-                cf_attrs(
-                    "1", "largest |row total of the response - applied force component| / dF over piles and depths"
-                ),
             ),
-            "response_centre": Var(FD, c, cf_attrs("grain diameter", "centre of dV relative to the force's x")),
-            "response_centre_se": Var(FD, c_se, cf_attrs("grain diameter", "standard error, delta method over piles")),
-            "response_width": Var(
-                FD, w, cf_attrs("grain diameter", "width of dV: sqrt of its second moment about the centre")
-            ),
-            "response_width_se": Var(FD, w_se, cf_attrs("grain diameter", "standard error, delta method over piles")),
-            "response_peak_left": Var(
-                FD, pk[..., 0], cf_attrs("grain diameter", "x of the largest mean dV left of the centre")
-            ),
-            "response_peak_right": Var(
-                FD, pk[..., 1], cf_attrs("grain diameter", "x of the largest mean dV right of the centre")
-            ),
-            "response_peak_separation": Var(
-                FD, sep, cf_attrs("grain diameter", "response_peak_right - response_peak_left")
-            ),
+            "response_centre": Var(FD, c),
+            "response_centre_se": Var(FD, c_se),
+            "response_width": Var(FD, w),
+            "response_width_se": Var(FD, w_se),
+            "response_peak_left": Var(FD, pk[..., 0]),
+            "response_peak_right": Var(FD, pk[..., 1]),
+            "response_peak_separation": Var(FD, sep),
             "response_changed_fraction": Var(
                 FD,
                 self.changed / max(self.n_piles, 1),
-                cf_attrs(
-                    "1",
-                    "fraction of piles with another rolling-site count or width in some row above the depth "
-                    "(a lower bound on those whose rolling pattern changed)",
-                ),
             ),
             "response_nonlinearity": Var(
                 FD,
                 self.nonlinearity(),
-                cf_attrs("1", "sum |<dV>/dF - the smallest force's <dV>/dF| / sum |the smallest force's <dV>/dF|"),
             ),
             "response_width_exponent": Var(
                 ("force",),
                 a,
-                cf_attrs("1", "a of response_width ~ (depth - response depth)^a, weighted least squares in log-log"),
             ),
-            "response_width_exponent_se": Var(
-                ("force",), a_se, cf_attrs("1", "standard error of response_width_exponent")
-            ),
+            "response_width_exponent_se": Var(("force",), a_se),
             "response_half_distance": Var(
                 FD,
                 hd,
-                cf_attrs(
-                    "grain diameter", "distance from x0 of the centroid of dV over each half (x < x0, x > x0), averaged"
-                ),
             ),
-            "response_half_distance_se": Var(
-                FD, hd_se, cf_attrs("grain diameter", "standard error, delta method over piles")
-            ),
-            "response_peak_height": Var(
-                FD, ph, cf_attrs("1", "the two peaks' mean dV / dF, averaged (the fraction of dF on the peak sites)")
-            ),
-            "response_peak_height_se": Var(FD, ph_se, cf_attrs("1", "standard error of response_peak_height")),
+            "response_half_distance_se": Var(FD, hd_se),
+            "response_peak_height": Var(FD, ph),
+            "response_peak_height_se": Var(FD, ph_se),
             "response_edge_weight": Var(
                 FD,
                 ew,
-                cf_attrs(
-                    "1",
-                    f"fraction of dF carried by the outer band |x - x0| >= {EDGE_BAND} t of the light cone "
-                    "(t = depth below the force)",
-                ),
             ),
-            "response_edge_weight_se": Var(FD, ew_se, cf_attrs("1", "standard error of response_edge_weight")),
+            "response_edge_weight_se": Var(FD, ew_se),
             "response_half_distance_exponent": Var(
                 ("force",),
                 hd_a,
-                cf_attrs("1", "a of response_half_distance ~ (depth - response depth)^a (1: propagating peaks)"),
             ),
-            "response_half_distance_exponent_se": Var(("force",), hd_a_se, cf_attrs("1", "standard error")),
+            "response_half_distance_exponent_se": Var(("force",), hd_a_se),
             "response_peak_height_exponent": Var(
                 ("force",),
                 ph_a,
-                cf_attrs(
-                    "1",
-                    "b of response_peak_height ~ (depth - response depth)^b (-1/2: a peak that broadens diffusively)",
-                ),
             ),
-            "response_peak_height_exponent_se": Var(("force",), ph_a_se, cf_attrs("1", "standard error")),
+            "response_peak_height_exponent_se": Var(("force",), ph_a_se),
         }
         return out

@@ -19,7 +19,7 @@ from ..core.plan import Geometry
 from ..kernels.lattice import lattice_funcs
 from ..kernels.site import site_stress
 from ..stats.moments import VectorMoments, delta_method
-from ..stats.variables import Var, cf_attrs
+from ..stats.variables import Var
 from .base import Observable
 
 
@@ -249,35 +249,27 @@ class StressStats:
         ratio, ratio_se = self.ratio()
         mc, mc_se = self.mc()
         out = {}
-        names = {0: ("sigma_xx", "xx"), 1: ("sigma_yy", "yy"), 2: ("sigma_xy", "xy (y up)")}
-        for i, (name, comp) in names.items():
+        for i, name in enumerate(("sigma_xx", "sigma_yy", "sigma_xy")):
             out[name] = Var(
                 ("depth", "window"),
                 mean[..., i],
-                cf_attrs("W per grain", f"coarse-grained stress sigma_{comp} over windows of {self.window} sites"),
             )
-            out[name + "_se"] = Var(
-                ("depth", "window"), se[..., i], cf_attrs("W per grain", f"standard error of {name}")
-            )
+            out[name + "_se"] = Var(("depth", "window"), se[..., i])
         out["stress_ratio"] = Var(
             ("depth", "window"),
             np.where(occupied, ratio, np.nan),
-            cf_attrs("1", "sigma_xx / sigma_yy of the ensemble-mean stresses"),
         )
         out["stress_ratio_se"] = Var(
             ("depth", "window"),
             np.where(occupied, ratio_se, np.nan),
-            cf_attrs("1", "standard error of stress_ratio, delta method over piles"),
         )
         out["mc_ratio"] = Var(
             ("depth", "window"),
             np.where(occupied, mc, np.nan),
-            cf_attrs("1", "Mohr-Coulomb ratio ((s_xx - s_yy)^2 + 4 s_xy^2) / (s_xx + s_yy)^2 of the mean stresses"),
         )
         out["mc_ratio_se"] = Var(
             ("depth", "window"),
             np.where(occupied, mc_se, np.nan),
-            cf_attrs("1", "standard error of mc_ratio, delta method over piles"),
         )
         return out
 

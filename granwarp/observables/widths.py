@@ -12,7 +12,7 @@ import numpy as np
 
 from ..core import plotting
 from ..stats.moments import Moments
-from ..stats.variables import Var, cf_attrs
+from ..stats.variables import Var
 from .base import Observable
 
 
@@ -79,16 +79,14 @@ class WidthStats:
         lam, lam_se = self.lambda_
         alpha, alpha_se = self.alpha_deg
         return {
-            "width_mean": Var(("row",), self.w.mean(), cf_attrs("sites", "mean number of sites in row r, <w(r)>")),
-            "width_mean_se": Var(("row",), self.w.stderr(), cf_attrs("sites", "standard error of <w(r)>")),
-            "lambda_row": Var(("row",), lam_r, cf_attrs("1", "lambda(r) = (r + 1) / <w(r)>")),
-            "lambda_row_se": Var(("row",), lam_r_se, cf_attrs("1", "standard error of lambda(r), delta method")),
-            "lambda": Var((), np.float64(lam), cf_attrs("1", "lambda = M / <w(M - 1)> at the bottom row")),
-            "lambda_se": Var((), np.float64(lam_se), cf_attrs("1", "standard error of lambda, delta method")),
-            "alpha_deg": Var(
-                (), np.float64(alpha), cf_attrs("degree", "angle of repose, tan(alpha) = lambda tan(theta_mean)")
-            ),
-            "alpha_deg_se": Var((), np.float64(alpha_se), cf_attrs("degree", "standard error of alpha_deg")),
+            "width_mean": Var(("row",), self.w.mean()),
+            "width_mean_se": Var(("row",), self.w.stderr()),
+            "lambda_row": Var(("row",), lam_r),
+            "lambda_row_se": Var(("row",), lam_r_se),
+            "lambda": Var((), np.float64(lam)),
+            "lambda_se": Var((), np.float64(lam_se)),
+            "alpha_deg": Var((), np.float64(alpha)),
+            "alpha_deg_se": Var((), np.float64(alpha_se)),
         }
 
 

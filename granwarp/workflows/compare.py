@@ -17,7 +17,7 @@ import numpy as np
 from ..engine.dataset import result_coords
 from ..observables import paper_observables
 from ..scene import Scene
-from ..stats.variables import Var, cf_attrs
+from ..stats.variables import Var
 from .fpa import fit_bcc, fit_osl, wedge_for_lattice, wedge_mc
 from .simulate import Result, simulate
 
@@ -36,7 +36,7 @@ def _paper_observables(scene: Scene) -> Scene:
 
 
 def by_model(results: dict[str, Result]) -> tuple[dict[str, Var], dict[str, np.ndarray]]:
-    """The results' variables along a `model` dimension (in the order given), the first result's
+    """The results' variables along a `model` dimension (in the order given, `model_name` naming each), the first result's
     own ones beside them; coordinates whose values differ between the models (a pile's x) are joined,
     a model's value NaN (counts 0) where it has no site."""
     models = list(results)
@@ -69,7 +69,9 @@ def by_model(results: dict[str, Result]) -> tuple[dict[str, Var], dict[str, np.n
             out[name] = Var(("model", *var.dims), data, dict(var.attrs))
         elif any(d in joined for d in var.dims):
             out[name] = Var(var.dims, on_joined(models[0], var), dict(var.attrs))
-    return out, {**joined, "model": np.array(models, dtype=object)}
+    # the model dimension is an index; its names are a label (CF keeps coordinate variables numeric)
+    out["model_name"] = Var(("model",), np.array(models))
+    return out, {**joined, "model": np.arange(len(models))}
 
 
 def principal_angle_deg(sxx, syy, sxy) -> np.ndarray:
@@ -94,19 +96,14 @@ def compare(scene: Scene, progress=None) -> tuple[Result, Result, dict[str, Var]
         fyy, fxx, fxy = wedge_for_lattice(x, depth, vec_scene.theta_mean, alpha, integral)
         H = depth * math.tan(vec_scene.theta_mean) / 2
         W = ("window",)
-        extra["fpa_sigma_yy"] = Var(
-            W, fyy, cf_attrs("W per grain", "FPA wedge sigma_yy at phi = alpha, scaled to the pile's weight")
-        )
-        extra["fpa_sigma_xx"] = Var(W, fxx, cf_attrs("W per grain", "FPA wedge sigma_xx"))
-        extra["fpa_sigma_xy"] = Var(W, fxy, cf_attrs("W per grain", "FPA wedge sigma_xy (y up)"))
-        extra["fpa_mc_ratio"] = Var(W, wedge_mc(x, H, alpha), cf_attrs("1", "FPA wedge Mohr-Coulomb ratio"))
-        extra["fpa_principal_angle_deg"] = Var(
-            W, principal_angle_deg(fxx, fyy, fxy), cf_attrs("degree", "FPA: major principal axis from the vertical")
-        )
+        extra["fpa_sigma_yy"] = Var(W, fyy)
+        extra["fpa_sigma_xx"] = Var(W, fxx)
+        extra["fpa_sigma_xy"] = Var(W, fxy)
+        extra["fpa_mc_ratio"] = Var(W, wedge_mc(x, H, alpha))
+        extra["fpa_principal_angle_deg"] = Var(W, principal_angle_deg(fxx, fyy, fxy))
         extra["principal_angle_deg"] = Var(
             W,
             principal_angle_deg(sxx, syy, sxy),
-            cf_attrs("degree", "lattice: major principal axis from the vertical, at the deepest measured depth"),
         )
         ok = np.isfinite(v["stress_ratio"].data[d]) & (syy > 0)
         se = v["sigma_xx_se"].data[d][ok]
@@ -116,16 +113,14 @@ def compare(scene: Scene, progress=None) -> tuple[Result, Result, dict[str, Var]
         for fit in (bcc, osl):
             key = fit.name.lower()
             for cname, value in fit.constants.items():
-                extra[f"{key}_{cname}"] = Var((), np.float64(value), cf_attrs("1", f"{fit.name} closure fit: {cname}"))
+                extra[f"{key}_{cname}"] = Var((), np.float64(value))
             extra[f"{key}_rms_residual"] = Var(
                 (),
                 np.float64(fit.rms_residual),
-                cf_attrs("1", f"{fit.name} fit: rms of sigma_xx - fit over the mean sigma_xx"),
             )
             extra[f"{key}_chi2_per_dof"] = Var(
                 (),
                 np.float64(fit.chi2_per_dof),
-                cf_attrs("1", f"{fit.name} fit: chi^2 per degree of freedom with the standard errors of sigma_xx"),
             )
         attrs["fpa_phi_deg"] = np.float64(vec.alpha_deg)
         attrs["fpa_depth_rows"] = np.int64(depth)

@@ -182,7 +182,7 @@ def _text(value) -> str:
 
 def _model(v: dict, name: str) -> int | None:
     """The index of model `name` along a comparison's model dimension (None: the file has none)."""
-    models = [m.decode() if isinstance(m, bytes) else str(m) for m in v.get("model", [])]
+    models = [m.decode() if isinstance(m, bytes) else str(m) for m in v.get("model_name", v.get("model", []))]
     return models.index(name) if name in models else None
 
 

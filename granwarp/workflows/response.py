@@ -16,12 +16,13 @@ from ..core.errors import GranwarpError
 from ..core.plan import only
 from ..core.text import cut
 from ..engine.batch import run_batch
+from ..engine.dataset import coord_attrs
 from ..engine.ensemble import Hook, device_for, run_ensemble
 from ..engine.networks import network_rows
 from ..io.summary import datasets_table, load_summary, provenance, write_datasets
 from ..observables.response import ResponseObservable, ResponseStats
 from ..scene import Scene, load_scene
-from ..stats.variables import Var, cf_attrs
+from ..stats.variables import Var
 
 DEFAULT_RESPONSE_SCENE = "response-vector"
 
@@ -46,9 +47,9 @@ class ResponseResult:
     def coords(self) -> dict[str, tuple]:
         s = self.stats
         return {
-            "force": (s.forces, cf_attrs("W", "magnitude dF of the extra force")),
-            "depth": (np.asarray(s.depths), cf_attrs("1", "measured row, counted 1 .. rows from the top")),
-            "x": (s.x, cf_attrs("grain diameter", "horizontal position x = k / 2")),
+            "force": (s.forces, coord_attrs("force")),
+            "depth": (np.asarray(s.depths), coord_attrs("depth")),
+            "x": (s.x, coord_attrs("x")),
         }
 
 
@@ -147,10 +148,7 @@ def write_response(path, result: ResponseResult, command_line: str | None = None
 
 def _response_parts(result: ResponseResult, command_line: str | None) -> tuple[dict, dict, dict]:
     """The coordinates, variables and attributes of a response file (write_response, to_xarray)."""
-    coords = {
-        name: (values, a.get("granwarp_unit", a["units"]), a["long_name"].split(" [in units")[0])
-        for name, (values, a) in result.coords().items()
-    }
+    coords = {name: (values, a["granwarp_units"], a["long_name"]) for name, (values, a) in result.coords().items()}
     attrs = provenance(result, command_line)
     attrs["title"] = f"granwarp response of scene {result.scene.name}"
     attrs["granwarp_file"] = "response"

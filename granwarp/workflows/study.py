@@ -25,12 +25,10 @@ from ..core import plotting
 from ..core.errors import GranwarpError
 from ..io.summary import write_datasets
 from ..scene import Scene, scene_to_toml
-from ..stats.variables import Var, cf_attrs
+from ..stats.variables import Var
 from .simulate import Result, auto_batch, simulate
 
 OBSERVABLES = ("lambda", "sigma_yy", "mc_outer", "tail_slope", "v_mean")
-# each observable's units, as the summary gives them (stats.variables.cf_attrs)
-UNITS = {"lambda": "1", "sigma_yy": "W per grain", "mc_outer": "1", "tail_slope": "1", "v_mean": "W"}
 
 
 def scalar(result: Result, name: str) -> tuple[float, float]:
@@ -369,49 +367,33 @@ def write_study(st: Study, out_dir, fmt: str = "png", figure: bool = True) -> tu
         # a pile's number of rows (not a summary's depth, a measured row within one pile)
         "rows": (np.array([r["rows"] for r in st.depth]), "1", "rows of the pile"),
     }
-    v = {
-        "seconds": Var(("piles",), np.array([r["seconds"] for r in st.sizes]), cf_attrs("s", "wall time for the piles"))
-    }
+    v = {"seconds": Var(("piles",), np.array([r["seconds"] for r in st.sizes]))}
     for n in names:
-        v[n] = Var(("piles",), np.array([r[n][0] for r in st.sizes]), cf_attrs(UNITS[n], f"{n} with N piles"))
-        v[f"{n}_se"] = Var(
-            ("piles",), np.array([r[n][1] for r in st.sizes]), cf_attrs(UNITS[n], f"standard error of {n}")
-        )
-        v[f"{n}_fit_A"] = Var((), np.float64(st.fit[n]["A"]), cf_attrs(UNITS[n], f"A of stderr = A / sqrt(N) for {n}"))
+        v[n] = Var(("piles",), np.array([r[n][0] for r in st.sizes]))
+        v[f"{n}_se"] = Var(("piles",), np.array([r[n][1] for r in st.sizes]))
+        v[f"{n}_fit_A"] = Var((), np.float64(st.fit[n]["A"]))
         v[f"{n}_float32_deviation"] = Var(
             (),
             np.float64(st.precision[n]),
-            cf_attrs("1", f"relative deviation of {n}, float32 against float64, same piles"),
         )
         v[f"{n}_tolerance_deviation"] = Var(
             ("tolerance",),
             np.array([r[n] for r in st.tolerance]),
-            cf_attrs("1", f"relative change of {n} against the tightest tolerance"),
         )
-    v["tolerance_seconds"] = Var(
-        ("tolerance",), np.array([r["seconds"] for r in st.tolerance]), cf_attrs("s", "wall time")
-    )
+    v["tolerance_seconds"] = Var(("tolerance",), np.array([r["seconds"] for r in st.tolerance]))
     v["tolerance_sweeps"] = Var(
         ("tolerance",),
         np.array([r["iterations_mean"] for r in st.tolerance]),
-        cf_attrs("1", "mean fixpoint sweep pairs per row"),
     )
-    v["rows_seconds_per_pile"] = Var(
-        ("rows",), np.array([r["seconds_per_pile"] for r in st.depth]), cf_attrs("s", "cost per pile")
-    )
+    v["rows_seconds_per_pile"] = Var(("rows",), np.array([r["seconds_per_pile"] for r in st.depth]))
     for k in ("lambda", "tail_slope", "mc_excess"):
         if all(k in r for r in st.depth):
-            v[f"rows_{k}"] = Var(
-                ("rows",), np.array([r[k][0] for r in st.depth]), cf_attrs("1", f"{k} against the pile's rows")
-            )
-            v[f"rows_{k}_se"] = Var(
-                ("rows",), np.array([r[k][1] for r in st.depth]), cf_attrs("1", "its standard error")
-            )
+            v[f"rows_{k}"] = Var(("rows",), np.array([r[k][0] for r in st.depth]))
+            v[f"rows_{k}_se"] = Var(("rows",), np.array([r[k][1] for r in st.depth]))
     for n in names:
         v[f"{n}_float64_se_relative"] = Var(
             (),
             np.float64(st.precision[n + "_stderr_relative"]),
-            cf_attrs("1", f"relative standard error of {n} on the float32 comparison's piles, float64"),
         )
     p = st.precision
     attrs = {
