@@ -10,6 +10,7 @@ Public API:
                                            a result saved so, and the sub-runs of a scene's [sweep]
     open_result                         -- any file granwarp writes as one xarray Dataset
     define_units                        -- granwarp's units (grain_weight, grain_diameter) in a pint registry
+    quantify                            -- a Dataset of a granwarp file as pint quantities in granwarp's units
     simulate_response, write_response   -- the response to a point force (docs/response.md)
     angles_numpy, pile_field            -- an angle field, on the host, bit for bit as the kernels draw it
     SceneError, SolverError, GranwarpError, OutputError
@@ -28,6 +29,7 @@ _WHERE = {
     "pile_field": ".model",
     "__version__": ".core.version",
     "open_result": ".io.summary",
+    "quantify": ".io.summary",
     "write_summary": ".io.summary",
     "DEFAULT_SCENE": ".scene",
     "Scene": ".scene",
@@ -65,6 +67,7 @@ __all__ = [
     "define_units",
     "load_scene",
     "open_result",
+    "quantify",
     "parse_scene",
     "pile_field",
     "run",
@@ -94,7 +97,7 @@ def __dir__() -> list[str]:
 if TYPE_CHECKING:
     from .core.errors import GranwarpError, OutputError, SceneError, SolverError
     from .core.version import __version__
-    from .io.summary import open_result, write_summary
+    from .io.summary import open_result, quantify, write_summary
     from .model import angles_numpy, pile_field
     from .scene import DEFAULT_SCENE, Scene, builtin_scene_names, load_scene, parse_scene
     from .stats.variables import define_units

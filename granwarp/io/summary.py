@@ -27,7 +27,7 @@ from ..engine.dataset import (
     table,
 )
 from ..observables import ForceStats
-from ..stats.variables import UNITS_DEFINITIONS, Var, attributes
+from ..stats.variables import UNITS_DEFINITIONS, Var, attributes, define_units, pint_units
 
 
 @contextmanager
@@ -406,6 +406,23 @@ def open_result(path: str | os.PathLike):
         raise GranwarpError(f"{path}: not a granwarp HDF5 file, or a damaged one ({_why(e)})") from None
 
 
+def quantify(ds, registry=None):
+    """`ds` (a Dataset of a granwarp file, from open_result) with every variable that has a unit as a
+    pint quantity in it (pint-xarray's `ds.pint.quantify`): a force in grain_weight, a stress in
+    grain_weight / grain_diameter, read from each variable's `granwarp_units` (the file's `units` is "1"
+    for these: UDUNITS does not know granwarp's units), in `registry` (cf_xarray's by default, with
+    granwarp's units defined). Needs pint-xarray (granwarp[xarray])."""
+    try:
+        import pint_xarray  # noqa: F401  (registers the .pint accessor)
+    except ImportError:
+        raise GranwarpError(
+            "quantities need pint-xarray: pip install 'granwarp[xarray]' (or pip install pint-xarray)"
+        ) from None
+    registry = define_units(registry)
+    units = {n: pint_units(str(n), ds[n].attrs) for n in ds.variables}
+    return ds.pint.quantify({n: u for n, u in units.items() if u is not None}, unit_registry=registry)
+
+
 def _labelled(ds):
     """A Dataset whose `model` dimension is labelled by its `model_name` (a comparison's) indexed by
     the names, as `ds.sel(model="q")` wants; others as they are."""
@@ -445,6 +462,7 @@ __all__ = [
     "load_summary",
     "network_variables",
     "open_result",
+    "quantify",
     "provenance",
     "result_coords",
     "sweep_table",

@@ -354,10 +354,16 @@ def axis(name: str) -> str:
     return COORDINATES.get(name, (None, ""))[1]
 
 
-def pint_units(attrs: dict) -> str | None:
-    """The unit pint reads for a variable with these attributes: its `granwarp_units`, or (a file
-    written before granwarp_units) its `units`; None for one without units (bounds, text)."""
-    return attrs.get("granwarp_units", attrs.get("units"))
+def pint_units(name: str, attrs: dict) -> str | None:
+    """The unit pint reads for variable `name` with these attributes: its `granwarp_units`; in a file
+    written before granwarp_units, the table's unit for the name, else its `units`; a CF bounds
+    variable its coordinate's; None for one without units (text)."""
+    if "granwarp_units" in attrs:
+        return attrs["granwarp_units"]
+    if name.endswith("_bounds") and meaning(name[: -len("_bounds")]) is not None:
+        return meaning(name[: -len("_bounds")]).units  # CF bounds: their coordinate's unit
+    m = meaning(name)
+    return m.units if m is not None else attrs.get("units")
 
 
 # the scales the observables name -> pint's unit
