@@ -34,13 +34,16 @@ def test_simulate_writes_summary_that_xarray_opens(runner, tmp_path):
     ds = xr.open_dataset(out / "tiny.h5", engine="h5netcdf")
     assert set(ds.dims) == {"row", "x"}
     assert ds["width_mean"].dims == ("row",) and ds["floor_fy"].dims == ("x",)
-    # CF units: UDUNITS syntax; granwarp's own scales as the units the file declares (never "W", watts)
-    own = {"1", "s", "degree", "rad", "grain_weight", "grain_diameter", "grain_weight grain_diameter-1"}
+    # CF units UDUNITS knows; granwarp's own units (never "W", watts) in granwarp_units, units "1"
+    own = {"1", "s", "degree", "grain_weight", "grain_diameter", "grain_weight grain_diameter-1"}
     for name in list(ds.data_vars) + list(ds.coords):
         attrs = ds[name].attrs
-        assert "units" in attrs and "long_name" in attrs, name
-        assert attrs["units"] in own, (name, attrs["units"])
-    assert ds["x"].attrs["units"] == "grain_diameter" and ds["floor_fy"].attrs["units"] == "grain_weight"
+        assert "long_name" in attrs and "description" in attrs, name
+        assert attrs["units"] in {"1", "s", "degree"} and attrs["granwarp_units"] in own, (name, attrs)
+    assert (
+        ds["x"].attrs["granwarp_units"] == "grain_diameter" and ds["floor_fy"].attrs["granwarp_units"] == "grain_weight"
+    )
+    assert ds["x"].attrs["units"] == "1" == ds["floor_fy"].attrs["units"]
     assert "grain_weight = [grain_weight]" in ds.attrs["units_definitions"]
     assert float(ds["lambda"]) == pytest.approx(30 / float(ds["width_mean"][-1]))
     assert "alpha_deg" in ds
@@ -298,8 +301,9 @@ def test_help_lists_the_choices_of_choice_options():
 
 def test_summary_passes_cf_xarray_units_and_bounds(runner, tmp_path):
     """A CF check that installs with pip: every units attribute parses in cf_xarray's UDUNITS registry
-    (pint), with the file's own units defined, as a number, a time, a grain weight, a grain diameter
-    or a stress (never watts), and the P(f) bins' bounds resolve."""
+    (pint), every granwarp_units too, with the file's own units defined, as a number, a time, a grain
+    weight, a grain diameter or a stress (never watts), and the P(f) bins' bounds resolve (bounds carry
+    no units)."""
     cfx = pytest.importorskip("cf_xarray")
     from cf_xarray.units import units as ureg
 
@@ -315,8 +319,12 @@ def test_summary_passes_cf_xarray_units_and_bounds(runner, tmp_path):
     gw.define_units(ureg)
     allowed = {"dimensionless", "[time]", "[grain_weight]", "[grain_diameter]", "[grain_weight] / [grain_diameter]"}
     for name in list(ds.data_vars) + list(ds.coords):
-        u = ureg.Unit(ds[name].attrs["units"])
-        assert str(u.dimensionality) in allowed, (name, ds[name].attrs["units"], u.dimensionality)
+        if name.endswith("_bounds"):
+            assert "units" not in ds[name].attrs, name
+            continue
+        assert ureg.Unit(ds[name].attrs["units"]).dimensionless, name
+        u = ureg.Unit(ds[name].attrs["granwarp_units"])
+        assert str(u.dimensionality) in allowed, (name, ds[name].attrs["granwarp_units"], u.dimensionality)
     for coord in ("f_linear", "f_log"):
         b = ds.cf.get_bounds(coord)
         assert b.shape == (ds.sizes[coord], 2)

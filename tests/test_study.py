@@ -78,10 +78,11 @@ def test_study_command_writes_its_files(tmp_path):
     assert "depth" not in ds.dims and ds["rows_lambda"].dims == ("rows",) and "rows_lambda_se" in ds
     assert not [n for n in ds.variables if "_stderr" in n or n.endswith("_value")]
     # each observable in the units the summary gives it: a load in W, a stress in W per grain
-    assert ds["v_mean"].attrs["units"] == ds["v_mean_se"].attrs["units"] == "grain_weight"
-    assert ds["sigma_yy"].attrs["units"] == "grain_weight grain_diameter-1"
-    assert ds["lambda"].attrs["units"] == ds["mc_outer"].attrs["units"] == "1"
-    assert ds["v_mean_float32_deviation"].attrs["units"] == "1"
+    # (CF units "1", the unit in granwarp_units; tests/test_cf.py reads them through pint)
+    assert ds["v_mean"].attrs["granwarp_units"] == ds["v_mean_se"].attrs["granwarp_units"] == "grain_weight"
+    assert ds["sigma_yy"].attrs["granwarp_units"] == "grain_weight grain_diameter-1"
+    assert ds["lambda"].attrs["granwarp_units"] == ds["mc_outer"].attrs["granwarp_units"] == "1"
+    assert ds["v_mean_float32_deviation"].attrs["granwarp_units"] == "1" == ds["sigma_yy"].attrs["units"]
     ds.close()
     assert (tmp_path / "study-quick-accuracy-report" / "accuracy.png").exists()
     r = CliRunner().invoke(app, ["study", "accuracy", "--sizes", "1,x"])

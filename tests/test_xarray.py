@@ -53,8 +53,10 @@ def test_errors_are_linked_and_coordinates_have_axes(result):
     import cf_xarray  # noqa: F401
 
     assert ds.cf.get_associated_variable_names("sigma_yy")["ancillary_variables"] == ["sigma_yy_se"]
-    assert ds.cf.axes == {"X": ["window", "x"], "Z": ["depth", "row"]}
-    assert ds["depth"].attrs["positive"] == "down"
+    # rows and depths count rows of the lattice: indexes, not a CF vertical coordinate (no axis Z,
+    # which CF would want with a standard name of a dimensionless vertical coordinate)
+    assert ds.cf.axes == {"X": ["window", "x"]}
+    assert not {"axis", "positive"} & set(ds["depth"].attrs) and not {"axis", "positive"} & set(ds["row"].attrs)
 
 
 def test_an_error_takes_the_standard_error_modifier_of_a_standard_name():
@@ -76,8 +78,8 @@ def test_lambda_se_beside_lambda(result):
 
 def test_units_read_through_cf_xarray_and_pint(result, tmp_path):
     """Forces in grain weights, lengths in grain diameters, stresses in grain weights per diameter: the
-    file's units parse in cf_xarray's UDUNITS registry once its `units_definitions` are defined, and
-    none of them reads as a plain number."""
+    file's granwarp_units parse in cf_xarray's UDUNITS registry once its `units_definitions` are
+    defined, and none of them reads as a plain number."""
     from cf_xarray.units import units
 
     ds = gw.open_result(gw.write_summary(tmp_path / "u.h5", result))
@@ -87,7 +89,7 @@ def test_units_read_through_cf_xarray_and_pint(result, tmp_path):
     assert gw.define_units() is units
 
     def unit(name):
-        return units.Quantity(1.0, ds[name].attrs["units"])
+        return units.Quantity(1.0, ds[name].attrs["granwarp_units"])
 
     weight, diameter = units.Quantity(1.0, "grain_weight"), units.Quantity(1.0, "grain_diameter")
     for name in ("floor_fy", "floor_fx_se", "net_V", "v_mean"):
@@ -99,10 +101,14 @@ def test_units_read_through_cf_xarray_and_pint(result, tmp_path):
         assert not unit(name).dimensionless
     # a stress over a window of n diameters is a force: sum(sigma_yy) * n in grain weights
     n = float(ds["window"][1] - ds["window"][0])
-    total = (units.Quantity(ds["sigma_yy"].values[-1], ds["sigma_yy"].attrs["units"]) * n * diameter).to("grain_weight")
+    total = (units.Quantity(ds["sigma_yy"].values[-1], ds["sigma_yy"].attrs["granwarp_units"]) * n * diameter).to(
+        "grain_weight"
+    )
     assert total.sum().magnitude == pytest.approx(float(ds["sigma_yy"][-1].sum()) * n)
     assert unit("stress_ratio").dimensionless and unit("lambda").dimensionless
-    assert all(ds[n].attrs["units"] != "W" for n in ds.variables if "units" in ds[n].attrs)
+    assert all(ds[n].attrs["granwarp_units"] != "W" for n in ds.variables if "units" in ds[n].attrs)
+    # the CF units are ones UDUNITS knows: "1" for the quantities in granwarp's units
+    assert ds["floor_fy"].attrs["units"] == "1" and ds["alpha_deg"].attrs["units"] == "degree"
 
 
 def test_a_sweep_is_a_dimension_and_a_tree(tmp_path):
@@ -163,13 +169,13 @@ def test_response_and_comparison_files_open_with_the_same_scheme(tmp_path):
     allowed = {"dimensionless", "[time]", "[grain_weight]", "[grain_diameter]", "[grain_weight] / [grain_diameter]"}
     for ds in (response, comparison):
         for name in ds.variables:
-            if name not in ("model",):
-                assert str(units.Unit(ds[name].attrs["units"]).dimensionality) in allowed, name
+            if name not in ("model_name",) and not name.endswith("_bounds"):
+                assert str(units.Unit(ds[name].attrs["granwarp_units"]).dimensionality) in allowed, name
         for name in ds.data_vars:
             if f"{name}_se" in ds:
                 assert ds[name].attrs["ancillary_variables"] == f"{name}_se", name
-        assert ds["x"].attrs["axis"] == "X" and ds["depth"].attrs["axis"] == "Z"
-    assert response["force"].attrs["units"] == "grain_weight" and response.attrs["granwarp_file"] == "response"
+        assert ds["x"].attrs["axis"] == "X" and "axis" not in ds["depth"].attrs
+    assert response["force"].attrs["granwarp_units"] == "grain_weight" and response.attrs["granwarp_file"] == "response"
     assert comparison.attrs["granwarp_file"] == "compare"
     np.testing.assert_array_equal(comparison["pf_linear"].sel(model="q").values, q.variables()["pf_linear"].data)
     np.testing.assert_array_equal(
