@@ -211,3 +211,20 @@ def test_a_study_file_that_called_its_stress_a_number_reads_as_a_stress(files, t
     units = gw.define_units()
     assert q["sigma_yy"].pint.units.dimensionality == (units.grain_weight / units.grain_diameter).dimensionality
     assert q["v_mean_fit_A"].pint.units == units.grain_weight
+
+
+def test_the_variables_page_describes_every_variable_of_every_kind(files):
+    """docs/variables.md is generated from the table: each variable of each kind is there under its
+    own name, or under its family's (PART_fit_A), or as NAME_se under NAME."""
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent.parent / "docs" / "_ext"))
+    import granwarp_docs
+
+    page = granwarp_docs.variables_md()
+    for kind, path in files.items():
+        for name in _datasets(path):
+            entry = granwarp_docs._base_name(name)
+            assert f"| `{entry}` |" in page, (kind, name, entry)
+    for name in ("site_balance_max", "tail_samples", "f_linear_bounds", "f_log_bounds"):
+        assert f"| `{name}` |" in page

@@ -177,7 +177,12 @@ def test_compare_command_writes_three_models_in_one_file(tmp_path):
 
     r = CliRunner().invoke(app, ["compare", "--rows", "120", "--runs", "8", "--out", str(tmp_path), "-q"])
     assert r.exit_code == 0, r.output
-    ds = xr.open_dataset(tmp_path / "compare-quick-compare.h5", engine="h5netcdf")
+    raw = xr.open_dataset(tmp_path / "compare-quick-compare.h5", engine="h5netcdf")
+    # in the file, `model` is an index and `model_name` its label (CF's text); open_result indexes by the names
+    assert list(raw["model"].values) == [0, 1] and list(raw["model_name"].values) == ["vector", "q"]
+    assert raw["pf_linear"].encoding["coordinates"] == "model_name" and "model_name" in raw.coords
+    raw.close()
+    ds = gw.open_result(tmp_path / "compare-quick-compare.h5")
     for name in (
         "sigma_yy",
         "mc_ratio",
@@ -211,6 +216,5 @@ def test_compare_command_writes_three_models_in_one_file(tmp_path):
     assert np.nanmax(mc) == pytest.approx(s2, rel=1e-9)
     # the q-model balances the same weight on a pile without buttresses
     assert float(ds["floor_balance_max"].sel(model="q")) < 1e-13
-    ds.close()
     for f in ("compare_stress.png", "compare_mc.png", "compare_pf.png"):
         assert (tmp_path / "compare-quick-compare-report" / f).exists()

@@ -17,6 +17,9 @@ and the `source-read` event replaces that line with Markdown made from the code:
 - ``outputs``: every variable of every kind of file granwarp writes (summary, response, compare,
   sweep, study), with its dimensions, units and meaning (its ``long_name``), from small runs made at
   build time, each file written by the function its command calls and read back;
+- ``variables``: every variable and coordinate of the table in ``granwarp/stats/variables.py`` (the one
+  place that gives each its unit, short name and description; the file writers read it), with its CF
+  ``units``, its ``granwarp_units`` and how its standard error is estimated;
 - ``api``: an autodoc entry for every name ``granwarp.__all__`` exports;
 - ``modules``: every module of the package with the first sentence of its docstring.
 """
@@ -289,6 +292,11 @@ depth = 3
 _SWEEP = _ALL.replace('name = "all"', 'name = "sweep"') + "[sweep]\nrows = [10, 12]\n"
 
 
+def _text_attr(ds, key: str) -> str:
+    v = ds.attrs.get(key, "")
+    return v.decode("ascii", "replace") if isinstance(v, bytes) else str(v)
+
+
 def _file_entries(path) -> tuple[list, list, dict]:
     """(coordinates, variables, attributes) of the root of a file granwarp wrote, as the file holds
     them: each entry (name, dims, attrs), a coordinate being a dimension scale or a name the root's
@@ -301,12 +309,12 @@ def _file_entries(path) -> tuple[list, list, dict]:
     coords, variables = [], []
     with h5py.File(path, "r") as f:
         attrs = {k: text(v) for k, v in f.attrs.items()}
-        listed = set(str(attrs.get("coordinates", "")).split())
+        listed = {c for ds in f.values() if isinstance(ds, h5py.Dataset) for c in _text_attr(ds, "coordinates").split()}
         for name, ds in f.items():
-            if not isinstance(ds, h5py.Dataset):
-                continue
+            if not isinstance(ds, h5py.Dataset) or _text_attr(ds, "NAME").startswith("This is a netCDF dimension"):
+                continue  # a text's _strlen: a netCDF dimension, not a variable
             dims = (name,) if ds.is_scale else tuple(d[0].name.rsplit("/", 1)[-1] for d in ds.dims if len(d))
-            a = {k: text(v) for k, v in ds.attrs.items() if k in ("units", "long_name")}
+            a = {k: text(v) for k, v in ds.attrs.items() if k in ("units", "granwarp_units", "long_name")}
             (coords if ds.is_scale or name in listed else variables).append((name, dims, a))
     return coords, variables, attrs
 
@@ -363,7 +371,7 @@ def output_tables() -> list[tuple[str, str, tuple]]:
 
 
 def _units(attrs: dict) -> str:
-    u = attrs.get("units", "")
+    u = attrs.get("granwarp_units", attrs.get("units", ""))
     return _code(u) if u else ""
 
 
@@ -378,12 +386,51 @@ def outputs_md() -> str:
         out.append(f"\n### The {kind} file\n")
         out.append(f"Written by {writer}; its attribute `granwarp_file` is `{attrs.get('granwarp_file', kind)}`.\n")
         if coords:
-            out.append("Coordinates:\n\n| coordinate | dims | units | meaning |\n|---|---|---|---|")
+            out.append("Coordinates:\n\n| coordinate | dims | unit | long_name |\n|---|---|---|---|")
             out += [_row(*c) for c in coords] + [""]
         if variables:
             out.append("Variables (a `NAME_se` beside `NAME` is its standard error):\n")
-            out.append("| variable | dims | units | meaning |\n|---|---|---|---|")
+            out.append("| variable | dims | unit | long_name |\n|---|---|---|---|")
             out += [_row(*v) for v in variables] + [""]
+    return "\n".join(out) + "\n"
+
+
+# ---- variables -------------------------------------------------------------------------------------
+
+
+def _family_name(pattern: str) -> str:
+    return re.sub(r"\(\?P<part>[^)]*\)", "PART", pattern)
+
+
+def _units_cells(m) -> str:
+    from granwarp.stats.variables import cf_units
+
+    if m.units is None:
+        return "(none) | (none)"
+    if m.units == "{unit}":
+        return "1 | PART's"
+    return f"{_code(cf_units(m.units))} | {_code(m.units)}"
+
+
+def _entry(name: str, m, extra: str = "") -> str:
+    long_name, description = (t.replace("{part}", "PART") for t in (m.long_name, m.description + extra))
+    return f"| {_code(name)} | {_units_cells(m)} | {_cell(_text(long_name))} | {_cell(_text(description))} |"
+
+
+def variables_md() -> str:
+    from granwarp.stats.variables import COORDINATES, FAMILIES, VARIABLES
+
+    head = "| name | units | granwarp_units | long_name | description |\n|---|---|---|---|---|"
+    out = ["\n## Coordinates\n", head]
+    for name, (m, axis) in COORDINATES.items():
+        out.append(_entry(name, m, f" (CF axis {axis})" if axis else ""))
+    out += ["\n## Variables\n", "A `NAME_se` beside `NAME` is its standard error: the error column says how it is estimated.\n"]
+    out.append("| name | units | granwarp_units | long_name | description | standard error |\n|---|---|---|---|---|---|")
+    for name, m in VARIABLES.items():
+        out.append(_entry(name, m) + f" {_cell(_text(m.error))} |")
+    out += ["\n## Names made from a part\n", "PART is the name of another variable, a fitted constant or a scene key.\n", head]
+    for pattern, m in FAMILIES:
+        out.append(_entry(_family_name(pattern), m))
     return "\n".join(out) + "\n"
 
 
@@ -445,6 +492,7 @@ GENERATORS = {
     "scene-keys": scene_keys_md,
     "scenes": scenes_md,
     "outputs": outputs_md,
+    "variables": variables_md,
     "api": api_md,
     "modules": modules_md,
 }

@@ -373,8 +373,9 @@ def legacy_pf(v: dict) -> bool:
 
 def open_result(path: str | os.PathLike):
     """Any file granwarp writes as one xarray Dataset, read into memory (the file is closed again): a
-    summary, response, study or comparison as it is; a sweep's sub-runs along its `sweep` dimension
-    (joined on their coordinates: values a sub-run does not have are NaN). A file that is not one
+    summary, response, study or comparison as it is (a comparison's `model` indexed by its label
+    `model_name`); a sweep's sub-runs along its `sweep` dimension, `sweep_group` and the swept keys its
+    coordinates (joined on their coordinates: values a sub-run does not have are NaN). A file that is not one
     granwarp wrote, or is damaged (links out of itself, a sweep group it names but lacks, variables
     xarray cannot join) is a GranwarpError naming the file and what is wrong."""
     xr = import_xarray()

@@ -279,10 +279,10 @@ VARIABLES: dict[str, Meaning] = {
 # names made from a part: (pattern, meaning); "{unit}" takes the unit of the variable the part names,
 # "{part}" the part itself
 FAMILIES: list[tuple[str, Meaning]] = [
-    (r"bcc_(?P<part>chi2_per_dof)", _M("1", "BCC chi^2 per dof", "BCC closure fit: chi^2 per degree of freedom")),
-    (r"osl_(?P<part>chi2_per_dof)", _M("1", "OSL chi^2 per dof", "OSL closure fit: chi^2 per degree of freedom")),
-    (r"bcc_(?P<part>rms_residual)", _M("1", "BCC rms residual", "BCC fit: rms of sigma_xx - fit over mean sigma_xx")),
-    (r"osl_(?P<part>rms_residual)", _M("1", "OSL rms residual", "OSL fit: rms of sigma_xx - fit over mean sigma_xx")),
+    (r"bcc_chi2_per_dof", _M("1", "BCC chi^2 per dof", "BCC closure fit: chi^2 per degree of freedom")),
+    (r"osl_chi2_per_dof", _M("1", "OSL chi^2 per dof", "OSL closure fit: chi^2 per degree of freedom")),
+    (r"bcc_rms_residual", _M("1", "BCC rms residual", "BCC fit: rms of sigma_xx - fit over mean sigma_xx")),
+    (r"osl_rms_residual", _M("1", "OSL rms residual", "OSL fit: rms of sigma_xx - fit over mean sigma_xx")),
     (r"bcc_(?P<part>\w+)", _M("1", "BCC {part}", "constant {part} of the BCC closure fitted to the lattice's stress")),
     (r"osl_(?P<part>\w+)", _M("1", "OSL {part}", "constant {part} of the OSL closure fitted to the lattice's stress")),
     (r"(?P<part>\w+)_fit_A", _M("{unit}", "A of {part}", "A of stderr = A / sqrt(N), fitted to the errors of {part}")),
@@ -313,7 +313,7 @@ def meaning(name: str) -> Meaning | None:
         return Meaning(base.units, f"s.e. of {base.long_name}", f"{base.error} of {name[:-3]}", base.error)
     for pattern, m in FAMILIES:
         if (found := re.fullmatch(pattern, name)) is not None:
-            part = found["part"]
+            part = found.groupdict().get("part", "")
             units = m.units
             if units == "{unit}":
                 units = meaning(part).units if meaning(part) is not None else "1"
