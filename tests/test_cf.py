@@ -113,6 +113,16 @@ def test_cfchecks_accepts_every_kind_of_file(files, kind, tmp_path):
     assert counts == {"ERRORS detected": 0, "WARNINGS given": 0}, text[-4000:]
 
 
+def test_auxiliary_coordinates_are_named_by_the_variables_not_the_root(files):
+    """CF names a label in the `coordinates` attribute of each variable along it; a file-level one is
+    not CF's (cfchecks says so only as information)."""
+    for kind, path in files.items():
+        with h5py.File(path, "r") as f:
+            assert "coordinates" not in f.attrs, kind
+    with h5py.File(files["compare"], "r") as f:
+        assert f["pf_linear"].attrs["coordinates"] == "model_name" and f["model_name"].dtype == np.dtype("S1")
+
+
 def test_no_standard_names_to_look_up(files):
     for kind, path in files.items():
         for name, attrs in _datasets(path).items():

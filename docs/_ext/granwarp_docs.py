@@ -398,6 +398,21 @@ def outputs_md() -> str:
 # ---- variables -------------------------------------------------------------------------------------
 
 
+def _base_name(name: str) -> str:
+    """The entry of the variables page a file's variable is listed under: its own, NAME's for NAME_se,
+    its family's (PART_fit_A) for a name made from a part; NAME? for one the table lacks."""
+    from granwarp.stats.variables import COORDINATES, FAMILIES, VARIABLES
+
+    if name in COORDINATES or name in VARIABLES:
+        return name
+    if name.endswith("_se") and not (base := _base_name(name[:-3])).endswith("?"):
+        return base
+    for pattern, _ in FAMILIES:
+        if re.fullmatch(pattern, name):
+            return _family_name(pattern)
+    return name + "?"
+
+
 def _family_name(pattern: str) -> str:
     return re.sub(r"\(\?P<part>[^)]*\)", "PART", pattern)
 
