@@ -308,6 +308,11 @@ def test_site_builds_with_warnings_as_errors(tmp_path):
         "tolerance_sweeps",
     ):
         assert re.search(rf"\b{name}\b", outputs), name
+    # the reference generated from the table of stats/variables.py: every variable, with its units
+    variables = _page_text(out / "variables.html")
+    for name in ("site_balance_max", "tail_samples", "f_linear_bounds", "f_log_bounds", "model_name", "PART_fit_A"):
+        assert name in variables, name
+    assert "grain_weight grain_diameter-1" in variables
     for page, figures in (
         ("reproduction", ROOT / "docs" / "figures" / "paper-8000"),
         ("response", ROOT / "docs" / "figures" / "response"),
