@@ -1,7 +1,7 @@
 """One small file of every kind granwarp writes, each written by the function its command calls:
 a summary with every observable on and a stored network, a summary of the re-angling rollover (its
-diagnostics), a response, a comparison, a sweep (its root, and each sub-run's group as a file of its
-own, written by the same writer) and an accuracy study."""
+diagnostics), a response, a comparison, a sweep (its root, one over a text key, and a sub-run's group as
+a file of its own, written by the same writer) and an accuracy study."""
 
 from pathlib import Path
 
@@ -33,7 +33,7 @@ depths = [6, 12]
 forces = [0.1, 1.0]
 depth = 3
 """
-KINDS = ("summary", "reangle", "response", "compare", "sweep", "sweep_group", "study")
+KINDS = ("summary", "reangle", "response", "compare", "sweep", "sweep_text", "sweep_group", "study")
 
 
 def write_every_kind(folder: Path) -> dict[str, Path]:
@@ -41,6 +41,7 @@ def write_every_kind(folder: Path) -> dict[str, Path]:
     import h5py
 
     from granwarp.engine.dataset import result_table
+    from granwarp.engine.ray import sweep_scenes
     from granwarp.io.summary import write_sweep, write_table
     from granwarp.workflows.compare import compare
     from granwarp.workflows.study import accuracy_study, write_study
@@ -55,6 +56,9 @@ def write_every_kind(folder: Path) -> dict[str, Path]:
     vec, _q, extra, coords, attrs = compare(scene)
     gw.write_summary(out["compare"], vec, extra=extra, extra_coords=coords, extra_attrs=attrs)
     write_sweep(out["sweep"], [("sweep_000", res, {"sweep_rows": 10}), ("sweep_001", res, {"sweep_rows": 12})])
+    # a swept text key: its dimension an index, the text its label
+    text = gw.parse_scene(ALL + '[sweep]\n"run.precision" = ["float64", "float32"]\n')
+    write_sweep(out["sweep_text"], [(label, gw.simulate(sub, workers=1), p) for label, sub, p in sweep_scenes(text)])
     # a sub-run's group, as write_sweep writes it, at the root of a file of its own
     with h5py.File(out["sweep_group"], "w") as f:
         write_table(f, result_table(res, extra_attrs={"sweep_rows": 12}))

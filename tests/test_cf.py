@@ -150,11 +150,11 @@ def test_pint_reads_every_variable_of_every_kind_in_its_unit(files):
     for kind, path in files.items():
         if kind == "sweep_group":
             continue
-        ds = gw.open_result(path)
-        q = gw.quantify(ds)
-        for name in q.variables:
-            if q[name].dtype.kind in "OUS" or str(name).startswith("sweep_"):
-                continue  # text; a swept scene key's values, as the scene gives them (no unit)
+        q = gw.quantify(gw.open_result(path))
+        nodes = [n.to_dataset() for n in q.subtree] if hasattr(q, "subtree") else [q]  # a sweep's DataTree
+        for q, name in [(node, name) for node in nodes for name in node.variables]:
+            if q[name].dtype.kind in "OUS":
+                continue  # text
             unit = q[name].pint.units
             assert unit is not None, (kind, name)
             assert unit.dimensionality == expected_dimensionality(str(name), units), (kind, name, unit)

@@ -28,7 +28,7 @@ from ..engine.dataset import (
 )
 from ..observables import ForceStats
 from ..scene import MAX_SWEEP_RUNS, swept_key
-from ..stats.variables import UNITS_DEFINITIONS, Var, define_units, pint_units
+from ..stats.variables import UNITS_DEFINITIONS, Var, attributes, define_units, pint_units
 from .sweep_grid import coordinate, grid_points, group_grid, sweep_result, swept_names, text_array
 
 
@@ -67,7 +67,7 @@ def _create(group, name, data):
 def _create_chars(group, name, data: np.ndarray):
     """Text as netCDF characters: (..., n) single bytes of UTF-8, padded with NUL, along a dimension of
     its own that is a netCDF dimension and not a variable."""
-    encoded = [str(v).encode("utf-8") for v in data.ravel()]
+    encoded = [v if isinstance(v, bytes) else str(v).encode("utf-8") for v in data.ravel()]
     n = max([1, *map(len, encoded)])
     chars = np.array(encoded, dtype=f"S{n}").reshape(data.shape).view("S1").reshape(*data.shape, n)
     dim = f"{name}_strlen"
@@ -84,11 +84,18 @@ def write_table(group, t: Table) -> None:
     coordinate that is not a dimension's own is named in the `coordinates` attribute of each variable
     along its dimension (CF auxiliary coordinates, as a label)."""
     dims = {n: c for n, c in t.coords.items() if c.dims == (n,)}
-    for name, c in dims.items():
-        ds = _create(group, name, c.data)
+    others = {}
+    for name, c in list(dims.items()):
+        if np.asarray(c.data).dtype.kind in "OUS":
+            # text of a dimension (a swept precision): CF keeps coordinate variables numeric, so an
+            # index, and the text its label <name>_label (open_result indexes the dimension by it)
+            index = {**attributes(name), "units": "1", "granwarp_units": "1"}
+            dims[name] = Var(c.dims, np.arange(len(c.data)), index)
+            others = {f"{name}_label": Var(c.dims, c.data, attributes(f"{name}_label")), **others}
+        ds = _create(group, name, dims[name].data)
         ds.make_scale(name)
-        ds.attrs.update(c.attrs)
-    others = {n: c for n, c in t.coords.items() if n not in dims}
+        ds.attrs.update(dims[name].attrs)
+    others.update({n: c for n, c in t.coords.items() if n not in dims})
     for name, var in {**others, **t.variables}.items():
         ds = _create(group, name, var.data)
         for i, d in enumerate(var.dims):
@@ -148,14 +155,9 @@ def sweep_table(runs: list[tuple[str, object, dict]]) -> Table:
     them, the group of the sub-run at each point."""
     names = swept_names(runs[0][2]) if runs else []
     values, index = grid_points([a for _, _, a in runs], names)
-    coords = {
-        k: Var((k,), coordinate(v), {"long_name": f"swept scene key {swept_key(k)}", **_text_attrs(v)})
-        for k, v in values.items()
-    }
+    coords = {k: Var((k,), coordinate(v), _swept_attrs(k, v)) for k, v in values.items()}
     grid = group_grid([n for n, _, _ in runs], index, tuple(len(v) for v in values.values()))
-    coords["sweep_group"] = Var(
-        tuple(names), text_array(grid), {"long_name": "group of the sub-run", "_Encoding": "utf-8"}
-    )
+    coords["sweep_group"] = Var(tuple(names), text_array(grid), attributes("sweep_group"))
     attrs = {
         "granwarp_file": "sweep",
         "sweep_groups": ", ".join(name for name, _, _ in runs),
@@ -165,8 +167,12 @@ def sweep_table(runs: list[tuple[str, object, dict]]) -> Table:
     return Table(coords, {}, {"Conventions": "CF-1.8", "units_definitions": UNITS_DEFINITIONS, **attrs})
 
 
-def _text_attrs(values: list) -> dict:
-    return {"_Encoding": "utf-8"} if any(isinstance(v, (str, bytes)) for v in values) else {}
+def _swept_attrs(name: str, values: list) -> dict:
+    """A swept key's attributes from the table; text (a precision, an angle field) has no unit."""
+    attrs = attributes(name)
+    if any(isinstance(v, (str, bytes)) for v in values):
+        attrs = {k: v for k, v in attrs.items() if k not in ("units", "granwarp_units")}
+    return {**attrs, "description": f"the values of the swept scene key {swept_key(name)}"}
 
 
 def write_datasets(
@@ -402,6 +408,8 @@ def open_result(path: str | os.PathLike):
             root = _labelled(root.load())
         if groups is None:
             return root
+        # the root's variables label the grid (a file-level `coordinates` attribute is not CF's)
+        root = root.set_coords(list(root.data_vars))
         parts = {}
         for group in groups:
             with xr.open_dataset(path, engine="h5netcdf", group=group) as ds:
@@ -412,7 +420,7 @@ def open_result(path: str | os.PathLike):
 
 
 def quantify(ds, registry=None):
-    """`ds` (a Dataset of a granwarp file, from open_result) with every variable that has a unit as a
+    """`ds` (a Dataset of a granwarp file from open_result, or a sweep's DataTree) with every variable that has a unit as a
     pint quantity in it (pint-xarray's `ds.pint.quantify`): a force in grain_weight, a stress in
     grain_weight / grain_diameter, read from each variable's `granwarp_units` (the file's `units` is "1"
     for these: UDUNITS does not know granwarp's units), in `registry` (cf_xarray's by default, with
@@ -424,15 +432,22 @@ def quantify(ds, registry=None):
             "quantities need pint-xarray: pip install 'granwarp[xarray]' (or pip install pint-xarray)"
         ) from None
     registry = define_units(registry)
+    if hasattr(ds, "map_over_datasets"):  # a sweep's DataTree: each node
+        return ds.map_over_datasets(lambda node: quantify(node, registry))
     units = {n: pint_units(str(n), ds[n].attrs) for n in ds.variables}
     return ds.pint.quantify({n: u for n, u in units.items() if u is not None}, unit_registry=registry)
 
 
 def _labelled(ds):
-    """A Dataset whose `model` dimension is labelled by its `model_name` (a comparison's) indexed by
-    the names, as `ds.sel(model="q")` wants; others as they are."""
-    if "model_name" in ds.variables and "model" in ds.dims:
-        ds = ds.assign_coords(model=("model", ds["model_name"].values.astype(str), dict(ds["model"].attrs)))
+    """A Dataset whose dimensions labelled by text (a comparison's `model` by `model_name`, a swept
+    text key D by `D_label`) are indexed by that text, as `ds.sel(model="q")` wants."""
+    for dim in list(ds.dims):
+        for label in (f"{dim}_name", f"{dim}_label"):
+            if label in ds.variables and ds[label].dims == (dim,) and ds[label].dtype.kind in "OUS":
+                attrs = dict(ds[label].attrs) if label.endswith("_label") else dict(ds[dim].attrs)
+                ds = ds.assign_coords({dim: (dim, ds[label].values.astype(str), attrs)})
+                if label.endswith("_label"):
+                    ds = ds.drop_vars(label)
     return ds
 
 

@@ -277,7 +277,7 @@ VARIABLES: dict[str, Meaning] = {
 }
 
 # names made from a part: (pattern, meaning); "{unit}" takes the unit of the variable the part names,
-# "{part}" the part itself
+# "{key}" the unit of the scene key it names, "{part}" the part itself
 FAMILIES: list[tuple[str, Meaning]] = [
     (r"bcc_chi2_per_dof", _M("1", "BCC chi^2 per dof", "BCC closure fit: chi^2 per degree of freedom")),
     (r"osl_chi2_per_dof", _M("1", "OSL chi^2 per dof", "OSL closure fit: chi^2 per degree of freedom")),
@@ -299,7 +299,8 @@ FAMILIES: list[tuple[str, Meaning]] = [
         _M("1", "{part} change", "relative change of {part} against the tightest fixpoint tolerance"),
     ),
     (r"rows_(?P<part>\w+)", _M("{unit}", "{part}", "{part} of piles of this many rows")),
-    (r"sweep_(?P<part>\w+)", _M(None, "swept {part}", "the value of the swept scene key {part} in each sub-run")),
+    (r"(?P<part>\w+)_label", _M(None, "{part} text", "the text of each point of {part}, which the file indexes")),
+    (r"sweep_(?P<part>\w+)", _M("{key}", "swept {part}", "the values of the swept scene key {part}")),
 ]
 
 
@@ -317,6 +318,8 @@ def meaning(name: str) -> Meaning | None:
             units = m.units
             if units == "{unit}":
                 units = meaning(part).units if meaning(part) is not None else "1"
+            if units == "{key}":  # a swept scene key: an angle in degrees, else a number as the scene gives it
+                units = "degree" if part.endswith("_deg") else "1"
             return Meaning(units, m.long_name.format(part=part), m.description.format(part=part), m.error)
     return None
 
