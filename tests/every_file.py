@@ -1,5 +1,6 @@
 """One small file of every kind granwarp writes, each written by the function its command calls:
-a summary with every observable on and a stored network, a summary of the re-angling rollover (its
+a summary with every observable on and a stored network, its networks analysed again (`granwarp
+analyse`), a summary of the re-angling rollover (its
 diagnostics), a response, a comparison, a sweep (its root, one over a text key, and a sub-run's group as
 a file of its own, written by the same writer) and an accuracy study."""
 
@@ -33,7 +34,7 @@ depths = [6, 12]
 forces = [0.1, 1.0]
 depth = 3
 """
-KINDS = ("summary", "reangle", "response", "compare", "sweep", "sweep_text", "sweep_group", "study")
+KINDS = ("summary", "analysed", "reangle", "response", "compare", "sweep", "sweep_text", "sweep_group", "study")
 
 
 def write_every_kind(folder: Path) -> dict[str, Path]:
@@ -50,6 +51,7 @@ def write_every_kind(folder: Path) -> dict[str, Path]:
     out = {k: folder / f"{k}.h5" for k in KINDS}
     res = gw.simulate(gw.parse_scene(ALL), workers=1)
     gw.write_summary(out["summary"], res)
+    gw.write_summary(out["analysed"], gw.analyse(out["summary"], chain_factor=3.0, window=10))
     gw.write_summary(out["reangle"], gw.simulate(gw.parse_scene(REANGLE), workers=1))
     gw.write_response(out["response"], gw.simulate_response(gw.parse_scene(RESPONSE), workers=1))
     scene = gw.load_scene("compare-quick").with_overrides(rows=12, runs=2, workers=1)
