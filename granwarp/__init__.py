@@ -14,6 +14,7 @@ Public API:
                                            stress window, depths), without simulating; their VTU dump
     define_units                        -- granwarp's units (grain_weight, grain_diameter) in a pint registry
     jackknife, bootstrap                -- the standard error of any statistic of per-pile tables, over piles
+    quantify                            -- a Dataset of a granwarp file as pint quantities in granwarp's units
     simulate_response, write_response   -- the response to a point force (docs/response.md)
     angles_numpy, pile_field            -- an angle field, on the host, bit for bit as the kernels draw it
     SceneError, SolverError, GranwarpError, OutputError
@@ -32,6 +33,7 @@ _WHERE = {
     "pile_field": ".model",
     "__version__": ".core.version",
     "open_result": ".io.summary",
+    "quantify": ".io.summary",
     "analyse": ".workflows.analyse",
     "read_networks": ".workflows.analyse",
     "save_analysis": ".workflows.analyse",
@@ -77,6 +79,7 @@ __all__ = [
     "jackknife",
     "load_scene",
     "open_result",
+    "quantify",
     "parse_scene",
     "pile_field",
     "read_networks",
@@ -108,7 +111,7 @@ def __dir__() -> list[str]:
 if TYPE_CHECKING:
     from .core.errors import GranwarpError, OutputError, SceneError, SolverError
     from .core.version import __version__
-    from .io.summary import open_result, write_summary
+    from .io.summary import open_result, quantify, write_summary
     from .model import angles_numpy, pile_field
     from .scene import DEFAULT_SCENE, Scene, builtin_scene_names, load_scene, parse_scene
     from .stats.resample import bootstrap, jackknife

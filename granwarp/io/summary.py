@@ -28,7 +28,7 @@ from ..engine.dataset import (
 )
 from ..observables import ForceStats
 from ..scene import MAX_SWEEP_RUNS, swept_key
-from ..stats.variables import UNITS_DEFINITIONS, Var
+from ..stats.variables import UNITS_DEFINITIONS, Var, attributes, define_units, pint_units
 from .sweep_grid import coordinate, grid_points, group_grid, sweep_result, swept_names, text_array
 
 
@@ -50,35 +50,61 @@ def _h5_in_memory(path: Path):
             out.write(data)
 
 
-def _create(group, name, data):
-    """A dataset; large ones gzip-compressed with byte shuffling (h5py, h5netcdf and netCDF-4 read it)."""
-    data = np.asarray(data)
-    if data.dtype.kind in "OU":
-        import h5py
+NOT_A_VARIABLE = "This is a netCDF dimension but not a netCDF variable."
 
-        return group.create_dataset(name, data=data.astype(object), dtype=h5py.string_dtype())
+
+def _create(group, name, data):
+    """A dataset; large ones gzip-compressed with byte shuffling (h5py, h5netcdf and netCDF-4 read it).
+    Text is a fixed-length character array (CF strings), its last dimension `<name>_strlen`."""
+    data = np.asarray(data)
+    if data.dtype.kind in "OUS":
+        return _create_chars(group, name, data)
     if data.size >= 4096 and data.dtype.kind in "fiub":
         return group.create_dataset(name, data=data, compression="gzip", compression_opts=4, shuffle=True)
     return group.create_dataset(name, data=data)
 
 
+def _create_chars(group, name, data: np.ndarray):
+    """Text as netCDF characters: (..., n) single bytes of UTF-8, padded with NUL, along a dimension of
+    its own that is a netCDF dimension and not a variable."""
+    encoded = [v if isinstance(v, bytes) else str(v).encode("utf-8") for v in data.ravel()]
+    n = max([1, *map(len, encoded)])
+    chars = np.array(encoded, dtype=f"S{n}").reshape(data.shape).view("S1").reshape(*data.shape, n)
+    dim = f"{name}_strlen"
+    scale = group.create_dataset(dim, shape=(n,), dtype=">f4")
+    scale.make_scale(f"{NOT_A_VARIABLE}{n:10}")
+    ds = group.create_dataset(name, data=chars)
+    ds.dims[data.ndim].attach_scale(scale)
+    ds.attrs["_Encoding"] = "utf-8"
+    return ds
+
+
 def write_table(group, t: Table) -> None:
-    """A Table into an open h5py File or Group: coordinates as dimension scales, then the variables."""
+    """A Table into an open h5py File or Group: coordinates as dimension scales, then the variables; a
+    coordinate that is not a dimension's own is named in the `coordinates` attribute of each variable
+    along its dimension (CF auxiliary coordinates, as a label)."""
     dims = {n: c for n, c in t.coords.items() if c.dims == (n,)}
-    for name, c in dims.items():
-        ds = _create(group, name, c.data)
+    others = {}
+    for name, c in list(dims.items()):
+        if np.asarray(c.data).dtype.kind in "OUS":
+            # text of a dimension (a swept precision): CF keeps coordinate variables numeric, so an
+            # index, and the text its label <name>_label (open_result indexes the dimension by it)
+            index = {**attributes(name), "units": "1", "granwarp_units": "1"}
+            dims[name] = Var(c.dims, np.arange(len(c.data)), index)
+            others = {f"{name}_label": Var(c.dims, c.data, attributes(f"{name}_label")), **others}
+        ds = _create(group, name, dims[name].data)
         ds.make_scale(name)
-        ds.attrs.update(c.attrs)
-    others = {n: c for n, c in t.coords.items() if n not in dims}
+        ds.attrs.update(dims[name].attrs)
+    others.update({n: c for n, c in t.coords.items() if n not in dims})
     for name, var in {**others, **t.variables}.items():
         ds = _create(group, name, var.data)
         for i, d in enumerate(var.dims):
             ds.dims[i].attach_scale(group[d])
+        labels = [n for n, c in others.items() if n != name and set(c.dims) <= set(var.dims)]
         ds.attrs.update(var.attrs)
+        if labels and name in t.variables:
+            ds.attrs["coordinates"] = " ".join(labels)
     group.attrs.update(t.attrs)
-    if others:
-        # coordinates that are not a dimension's own: netCDF readers (xarray) take them from here
-        group.attrs["coordinates"] = " ".join(others)
 
 
 def write_summary(
@@ -129,14 +155,9 @@ def sweep_table(runs: list[tuple[str, object, dict]]) -> Table:
     them, the group of the sub-run at each point."""
     names = swept_names(runs[0][2]) if runs else []
     values, index = grid_points([a for _, _, a in runs], names)
-    coords = {
-        k: Var((k,), coordinate(v), {"long_name": f"swept scene key {swept_key(k)}", **_text_attrs(v)})
-        for k, v in values.items()
-    }
+    coords = {k: Var((k,), coordinate(v), _swept_attrs(k, v)) for k, v in values.items()}
     grid = group_grid([n for n, _, _ in runs], index, tuple(len(v) for v in values.values()))
-    coords["sweep_group"] = Var(
-        tuple(names), text_array(grid), {"long_name": "group of the sub-run", "_Encoding": "utf-8"}
-    )
+    coords["sweep_group"] = Var(tuple(names), text_array(grid), attributes("sweep_group"))
     attrs = {
         "granwarp_file": "sweep",
         "sweep_groups": ", ".join(name for name, _, _ in runs),
@@ -146,8 +167,12 @@ def sweep_table(runs: list[tuple[str, object, dict]]) -> Table:
     return Table(coords, {}, {"Conventions": "CF-1.8", "units_definitions": UNITS_DEFINITIONS, **attrs})
 
 
-def _text_attrs(values: list) -> dict:
-    return {"_Encoding": "utf-8"} if any(isinstance(v, (str, bytes)) for v in values) else {}
+def _swept_attrs(name: str, values: list) -> dict:
+    """A swept key's attributes from the table; text (a precision, an angle field) has no unit."""
+    attrs = attributes(name)
+    if any(isinstance(v, (str, bytes)) for v in values):
+        attrs = {k: v for k, v in attrs.items() if k not in ("units", "granwarp_units")}
+    return {**attrs, "description": f"the values of the swept scene key {swept_key(name)}"}
 
 
 def write_datasets(
@@ -268,6 +293,10 @@ def _variable(where: str, name: str, ds) -> np.ndarray:
     kind = ds.dtype.kind
     if kind in "fiub":
         return ds[()]
+    if ds.dtype == np.dtype("S1") and ds.ndim >= 1:  # netCDF characters: text along the last dimension
+        chars = ds[()]
+        values = chars.view(f"S{chars.shape[-1]}")[..., 0] if chars.shape[-1] else np.zeros(chars.shape[:-1], "S1")
+        return np.vectorize(lambda b: cut(b.decode("utf-8", "replace"), KEPT), otypes=[object])(values)
     if h5py.check_string_dtype(ds.dtype) is not None:
         values = np.asarray(ds[()], dtype=object)
         return np.vectorize(lambda x: cut(x, KEPT), otypes=[object])(values) if values.size else values
@@ -362,7 +391,8 @@ def legacy_pf(v: dict) -> bool:
 
 def open_result(path: str | os.PathLike):
     """Any file granwarp writes, read into memory (the file is closed again): a summary, response, study
-    or comparison as one xarray Dataset as it is; a sweep as one Dataset with a dimension per swept key
+    or comparison as one xarray Dataset as it is (a comparison's `model` indexed by its label
+    `model_name`); a sweep as one Dataset with a dimension per swept key
     (sweep_rows, sweep_angles_max_deg, ...) where its sub-runs share their coordinates, or as an
     xarray.DataTree of one node per sub-run where they do not (a swept `rows`), never padded with NaN
     (io/sweep_grid.py; a sweep file of granwarp's earlier flat layout is read the same way). A file that is
@@ -375,9 +405,11 @@ def open_result(path: str | os.PathLike):
     groups = _sweep_groups(path)
     try:
         with xr.open_dataset(path, engine="h5netcdf") as root:
-            root = root.load()
+            root = _labelled(root.load())
         if groups is None:
             return root
+        # the root's variables label the grid (a file-level `coordinates` attribute is not CF's)
+        root = root.set_coords(list(root.data_vars))
         parts = {}
         for group in groups:
             with xr.open_dataset(path, engine="h5netcdf", group=group) as ds:
@@ -385,6 +417,38 @@ def open_result(path: str | os.PathLike):
         return sweep_result(path, root, parts)
     except (OSError, ValueError, KeyError, TypeError, AttributeError, IndexError, RuntimeError) as e:
         raise GranwarpError(f"{path}: not a granwarp HDF5 file, or a damaged one ({_why(e)})") from None
+
+
+def quantify(ds, registry=None):
+    """`ds` (a Dataset of a granwarp file from open_result, or a sweep's DataTree) with every variable that has a unit as a
+    pint quantity in it (pint-xarray's `ds.pint.quantify`): a force in grain_weight, a stress in
+    grain_weight / grain_diameter, read from each variable's `granwarp_units` (the file's `units` is "1"
+    for these: UDUNITS does not know granwarp's units), in `registry` (cf_xarray's by default, with
+    granwarp's units defined). Needs pint-xarray (granwarp[xarray])."""
+    try:
+        import pint_xarray  # noqa: F401  (registers the .pint accessor)
+    except ImportError:
+        raise GranwarpError(
+            "quantities need pint-xarray: pip install 'granwarp[xarray]' (or pip install pint-xarray)"
+        ) from None
+    registry = define_units(registry)
+    if hasattr(ds, "map_over_datasets"):  # a sweep's DataTree: each node
+        return ds.map_over_datasets(lambda node: quantify(node, registry))
+    units = {n: pint_units(str(n), ds[n].attrs) for n in ds.variables}
+    return ds.pint.quantify({n: u for n, u in units.items() if u is not None}, unit_registry=registry)
+
+
+def _labelled(ds):
+    """A Dataset whose dimensions labelled by text (a comparison's `model` by `model_name`, a swept
+    text key D by `D_label`) are indexed by that text, as `ds.sel(model="q")` wants."""
+    for dim in list(ds.dims):
+        for label in (f"{dim}_name", f"{dim}_label"):
+            if label in ds.variables and ds[label].dims == (dim,) and ds[label].dtype.kind in "OUS":
+                attrs = dict(ds[label].attrs) if label.endswith("_label") else dict(ds[dim].attrs)
+                ds = ds.assign_coords({dim: (dim, ds[label].values.astype(str), attrs)})
+                if label.endswith("_label"):
+                    ds = ds.drop_vars(label)
+    return ds
 
 
 def _sweep_groups(path: Path) -> list[str] | None:
@@ -422,6 +486,7 @@ __all__ = [
     "load_summary",
     "network_variables",
     "open_result",
+    "quantify",
     "provenance",
     "result_coords",
     "sweep_table",

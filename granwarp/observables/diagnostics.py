@@ -16,7 +16,7 @@ import warp as wp
 
 from ..model import ComponentKind, parts_of
 from ..stats.moments import Moments, VectorMoments, delta_method
-from ..stats.variables import Var, cf_attrs
+from ..stats.variables import Var
 from .base import Observable
 
 
@@ -165,19 +165,13 @@ class DiagnosticStats:
             "reangled_fraction": Var(
                 ("row",),
                 self.reangled / np.maximum(self.sites, 1),
-                cf_attrs("1", "fraction of sites in row r whose unbroken bond was re-angled (rollover.reangle)"),
             ),
-            "reangled_fraction_se": Var(
-                ("row",), fraction_se(self.reangled_m), cf_attrs("1", "standard error of reangled_fraction")
-            ),
+            "reangled_fraction_se": Var(("row",), fraction_se(self.reangled_m)),
             "reangle_passes_mean": Var(
                 ("row",),
                 self.passes.mean(),
-                cf_attrs("1", "mean re-angling passes in row r that re-angled a site (rollover.reangle)"),
             ),
-            "reangle_passes_mean_se": Var(
-                ("row",), self.passes.stderr(), cf_attrs("1", "standard error of reangle_passes_mean")
-            ),
+            "reangle_passes_mean_se": Var(("row",), self.passes.stderr()),
         }
 
     def _variables(self) -> dict[str, Var]:
@@ -185,30 +179,17 @@ class DiagnosticStats:
             "rolling_fraction": Var(
                 ("row",),
                 self.rolled / np.maximum(self.sites, 1),
-                cf_attrs("1", "fraction of sites in row r that roll (R > 0 or L > 0)"),
             ),
-            "rolling_fraction_se": Var(
-                ("row",), fraction_se(self.rolled_m), cf_attrs("1", "standard error of rolling_fraction")
-            ),
-            "iterations_mean": Var(
-                ("row",), self.iters.mean(), cf_attrs("1", "mean rollover fixpoint sweep pairs in row r")
-            ),
-            "iterations_mean_se": Var(
-                ("row",), self.iters.stderr(), cf_attrs("1", "standard error of iterations_mean")
-            ),
-            "iterations_max": Var(("row",), self.iters_max, cf_attrs("1", "most fixpoint sweep pairs in row r")),
+            "rolling_fraction_se": Var(("row",), fraction_se(self.rolled_m)),
+            "iterations_mean": Var(("row",), self.iters.mean()),
+            "iterations_mean_se": Var(("row",), self.iters.stderr()),
+            "iterations_max": Var(("row",), self.iters_max),
             "residual_max": Var(
                 (),
                 np.float64(self.residual_max),
-                cf_attrs("1", "largest fixpoint residual relative to its row's largest V"),
             ),
             "site_balance_max": Var(
                 (),
                 np.float64(self.site_balance_max),
-                cf_attrs(
-                    "1",
-                    "largest force-balance error of a site (its bonds against its load), relative to its "
-                    "row's largest V, in the run's precision",
-                ),
             ),
         }

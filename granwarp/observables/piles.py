@@ -23,7 +23,7 @@ import numpy as np
 import warp as wp
 
 from ..core.errors import GranwarpError
-from ..stats.variables import Var, cf_attrs
+from ..stats.variables import Var
 from .base import Observable
 from .force_distribution import FORCE_SUMS, HIST_BINS, HIST_LOG2_MIN, HIST_PER_OCTAVE, hist_bin
 from .stress import layer_window_problem
@@ -280,47 +280,28 @@ class PileTable:
         out = {}
         if "widths" in self.state_fields:
             bottom = self.widths[:, -1]
-            out["pile_width"] = Var(("pile", "row"), self.widths, cf_attrs("sites", "sites in row r of the pile"))
-            out["pile_width_bottom"] = Var(P, bottom, cf_attrs("sites", "sites in the bottom row of the pile"))
+            out["pile_width"] = Var(("pile", "row"), self.widths)
+            out["pile_width_bottom"] = Var(P, bottom)
             with np.errstate(divide="ignore"):
                 lam = np.where(bottom > 0, self.rows / np.maximum(bottom, 1), np.nan)
-            out["pile_lambda"] = Var(P, lam, cf_attrs("1", "M / w(M - 1) of the pile (lambda is M / <w(M - 1)>)"))
+            out["pile_lambda"] = Var(P, lam)
         if "floor" in self.spans:
             PW = ("pile", "pile_window")
-            n = self.window
-            out["pile_floor_fx"] = Var(
-                PW, self.floor[..., 0], cf_attrs("W", f"the pile's f_x over windows of {n} sites")
-            )
-            out["pile_floor_fy"] = Var(
-                PW, self.floor[..., 1], cf_attrs("W", f"the pile's f_y over windows of {n} sites")
-            )
+            out["pile_floor_fx"] = Var(PW, self.floor[..., 0])
+            out["pile_floor_fy"] = Var(PW, self.floor[..., 1])
         if "stress" in self.spans:
             PDW = ("pile", "depth", "pile_window")
             for i, c in enumerate(("xx", "yy", "xy")):
-                out[f"pile_sigma_{c}"] = Var(
-                    PDW, self.stress[..., i], cf_attrs("W per grain", f"the pile's sigma_{c} over windows of sites")
-                )
+                out[f"pile_sigma_{c}"] = Var(PDW, self.stress[..., i])
         if "sums" in self.state_fields:
             for i, name in enumerate(SUM_NAMES):
-                unit = {"v_sum": "W", "v2_sum": "W", "vv_sum": "W"}.get(name, "1")
-                what = f"the pile's inner sites at the depth: {name.replace('_', ' ')}"
-                out[f"pile_{name}"] = Var(D, self.sums[..., i], cf_attrs(unit, what))
+                out[f"pile_{name}"] = Var(D, self.sums[..., i])
         if "rolled" in self.state_fields:
-            out["pile_rolled"] = Var(
-                ("pile", "row"), self.rolled, cf_attrs("sites", "sites of row r of the pile that roll")
-            )
+            out["pile_rolled"] = Var(("pile", "row"), self.rolled)
         if "chains" in self.state_fields:
-            out["pile_chain_bonds"] = Var(
-                ("pile", "row"), self.chains[..., 0], cf_attrs("bonds", "chain bonds of row r of the pile")
-            )
-            out["pile_chain_bonds_inner"] = Var(
-                ("pile", "row"), self.chains[..., 1], cf_attrs("bonds", "chain bonds of row r's inner sites")
-            )
-        out["pile_v_histogram"] = Var(
-            ("pile", "depth", "v_coarse"),
-            self.hist,
-            cf_attrs("1", "the pile's inner sites by V / v_scale in coarse log2 bins (V = W apart)"),
-        )
+            out["pile_chain_bonds"] = Var(("pile", "row"), self.chains[..., 0])
+            out["pile_chain_bonds_inner"] = Var(("pile", "row"), self.chains[..., 1])
+        out["pile_v_histogram"] = Var(("pile", "depth", "v_coarse"), self.hist)
         return out
 
 
