@@ -36,6 +36,18 @@ def test_reference_pile_lambda():
     assert 0 < se < 0.01
 
 
+@pytest.mark.parametrize("deg", [40.0, 52.0, 60.0])
+def test_perfect_lattice_rests_at_its_bond_angle(deg):
+    """On the perfect lattice no grain rolls and no buttress grows: w(r) = r + 1, so lambda = 1 and
+    tan(alpha) = lambda tan(theta) gives alpha = theta, the slope of the lattice's own bonds (rows
+    tan(theta)/2 apart, sites 1/2 apart: SPEC section 1)."""
+    res = gw.simulate(scene(f"rows = 70\nruns = 1\n[angles]\nmin_deg = {deg}\nmax_deg = {deg}\n"))
+    v = res.variables()
+    np.testing.assert_array_equal(v["width_mean"].data, np.arange(1, 71))
+    assert float(v["lambda"].data) == 1.0
+    assert res.alpha_deg == pytest.approx(deg, rel=1e-14)
+
+
 def test_ensemble_means_are_mirror_symmetric():
     """The field is not mirror symmetric pile by pile, but the ensemble is: f_x(-x) = -f_x(x) and
     f_y(-x) = f_y(x) within errors (z-scores of the pairs: mean square near 1, none beyond 5)."""

@@ -44,17 +44,22 @@ def test_fabric_row_sums_are_the_network_recomputed_site_by_site():
     p = s.params()
     count = np.zeros(len(rows))
     xx = np.zeros(len(rows))
+    xy = np.zeros(len(rows))
     for r, row in enumerate(rows):
         t1, t2 = angles_numpy(s.seed, 0, r, row.k, p.theta_min, p.theta_max)
         tolv = p.tolerance * row.V.max()
         on1, on2 = row.f1 > tolv, row.f2 > tolv
         count[r] = on1.sum() + on2.sum()
         xx[r] = (np.cos(t1[on1]) ** 2).sum() + (np.cos(t2[on2]) ** 2).sum()
+        # n1 = (-cos t1, -sin t1) and n2 = (cos t2, -sin t2): n_x n_y is +cos sin for the left bond, - for the right
+        xy[r] = (np.cos(t1[on1]) * np.sin(t1[on1])).sum() - (np.cos(t2[on2]) * np.sin(t2[on2])).sum()
     v = res.variables()
     np.testing.assert_allclose(
         v["carrying_fraction"].data, count / (2 * np.array([len(r.k) for r in rows])), rtol=1e-15
     )
     np.testing.assert_allclose(v["fabric_xx"].data, xx / count, rtol=1e-12)
+    np.testing.assert_allclose(v["fabric_xy"].data, xy / count, rtol=1e-12, atol=1e-15)
+    assert np.abs(xy / count).max() > 0.02  # rows where the two bonds' terms do not cancel
 
 
 def test_fabric_is_off_by_default_and_validated():

@@ -221,3 +221,34 @@ def test_tail_slope_estimator_on_known_densities(rng, name):
     want *= V.mean() / 10.0
     assert abs(slope[0] - want) < 4 * se[0]
     assert se[0] < 0.01 * want
+
+
+def test_fabric_xy_vanishes_on_the_perfect_lattice_and_by_mirror_symmetry():
+    """F_xy = <n_x n_y>: n1 = (-cos, -sin) adds +cos sin, n2 = (cos, -sin) adds -cos sin. On the perfect
+    lattice both bonds of every site carry at one angle, so each row's sum cancels exactly; on the random
+    field the ensemble is mirror symmetric (theta1, theta2 exchange under x -> -x), so F_xy is 0 within
+    its errors at every row while |F_xy| of one bond alone is ~ sin(2 theta)/2 ~ 0.5."""
+    perfect = gw.parse_scene(
+        'name = "fxy"\nrows = 40\nruns = 1\n[angles]\nmin_deg = 50.0\nmax_deg = 50.0\n[observables]\nfabric = true\n'
+    )
+    np.testing.assert_allclose(gw.simulate(perfect).variables()["fabric_xy"].data, 0.0, atol=1e-15)
+    v = gw.simulate(gw.parse_scene('name = "fxy"\nrows = 60\nruns = 24\nseed = 5\n[observables]\nfabric = true\n'))
+    xy, se = v.variables()["fabric_xy"].data[1:], v.variables()["fabric_xy_se"].data[1:]
+    assert np.all(se > 0) and se.max() < 0.05
+    z = xy / se
+    assert np.mean(z**2) < 2.0 and np.abs(z).max() < 5.0
+
+
+def test_angle_of_repose_is_the_specs_function_of_lambda():
+    """SPEC section 5: tan(alpha) = lambda(M-1) tan(theta_mean), checked on a field whose mean angle is not
+    pi/4 (where tan(theta_mean) = 1 would hide a missing factor), with lambda from the same file, and the
+    standard error by the delta method, d alpha = tan(theta_mean) d lambda / (1 + tan^2 alpha)."""
+    s = gw.parse_scene('name = "rep"\nrows = 80\nruns = 8\nseed = 3\n[angles]\nmin_deg = 20.0\nmax_deg = 50.0\n')
+    v = gw.simulate(s).variables()
+    lam, lam_se = float(v["lambda"].data), float(v["lambda_se"].data)
+    t = math.tan(math.radians(35.0))
+    assert 0.3 < lam < 0.95  # buttresses widened the pile: lambda = 1 would hide a wrong function too
+    alpha = math.atan(lam * t)
+    assert float(v["alpha_deg"].data) == pytest.approx(math.degrees(alpha), rel=1e-13)
+    se = math.degrees(t * lam_se / (1 + math.tan(alpha) ** 2))
+    assert float(v["alpha_deg_se"].data) == pytest.approx(se, rel=1e-12)

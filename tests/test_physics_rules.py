@@ -98,3 +98,57 @@ def test_each_push_is_limited_by_its_own_bonds_capacity(flip):
     # capacity decides the rolling of dozens of sites
     assert max(rolled_r, rolled_l) > 40 and min(rolled_r, rolled_l) >= 1, (rolled_r, rolled_l)
     assert (rolled_l > rolled_r) == flip
+
+
+def perfect_pile_stress(rows: int, depth: int, n: int, theta: float):
+    """Closed-form stress windows of the perfect pile (SPEC sections 5 and 6) at a 1-based depth: site j of
+    row r = depth - 1 sits at x = j - r/2 with f1 = (r-j+1) W/(2 sin), f2 = (j+1) W/(2 sin), so it adds
+    sigma_xx = (r+2) cos^2/(2 sin), sigma_yy = (r+2) sin/2, sigma_xy = -x cos (y up) to the window
+    of n sites that holds x in [(w - 1/2) n, (w + 1/2) n), each divided by n. Returns {x of window: sums}."""
+    r = depth - 1
+    c, s = math.cos(theta), math.sin(theta)
+    out = {}
+    for j in range(r + 1):
+        x = j - r / 2
+        w = math.floor(x / n + 0.5)
+        acc = out.setdefault(w * n, np.zeros(3))
+        acc += np.array([(r + 2) * c * c / (2 * s), (r + 2) * s / 2, -x * c]) / n
+    return out
+
+
+@pytest.mark.parametrize("n", [4, 5])
+def test_perfect_pile_stress_windows_follow_the_closed_form(n):
+    """Which sites a stress window holds (x in [(w - 1/2) n, (w + 1/2) n)) and what each site adds:
+    on the perfect lattice every bond force is known, so each window's sigma is a closed-form sum."""
+    rows, deg = 40, 50.0
+    s = gw.parse_scene(
+        f'name = "win"\nrows = {rows}\nruns = 1\n[angles]\nmin_deg = {deg}\nmax_deg = {deg}\n'
+        f"[observables]\nstress = true\nwindow = {n}\ndepths = [17, {rows}]\n"
+    )
+    res = gw.simulate(s)
+    v, x = res.variables(), res.stats("stress").x
+    for d, depth in enumerate((17, rows)):
+        want = perfect_pile_stress(rows, depth, n, math.radians(deg))
+        for i, name in enumerate(("sigma_xx", "sigma_yy", "sigma_xy")):
+            expect = np.array([want.get(xw, np.zeros(3))[i] for xw in x])
+            np.testing.assert_allclose(v[name].data[d], expect, rtol=1e-12, atol=1e-12, err_msg=f"{name} {depth}")
+        assert set(want) <= set(x)
+
+
+def test_perfect_layer_stress_is_the_weight_above_in_every_window():
+    """A perfect layer at theta carries V = d W at depth d (1-based) on every site, split evenly between its
+    two bonds (f = V / (2 sin)), so every window, the one at x = 0 that wraps around the period included,
+    holds sigma_yy = d sin(theta), sigma_xx = d cos^2(theta) / sin(theta) and sigma_xy = 0."""
+    deg, width, n = 55.0, 18, 6
+    s = gw.parse_scene(
+        f'name = "lay"\ngeometry = "layer"\nrows = 30\nruns = 1\n[angles]\nmin_deg = {deg}\nmax_deg = {deg}\n'
+        f"[layer]\nwidth = {width}\n[observables]\nstress = true\nwindow = {n}\ndepths = [7, 30]\n"
+    )
+    res = gw.simulate(s)
+    v = res.variables()
+    np.testing.assert_array_equal(res.stats("stress").x, np.arange(0, width, n))
+    c, sn = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+    for d, depth in enumerate((7, 30)):
+        np.testing.assert_allclose(v["sigma_yy"].data[d], depth * sn, rtol=1e-12)
+        np.testing.assert_allclose(v["sigma_xx"].data[d], depth * c * c / sn, rtol=1e-12)
+        np.testing.assert_allclose(v["sigma_xy"].data[d], 0.0, atol=1e-12 * depth)
