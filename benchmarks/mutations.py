@@ -260,12 +260,22 @@ def _imports_copy(copy: Path) -> bool:
     return p.stdout.strip().startswith(str(copy))
 
 
+def _commit() -> str:
+    """The commit the copy is taken from, with "+" when the working tree differs from it."""
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)
+    dirty = subprocess.run(
+        ["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True, text=True
+    )
+    return head.stdout.strip() + ("+" if dirty.stdout.strip() else "")
+
+
 def run(out: Path, names: list[str], files: list[str], timeout: float) -> None:
     out.mkdir(parents=True, exist_ok=True)
     problems = check()
     if problems:
         sys.exit("\n".join(problems))
     for name in names:
+        commit = _commit()
         m = BY_NAME[name] if name != "baseline" else None
         todo = [f for f in files if not (out / name / f"{f}.json").exists()]
         if not todo:
@@ -280,10 +290,13 @@ def run(out: Path, names: list[str], files: list[str], timeout: float) -> None:
                 sys.exit(f"{name}: the copy's granwarp is not the one imported; refusing to record")
             for f in todo:
                 res = _run_file(copy, f, timeout)
-                res.update(mutation=name, file=f)
+                res.update(mutation=name, file=f, commit=commit)
                 (out / name).mkdir(exist_ok=True)
                 (out / name / f"{f}.json").write_text(json.dumps(res) + "\n")
-                print(f"{time.strftime('%H:%M:%S')} {name:26s} {f:32s} {res['outcome']:8s} {res['seconds']:7.1f} s", flush=True)
+                print(
+                    f"{time.strftime('%H:%M:%S')} {name:26s} {f:32s} {res['outcome']:8s} {res['seconds']:7.1f} s",
+                    flush=True,
+                )
 
 
 def collect(out: Path) -> dict:
