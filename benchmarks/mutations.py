@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -60,6 +61,9 @@ class Mutation:
     path: str  # the source file, relative to the repository
     old: str | tuple[str, ...]  # one pattern or several, each found exactly once in the file
     new: str | tuple[str, ...]  # what each pattern becomes
+    # a test file is run against it only if its text matches this (the observable the mutation breaks
+    # must be turned on there); None: every physics file
+    needs: str | None = None
 
 
 MUTATIONS = (
@@ -103,6 +107,7 @@ MUTATIONS = (
         "granwarp/observables/chains.py",
         "threshold = out.chains.factor * c.row.total_f",
         "threshold = T(2.0) * out.chains.factor * c.row.total_f",
+        needs=r"chain",
     ),
     Mutation(
         "pf-bin-shifted",
@@ -110,6 +115,7 @@ MUTATIONS = (
         "granwarp/observables/force_distribution.py",
         "return P / norm, np.sqrt(np.maximum(P, 0)) / norm",
         "P = np.roll(P, 1, axis=1)\n        return P / norm, np.sqrt(np.maximum(P, 0)) / norm",
+        needs=r"force_distribution|pf_|pile-400",
     ),
     Mutation(
         "push-sign",
@@ -138,6 +144,7 @@ MUTATIONS = (
         "granwarp/observables/stress.py",
         "return (k + n + 2 * n * out.stress.w0) // (2 * n)",
         "return (k + 2 * n * out.stress.w0) // (2 * n)",
+        needs=r"stress|sigma",
     ),
     Mutation(
         "mc-without-4",
@@ -145,6 +152,7 @@ MUTATIONS = (
         "granwarp/observables/stress.py",
         "return ((a - b) ** 2 + 4 * c * c) / (a + b) ** 2",
         "return ((a - b) ** 2 + c * c) / (a + b) ** 2",
+        needs=r"stress|sigma|mc_ratio",
     ),
     Mutation(
         "layer-windows-unwrapped",
@@ -152,13 +160,15 @@ MUTATIONS = (
         "granwarp/observables/stress.py",
         'x[:, :, 0] += out.data["stress"]["sums"][:, :, nw]',
         'x[:, :, 0] += 0.0 * out.data["stress"]["sums"][:, :, nw]',
+        needs=r"stress|sigma",
     ),
     Mutation(
         "response-sign",
-        "the point force's horizontal component applied with the wrong sign",
+        "the point force applied upward instead of downward",
         "granwarp/observables/response.py",
-        "st.Ax[p, cur + s] = st.Ax[p, cur + s] + dF * out.response.ux",
-        "st.Ax[p, cur + s] = st.Ax[p, cur + s] - dF * out.response.ux",
+        "st.V[p, cur + s] = st.V[p, cur + s] + dF * out.response.uy",
+        "st.V[p, cur + s] = st.V[p, cur + s] - dF * out.response.uy",
+        needs=r"response",
     ),
     Mutation(
         "inner-strict",
@@ -166,6 +176,7 @@ MUTATIONS = (
         "granwarp/kernels/lattice.py",
         "if wp.abs(k) > r:",
         "if wp.abs(k) >= r:",
+        needs=r"inner|force_distribution|chain|pile-400",
     ),
     Mutation(
         "correlation-over-mean2",
@@ -173,6 +184,7 @@ MUTATIONS = (
         "granwarp/observables/force_distribution.py",
         "return (m[..., 3] / m[..., 4] - mean**2) / var",
         "return (m[..., 3] / m[..., 4] - mean**2) / mean**2",
+        needs=r"force_distribution|correlation|pile-400",
     ),
     Mutation(
         "angle-span-halved",
@@ -187,6 +199,7 @@ MUTATIONS = (
         "granwarp/observables/fabric.py",
         "a[wp.static(o + 3)] - wp.float64(c.c2 * c.s2)",
         "a[wp.static(o + 3)] + wp.float64(c.c2 * c.s2)",
+        needs=r"fabric",
     ),
     Mutation(
         "repose-from-lambda",
@@ -194,6 +207,7 @@ MUTATIONS = (
         "granwarp/observables/widths.py",
         "alpha = math.atan(lam * t)",
         "alpha = math.atan(lam)",
+        needs=r"alpha",
     ),
 )
 BY_NAME = {m.name: m for m in MUTATIONS}
@@ -289,7 +303,10 @@ def run(out: Path, names: list[str], files: list[str], timeout: float) -> None:
             if not _imports_copy(copy):
                 sys.exit(f"{name}: the copy's granwarp is not the one imported; refusing to record")
             for f in todo:
-                res = _run_file(copy, f, timeout)
+                if m is not None and m.needs and not re.search(m.needs, (copy / "tests" / f).read_text()):
+                    res = {"outcome": "not run", "seconds": 0.0, "detail": f"the file never matches {m.needs!r}"}
+                else:
+                    res = _run_file(copy, f, timeout)
                 res.update(mutation=name, file=f, commit=commit)
                 (out / name).mkdir(exist_ok=True)
                 (out / name / f"{f}.json").write_text(json.dumps(res) + "\n")
@@ -324,7 +341,10 @@ def catching(rec: dict, name: str) -> list[str]:
 
 def table(rec: dict) -> str:
     """The markdown table of docs/testing.md: each mutation, the rule it breaks, the files that catch it."""
-    rows = ["| mutation | the rule broken | caught by (each file run alone) | files |", "| --- | --- | --- | --- |"]
+    rows = [
+        "| mutation | the rule broken | caught by (each file run alone) | of the files run |",
+        "| --- | --- | --- | --- |",
+    ]
     for m in MUTATIONS:
         got = rec["mutations"].get(m.name)
         if got is None:
@@ -332,7 +352,8 @@ def table(rec: dict) -> str:
             continue
         by = catching(rec, m.name)
         names = ", ".join(f"`{f.removesuffix('.py')}`" for f in by) or "**none**"
-        rows.append(f"| `{m.name}` | {m.rule} | {names} | {len(by)} of {len(got)} |")
+        ran = sum(1 for o in got.values() if o != "not run")
+        rows.append(f"| `{m.name}` | {m.rule} | {names} | {len(by)} of {ran} |")
     return "\n".join(rows)
 
 
