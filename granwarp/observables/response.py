@@ -29,10 +29,12 @@ import warp as wp
 
 from ..core.plan import ERR_FORCE_SITE, slots_per_row
 from ..model import ComponentKind
-from ..stats.exact import row_sums
+from ..stats.exact import ExactSum, row_sums
 from ..stats.moments import Moments, VectorMoments, delta_method
 from ..stats.variables import Var, cf_attrs
+from . import response_derived as rd
 from .base import Observable
+from .response_derived import _centre, _half_distance, _width
 
 EDGE_BAND = 0.4  # the outer band of the light cone |x - x0| <= t / 2 where the propagating peaks run
 
@@ -206,21 +208,6 @@ def _data_type(T):
     return ResponseData
 
 
-def _centre(m):
-    return m[..., 1] / m[..., 0]
-
-
-def _width(m):
-    c = m[..., 1] / m[..., 0]
-    return np.sqrt(np.maximum(m[..., 2] / m[..., 0] - c * c, 0.0))
-
-
-def _half_distance(m):
-    # m: (L0, L1, L2, R0, R1, R2), moments of dV about x0 over x < x0 and x > x0: how far each half's
-    # centroid lies from x0, averaged over the two halves
-    return 0.5 * (m[..., 4] / m[..., 3] - m[..., 1] / m[..., 0])
-
-
 class ResponseStats:
     """Mergeable statistics of the response (exact sums: the same for any split of the piles)."""
 
@@ -237,8 +224,12 @@ class ResponseStats:
         "changed",
         "balance_max",
         "n_piles",
+        "group_n",
+        "group_fy",
+        "group_shape",
+        "group_half",
     )
-    spans = {"fy": 2, "fx": 2}  # axes that grow as piles come (a pile's span of x)
+    spans = {"fy": 2, "fx": 2, "group_fy": 3}  # axes that grow as piles come (a pile's span of x)
 
     def __init__(self, forces, depths, force_depth: int, x0: float, angle_deg: float, k_lo: int, nk: int):
         self.forces = np.asarray(forces, dtype=np.float64)
@@ -257,6 +248,13 @@ class ResponseStats:
         self.changed = np.zeros((J, D), dtype=np.int64)
         self.balance_max = 0.0
         self.n_piles = 0
+        # the jackknife's groups (response_derived.GROUPS, pile p in group p mod GROUPS): each group's
+        # pile count and exact sums of dV and of the profile's moments
+        G = rd.GROUPS
+        self.group_n = np.zeros(G, dtype=np.int64)
+        self.group_fy = ExactSum((G, J, D, nk))
+        self.group_shape = ExactSum((G, J, D, 3))
+        self.group_half = ExactSum((G, J, D, 6))
 
     @property
     def x(self) -> np.ndarray:
@@ -269,6 +267,7 @@ class ResponseStats:
         if before or after:
             for m in (self.fy, self.fx):
                 m.pad(2, before, after)
+            self.group_fy.pad(3, before, after)
             self.k_lo -= before
 
     def add(self, out) -> None:
@@ -314,6 +313,9 @@ class ResponseStats:
             part = np.where(side, dV, 0.0)
             halves += [row_sums(flat(part * xr**i)).reshape(J, P, D) for i in range(3)]
         self.half_m.add(np.moveaxis(np.stack(halves, -1), 1, 0))
+        self._add_groups(
+            np.asarray(out.pile_ids[:P]), grid_v, sl, np.stack([tv, m1, m2], -1), np.stack(halves, -1)
+        )
         # the share of the vertical force in the outer band of the light cone, |x - x0| >= 0.4 t
         t = (np.asarray(self.depths) - self.force_depth).astype(np.float64)[None, None, :, None]
         edge = np.where(np.abs(xr) >= EDGE_BAND * t, dV, 0.0)
@@ -330,6 +332,21 @@ class ResponseStats:
         for d, depth in enumerate(self.depths):
             self.changed[:, d] += diff[:, :, :depth].any(axis=2).sum(axis=1)
         self.n_piles += P
+
+    def _add_groups(self, pids, grid_v, sl, shape, half) -> None:
+        """Each group's sums (grid_v: (P, J, D, nk) at the grid's slice sl; shape, half: (J, P, D, k))."""
+        groups = pids % rd.GROUPS
+        for g in np.unique(groups):
+            sel = groups == g
+            self.group_n[g] += int(sel.sum())
+            for acc, part, index in (
+                (self.group_fy, grid_v[sel], (int(g), *sl)),
+                (self.group_shape, np.moveaxis(shape[:, sel], 1, 0), (int(g),)),
+                (self.group_half, np.moveaxis(half[:, sel], 1, 0), (int(g),)),
+            ):
+                e = ExactSum(part.shape[1:])
+                e.add(part)
+                acc.iadd(e, index)
 
     def merge(self, other: "ResponseStats") -> "ResponseStats":
         m = ResponseStats(
@@ -349,6 +366,12 @@ class ResponseStats:
         m.half_m = self.half_m.merged(other.half_m)
         m.edge = self.edge.merged(other.edge)
         m.changed = self.changed + other.changed
+        for src in (self, other):
+            i0 = src.k_lo - m.k_lo
+            m.group_fy.iadd(src.group_fy, (slice(None), slice(None), slice(None), slice(i0, i0 + src.fy.shape[2])))
+            m.group_shape.iadd(src.group_shape)
+            m.group_half.iadd(src.group_half)
+        m.group_n = self.group_n + other.group_n
         m.balance_max = max(self.balance_max, other.balance_max)
         m.n_piles = self.n_piles + other.n_piles
         return m
@@ -366,71 +389,51 @@ class ResponseStats:
         with np.errstate(divide="ignore", invalid="ignore"):
             return delta_method(_half_distance, self.half_m.mean(), self.half_m.cov_of_mean())
 
+    def context(self) -> rd.Context:
+        t = np.asarray(self.depths, dtype=np.float64) - self.force_depth
+        return rd.Context(self.x, self.x0, self.forces, t)
+
     def peak_height(self) -> tuple[np.ndarray, np.ndarray]:
         """(height, se) per (force, depth): the two peaks' mean dV / dF, averaged (a peak that keeps its
-        weight and broadens as t^b falls as t^-b)."""
-        pk = self.peaks()
-        prof, se = self.fy.mean(), self.fy.stderr()
-        x = self.x
-        h = np.full(pk.shape[:2], np.nan)
-        h_se = np.full(pk.shape[:2], np.nan)
-        for j in range(pk.shape[0]):
-            for d in range(pk.shape[1]):
-                if np.all(np.isfinite(pk[j, d])):
-                    i = [int(np.flatnonzero(x == p)[0]) for p in pk[j, d]]
-                    h[j, d] = 0.5 * (prof[j, d, i[0]] + prof[j, d, i[1]]) / self.forces[j]
-                    h_se[j, d] = 0.5 * math.hypot(se[j, d, i[0]], se[j, d, i[1]]) / self.forces[j]
-        return h, h_se
+        weight and broadens as t^b falls as t^-b); se from the two sites' errors."""
+        return rd.peak_height(self.fy.mean(), self.peaks(), self.context(), self.fy.stderr())
 
     def peaks(self) -> np.ndarray:
         """(force, depth, 2): x of the largest mean dV left and right of the profile's centre."""
         (c, _), _ = self.centre_width()
-        prof = self.fy.mean()
-        x = self.x
-        out = np.full((*prof.shape[:2], 2), np.nan)
-        for j in range(prof.shape[0]):
-            for d in range(prof.shape[1]):
-                xc = self.x0 + c[j, d]
-                for side, sel in enumerate((x < xc, x > xc)):
-                    if sel.any() and np.nanmax(prof[j, d, sel]) > 0:
-                        out[j, d, side] = x[sel][np.nanargmax(prof[j, d, sel])]
-        return out
+        return rd.peaks(self.fy.mean(), c, self.context())
 
     def nonlinearity(self) -> np.ndarray:
         """(force, depth): sum |<dV>_j / dF_j - <dV>_0 / dF_0| / sum |<dV>_0 / dF_0| (0 for the smallest force)."""
-        g = self.fy.mean() / self.forces[:, None, None]
-        i0 = int(np.argmin(self.forces))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.abs(g - g[i0]).sum(axis=2) / np.abs(g[i0]).sum(axis=1)
+        return rd.nonlinearity(self.fy.mean(), self.forces)
 
     def exponent(self, y: np.ndarray, se: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per force: the slope a of log y = a log(depth - force depth) + b, weighted by y's errors,
         and its standard error (NaN with fewer than two usable depths)."""
-        t = np.log(np.asarray(self.depths, dtype=np.float64) - self.force_depth)
-        a = np.full(len(self.forces), np.nan)
-        a_se = np.full(len(self.forces), np.nan)
-        for j in range(len(self.forces)):
-            ok = np.isfinite(y[j]) & (y[j] > 0)
-            if ok.sum() < 2:
-                continue
-            ly, tt = np.log(y[j][ok]), t[ok]
-            e = se[j][ok]
-            if np.all(np.isfinite(e) & (e > 0)):
-                w = (y[j][ok] / e) ** 2  # var(log y) = (se / y)^2
-            else:  # no spread (a perfect lattice): unweighted
-                w = np.ones_like(ly)
-            W, Wt, Wtt = w.sum(), (w * tt).sum(), (w * tt * tt).sum()
-            det = W * Wtt - Wt * Wt
-            if det <= 0:
-                continue
-            a[j] = (W * (w * tt * ly).sum() - Wt * (w * ly).sum()) / det
-            if np.all(np.isfinite(e) & (e > 0)):
-                a_se[j] = math.sqrt(W / det)
-            elif len(ly) > 2:  # from the scatter about the line
-                b = ((w * ly).sum() - a[j] * Wt) / W
-                s2 = ((ly - a[j] * tt - b) ** 2).sum() / (len(ly) - 2)
-                a_se[j] = math.sqrt(s2 * W / det)
+        a, a_se, _ = rd.power_law(self.context().t, y, se)
         return a, a_se
+
+    def derived_errors(self) -> tuple[dict, dict, dict]:
+        """(values, jackknife se, jackknife bias) of the derived numbers (response_derived.derived), the
+        jackknife over the groups of piles that hold any (fewer than two: NaN errors)."""
+        ctx = self.context()
+        (_, _), (_, w_se) = self.centre_width()
+        _, hd_se = self.half_distance()
+        _, ph_se = self.peak_height()
+        weights = {"width": w_se, "half_distance": hd_se, "peak_height": ph_se}
+        full = rd.derived(self.fy.mean(), self.shape_m.mean(), self.half_m.mean(), ctx, weights)
+        n = self.n_piles
+        sums = (self.fy.s1, self.shape_m.S1.value(), self.half_m.S1.value())
+        parts = (self.group_fy.value(), self.group_shape.value(), self.group_half.value())
+        reps = []
+        for g in np.flatnonzero(self.group_n):
+            left = n - int(self.group_n[g])
+            if left < 1:
+                continue
+            means = [(s - p[g]) / left for s, p in zip(sums, parts)]
+            reps.append(rd.derived(*means, ctx, weights))
+        se, bias = rd.jackknife(full, reps)
+        return full, se, bias
 
     def variables(self) -> dict[str, Var]:
         fy, fy_se = self.fy.mean(), self.fy.stderr()
@@ -545,4 +548,39 @@ class ResponseStats:
             ),
             "response_peak_height_exponent_se": Var(("force",), ph_a_se, cf_attrs("1", "standard error")),
         }
+        out.update(self._jackknife_variables())
+        return out
+
+    def _jackknife_variables(self) -> dict[str, Var]:
+        """The derived numbers' errors over runs (delete-a-group jackknife, response_derived), and the
+        biases of the nonlinearity and of R^2, which noise pushes upward."""
+        full, se, bias = self.derived_errors()
+        FD = ("force", "depth")
+        jk = "jackknife over groups of piles"
+        units = {"peak_left": "grain diameter", "peak_right": "grain diameter", "peak_separation": "grain diameter"}
+        out = {
+            "response_jackknife_groups": Var(
+                (), np.int64(np.count_nonzero(self.group_n)), cf_attrs("1", "groups of piles of the jackknife")
+            )
+        }
+        for name in ("peak_left", "peak_right", "peak_separation", "peak_height", "nonlinearity"):
+            out[f"response_{name}_jk_se"] = Var(
+                FD, se[name], cf_attrs(units.get(name, "1"), f"standard error of response_{name}, {jk}")
+            )
+        for name in ("width_exponent", "half_distance_exponent", "peak_height_exponent"):
+            out[f"response_{name}_jk_se"] = Var(
+                ("force",), se[name], cf_attrs("1", f"standard error of response_{name}, {jk}")
+            )
+        out["response_nonlinearity_bias"] = Var(
+            FD, bias["nonlinearity"], cf_attrs("1", f"bias of response_nonlinearity from noise, {jk}")
+        )
+        out["response_peak_height_r2"] = Var(
+            ("force",), full["peak_height_r2"], cf_attrs("1", "weighted R^2 of the peak height's power-law fit")
+        )
+        out["response_peak_height_r2_jk_se"] = Var(
+            ("force",), se["peak_height_r2"], cf_attrs("1", f"standard error of response_peak_height_r2, {jk}")
+        )
+        out["response_peak_height_r2_bias"] = Var(
+            ("force",), bias["peak_height_r2"], cf_attrs("1", f"bias of response_peak_height_r2, {jk}")
+        )
         return out
