@@ -259,7 +259,7 @@ def response(
 
 def _response_summary(s, res, target: Path, fmt: str) -> None:
     """Per force: the response's power laws and its profile at the deepest depth; then the figure."""
-    from granwarp.workflows.response import response_figure
+    from granwarp.workflows.response import resolution_lines, response_figure
 
     v = res.variables()
     typer.echo(
@@ -281,6 +281,10 @@ def _response_summary(s, res, target: Path, fmt: str) -> None:
             f"{100 * float(v['response_changed_fraction'].data[j, -1]):.0f}% of piles changed rolling, "
             f"nonlinearity {float(v['response_nonlinearity'].data[j, -1]):.2g}"
         )
+        x0, d0 = s.option("response.x"), s.option("response.depth")
+        forces = s.option("response.forces")
+        for line in resolution_lines(v, s.measured_depths, forces, j, res.n_piles, x0, d0):
+            typer.echo(line)
     typer.echo(f"  row totals = applied force to {float(v['response_balance_max'].data):.1e} of dF")
     from granwarp.core.plotting import figure_folder
 

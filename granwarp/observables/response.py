@@ -313,9 +313,7 @@ class ResponseStats:
             part = np.where(side, dV, 0.0)
             halves += [row_sums(flat(part * xr**i)).reshape(J, P, D) for i in range(3)]
         self.half_m.add(np.moveaxis(np.stack(halves, -1), 1, 0))
-        self._add_groups(
-            np.asarray(out.pile_ids[:P]), grid_v, sl, np.stack([tv, m1, m2], -1), np.stack(halves, -1)
-        )
+        self._add_groups(np.asarray(out.pile_ids[:P]), grid_v, sl, np.stack([tv, m1, m2], -1), np.stack(halves, -1))
         # the share of the vertical force in the outer band of the light cone, |x - x0| >= 0.4 t
         t = (np.asarray(self.depths) - self.force_depth).astype(np.float64)[None, None, :, None]
         edge = np.where(np.abs(xr) >= EDGE_BAND * t, dV, 0.0)

@@ -19,6 +19,7 @@ from ..engine.batch import run_batch
 from ..engine.ensemble import Hook, device_for, run_ensemble
 from ..engine.networks import network_rows
 from ..io.summary import datasets_table, load_summary, provenance, write_datasets
+from ..observables import response_derived as rd
 from ..observables.response import ResponseObservable, ResponseStats
 from ..scene import Scene, load_scene
 from ..stats.variables import Var, cf_attrs
@@ -165,6 +166,66 @@ def _response_parts(result: ResponseResult, command_line: str | None) -> tuple[d
     return coords, result.variables(), attrs
 
 
+def _judged(
+    what: str, value: float, se: float, n: int, signal: float | None = None, unit: str = ""
+) -> tuple[bool, str]:
+    """(resolved, text) of one number: resolved when |signal| (the value itself unless given) stands
+    MARGIN of its errors over runs above zero; otherwise the text says so, and about how many runs would
+    resolve it (the error falls as 1/sqrt(N))."""
+    signal = value if signal is None else signal
+    if not (np.isfinite(value) and np.isfinite(se)):
+        return False, f"{what}: not found at {n} runs"
+    text = f"{what} {value:.4g}{unit} +- {se:.2g}"
+    if rd.resolved(np.float64(signal), np.float64(se)):
+        return True, text
+    m = rd.runs_to_resolve(np.float64(signal), np.float64(se), n)
+    more = f"; about {int(m)} runs would resolve it" if np.isfinite(m) else ""
+    return False, f"{text} (not resolved at {n} runs{more})"
+
+
+def resolution_lines(v: dict, depths, forces, j: int, n: int, x0: float, d0: int) -> list[str]:
+    """What a response's printout says of force j at the deepest depth: the peaks, their separation and
+    height, the peak height's fit and the nonlinearity, each with its error over runs (jackknife over
+    groups of piles) and whether it is resolved (response_derived.MARGIN errors from zero)."""
+    g = lambda name: np.asarray(v[name].data if hasattr(v[name], "data") else v[name])  # noqa: E731
+    d = -1
+    depths, forces = np.asarray(depths), np.asarray(forces)
+    t = int(depths[d]) - d0
+    left, right = float(g("response_peak_left")[j, d]), float(g("response_peak_right")[j, d])
+    items = [
+        _judged("left peak, x - x0 =", left - x0, float(g("response_peak_left_jk_se")[j, d]), n),
+        _judged("right peak, x - x0 =", right - x0, float(g("response_peak_right_jk_se")[j, d]), n),
+        _judged("separation", right - left, float(g("response_peak_separation_jk_se")[j, d]), n),
+        _judged(
+            "peak height",
+            float(g("response_peak_height")[j, d]),
+            float(g("response_peak_height_jk_se")[j, d]),
+            n,
+            unit=" dF",
+        ),
+    ]
+    heights_ok = rd.resolved(g("response_peak_height")[j], g("response_peak_height_jk_se")[j])
+    b, b_se = float(g("response_peak_height_exponent")[j]), float(g("response_peak_height_exponent_jk_se")[j])
+    ok_b, text_b = _judged("peak height ~ t^b: b =", b, b_se, n)
+    if not heights_ok.all():
+        ok_b = False
+        bad = ", ".join(str(int(x)) for x in depths[~heights_ok])
+        text_b += f" (through unresolved peak heights at depths {bad}: not resolved)"
+    r2, r2_se, r2_bias = (float(g(f"response_peak_height_r2{q}")[j]) for q in ("", "_jk_se", "_bias"))
+    text_b += f"; R^2 {r2:.3f} +- {r2_se:.2g} (bias from noise at {n} runs {r2_bias:+.2g})"
+    items.append((ok_b, text_b))
+    nl, nl_se, nl_bias = (float(g(f"response_nonlinearity{q}")[j, d]) for q in ("", "_jk_se", "_bias"))
+    if j != int(np.argmin(forces)):
+        ok, text = _judged("nonlinearity less its bias", nl - nl_bias, nl_se, n)
+        items.append((ok, f"{text} (as measured {nl:.3g}, bias from noise {nl_bias:+.2g})"))
+    lines = [
+        f"    at t = {t} (errors over runs, jackknife over {int(g('response_jackknife_groups'))} groups of piles):"
+    ]
+    for ok, text in items:
+        lines.append(f"      {'resolved' if ok else 'NOT RESOLVED'}: {text}")
+    return lines
+
+
 def response_figure(path, out_path, fmt: str = "png"):
     """response.<fmt> from a response file: (a) the mean response dV / dF against x - x0 at each depth
     (smallest force), (b) its width and its halves' distance from x0 against depth below the force,
@@ -248,7 +309,8 @@ def _lengths(ax, v, d0: int, j0: int) -> None:
 def _heights(ax, v, d0: int) -> None:
     t = v["depth"] - d0
     for j, F in enumerate(v["force"]):
-        y, se = v["response_peak_height"][j], v["response_peak_height_se"][j]
+        # the error over runs (jackknife: the peak's position moves too) where the file has it
+        y, se = v["response_peak_height"][j], v.get("response_peak_height_jk_se", v["response_peak_height_se"])[j]
         lab = _fit_label(
             f"$dF$ = {F:g}", v["response_peak_height_exponent"][j], v["response_peak_height_exponent_se"][j]
         )
@@ -266,37 +328,61 @@ def _peaks(ax, v, x0: float, d0: int, j0: int) -> None:
     # each other, stay apart; each force has its own line style and the larger open markers
     forces = v["force"]
     t = v["depth"] - d0
+    # error bars: the jackknife over runs; a peak not resolved (closer to x0 than MARGIN errors) is grey
     for j, style in ((j0, {"ls": "-", "ms": 5}), (int(np.argmax(forces)), {"ls": "--", "ms": 9, "mfc": "none"})):
         for side, mk, col in (("left", "<", "C0"), ("right", ">", "C3")):
-            ax.plot(
+            y = np.abs(v[f"response_peak_{side}"][j] - x0) / t
+            se = v.get(f"response_peak_{side}_jk_se", np.full((len(forces), len(t)), np.nan))[j] / t
+            ax.errorbar(
                 t,
-                np.abs(v[f"response_peak_{side}"][j] - x0) / t,
+                y,
+                yerr=np.where(np.isfinite(se), se, 0.0),
                 marker=mk,
                 lw=0.9,
+                capsize=2,
                 color=col,
                 label=f"$dF$ = {forces[j]:g}, {side} peak",
                 **style,
             )
+            bad = ~rd.resolved(y, se)
+            if bad.any():
+                ax.plot(t[bad], y[bad], marker=mk, ls="none", ms=style["ms"] + 3, color="0.6", mfc="none")
+    ax.plot([], [], "o", color="0.6", mfc="none", label=f"not resolved (within {rd.MARGIN:g} errors of $x_0$)")
     ax.axhline(0.5, color="0.5", ls=":", lw=0.9, label=r"$|x - x_0| = t/2$ (the lattice's diagonals)")
     ax.set_xlabel("$t$ = depth below the force (rows)")
     ax.set_ylabel(r"peak distance $|x - x_0|\,/\,t$")
-    ax.set_title("(d) peaks of the mean response")
+    ax.set_title("(d) peaks of the mean response, errors over runs")
     _below(ax)
 
 
 def _linearity(ax, ax_n, v, x0: float, d0: int) -> None:
     forces, depths, x = v["force"], v["depth"], v["x"]
+    none = np.full(v["response_nonlinearity"].shape, np.nan)
     for j, F in enumerate(forces):
         y = v["response_fy"][j, -1] / F
+        se = v["response_fy_se"][j, -1] / F
         ok = np.abs(y) > 0
-        ax.plot(x[ok] - x0, y[ok], lw=1.0, label=f"$dF$ = {F:g} (nonlinearity {v['response_nonlinearity'][j, -1]:.2g})")
-        ax_n.plot(depths - d0, v["response_nonlinearity"][j], "o-", ms=4, lw=1.0, label=f"$dF$ = {F:g}")
+        lab = f"$dF$ = {F:g} (nonlinearity {v['response_nonlinearity'][j, -1]:.2g})"
+        plotting.band(ax, x[ok] - x0, y[ok], se[ok], lab, lw=1.0)
+        # the nonlinearity less its bias from noise, with its error over runs (jackknife)
+        nl = v["response_nonlinearity"][j] - v.get("response_nonlinearity_bias", np.zeros_like(none))[j]
+        nl_se = v.get("response_nonlinearity_jk_se", none)[j]
+        ax_n.errorbar(
+            depths - d0,
+            nl,
+            yerr=np.where(np.isfinite(nl_se), nl_se, 0.0),
+            fmt="o-",
+            ms=4,
+            lw=1.0,
+            capsize=2,
+            label=f"$dF$ = {F:g}",
+        )
     ax.axhline(0, color="0.6", lw=0.6)
     ax.set_xlabel("$x - x_0$ (grain diameters)")
     ax.set_ylabel("$dV/dF$")
     ax.set_title(f"(e) linearity at depth {depths[-1]}")
     _below(ax)
     ax_n.set_xlabel("$t$ = depth below the force (rows)")
-    ax_n.set_ylabel("nonlinearity (0: linear)")
+    ax_n.set_ylabel("nonlinearity less its bias (0: linear)")
     ax_n.set_title("(f) departure from the smallest force's $dV/dF$")
     _below(ax_n)
