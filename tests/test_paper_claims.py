@@ -62,7 +62,8 @@ def test_arching_a_finite_weight_of_grains_carry_only_themselves(pile400):
     _, v = pile400
     arch, se = float(v["arching_weight"].data[-1]), float(v["arching_weight_se"].data[-1])
     assert arch > 5 * se > 0
-    # P(f < 0.1) agrees with the reference: the arching plateau is a number, not a shape
+    # the density P(f) on the first linear bin, 0 <= f < 0.1 (the fraction of sites there over the bin's
+    # width 0.1), agrees with the reference: the arching plateau is a number, not a shape
     p0, p0_se = float(v["pf_linear"].data[-1][0]), float(v["pf_linear_se"].data[-1][0])
     assert abs(z(p0, p0_se, REF["pf_linear_0"], REF["pf_linear_0_se"])) < 3
 

@@ -248,7 +248,7 @@ class ResponseStats:
         self.changed = np.zeros((J, D), dtype=np.int64)
         self.balance_max = 0.0
         self.n_piles = 0
-        # the jackknife's groups (response_derived.GROUPS, pile p in group p mod GROUPS): each group's
+        # the bootstrap's groups (response_derived.GROUPS, pile p in group p mod GROUPS): each group's
         # pile count and exact sums of dV and of the profile's moments
         G = rd.GROUPS
         self.group_n = np.zeros(G, dtype=np.int64)
@@ -412,25 +412,23 @@ class ResponseStats:
         return a, a_se
 
     def derived_errors(self) -> tuple[dict, dict, dict]:
-        """(values, jackknife se, jackknife bias) of the derived numbers (response_derived.derived), the
-        jackknife over the groups of piles that hold any (fewer than two: NaN errors)."""
+        """(values, se, bias) of the derived numbers (response_derived.derived): the bootstrap over the
+        groups of piles that hold any (fewer than two groups: NaN errors)."""
         ctx = self.context()
         (_, _), (_, w_se) = self.centre_width()
         _, hd_se = self.half_distance()
         _, ph_se = self.peak_height()
         weights = {"width": w_se, "half_distance": hd_se, "peak_height": ph_se}
         full = rd.derived(self.fy.mean(), self.shape_m.mean(), self.half_m.mean(), ctx, weights)
-        n = self.n_piles
-        sums = (self.fy.s1, self.shape_m.S1.value(), self.half_m.S1.value())
-        parts = (self.group_fy.value(), self.group_shape.value(), self.group_half.value())
+        held = np.flatnonzero(self.group_n)
         reps = []
-        for g in np.flatnonzero(self.group_n):
-            left = n - int(self.group_n[g])
-            if left < 1:
-                continue
-            means = [(s - p[g]) / left for s, p in zip(sums, parts)]
-            reps.append(rd.derived(*means, ctx, weights))
-        se, bias = rd.jackknife(full, reps)
+        if len(held) >= 2:
+            n = self.group_n[held].astype(np.float64)
+            parts = [a.value()[held] for a in (self.group_fy, self.group_shape, self.group_half)]
+            for c in rd.resamples(len(held)).astype(np.float64):
+                means = [np.tensordot(c, p, axes=1) / (c @ n) for p in parts]
+                reps.append(rd.derived(*means, ctx, weights))
+        se, bias = rd.bootstrap(full, reps)
         return full, se, bias
 
     def variables(self) -> dict[str, Var]:
@@ -546,27 +544,34 @@ class ResponseStats:
             ),
             "response_peak_height_exponent_se": Var(("force",), ph_a_se, cf_attrs("1", "standard error")),
         }
-        out.update(self._jackknife_variables())
+        out.update(self._run_error_variables())
         return out
 
-    def _jackknife_variables(self) -> dict[str, Var]:
-        """The derived numbers' errors over runs (delete-a-group jackknife, response_derived), and the
-        biases of the nonlinearity and of R^2, which noise pushes upward."""
+    def _run_error_variables(self) -> dict[str, Var]:
+        """The derived numbers' errors over runs (a bootstrap over groups of piles, response_derived),
+        and the biases of the nonlinearity and of R^2, which noise pushes."""
         full, se, bias = self.derived_errors()
         FD = ("force", "depth")
-        jk = "jackknife over groups of piles"
+        jk = "bootstrap over groups of piles"
         units = {"peak_left": "grain diameter", "peak_right": "grain diameter", "peak_separation": "grain diameter"}
         out = {
-            "response_jackknife_groups": Var(
-                (), np.int64(np.count_nonzero(self.group_n)), cf_attrs("1", "groups of piles of the jackknife")
+            "response_bootstrap_groups": Var(
+                (), np.int64(np.count_nonzero(self.group_n)), cf_attrs("1", "groups of piles of the bootstrap")
             )
         }
-        for name in ("peak_left", "peak_right", "peak_separation", "peak_height", "nonlinearity"):
-            out[f"response_{name}_jk_se"] = Var(
+        # _se where the number had no error; _runs_se beside the delta method's _se where it had one
+        for name, suffix in (
+            ("peak_left", "_se"),
+            ("peak_right", "_se"),
+            ("peak_separation", "_se"),
+            ("nonlinearity", "_se"),
+            ("peak_height", "_runs_se"),
+        ):
+            out[f"response_{name}{suffix}"] = Var(
                 FD, se[name], cf_attrs(units.get(name, "1"), f"standard error of response_{name}, {jk}")
             )
         for name in ("width_exponent", "half_distance_exponent", "peak_height_exponent"):
-            out[f"response_{name}_jk_se"] = Var(
+            out[f"response_{name}_runs_se"] = Var(
                 ("force",), se[name], cf_attrs("1", f"standard error of response_{name}, {jk}")
             )
         out["response_nonlinearity_bias"] = Var(
@@ -575,7 +580,7 @@ class ResponseStats:
         out["response_peak_height_r2"] = Var(
             ("force",), full["peak_height_r2"], cf_attrs("1", "weighted R^2 of the peak height's power-law fit")
         )
-        out["response_peak_height_r2_jk_se"] = Var(
+        out["response_peak_height_r2_se"] = Var(
             ("force",), se["peak_height_r2"], cf_attrs("1", f"standard error of response_peak_height_r2, {jk}")
         )
         out["response_peak_height_r2_bias"] = Var(

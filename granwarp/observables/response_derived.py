@@ -4,18 +4,20 @@
 pile's profile, the numbers a reader is given: the peaks left and right of the centre, their
 separation, the peaks' height, the width and the halves' distance, the nonlinearity, and the power-law
 fits in t = depth below the force (with the R^2 of the peak height's fit). ResponseStats reports them
-for all its piles, and again with one group of piles left out: a delete-a-group jackknife over the
-runs, pile p in group p mod GROUPS (one pile a group when there are fewer piles than groups, the
-delete-one jackknife), so that a number that is an argmax of a noisy profile, or a fit through
-noisy points, gets an honest error.
+for all its piles, and again for resamples of its piles: a bootstrap over groups of runs, pile p in
+group p mod GROUPS (one pile a group when there are fewer piles than groups). Each resample draws the
+groups that hold piles with replacement (BOOTSTRAP resamples, from a fixed seed, so a result is the
+same bits for any split of the work) and computes every number again from the resampled sums.
 
-Jackknife (G groups, theta_g the number without group g, theta_. their mean): se^2 = (G - 1)/G
-sum_g (theta_g - theta_.)^2, and the estimate of the bias, (G - 1)(theta_. - theta). The nonlinearity,
-a sum of absolute values of noisy differences, and R^2 are biased upward by noise at small pile
-counts: the file gives each with its bias so estimated, and the bias-corrected value.
+The bootstrap, not the jackknife: a peak's position is an argmax of a noisy profile, a statistic that
+is not smooth, and the delete-a-group jackknife can leave a noise spike in every replicate (an error
+of 0 on a peak that is noise), while a resample moves the spikes. Error: the standard deviation of
+the resampled values; bias: their mean less the full sample's value. The nonlinearity, a sum of
+absolute values of noisy differences, and R^2 are biased by noise at small pile counts: the file gives
+each with its bias so estimated.
 
-A number is *resolved* when it stands MARGIN of its errors away from zero (for a peak's position:
-its distance from x0). An unresolved one is reported as such, with about how many runs would resolve
+A number is *resolved* when it stands MARGIN of its errors away from zero (a peak's position: its
+distance from x0). An unresolved one is reported as such, with about how many runs would resolve
 it: the error falls as 1/sqrt(N), so N (MARGIN se / |theta|)^2.
 """
 
@@ -26,8 +28,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-GROUPS = 20  # groups of piles for the jackknife (pile p in group p mod GROUPS)
-MARGIN = 3.0  # a number is resolved when |theta| >= MARGIN x its jackknife error
+GROUPS = 20  # groups of piles for the bootstrap (pile p in group p mod GROUPS)
+BOOTSTRAP = 200  # resamples of the groups
+SEED = 20261221  # of the resamples: fixed, so that the errors are a function of the piles alone
+MARGIN = 3.0  # a number is resolved when |theta| >= MARGIN x its error over runs
 
 
 @dataclass(frozen=True)
@@ -68,7 +72,7 @@ def peaks(prof: np.ndarray, centre: np.ndarray, ctx: Context) -> np.ndarray:
 
 def peak_height(prof: np.ndarray, pk: np.ndarray, ctx: Context, se: np.ndarray | None = None):
     """(height, se) per (force, depth): the two peaks' mean dV / dF, averaged; se from the sites' own
-    errors (without the peaks' positions moving: the jackknife has that)."""
+    errors (without the peaks' positions moving: the bootstrap has that)."""
     h = np.full(pk.shape[:2], np.nan)
     h_se = np.full(pk.shape[:2], np.nan)
     for j in range(pk.shape[0]):
@@ -124,7 +128,7 @@ def power_law(t: np.ndarray, y: np.ndarray, se: np.ndarray) -> tuple[np.ndarray,
 def derived(prof: np.ndarray, shape_mean: np.ndarray, half_mean: np.ndarray, ctx: Context, se: dict) -> dict:
     """The derived numbers from the means (prof: mean dV on the grid; shape_mean, half_mean: the mean
     moments of the profile and of its halves). se: the full sample's errors that weight the fits
-    (width, half_distance, peak_height), held fixed in every jackknife replicate."""
+    (width, half_distance, peak_height), held fixed in every resample."""
     with np.errstate(divide="ignore", invalid="ignore"):
         c, w, hd = _centre(shape_mean), _width(shape_mean), _half_distance(half_mean)
     pk = peaks(prof, c, ctx)
@@ -146,20 +150,29 @@ def derived(prof: np.ndarray, shape_mean: np.ndarray, half_mean: np.ndarray, ctx
     return out
 
 
-def jackknife(full: dict, replicates: list[dict]) -> tuple[dict, dict]:
-    """(se, bias) of every derived number from its values without each group (NaN where a replicate
-    has none, or with fewer than two groups)."""
-    G = len(replicates)
+def resamples(groups: int) -> np.ndarray:
+    """(BOOTSTRAP, groups): how many times each group is drawn in each resample."""
+    rng = np.random.default_rng(SEED)
+    draws = rng.integers(0, groups, size=(BOOTSTRAP, groups))
+    return np.stack([np.bincount(d, minlength=groups) for d in draws])
+
+
+def bootstrap(full: dict, replicates: list[dict]) -> tuple[dict, dict]:
+    """(se, bias) of every derived number from its resampled values (NaN with fewer than two
+    replicates, and where fewer than half the resamples find it: a peak that is not always there)."""
     se, bias = {}, {}
     for name, theta in full.items():
-        if G < 2:
+        if len(replicates) < 2:
             se[name] = bias[name] = np.full(np.shape(theta), np.nan)
             continue
         reps = np.stack([r[name] for r in replicates])
-        with np.errstate(invalid="ignore"):
-            mean = reps.mean(axis=0)
-            se[name] = np.sqrt((G - 1) / G * ((reps - mean) ** 2).sum(axis=0))
-            bias[name] = (G - 1) * (mean - theta)
+        found = np.isfinite(reps).sum(axis=0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = np.nanmean(np.where(found >= 2, reps, 0.0), axis=0)
+            sd = np.nanstd(np.where(found >= 2, reps, 0.0), axis=0, ddof=1)
+        keep = found >= len(replicates) / 2
+        se[name] = np.where(keep, sd, np.nan)
+        bias[name] = np.where(keep, mean - theta, np.nan)
     return se, bias
 
 

@@ -183,47 +183,55 @@ def _judged(
     return False, f"{text} (not resolved at {n} runs{more})"
 
 
+def peaks_resolved(v: dict, j: int, x0: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per depth, for force j: (both peaks resolved, their height resolved too). A peak is resolved when
+    its distance from x0 stands MARGIN errors over runs above zero; a height counts only where both
+    peaks do (the height of a noise spike is no peak's height)."""
+    g = lambda name: np.asarray(v[name].data if hasattr(v[name], "data") else v[name])  # noqa: E731
+    pos = np.ones(g("response_peak_left").shape[1], dtype=bool)
+    for side in ("left", "right"):
+        pos &= rd.resolved(g(f"response_peak_{side}")[j] - x0, g(f"response_peak_{side}_se")[j])
+    return pos, pos & rd.resolved(g("response_peak_height")[j], g("response_peak_height_runs_se")[j])
+
+
 def resolution_lines(v: dict, depths, forces, j: int, n: int, x0: float, d0: int) -> list[str]:
     """What a response's printout says of force j at the deepest depth: the peaks, their separation and
-    height, the peak height's fit and the nonlinearity, each with its error over runs (jackknife over
+    height, the peak height's fit and the nonlinearity, each with its error over runs (bootstrap over
     groups of piles) and whether it is resolved (response_derived.MARGIN errors from zero)."""
     g = lambda name: np.asarray(v[name].data if hasattr(v[name], "data") else v[name])  # noqa: E731
-    d = -1
     depths, forces = np.asarray(depths), np.asarray(forces)
-    t = int(depths[d]) - d0
-    left, right = float(g("response_peak_left")[j, d]), float(g("response_peak_right")[j, d])
+    left, right = float(g("response_peak_left")[j, -1]), float(g("response_peak_right")[j, -1])
+    pos_ok, heights_ok = peaks_resolved(v, j, x0)
+    h = _judged(
+        "peak height",
+        float(g("response_peak_height")[j, -1]),
+        float(g("response_peak_height_runs_se")[j, -1]),
+        n,
+        unit=" dF",
+    )
+    if not pos_ok[-1]:
+        h = (False, f"{h[1]} (no resolved peaks: not a peak's height)")
     items = [
-        _judged("left peak, x - x0 =", left - x0, float(g("response_peak_left_jk_se")[j, d]), n),
-        _judged("right peak, x - x0 =", right - x0, float(g("response_peak_right_jk_se")[j, d]), n),
-        _judged("separation", right - left, float(g("response_peak_separation_jk_se")[j, d]), n),
-        _judged(
-            "peak height",
-            float(g("response_peak_height")[j, d]),
-            float(g("response_peak_height_jk_se")[j, d]),
-            n,
-            unit=" dF",
-        ),
+        _judged("left peak, x - x0 =", left - x0, float(g("response_peak_left_se")[j, -1]), n),
+        _judged("right peak, x - x0 =", right - x0, float(g("response_peak_right_se")[j, -1]), n),
+        _judged("separation", right - left, float(g("response_peak_separation_se")[j, -1]), n),
+        h,
     ]
-    heights_ok = rd.resolved(g("response_peak_height")[j], g("response_peak_height_jk_se")[j])
-    b, b_se = float(g("response_peak_height_exponent")[j]), float(g("response_peak_height_exponent_jk_se")[j])
+    b, b_se = float(g("response_peak_height_exponent")[j]), float(g("response_peak_height_exponent_runs_se")[j])
     ok_b, text_b = _judged("peak height ~ t^b: b =", b, b_se, n)
     if not heights_ok.all():
         ok_b = False
         bad = ", ".join(str(int(x)) for x in depths[~heights_ok])
         text_b += f" (through unresolved peak heights at depths {bad}: not resolved)"
-    r2, r2_se, r2_bias = (float(g(f"response_peak_height_r2{q}")[j]) for q in ("", "_jk_se", "_bias"))
-    text_b += f"; R^2 {r2:.3f} +- {r2_se:.2g} (bias from noise at {n} runs {r2_bias:+.2g})"
-    items.append((ok_b, text_b))
-    nl, nl_se, nl_bias = (float(g(f"response_nonlinearity{q}")[j, d]) for q in ("", "_jk_se", "_bias"))
+    r2, r2_se, r2_bias = (float(g(f"response_peak_height_r2{q}")[j]) for q in ("", "_se", "_bias"))
+    items.append((ok_b, f"{text_b}; R^2 {r2:.3f} +- {r2_se:.2g} (bias from noise at {n} runs {r2_bias:+.2g})"))
     if j != int(np.argmin(forces)):
-        ok, text = _judged("nonlinearity less its bias", nl - nl_bias, nl_se, n)
-        items.append((ok, f"{text} (as measured {nl:.3g}, bias from noise {nl_bias:+.2g})"))
-    lines = [
-        f"    at t = {t} (errors over runs, jackknife over {int(g('response_jackknife_groups'))} groups of piles):"
-    ]
-    for ok, text in items:
-        lines.append(f"      {'resolved' if ok else 'NOT RESOLVED'}: {text}")
-    return lines
+        nl, nl_se, nl_bias = (float(g(f"response_nonlinearity{q}")[j, -1]) for q in ("", "_se", "_bias"))
+        ok, text = _judged("nonlinearity", nl, nl_se, n)
+        items.append((ok, f"{text}; its bias from noise at {n} runs (bootstrap estimate) {nl_bias:+.2g}"))
+    groups = int(g("response_bootstrap_groups"))
+    lines = [f"    at t = {int(depths[-1]) - d0} (errors over runs, bootstrap over {groups} groups of piles):"]
+    return lines + [f"      {'resolved' if ok else 'NOT RESOLVED'}: {text}" for ok, text in items]
 
 
 def response_figure(path, out_path, fmt: str = "png"):
@@ -309,8 +317,8 @@ def _lengths(ax, v, d0: int, j0: int) -> None:
 def _heights(ax, v, d0: int) -> None:
     t = v["depth"] - d0
     for j, F in enumerate(v["force"]):
-        # the error over runs (jackknife: the peak's position moves too) where the file has it
-        y, se = v["response_peak_height"][j], v.get("response_peak_height_jk_se", v["response_peak_height_se"])[j]
+        # the error over runs (bootstrap: the peak's position moves too) where the file has it
+        y, se = v["response_peak_height"][j], v.get("response_peak_height_runs_se", v["response_peak_height_se"])[j]
         lab = _fit_label(
             f"$dF$ = {F:g}", v["response_peak_height_exponent"][j], v["response_peak_height_exponent_se"][j]
         )
@@ -328,11 +336,11 @@ def _peaks(ax, v, x0: float, d0: int, j0: int) -> None:
     # each other, stay apart; each force has its own line style and the larger open markers
     forces = v["force"]
     t = v["depth"] - d0
-    # error bars: the jackknife over runs; a peak not resolved (closer to x0 than MARGIN errors) is grey
+    # error bars: the bootstrap over runs; a peak not resolved (closer to x0 than MARGIN errors) is grey
     for j, style in ((j0, {"ls": "-", "ms": 5}), (int(np.argmax(forces)), {"ls": "--", "ms": 9, "mfc": "none"})):
         for side, mk, col in (("left", "<", "C0"), ("right", ">", "C3")):
             y = np.abs(v[f"response_peak_{side}"][j] - x0) / t
-            se = v.get(f"response_peak_{side}_jk_se", np.full((len(forces), len(t)), np.nan))[j] / t
+            se = v.get(f"response_peak_{side}_se", np.full((len(forces), len(t)), np.nan))[j] / t
             ax.errorbar(
                 t,
                 y,
@@ -364,9 +372,8 @@ def _linearity(ax, ax_n, v, x0: float, d0: int) -> None:
         ok = np.abs(y) > 0
         lab = f"$dF$ = {F:g} (nonlinearity {v['response_nonlinearity'][j, -1]:.2g})"
         plotting.band(ax, x[ok] - x0, y[ok], se[ok], lab, lw=1.0)
-        # the nonlinearity less its bias from noise, with its error over runs (jackknife)
-        nl = v["response_nonlinearity"][j] - v.get("response_nonlinearity_bias", np.zeros_like(none))[j]
-        nl_se = v.get("response_nonlinearity_jk_se", none)[j]
+        # the nonlinearity with its error over runs (bootstrap)
+        nl, nl_se = v["response_nonlinearity"][j], v.get("response_nonlinearity_se", none)[j]
         ax_n.errorbar(
             depths - d0,
             nl,
@@ -383,6 +390,6 @@ def _linearity(ax, ax_n, v, x0: float, d0: int) -> None:
     ax.set_title(f"(e) linearity at depth {depths[-1]}")
     _below(ax)
     ax_n.set_xlabel("$t$ = depth below the force (rows)")
-    ax_n.set_ylabel("nonlinearity less its bias (0: linear)")
+    ax_n.set_ylabel("nonlinearity (0: linear)")
     ax_n.set_title("(f) departure from the smallest force's $dV/dF$")
     _below(ax_n)
