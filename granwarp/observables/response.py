@@ -420,15 +420,8 @@ class ResponseStats:
         _, ph_se = self.peak_height()
         weights = {"width": w_se, "half_distance": hd_se, "peak_height": ph_se}
         full = rd.derived(self.fy.mean(), self.shape_m.mean(), self.half_m.mean(), ctx, weights)
-        held = np.flatnonzero(self.group_n)
-        reps = []
-        if len(held) >= 2:
-            n = self.group_n[held].astype(np.float64)
-            parts = [a.value()[held] for a in (self.group_fy, self.group_shape, self.group_half)]
-            for c in rd.resamples(len(held)).astype(np.float64):
-                means = [np.tensordot(c, p, axes=1) / (c @ n) for p in parts]
-                reps.append(rd.derived(*means, ctx, weights))
-        se, bias = rd.bootstrap(full, reps)
+        parts = [a.value() for a in (self.group_fy, self.group_shape, self.group_half)]
+        se, bias = rd.errors_over_runs(self.group_n, parts, ctx, weights, full)
         return full, se, bias
 
     def variables(self) -> dict[str, Var]:

@@ -176,6 +176,20 @@ def bootstrap(full: dict, replicates: list[dict]) -> tuple[dict, dict]:
     return se, bias
 
 
+def errors_over_runs(group_n: np.ndarray, parts: list[np.ndarray], ctx: Context, se: dict, full: dict):
+    """(se, bias) of the derived numbers by the bootstrap over groups: group_n (GROUPS,) piles per group,
+    parts the groups' sums (GROUPS, ...) of dV, of the profile's moments and of its halves' moments."""
+    held = np.flatnonzero(group_n)
+    reps = []
+    if len(held) >= 2:
+        n = group_n[held].astype(np.float64)
+        parts = [p[held] for p in parts]
+        for c in resamples(len(held)).astype(np.float64):
+            means = [np.tensordot(c, p, axes=1) / (c @ n) for p in parts]
+            reps.append(derived(*means, ctx, se))
+    return bootstrap(full, reps)
+
+
 def resolved(signal: np.ndarray, se: np.ndarray) -> np.ndarray:
     """Whether |signal| stands MARGIN errors above zero (False where either is not finite)."""
     with np.errstate(invalid="ignore"):
