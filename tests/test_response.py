@@ -166,6 +166,9 @@ def test_response_command_writes_the_file_and_the_figure(tmp_path):
     r = CliRunner().invoke(app, ["response", "response-q", "--runs", "8", "--out", str(tmp_path), "-q"])
     assert r.exit_code == 0, r.output
     assert "width ~ t^" in r.output and "outer band carries" in r.output
+    # each force's numbers at the deepest depth, with their errors over runs and whether they are resolved
+    assert r.output.count("(errors over runs, bootstrap over 8 groups of piles):") == 5
+    assert "resolved: separation" in r.output or "NOT RESOLVED: separation" in r.output
     ds = xr.open_dataset(tmp_path / "response-q-response.h5", engine="h5netcdf")
     assert ds["response_fy"].dims == ("force", "depth", "x") and ds.sizes["force"] == 5
     assert {
