@@ -331,7 +331,12 @@ def collect(out: Path) -> dict:
             else:
                 rec["mutations"].setdefault(r["mutation"], {})[r["file"]] = r["outcome"]
     rec["files"] = [f for f in PHYSICS_FILES if f in files]
-    rec["mutations"] = {m.name: rec["mutations"][m.name] for m in MUTATIONS if m.name in rec["mutations"]}
+    # a file a restricted run (--files) left out is recorded as skipped
+    rec["mutations"] = {
+        m.name: {f: rec["mutations"][m.name].get(f, "skipped") for f in rec["files"]}
+        for m in MUTATIONS
+        if m.name in rec["mutations"]
+    }
     return rec
 
 
@@ -352,7 +357,7 @@ def table(rec: dict) -> str:
             continue
         by = catching(rec, m.name)
         names = ", ".join(f"`{f.removesuffix('.py')}`" for f in by) or "**none**"
-        ran = sum(1 for o in got.values() if o != "not run")
+        ran = sum(1 for o in got.values() if o not in ("not run", "skipped"))
         rows.append(f"| `{m.name}` | {m.rule} | {names} | {len(by)} of {ran} |")
     return "\n".join(rows)
 
