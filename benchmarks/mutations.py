@@ -172,7 +172,7 @@ MUTATIONS = (
     ),
     Mutation(
         "inner-strict",
-        "the inner region |x| < r/2 instead of |x| <= r/2",
+        "the inner region abs(x) < r/2 instead of abs(x) <= r/2",
         "granwarp/kernels/lattice.py",
         "if wp.abs(k) > r:",
         "if wp.abs(k) >= r:",
@@ -180,7 +180,7 @@ MUTATIONS = (
     ),
     Mutation(
         "correlation-over-mean2",
-        "the adjacent correlation divided by <V>^2 instead of var(V)",
+        "the adjacent correlation divided by mean(V)^2 instead of var(V)",
         "granwarp/observables/force_distribution.py",
         "return (m[..., 3] / m[..., 4] - mean**2) / var",
         "return (m[..., 3] / m[..., 4] - mean**2) / mean**2",
