@@ -283,7 +283,12 @@ def _commit() -> str:
     return head.stdout.strip() + ("+" if dirty.stdout.strip() else "")
 
 
-def run(out: Path, names: list[str], files: list[str], timeout: float) -> None:
+def _caught(out: Path, name: str) -> list[str]:
+    found = [json.loads(j.read_text()) for j in sorted((out / name).glob("*.json"))] if (out / name).is_dir() else []
+    return [r["file"] for r in found if r["outcome"] == "caught"]
+
+
+def run(out: Path, names: list[str], files: list[str], timeout: float, enough: int = 0) -> None:
     out.mkdir(parents=True, exist_ok=True)
     problems = check()
     if problems:
@@ -303,6 +308,8 @@ def run(out: Path, names: list[str], files: list[str], timeout: float) -> None:
             if not _imports_copy(copy):
                 sys.exit(f"{name}: the copy's granwarp is not the one imported; refusing to record")
             for f in todo:
+                if m is not None and enough and len(_caught(out, name)) >= enough:
+                    break  # the rest stay unrun (recorded as skipped; a later run without --enough fills them)
                 if m is not None and m.needs and not re.search(m.needs, (copy / "tests" / f).read_text()):
                     res = {"outcome": "not run", "seconds": 0.0, "detail": f"the file never matches {m.needs!r}"}
                 else:
@@ -378,6 +385,7 @@ def main() -> None:
     r.add_argument("--mutations", nargs="*", default=["baseline"] + [m.name for m in MUTATIONS])
     r.add_argument("--files", nargs="*", default=list(PHYSICS_FILES))
     r.add_argument("--timeout", type=float, default=1200.0)
+    r.add_argument("--enough", type=int, default=0, help="stop a mutation once this many files caught it (0: never)")
     c = sub.add_parser("collect")
     c.add_argument("--out", type=Path, required=True)
     sub.add_parser("table")
@@ -387,7 +395,7 @@ def main() -> None:
         print("\n".join(problems) or f"all {len(MUTATIONS)} mutations apply")
         sys.exit(1 if problems else 0)
     if a.cmd == "run":
-        run(a.out, a.mutations, [f for f in a.files if (ROOT / "tests" / f).exists()], a.timeout)
+        run(a.out, a.mutations, [f for f in a.files if (ROOT / "tests" / f).exists()], a.timeout, a.enough)
     elif a.cmd == "collect":
         RECORD.write_text(json.dumps(collect(a.out), indent=1) + "\n")
         print(f"wrote {RECORD}")
