@@ -354,7 +354,7 @@ def _peaks(ax, v, x0: float, d0: int, j0: int) -> None:
             )
             bad = ~rd.resolved(y, se)
             if bad.any():
-                ax.plot(t[bad], y[bad], marker=mk, ls="none", ms=style["ms"] + 3, color="0.6", mfc="none")
+                ax.plot(t[bad], y[bad], marker="o", ls="none", ms=style["ms"] + 9, mew=1.5, color="0.55", mfc="none")
     ax.plot([], [], "o", color="0.6", mfc="none", label=f"not resolved (within {rd.MARGIN:g} errors of $x_0$)")
     ax.axhline(0.5, color="0.5", ls=":", lw=0.9, label=r"$|x - x_0| = t/2$ (the lattice's diagonals)")
     ax.set_xlabel("$t$ = depth below the force (rows)")
