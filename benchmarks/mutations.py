@@ -1,6 +1,6 @@
 """Wrong-physics mutations and the test files that catch them (docs/testing.md, "Mutations").
 
-Each mutation is one small textual patch of one source file of the package, a rule of SPEC.md broken
+Each mutation is one small textual patch of one source file of the package, a rule of the specification broken
 on purpose. `run` applies each, one at a time, to a temporary copy of the repository (never to the
 working tree), runs each physics test file alone against that copy (`pytest -x`, the copy first on
 sys.path) and records whether the file fails (it catches the mutation) or passes. The run is
