@@ -278,6 +278,10 @@ VARIABLES: dict[str, Meaning] = {
         "b of response_peak_height ~ (depth - response depth)^b (-1/2: a peak that broadens diffusively)",
         "standard error of the weighted least-squares fit",
     ),
+    "response_bootstrap_groups": _M(
+        "1", "bootstrap groups", "groups of piles (pile p in group p mod 20) the errors over runs resample"
+    ),
+    "response_peak_height_r2": _M("1", "peak height fit R^2", "weighted R^2 of the peak height's power-law fit"),
     "response_edge_weight": _M(
         "1",
         "edge weight",
@@ -313,6 +317,11 @@ VARIABLES: dict[str, Meaning] = {
 # names made from a part: (pattern, meaning); "{unit}" takes the unit of the variable the part names,
 # "{key}" the unit of the scene key it names, "{part}" the part itself
 FAMILIES: list[tuple[str, Meaning]] = [
+    (
+        r"(?P<part>response_\w+)_runs_se",
+        _M("{unit}", "s.e. of {part} over runs", "standard error of {part}, bootstrap over groups of piles"),
+    ),
+    (r"(?P<part>response_\w+)_bias", _M("{unit}", "bias of {part}", "bias of {part} from noise, bootstrap estimate")),
     (r"bcc_chi2_per_dof", _M("1", "BCC chi^2 per dof", "BCC closure fit: chi^2 per degree of freedom")),
     (r"osl_chi2_per_dof", _M("1", "OSL chi^2 per dof", "OSL closure fit: chi^2 per degree of freedom")),
     (r"bcc_rms_residual", _M("1", "BCC rms residual", "BCC fit: rms of sigma_xx - fit over mean sigma_xx")),
@@ -441,19 +450,18 @@ EXACT = {
     "site_balance_max": "the largest site-balance error over the run's piles (a check: round-off)",
     "iterations_max": "the most fixpoint sweep pairs over the run's piles (a cost, not an estimate)",
     "net_*": "a stored pile's own forces",
+    "response_bootstrap_groups": "the number of groups the errors over runs resample (a count)",
     "pile_*": "a pile's own value (the per-pile tables: resample them for errors, granwarp.stats.resample)",
 }
 
 # statistics of the response file that have no error yet (its noise floors are to give them one)
 NO_SE_YET = {
-    "response_peak_left": "position of the left peak of the mean response",
-    "response_peak_right": "position of the right peak of the mean response",
-    "response_peak_separation": "distance between the peaks",
     "response_changed_fraction": "fraction of piles whose response changed",
-    "response_nonlinearity": "the response's departure from linearity in dF",
     "response_fy_spread": "pile-to-pile standard deviation of dV",
     "response_fx_spread": "pile-to-pile standard deviation of dAx",
     "response_balance_max": "the largest response-balance error (a check: round-off; exact)",
+    "response_nonlinearity_bias": "the bootstrap's estimate of the nonlinearity's bias from noise",
+    "response_peak_height_r2_bias": "the bootstrap's estimate of the R^2's bias from noise",
 }
 
 

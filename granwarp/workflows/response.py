@@ -20,6 +20,7 @@ from ..engine.dataset import coord_attrs
 from ..engine.ensemble import Hook, device_for, run_ensemble
 from ..engine.networks import network_rows
 from ..io.summary import datasets_table, load_summary, provenance, write_datasets
+from ..observables import response_derived as rd
 from ..observables.response import ResponseObservable, ResponseStats
 from ..scene import Scene, load_scene
 from ..stats.variables import Var
@@ -163,6 +164,74 @@ def _response_parts(result: ResponseResult, command_line: str | None) -> tuple[d
     return coords, result.variables(), attrs
 
 
+def _judged(
+    what: str, value: float, se: float, n: int, signal: float | None = None, unit: str = ""
+) -> tuple[bool, str]:
+    """(resolved, text) of one number: resolved when |signal| (the value itself unless given) stands
+    MARGIN of its errors over runs above zero; otherwise the text says so, and about how many runs would
+    resolve it (the error falls as 1/sqrt(N))."""
+    signal = value if signal is None else signal
+    if not (np.isfinite(value) and np.isfinite(se)):
+        return False, f"{what}: not found at {n} runs"
+    text = f"{what} {value:.4g}{unit} +- {se:.2g}"
+    if rd.resolved(np.float64(signal), np.float64(se)):
+        return True, text
+    m = rd.runs_to_resolve(np.float64(signal), np.float64(se), n)
+    more = f"; about {int(m)} runs would resolve it" if np.isfinite(m) else ""
+    return False, f"{text} (not resolved at {n} runs{more})"
+
+
+def peaks_resolved(v: dict, j: int, x0: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per depth, for force j: (both peaks resolved, their height resolved too). A peak is resolved when
+    its distance from x0 stands MARGIN errors over runs above zero; a height counts only where both
+    peaks do (the height of a noise spike is no peak's height)."""
+    g = lambda name: np.asarray(v[name].data if hasattr(v[name], "data") else v[name])  # noqa: E731
+    pos = np.ones(g("response_peak_left").shape[1], dtype=bool)
+    for side in ("left", "right"):
+        pos &= rd.resolved(g(f"response_peak_{side}")[j] - x0, g(f"response_peak_{side}_se")[j])
+    return pos, pos & rd.resolved(g("response_peak_height")[j], g("response_peak_height_runs_se")[j])
+
+
+def resolution_lines(v: dict, depths, forces, j: int, n: int, x0: float, d0: int) -> list[str]:
+    """What a response's printout says of force j at the deepest depth: the peaks, their separation and
+    height, the peak height's fit and the nonlinearity, each with its error over runs (bootstrap over
+    groups of piles) and whether it is resolved (response_derived.MARGIN errors from zero)."""
+    g = lambda name: np.asarray(v[name].data if hasattr(v[name], "data") else v[name])  # noqa: E731
+    depths, forces = np.asarray(depths), np.asarray(forces)
+    left, right = float(g("response_peak_left")[j, -1]), float(g("response_peak_right")[j, -1])
+    pos_ok, heights_ok = peaks_resolved(v, j, x0)
+    h = _judged(
+        "peak height",
+        float(g("response_peak_height")[j, -1]),
+        float(g("response_peak_height_runs_se")[j, -1]),
+        n,
+        unit=" dF",
+    )
+    if not pos_ok[-1]:
+        h = (False, f"{h[1]} (no resolved peaks: not a peak's height)")
+    items = [
+        _judged("left peak, x - x0 =", left - x0, float(g("response_peak_left_se")[j, -1]), n),
+        _judged("right peak, x - x0 =", right - x0, float(g("response_peak_right_se")[j, -1]), n),
+        _judged("separation", right - left, float(g("response_peak_separation_se")[j, -1]), n),
+        h,
+    ]
+    b, b_se = float(g("response_peak_height_exponent")[j]), float(g("response_peak_height_exponent_runs_se")[j])
+    ok_b, text_b = _judged("peak height ~ t^b: b =", b, b_se, n)
+    if not heights_ok.all():
+        ok_b = False
+        bad = ", ".join(str(int(x)) for x in depths[~heights_ok])
+        text_b += f" (through unresolved peak heights at depths {bad}: not resolved)"
+    r2, r2_se, r2_bias = (float(g(f"response_peak_height_r2{q}")[j]) for q in ("", "_se", "_bias"))
+    items.append((ok_b, f"{text_b}; R^2 {r2:.3f} +- {r2_se:.2g} (bias from noise at {n} runs {r2_bias:+.2g})"))
+    if j != int(np.argmin(forces)):
+        nl, nl_se, nl_bias = (float(g(f"response_nonlinearity{q}")[j, -1]) for q in ("", "_se", "_bias"))
+        ok, text = _judged("nonlinearity", nl, nl_se, n)
+        items.append((ok, f"{text}; its bias from noise at {n} runs (bootstrap estimate) {nl_bias:+.2g}"))
+    groups = int(g("response_bootstrap_groups"))
+    lines = [f"    at t = {int(depths[-1]) - d0} (errors over runs, bootstrap over {groups} groups of piles):"]
+    return lines + [f"      {'resolved' if ok else 'NOT RESOLVED'}: {text}" for ok, text in items]
+
+
 def response_figure(path, out_path, fmt: str = "png"):
     """response.<fmt> from a response file: (a) the mean response dV / dF against x - x0 at each depth
     (smallest force), (b) its width and its halves' distance from x0 against depth below the force,
@@ -246,7 +315,8 @@ def _lengths(ax, v, d0: int, j0: int) -> None:
 def _heights(ax, v, d0: int) -> None:
     t = v["depth"] - d0
     for j, F in enumerate(v["force"]):
-        y, se = v["response_peak_height"][j], v["response_peak_height_se"][j]
+        # the error over runs (bootstrap: the peak's position moves too) where the file has it
+        y, se = v["response_peak_height"][j], v.get("response_peak_height_runs_se", v["response_peak_height_se"])[j]
         lab = _fit_label(
             f"$dF$ = {F:g}", v["response_peak_height_exponent"][j], v["response_peak_height_exponent_se"][j]
         )
@@ -264,31 +334,54 @@ def _peaks(ax, v, x0: float, d0: int, j0: int) -> None:
     # each other, stay apart; each force has its own line style and the larger open markers
     forces = v["force"]
     t = v["depth"] - d0
+    # error bars: the bootstrap over runs; a peak not resolved (closer to x0 than MARGIN errors) is grey
     for j, style in ((j0, {"ls": "-", "ms": 5}), (int(np.argmax(forces)), {"ls": "--", "ms": 9, "mfc": "none"})):
         for side, mk, col in (("left", "<", "C0"), ("right", ">", "C3")):
-            ax.plot(
+            y = np.abs(v[f"response_peak_{side}"][j] - x0) / t
+            se = v.get(f"response_peak_{side}_se", np.full((len(forces), len(t)), np.nan))[j] / t
+            ax.errorbar(
                 t,
-                np.abs(v[f"response_peak_{side}"][j] - x0) / t,
+                y,
+                yerr=np.where(np.isfinite(se), se, 0.0),
                 marker=mk,
                 lw=0.9,
+                capsize=2,
                 color=col,
                 label=f"$dF$ = {forces[j]:g}, {side} peak",
                 **style,
             )
+            bad = ~rd.resolved(y, se)
+            if bad.any():
+                ax.plot(t[bad], y[bad], marker="o", ls="none", ms=style["ms"] + 9, mew=1.5, color="0.55", mfc="none")
+    ax.plot([], [], "o", color="0.6", mfc="none", label=f"not resolved (within {rd.MARGIN:g} errors of $x_0$)")
     ax.axhline(0.5, color="0.5", ls=":", lw=0.9, label=r"$|x - x_0| = t/2$ (the lattice's diagonals)")
     ax.set_xlabel("$t$ = depth below the force (rows)")
     ax.set_ylabel(r"peak distance $|x - x_0|\,/\,t$")
-    ax.set_title("(d) peaks of the mean response")
+    ax.set_title("(d) peaks of the mean response, errors over runs")
     _below(ax)
 
 
 def _linearity(ax, ax_n, v, x0: float, d0: int) -> None:
     forces, depths, x = v["force"], v["depth"], v["x"]
+    none = np.full(v["response_nonlinearity"].shape, np.nan)
     for j, F in enumerate(forces):
         y = v["response_fy"][j, -1] / F
+        se = v["response_fy_se"][j, -1] / F
         ok = np.abs(y) > 0
-        ax.plot(x[ok] - x0, y[ok], lw=1.0, label=f"$dF$ = {F:g} (nonlinearity {v['response_nonlinearity'][j, -1]:.2g})")
-        ax_n.plot(depths - d0, v["response_nonlinearity"][j], "o-", ms=4, lw=1.0, label=f"$dF$ = {F:g}")
+        lab = f"$dF$ = {F:g} (nonlinearity {v['response_nonlinearity'][j, -1]:.2g})"
+        plotting.band(ax, x[ok] - x0, y[ok], se[ok], lab, lw=1.0)
+        # the nonlinearity with its error over runs (bootstrap)
+        nl, nl_se = v["response_nonlinearity"][j], v.get("response_nonlinearity_se", none)[j]
+        ax_n.errorbar(
+            depths - d0,
+            nl,
+            yerr=np.where(np.isfinite(nl_se), nl_se, 0.0),
+            fmt="o-",
+            ms=4,
+            lw=1.0,
+            capsize=2,
+            label=f"$dF$ = {F:g}",
+        )
     ax.axhline(0, color="0.6", lw=0.6)
     ax.set_xlabel("$x - x_0$ (grain diameters)")
     ax.set_ylabel("$dV/dF$")
