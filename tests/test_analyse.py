@@ -129,7 +129,7 @@ BAD_FILES = {
     "piles out of order": (_set("net_pile", lambda a: a[::-1].copy()), "piles 0 .. N - 1"),
     "a pile off its apex": (lambda f: _shift_pile(f, 0, 2), "apex"),
     "a NaN force": (_set("net_f1", lambda a: np.where(np.arange(len(a)) == 3, np.nan, a)), "finite"),
-    "text forces": (_set("net_f2", lambda a: np.array([b"x"] * len(a))), "finite numbers"),
+    "text forces": (_set("net_f2", lambda a: np.array([b"xy"] * len(a))), "finite numbers"),
     "another file kind": (lambda f: f.attrs.__setitem__("granwarp_file", "response"), "not a summary"),
     "a scene that is no scene": (lambda f: f.attrs.__setitem__("scene_toml", "rows = -1"), "scene_toml"),
     "a pile far wider than its sites": (

@@ -250,7 +250,8 @@ def test_sigterm_mid_run_unwinds_like_ctrl_c_and_leaves_no_temporaries(tmp_path)
     import time
 
     scene = tmp_path / "t.toml"
-    scene.write_text('name = "t"\nrows = 400\nruns = 64\n[recording]\nenabled = true\n')
+    # long enough (seconds of solving) that the signal lands mid-run, not in the commit at its end
+    scene.write_text('name = "t"\nrows = 1000\nruns = 128\n[recording]\nenabled = true\n')
     out = tmp_path / "o"
     proc = subprocess.Popen(
         [sys.executable, "-m", "granwarp.cli.main", "simulate", str(scene), "--out", str(out), "-q"],

@@ -84,7 +84,9 @@ def test_swept_keys_are_spelled_one_way_in_the_file_and_the_api(tmp_path):
     assert names == ["sweep_angles_max_deg", "sweep_solver_tolerance"]
     assert all(list(p) == names for _, _, p in runs)
     with h5py.File(path, "r") as f:
-        assert [d.label or d[0].name.rsplit("/", 1)[-1] for d in f["sweep_group"].dims] == names
+        # the group names are fixed-length text: their last dimension is the characters'
+        dims = [d.label or d[0].name.rsplit("/", 1)[-1] for d in f["sweep_group"].dims]
+        assert dims == [*names, "sweep_group_strlen"]
         for label, _, _ in runs:
             assert [k for k in f[label].attrs if k.startswith("sweep_")] == names
         everything = []
@@ -147,7 +149,10 @@ def test_sub_runs_that_do_not_fill_the_grid_are_not_written(tmp_path):
 def test_a_grid_that_does_not_name_each_group_once_is_one_line(tmp_path, grid, want):
     _, path = swept(tmp_path, "crafted", "seed = [1, 2]\n")
     with h5py.File(path, "r+") as f:
-        f["sweep_group"][...] = np.array(grid, dtype="S9")
+        chars = np.zeros(f["sweep_group"].shape, dtype="S1")  # fixed-length text, one character a cell
+        for i, name in enumerate(grid):
+            chars[i, : len(name)] = list(name)
+        f["sweep_group"][...] = chars
     with pytest.raises(GranwarpError, match=want) as e:
         gw.open_result(path)
     assert str(path) in str(e.value) and "\n" not in str(e.value)
