@@ -91,8 +91,8 @@ def stop(proc: subprocess.Popen | None) -> None:
 
 
 def rerun_command() -> list[str]:
-    exe = shutil.which("rerun")
-    return [exe] if exe else [sys.executable, "-m", "rerun_cli"]
+    # the viewer of the rerun-sdk this Python has (another `rerun` on the PATH can be another version)
+    return [sys.executable, "-m", "rerun_cli"]
 
 
 def rerun_version() -> str:
@@ -124,7 +124,7 @@ class Page:
 
     def shot(self, path: Path) -> None:
         path.write_bytes(self.png())
-        print(f"wrote {path}")
+        print(f"wrote {path}", flush=True)
 
     def settle(self, t0: float, timeout: float, every: float = 3.0) -> float:
         """Seconds from t0 until the first of two screenshots `every` seconds apart that are the same."""
@@ -209,7 +209,7 @@ class Screen:
 
         data, bpl = self.grab()
         Image.frombuffer("RGB", (self.W, self.H), data, "raw", "BGRX", bpl, 1).save(path, optimize=True)
-        print(f"wrote {path}")
+        print(f"wrote {path}", flush=True)
 
     def close(self) -> None:
         self.x.XCloseDisplay(self.dpy)
@@ -220,7 +220,7 @@ class Native:
 
     def __init__(self, screen: Screen, display: str):
         self.screen, self.env = screen, {**os.environ, "DISPLAY": display}
-        self.blank = self.proc = None
+        self.blank = self.proc = self.note = None
 
     def xdotool(self, *args) -> None:
         subprocess.run(["xdotool", *map(str, args)], env=self.env, check=True)
@@ -244,16 +244,19 @@ class Native:
         """Seconds from t0 to the last change of the picture before `still` seconds without one in which
         the viewer was idle too (a loading viewer, starved on a loaded machine, can leave its picture
         as it is for seconds); the picture before the viewer's window appears does not count."""
-        last, changed, ticks = None, t0, self.busy()
+        last, changed, ticks, drawn = None, t0, self.busy(), t0
         while (now := time.time()) - t0 < timeout:
             f = self.frame()
             if f != last:
-                last, changed, ticks = f, now, self.busy()
+                last, changed, drawn, ticks = f, now, now, self.busy()
             elif f != self.blank and now - changed >= still:
-                if self.busy() - ticks <= IDLE * still * os.sysconf("SC_CLK_TCK"):
-                    return changed - t0
+                used = (self.busy() - ticks) / os.sysconf("SC_CLK_TCK") / (now - changed)
+                if used <= IDLE:
+                    return drawn - t0
+                self.note = f"the picture last changed {drawn - t0:.1f} s in; the viewer busy ({used:.0%} of a core)"
                 changed, ticks = now, self.busy()
             time.sleep(every)
+        print(f"  not settled in {timeout:.0f} s: {self.note or 'the picture kept changing'}", flush=True)
         return float("nan")
 
     def after_action(self) -> None:
@@ -362,12 +365,17 @@ def native_try(a, theme: str, screen: Screen, display: str, last: bool, out: Pat
         shutil.rmtree(home, ignore_errors=True)
 
 
+def said(took: float) -> float:
+    print(f"  first view settled after {took:.1f} s (load average {os.getloadavg()[0]:.1f})", flush=True)
+    return took
+
+
 def look_native(a, theme: str, out: Path, W: int, H: int) -> list[float]:
     server, display = xvfb(W, H)
     screen = None
     try:
         screen = Screen(display, W, H)
-        return [native_try(a, theme, screen, display, i == a.tries - 1, out, W, H) for i in range(a.tries)]
+        return [said(native_try(a, theme, screen, display, i == a.tries - 1, out, W, H)) for i in range(a.tries)]
     finally:
         if screen is not None:
             screen.close()
@@ -427,7 +435,7 @@ def web_try(a, theme: str, last: bool, out: Path, W: int, H: int) -> float:
 
 
 def look_web(a, theme: str, out: Path, W: int, H: int) -> list[float]:
-    return [web_try(a, theme, i == a.tries - 1, out, W, H) for i in range(a.tries)]
+    return [said(web_try(a, theme, i == a.tries - 1, out, W, H)) for i in range(a.tries)]
 
 
 def parse() -> argparse.Namespace:
@@ -480,7 +488,8 @@ def main() -> None:
             print(
                 f"{viewer} {theme}: first view settled after "
                 + ", ".join("(not within --wait)" if t != t else f"{t:.1f} s" for t in took)
-                + (f" (median {statistics.median(took):.1f} s)" if len(took) > 1 else "")
+                + (f" (median {statistics.median(took):.1f} s)" if len(took) > 1 else ""),
+                flush=True,
             )
     load = os.getloadavg()
     record = {"recording": a.rrd, "bytes": Path(a.rrd).stat().st_size, "load_average": load, "first_view_s": times}
