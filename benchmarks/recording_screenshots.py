@@ -95,6 +95,19 @@ def rerun_command() -> list[str]:
     return [sys.executable, "-m", "rerun_cli"]
 
 
+def cpu_seconds(proc: subprocess.Popen | None) -> float:
+    """CPU time the processes of proc's process group (start gives each its own) have used so far."""
+    ticks = 0
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if proc is not None and int(fields[2]) == proc.pid:
+            ticks += int(fields[11]) + int(fields[12])
+    return ticks / os.sysconf("SC_CLK_TCK")
+
+
 def rerun_version() -> str:
     said = subprocess.run([*rerun_command(), "--version"], capture_output=True, text=True, check=True).stdout
     return said.split()[1]  # "rerun-cli 0.41.0 [rustc ...]"
@@ -103,11 +116,11 @@ def rerun_version() -> str:
 class Page:
     """The web viewer in a Chromium tab, driven through the DevTools protocol."""
 
-    def __init__(self, ws_url: str):
+    def __init__(self, ws_url: str, browser: subprocess.Popen):
         import websocket
 
         self.ws = websocket.create_connection(ws_url, timeout=240)
-        self.n = 0
+        self.n, self.browser = 0, browser
 
     def call(self, method: str, **params):
         self.n += 1
@@ -127,15 +140,22 @@ class Page:
         print(f"wrote {path}", flush=True)
 
     def settle(self, t0: float, timeout: float, every: float = 3.0) -> float:
-        """Seconds from t0 until the first of two screenshots `every` seconds apart that are the same."""
-        last, at = None, t0
+        """Seconds from t0 until the first of two screenshots `every` seconds apart that are the same,
+        the browser idle between them (a page still loading, starved on a loaded machine, can show the
+        same picture twice)."""
+        last, at, after, busy = None, t0, cpu_seconds(self.browser), 0.0
         while time.time() - t0 < timeout:
             time.sleep(every)
-            shot_at = time.time()
+            # the browser's time between the screenshots, not the time it takes to take them
+            shot_at, before = time.time(), cpu_seconds(self.browser)
             now = self.png()
             if now == last:
-                return at - t0
-            last, at = now, shot_at
+                busy = (before - after) / (shot_at - at)
+                if busy <= IDLE:
+                    return at - t0
+            last, at, after = now, shot_at, cpu_seconds(self.browser)
+        note = f"the same picture, the browser busy ({busy:.0%} of a core)" if busy else "the picture kept changing"
+        print(f"  not settled in {timeout:.0f} s: {note}", flush=True)
         return float("nan")
 
     def after_action(self) -> None:
@@ -228,17 +248,8 @@ class Native:
     def frame(self) -> bytes:
         return hashlib.blake2b(self.screen.grab()[0], digest_size=16).digest()
 
-    def busy(self) -> int:
-        """CPU time (clock ticks) the viewer's processes have used so far."""
-        ticks = 0
-        for stat in Path("/proc").glob("[0-9]*/stat"):
-            try:
-                fields = stat.read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if self.proc is not None and int(fields[2]) == self.proc.pid:  # its process group
-                ticks += int(fields[11]) + int(fields[12])
-        return ticks
+    def busy(self) -> float:
+        return cpu_seconds(self.proc)
 
     def settle(self, t0: float, timeout: float, still: float, every: float = 0.03) -> float:
         """Seconds from t0 to the last change of the picture before `still` seconds without one in which
@@ -250,7 +261,7 @@ class Native:
             if f != last:
                 last, changed, drawn, ticks = f, now, now, self.busy()
             elif f != self.blank and now - changed >= still:
-                used = (self.busy() - ticks) / os.sysconf("SC_CLK_TCK") / (now - changed)
+                used = (self.busy() - ticks) / (now - changed)
                 if used <= IDLE:
                     return drawn - t0
                 self.note = f"the picture last changed {drawn - t0:.1f} s in; the viewer busy ({used:.0%} of a core)"
@@ -417,7 +428,7 @@ def web_try(a, theme: str, last: bool, out: Path, W: int, H: int) -> float:
         wait_http(f"http://127.0.0.1:{web}/")
         wait_http(f"http://127.0.0.1:{dbg}/json/version")
         tabs = json.loads(urllib.request.urlopen(f"http://127.0.0.1:{dbg}/json").read())
-        page = Page(next(t for t in tabs if t.get("type") == "page")["webSocketDebuggerUrl"])
+        page = Page(next(t for t in tabs if t.get("type") == "page")["webSocketDebuggerUrl"], chrome)
         page.call("Emulation.setDeviceMetricsOverride", width=W, height=H, deviceScaleFactor=1, mobile=False)
         page.call("Emulation.setEmulatedMedia", features=[{"name": "prefers-color-scheme", "value": theme}])
         page.move(W * REST[0], REST[1])
