@@ -47,8 +47,9 @@ from pathlib import Path
 
 # the pointer rests on an empty stretch of the top bar between actions: no hover tooltip in the picture
 REST = (0.3, 4)
-# a viewer using less than this share of one core is idle (it draws nothing new then)
-IDLE = 0.03
+# a viewer (or browser) using less than this share of one core is idle: it draws nothing new then (a
+# headless Chromium at rest uses a few per cent; a starved viewer loading on a loaded machine more)
+IDLE = 0.10
 
 
 def free_port() -> int:
