@@ -31,7 +31,6 @@ from __future__ import annotations
 import argparse
 import base64
 import ctypes
-import hashlib
 import json
 import os
 import shutil
@@ -50,6 +49,9 @@ REST = (0.3, 4)
 # a viewer (or browser) using less than this share of one core is idle: it draws nothing new then (a
 # headless Chromium at rest uses a few per cent; a starved viewer loading on a loaded machine more)
 IDLE = 0.10
+# the time panel's strip at the bottom of the native window (px), where the viewer keeps refining its
+# data-density graph for seconds after everything above it is drawn
+TIME_PANEL = 40
 
 
 def free_port() -> int:
@@ -232,6 +234,13 @@ class Screen:
         Image.frombuffer("RGB", (self.W, self.H), data, "raw", "BGRX", bpl, 1).save(path, optimize=True)
         print(f"wrote {path}", flush=True)
 
+    def changed(self, a: bytes, b: bytes) -> tuple | None:
+        """Where two frames differ: the box (x0, y0, x1, y1) in pixels."""
+        from PIL import Image, ImageChops
+
+        a_, b_ = (Image.frombuffer("RGBX", (self.W, self.H), f, "raw", "BGRX", 0, 1).convert("RGB") for f in (a, b))
+        return ImageChops.difference(a_, b_).getbbox()
+
     def close(self) -> None:
         self.x.XCloseDisplay(self.dpy)
 
@@ -241,13 +250,13 @@ class Native:
 
     def __init__(self, screen: Screen, display: str):
         self.screen, self.env = screen, {**os.environ, "DISPLAY": display}
-        self.blank = self.proc = self.note = None
+        self.blank = self.proc = self.note = self.shown = self.content = None
 
     def xdotool(self, *args) -> None:
         subprocess.run(["xdotool", *map(str, args)], env=self.env, check=True)
 
     def frame(self) -> bytes:
-        return hashlib.blake2b(self.screen.grab()[0], digest_size=16).digest()
+        return self.screen.grab()[0]
 
     def busy(self) -> float:
         return cpu_seconds(self.proc)
@@ -256,11 +265,20 @@ class Native:
         """Seconds from t0 to the last change of the picture before `still` seconds without one in which
         the viewer was idle too (a loading viewer, starved on a loaded machine, can leave its picture
         as it is for seconds); the picture before the viewer's window appears does not count."""
-        last, changed, ticks, drawn = None, t0, self.busy(), t0
+        last, before, changed, ticks, drawn = None, None, t0, self.busy(), t0
+        self.shown, self.content, self.note, self.changes = None, None, None, []
         while (now := time.time()) - t0 < timeout:
             f = self.frame()
             if f != last:
-                last, changed, drawn, ticks = f, now, now, self.busy()
+                if last is not None:
+                    box = self.screen.changed(last, f)
+                    if len(self.changes) < 40:  # when and where the first view is drawn
+                        self.changes.append((round(now - t0, 2), box))
+                    if box[1] < self.screen.H - TIME_PANEL:
+                        self.content = now - t0
+                last, before, changed, drawn, ticks = f, last, now, now, self.busy()
+                if self.shown is None and f != self.blank:
+                    self.shown = now - t0
             elif f != self.blank and now - changed >= still:
                 used = (self.busy() - ticks) / (now - changed)
                 if used <= IDLE:
@@ -268,7 +286,9 @@ class Native:
                 self.note = f"the picture last changed {drawn - t0:.1f} s in; the viewer busy ({used:.0%} of a core)"
                 changed, ticks = now, self.busy()
             time.sleep(every)
-        print(f"  not settled in {timeout:.0f} s: {self.note or 'the picture kept changing'}", flush=True)
+        if self.note is None and before is not None:
+            self.note = f"the picture kept changing, last in the box {self.screen.changed(before, last)}"
+        print(f"  not settled in {timeout:.0f} s: {self.note}", flush=True)
         return float("nan")
 
     def after_action(self) -> None:
@@ -338,7 +358,11 @@ def native_home(theme: str) -> str:
     state = Path(home, "data", "rerun")
     state.mkdir(parents=True)
     # the viewer drops a saved state written by another version of it
-    saved = {"egui": f"(options:(theme_preference:{theme.title()}))", "rerun.version": rerun_version()}
+    saved = {
+        "egui": f"(options:(theme_preference:{theme.title()}))",
+        "app": "(app_options:(show_notification_toasts:false))",
+        "rerun.version": rerun_version(),
+    }
     (state / "app.ron").write_text(
         "{\n" + "".join(f"    {json.dumps(k)}: {json.dumps(v)},\n" for k, v in saved.items()) + "}\n"
     )
@@ -367,6 +391,12 @@ def native_try(a, theme: str, screen: Screen, display: str, last: bool, out: Pat
         t0 = time.time()
         proc = viewer.proc = start([*rerun_command(), "--port", str(free_port()), a.rrd], env)
         took = viewer.settle(t0, a.wait, a.still)
+        if viewer.shown is not None:
+            print(f"  the viewer's window drawn {viewer.shown:.1f} s after its start", flush=True)
+        if viewer.content is not None:
+            print(f"  its picture above the time panel last changed {viewer.content:.1f} s after", flush=True)
+        a.changes.setdefault(f"native-{theme}", []).append(viewer.changes)
+        a.content.setdefault(f"native-{theme}", []).append(viewer.content)
         if proc.poll() is not None:
             raise RuntimeError(f"the native viewer exited ({proc.returncode}): try `rerun {a.rrd}` on the display")
         if last:
@@ -482,6 +512,7 @@ def parse() -> argparse.Namespace:
         ap.error(f"{a.rrd}: no such recording")
     if a.tries < 1:
         ap.error(f"--tries {a.tries}: at least 1")
+    a.changes, a.content = {}, {}
     return a
 
 
@@ -504,7 +535,13 @@ def main() -> None:
                 flush=True,
             )
     load = os.getloadavg()
-    record = {"recording": a.rrd, "bytes": Path(a.rrd).stat().st_size, "load_average": load, "first_view_s": times}
+    record = {
+        "changes (s, box)": a.changes,
+        "recording": a.rrd,
+        "bytes": Path(a.rrd).stat().st_size,
+        "load_average": load,
+        "first_view_s": times,
+    }
     (out / "first-view.json").write_text(json.dumps(record, indent=1) + "\n")
 
 
