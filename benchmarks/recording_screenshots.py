@@ -307,9 +307,12 @@ class Native:
         self.xdotool("keydown", "ctrl", "click", 4, "keyup", "ctrl")
 
     def click(self, x: float, y: float) -> None:
-        # press and release in separate frames: a press the viewer has not seen hover first can go unseen
+        # a view picks what lies under the pointer a frame or two after it arrives, and a click selects
+        # what is picked: hover there, nudge (a new frame), wait, then press and release in separate frames
+        self.move(x + 1, y)
+        time.sleep(1.0)
         self.move(x, y)
-        time.sleep(0.5)
+        time.sleep(1.5)
         self.xdotool("mousedown", 1)
         time.sleep(0.2)
         self.xdotool("mouseup", 1)
