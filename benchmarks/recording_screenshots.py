@@ -377,7 +377,11 @@ def native_home(theme: str) -> str:
 def native_try(a, theme: str, screen: Screen, display: str, last: bool, out: Path, W: int, H: int) -> float:
     viewer = Native(screen, display)
     viewer.move(W * REST[0], REST[1])
-    viewer.blank = viewer.frame()
+    # the empty screen (the previous try's window can take a moment to go)
+    deadline = time.time() + 10
+    while (blank := viewer.frame()) != blank[:4] * (len(blank) // 4) and time.time() < deadline:
+        time.sleep(0.1)
+    viewer.blank = blank
     home = native_home(theme)
     env = {
         **viewer.env,
