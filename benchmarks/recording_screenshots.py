@@ -173,7 +173,11 @@ class Page:
         self.call("Input.dispatchMouseEvent", type="mouseWheel", x=x, y=y, deltaX=0, deltaY=-50, modifiers=2)
 
     def click(self, x: float, y: float) -> None:
+        # as in Native.click: hover, nudge, wait, so that a click in a view selects what it picks
+        self.move(x + 1, y)
+        time.sleep(1.0)
         self.move(x, y)
+        time.sleep(1.5)
         for t in ("mousePressed", "mouseReleased"):
             self.call("Input.dispatchMouseEvent", type=t, x=x, y=y, button="left", clickCount=1)
 
