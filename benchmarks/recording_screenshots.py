@@ -180,6 +180,7 @@ class Page:
         time.sleep(1.5)
         for t in ("mousePressed", "mouseReleased"):
             self.call("Input.dispatchMouseEvent", type=t, x=x, y=y, button="left", clickCount=1)
+        time.sleep(1.5)
 
 
 class XImage(ctypes.Structure):
@@ -320,6 +321,8 @@ class Native:
         self.xdotool("mousedown", 1)
         time.sleep(0.2)
         self.xdotool("mouseup", 1)
+        # a slow frame can see the release and the pointer's next move at once: the click then lands there
+        time.sleep(1.5)
 
 
 def actions(viewer, a, prefix: str, out: Path, W: int, H: int) -> None:
