@@ -9,15 +9,19 @@ Debian's xvfb and mesa-vulkan-drivers (the viewer draws with Vulkan on lavapipe,
 path lacks a texture format the viewer needs), xdotool for the pointer (apt-get install xvfb
 mesa-vulkan-drivers xdotool). The X server runs without its Composite extension: with it, the
 viewer's window reads back black. The theme is set the way a user sets it (Settings > Theme), through
-the viewer's saved state, in a home folder of its own for each try so that no layout or setting a
-try leaves behind reaches the next. `--viewer web` runs rerun's web viewer in headless Chromium (WebGL
+the viewer's saved state (which also turns off its toasts about the software rasterizer and the
+container), in a home folder of its own for each try so that no layout or setting a try leaves behind
+reaches the next. `--viewer web` runs rerun's web viewer in headless Chromium (WebGL
 on SwiftShader: the default WebGPU path fails there) with the page's colour scheme set to the theme;
 it needs Debian's chromium and websocket-client (pip).
 
 For each viewer and --theme, each of --tries opens the recording in a fresh viewer and measures the
 first view: the seconds from starting the viewer until its picture stops changing (the native viewer:
 the last change before --still seconds without one, the screen read every few hundredths of a second;
-the web viewer: two screenshots 3 s apart the same, so to within 3 s). The last try then writes
+the web viewer: two screenshots 3 s apart the same, so to within 3 s), the viewer or the browser idle
+meanwhile; the native tries also say when the window was first drawn and when the picture above the
+time panel last changed (the viewer refines the time panel's data-density strip for seconds after the
+rest is drawn). The last try then writes
 `<viewer>-<theme>-overview.png`; for each --wheel N, moves the pointer to the --at fraction of the
 window and zooms in there with ctrl + wheel until N notches have been turned in all
 (`<viewer>-<theme>-wheel-<N>.png`); then, for each --click X,Y (pixels, of the window), clicks there
@@ -550,11 +554,12 @@ def main() -> None:
             )
     load = os.getloadavg()
     record = {
-        "changes (s, box)": a.changes,
         "recording": a.rrd,
         "bytes": Path(a.rrd).stat().st_size,
         "load_average": load,
         "first_view_s": times,
+        "first_view_above_time_panel_s": a.content,
+        "changes (s, box)": a.changes,
     }
     (out / "first-view.json").write_text(json.dumps(record, indent=1) + "\n")
 
