@@ -5,7 +5,7 @@
         [--wheel 3 --wheel 6 --at 0.3,0.5] [--click 160,985 ...]
 
 `--viewer native` (the default) runs the viewer a user gets from `rerun FILE` on a virtual X display:
-Debian's xvfb and mesa-vulkan-drivers (the viewer draws with Vulkan on lavapipe, the CPU; its OpenGL
+Debian's xvfb and mesa-vulkan-drivers (the viewer draws with Vulkan on lavapipe, the CPU; its GL
 path lacks a texture format the viewer needs), xdotool for the pointer (apt-get install xvfb
 mesa-vulkan-drivers xdotool). The X server runs without its Composite extension: with it, the
 viewer's window reads back black. The theme is set the way a user sets it (Settings > Theme), through
@@ -26,8 +26,9 @@ rest is drawn). The last try then writes
 window and zooms in there with ctrl + wheel until N notches have been turned in all
 (`<viewer>-<theme>-wheel-<N>.png`); then, for each --click X,Y (pixels, of the window), clicks there
 (`<viewer>-<theme>-click-<i>.png`: a chain, the selection panel's toggle at the top right, a tab, a
-timeline's name in the time panel). The times go to `first-view.json` in --out. Every process it starts
-is stopped (its whole process group) when it ends, also on an error or ctrl-c.
+timeline's name in the time panel). The times (and where the picture changed) are written to --out as
+JSON. Every process it starts is stopped (its whole process group) when it ends, also on an error or
+ctrl-c.
 """
 
 from __future__ import annotations
@@ -121,7 +122,7 @@ def rerun_version() -> str:
 
 
 class Page:
-    """The web viewer in a Chromium tab, driven through the DevTools protocol."""
+    """The web viewer in a Chromium tab, driven through its remote debugging protocol."""
 
     def __init__(self, ws_url: str, browser: subprocess.Popen):
         import websocket
