@@ -59,6 +59,7 @@ Schema (defaults in brackets):
     workers = 0                       # CPU threads running batches at once; 0: all cores
     strategy = "auto"                 # "thread" (a thread per pile), "block" (a block of threads per pile,
                                       # parallel within rows), "auto": thread on cpu, block on cuda
+                                      # (thread with tilted links: block refused there)
     block_dim = 128                   # threads per pile for the block strategy
     max_registers = 0                 # block strategy on CUDA: registers per thread cap; 0: as few as keep 384 threads of an SM resident
 
@@ -219,7 +220,9 @@ class Scene:
     def resolved_strategy(self) -> str:
         if self.strategy != "auto":
             return self.strategy
-        return "block" if self.backend == "cuda" and self.model == "vector" else "thread"
+        # tilted links: the ordered sweeps only (model/tilted.py: a deep row's fixpoint need not be unique)
+        tilted = self.model == "vector" and self.chosen()[ComponentKind.CONTACT].tilted
+        return "block" if self.backend == "cuda" and self.model == "vector" and not tilted else "thread"
 
     @property
     def launch(self) -> Launch:

@@ -384,3 +384,24 @@ def test_the_cli_refuses_with_exit_2(tmp_path):
     r = CliRunner().invoke(app, ["simulate", str(path), "--out", str(tmp_path / "out")])
     assert r.exit_code == 2 and "contact.tilt_deg: must be below" in r.stderr and "Traceback" not in r.output
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
+def test_tilted_links_run_the_ordered_sweeps_only():
+    # a deep row's fixpoint need not be unique (docs/model.md, "The row's fixpoint"): 'block' is refused,
+    # and 'auto' takes the thread strategy on CUDA too
+    text = 'name = "t"\nrows = 5\n[contact]\ntilt_deg = 5.0\n'
+    with pytest.raises(
+        gw.SceneError, match=r"run\.strategy: 'block' cannot run tilted links \(contact\.tilt_deg = 5\.0\)"
+    ):
+        gw.parse_scene(text + '[run]\nstrategy = "block"\n')
+    assert gw.parse_scene(text + '[run]\nbackend = "cuda"\n').resolved_strategy == "thread"
+    assert gw.parse_scene('name = "t"\nrows = 5\n[run]\nbackend = "cuda"\n').resolved_strategy == "block"
+
+
+def test_a_tilted_row_that_does_not_converge_says_why():
+    base = 'name = "t"\nrows = 60\nruns = 1\n[solver]\nmax_iterations = 1\n'
+    with pytest.raises(gw.SolverError, match=r"did not converge.*with tilted links a row below grains lifted"):
+        gw.simulate(gw.parse_scene(base + "[contact]\ntilt_deg = 5.0\n"))
+    with pytest.raises(gw.SolverError, match="did not converge") as flat:
+        gw.simulate(gw.parse_scene(base))
+    assert "tilted" not in str(flat.value)

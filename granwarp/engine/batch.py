@@ -143,7 +143,15 @@ _REASONS = {
 }
 
 
-def _check_errors(st, pile_ids, params, cap) -> None:
+# why a row with tilted links stops (docs/model.md, "Non-horizontal links", "The row's fixpoint")
+_TILTED_NOT_CONVERGED = (
+    "; with tilted links a row below grains lifted by the pushes (a load from above V < 0) can have several "
+    "consistent rolling patterns, or none, and its sweeps can cycle: the law gives that pile no answer from "
+    "this row down (a smaller contact.tilt_deg or fewer rows)"
+)
+
+
+def _check_errors(st, pile_ids, params, cap, tilted: bool = False) -> None:
     codes = st.err_code.numpy()
     bad = np.flatnonzero(codes)
     if len(bad):
@@ -151,6 +159,8 @@ def _check_errors(st, pile_ids, params, cap) -> None:
         reason = _REASONS[int(codes[i])].format(
             max_iter=params.max_iterations, value=st.err_value.numpy()[i], tol=params.tolerance, cap=cap
         )
+        if tilted and int(codes[i]) == ERR_NOT_CONVERGED:
+            reason += _TILTED_NOT_CONVERGED
         raise SolverError(int(pile_ids[i]), int(st.err_row.numpy()[i]), reason)
 
 
@@ -320,7 +330,7 @@ def _run_batch(
             wp.synchronize_device(device)
             on_rows(r1 - r0)
         if plan.network:
-            _check_errors(st, pile_ids, params, cap)
+            _check_errors(st, pile_ids, params, cap, parts_of(plan).contact.tilted)
             part = _network_rows(net, r1 - r0, reangles)
             if on_network_rows is not None:
                 view = _output(plan, pile_ids, cap, st, out_b.widths.numpy()[:, r0:r1])
@@ -328,7 +338,7 @@ def _run_batch(
                 on_network_rows(r0, r1, view)
             else:
                 net_parts.append(part)
-    _check_errors(st, pile_ids, params, cap)
+    _check_errors(st, pile_ids, params, cap, parts_of(plan).contact.tilted)
     out = _output(plan, pile_ids, cap, st, out_b.widths.numpy())
     for o in REGISTRY:
         if o.data_type(T) is not None and o.enabled(plan):

@@ -13,7 +13,10 @@ L_i = max(0, v_i - R_{i-1}), with u_i = cr_i R_{i-1} - hi_i, v_i = cl_i L_{i+1} 
 (`link_setup`). The kernels keep hi and cr of slot s at hi[p, s] and hi[p, cap + s] (lo, cl alike), and
 the cos and sin of the link to a site's right (the tilted State's tc, ts: kernels/buffers.py). A site that
 rolls and is lifted by the pushes it receives (V' < 0) keeps a pulling bond, a few sites in 10,000
-(benchmarks/tilt_lift.py). At phi_max = 0 a scene runs the horizontal law.
+(benchmarks/tilt_lift.py). Below such sites a row can have several consistent rolling patterns, or
+sweeps that cycle: the law runs with the thread strategy only (its ordered sweeps), and a row whose sweeps
+do not converge stops its pile (benchmarks/tilt_strategies.py). At phi_max = 0 a scene runs the horizontal
+law.
 """
 
 import functools
@@ -145,6 +148,13 @@ class TiltedLink(ContactLaw):
             out.append(f"{TILT}: {phi!r} needs effects.rollover = true (without the rollover there are no pushes)")
         if values.get("rollover.reangle", 0.0) > 0:
             out.append(f"{TILT}: tilted links cannot be combined with rollover.reangle above 0")
+        if getattr(ctx, "strategy", "auto") == "block":
+            out.append(
+                f"run.strategy: 'block' cannot run tilted links ({TILT} = {phi!r}): a deep row can have more than "
+                "one consistent rolling pattern, and the block's parallel sweeps can cycle between them or settle "
+                "in another one than the ordered sweeps (docs/model.md, \"Non-horizontal links\"); use 'thread' "
+                "or 'auto'"
+            )
         return out
 
     def data_type(self, T):
