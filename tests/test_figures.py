@@ -183,7 +183,8 @@ def test_response_figure_in_pdf_keeps_lengths_apart_from_ratios(tmp_path, drawn)
         assert outside(panel(fig, start)), start
     # the peaks of the smallest and the largest force coincide where the response is linear: each force
     # has its own line style and marker size, so the one drawn second does not hide the other
-    peaks = [ln for ln in panel(fig, "(d)").get_lines() if "peak" in ln.get_label()]
+    # each peak series is an errorbar (its errors over runs): the label is the container's, the line its first
+    peaks = [c.lines[0] for c in panel(fig, "(d)").containers if "peak" in c.get_label()]
     assert len(peaks) == 4
     styles = {(ln.get_linestyle(), ln.get_markersize()) for ln in peaks}
     assert len(styles) == 2

@@ -319,7 +319,7 @@ VARIABLES: dict[str, Meaning] = {
 FAMILIES: list[tuple[str, Meaning]] = [
     (
         r"(?P<part>response_\w+)_runs_se",
-        _M("{unit}", "s.e. of {part} over runs", "standard error of {part}, bootstrap over groups of piles"),
+        _M("{unit}", "s.e. over runs", "standard error of {part}, bootstrap over groups of piles"),
     ),
     (r"(?P<part>response_\w+)_bias", _M("{unit}", "bias of {part}", "bias of {part} from noise, bootstrap estimate")),
     (r"bcc_chi2_per_dof", _M("1", "BCC chi^2 per dof", "BCC closure fit: chi^2 per degree of freedom")),
