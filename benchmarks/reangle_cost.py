@@ -19,16 +19,22 @@ import numpy as np
 import granwarp as gw
 
 
-def measure(text: str, repeats: int) -> dict:
+def timed_run(text: str, repeats: int):
+    """The scene's result and the median wall time of `repeats` runs, its kernels built beforehand."""
     scene = gw.parse_scene(text)
     gw.simulate(scene.with_overrides(runs=1, rows=20))  # build the kernels outside the timing
     walls, res = [], None
     for _ in range(repeats):
         res = gw.simulate(scene)
         walls.append(res.wall_time)
+    return res, statistics.median(walls)
+
+
+def measure(text: str, repeats: int) -> dict:
+    res, wall = timed_run(text, repeats)
     v = res.variables()
     out = {
-        "wall_s": statistics.median(walls),
+        "wall_s": wall,
         "sites": res.sites,
         "iterations_per_row": float(np.mean(v["iterations_mean"].data)),
         "passes_per_row": float(np.mean(v["reangle_passes_mean"].data)) if "reangle_passes_mean" in v else 0.0,

@@ -13,23 +13,20 @@ from __future__ import annotations
 
 import argparse
 import platform
-import statistics
+import sys
+from pathlib import Path
 
 import numpy as np
 
-import granwarp as gw
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from reangle_cost import timed_run  # noqa: E402
 
 
 def measure(text: str, repeats: int) -> dict:
-    scene = gw.parse_scene(text)
-    gw.simulate(scene.with_overrides(runs=1, rows=20))  # build the kernels outside the timing
-    walls, res = [], None
-    for _ in range(repeats):
-        res = gw.simulate(scene)
-        walls.append(res.wall_time)
+    res, wall = timed_run(text, repeats)
     v = res.variables()
     out = {
-        "wall_s": statistics.median(walls),
+        "wall_s": wall,
         "sites": res.sites,
         "iterations_per_row": float(np.mean(v["iterations_mean"].data)),
         "iterations_max": int(np.max(v["iterations_max"].data)),

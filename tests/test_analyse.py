@@ -81,10 +81,16 @@ def test_analyse_equals_a_fresh_run_of_the_scene_that_asked_for_it_bit_for_bit(s
     np.testing.assert_array_equal(again.variables()["chain_bonds"].data, va["chain_bonds"].data)
 
 
-def test_a_cli_analysis_is_a_new_file_with_the_fresh_runs_numbers(stored, tmp_path):
-    case, path = stored
-    if case != "pile float64":
-        pytest.skip("the API test covers the other cases")
+@pytest.fixture(scope="module")
+def stored_pile(tmp_path_factory):
+    """The float64 pile's stored summary alone: the API test covers the other cases."""
+    d = tmp_path_factory.mktemp("analyse-cli")
+    case = "pile float64"
+    return case, gw.write_summary(d / "an.h5", gw.simulate(gw.parse_scene(scene_text(case, True, **STORED))))
+
+
+def test_a_cli_analysis_is_a_new_file_with_the_fresh_runs_numbers(stored_pile, tmp_path):
+    case, path = stored_pile
     out = tmp_path / "cli.h5"
     before = path.read_bytes()
     r = CliRunner().invoke(app, ["analyse", str(path), "--out", str(out), "--set", "chain_factor=2.5", "-q"])

@@ -23,6 +23,7 @@ a folder that holds anything else is kept, and `remove` says so.
 
 from __future__ import annotations
 
+import abc
 import hashlib
 import json
 import os
@@ -238,7 +239,7 @@ def _save(path: Path, result, key: str, shard, provenance: dict | None = None) -
             f.write(data)
 
 
-class _Folder:
+class _Folder(abc.ABC):
     folder: Path
     key: str
 
@@ -248,10 +249,10 @@ class _Folder:
         self.own.add(self.folder / "fingerprint.json")
         self._check_names()
 
+    @abc.abstractmethod
     def _names(self, entry: str):
         """The shard an entry's name is (a tuple), None for a name that is not a shard's, or a
         GranwarpError for a name of granwarp's pattern that no shard of this folder has."""
-        raise NotImplementedError
 
     def _check_names(self) -> None:
         for entry in sorted(os.listdir(self.folder)):
