@@ -5,7 +5,8 @@
 The signal is raised with signal.raise_signal, so that its handler runs right there, before the call
 returns: inside the import machinery, a weakref callback or a __del__ (where Python drops what a handler
 raises), the kernels' load, a row of a recorded pile, rerun's flush, the close of the recording, the
-summary's write, at the start of the pair's commit and at each of its renames (also with a full disk at
+summary's write (also with a second signal in
+the clean-up that follows), between the recording's digest and the summary, at the start of the pair's commit and at each of its renames (also with a full disk at
 the second), once the files are written, at the lock's `with` exit or in its release, in an exit hook,
 or in Python's shutdown.
 """
@@ -119,6 +120,28 @@ def setup() -> None:
         from granwarp.io import summary
 
         _wrap(summary, "write_table", before=fire)
+    elif POINT == "digest":
+        # the recording's sha256 taken, at the line that begins the summary's write
+        import linecache
+
+        def at_line(frame, event, arg):
+            line = linecache.getline(frame.f_code.co_filename, frame.f_lineno).strip()
+            if event == "line" and line.startswith("save_summary("):
+                fire()
+            return at_line
+
+        def calls(frame, event, arg):
+            if frame.f_code.co_name in ("commit_pair", "_commit_pair") and "outputs" in frame.f_code.co_filename:
+                return at_line
+            return None
+
+        sys.settrace(calls)
+    elif POINT == "cleanup":
+        # a signal in the summary's write, and a second one in the clean-up that it sets off
+        from granwarp.io import recording, summary
+
+        _wrap(summary, "write_table", before=fire)
+        _wrap(recording.Recorder, "abort", before=lambda: signal.raise_signal(SIG))
     elif POINT == "commit-start":
         # the pair's commit called, before it holds the signals back
         from granwarp.workflows import outputs

@@ -68,6 +68,8 @@ POINTS = {  # point -> whether the pair is written when the signal comes there
     "flush": False,
     "close": False,
     "summary": False,
+    "digest": False,
+    "cleanup": False,
     "commit-start": False,
     "first-rename": True,  # (held back until the renames are done)
     "between-renames": True,

@@ -211,9 +211,11 @@ def _remove_own_lock(path: Path) -> None:
 
 
 @contextlib.contextmanager
-def signals_deferred():
+def signals_deferred(deliver: bool = True):
     """SIGINT and SIGTERM held back while the block runs (in the main thread; elsewhere Python runs no
-    handler anyway), then the first one that came is delivered to the handler put back."""
+    handler anyway), then the first one that came is delivered to the handler put back. deliver=False
+    drops them: for the clean-up on the way out of an error or interrupt that is already being said,
+    where a second Ctrl-C asks for what is already happening."""
     import signal
     import threading
 
@@ -231,7 +233,7 @@ def signals_deferred():
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-        if came:
+        if came and deliver:
             signal.raise_signal(came[0])
 
 
@@ -276,11 +278,12 @@ def write_then_commit(target: Path, write, on_error=None, others: list[tuple[Pat
                 raise OutputError(f"{write_error(target, e)}; {_nothing_written(targets)}") from None
             commit_files([(tmp, target), *others])
     except BaseException:
-        if on_error:
-            on_error()
+        with signals_deferred(deliver=False):  # (an interrupt here would leave the temporaries)
+            if on_error:
+                on_error()
+            remove_temp(tmp)
         raise
-    finally:
-        remove_temp(tmp)
+    remove_temp(tmp)
 
 
 def _nothing_written(targets: list[Path]) -> str:
@@ -376,7 +379,33 @@ def commit_pair(scene, result, recorder, target: Path, command_line: str | None 
     """The run's two files land as a pair: the recording is finished under its temporary name, the
     summary written under one with the recording's name and sha256, and both committed together
     (commit_files, the summary first); an error or an interrupt leaves the previous pair, if any, and
-    says what is where. Without a recorder (or a summary) the one file is committed alone."""
+    says what is where. Without a recorder (or a summary) the one file is committed alone. An interrupt
+    anywhere in it is Interrupted, whose line says what each target holds."""
+    targets = ([target] if scene.hdf5 else []) + ([recorder.path] if recorder else [])
+    before = {t: _identity(t) for t in targets}
+    try:
+        _commit_pair(scene, result, recorder, target, command_line)
+    except Interrupted:
+        raise
+    except KeyboardInterrupt:  # (between the steps that say their own line)
+        if recorder:
+            with signals_deferred(deliver=False):
+                recorder.abort()
+        states = {
+            t: "none" if _identity(t) is None else "previous" if _identity(t) == before[t] else "new" for t in targets
+        }
+        raise Interrupted(interrupted_line(states)) from None
+
+
+def _identity(path: Path) -> tuple | None:
+    try:
+        st = os.lstat(path)
+    except OSError:
+        return None
+    return st.st_dev, st.st_ino, st.st_mtime_ns
+
+
+def _commit_pair(scene, result, recorder, target: Path, command_line: str | None) -> None:
     from ..core.files import sha256_of
 
     if not (scene.hdf5 and recorder):
@@ -387,13 +416,15 @@ def commit_pair(scene, result, recorder, target: Path, command_line: str | None 
                 with _interrupt_says_nothing_written([recorder.path]):
                     commit_files([(recorder.tmp, recorder.path)])
             except BaseException:
-                recorder.abort()
+                with signals_deferred(deliver=False):
+                    recorder.abort()
                 raise
         return
     try:
         digest = sha256_of(recorder.tmp)
     except KeyboardInterrupt:
-        recorder.abort()
+        with signals_deferred(deliver=False):
+            recorder.abort()
         raise Interrupted(NOTHING_WRITTEN) from None
     save_summary(
         target,
