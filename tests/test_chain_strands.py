@@ -46,8 +46,8 @@ def test_two_crossing_chains_stay_two_strands_strongest_to_strongest():
 
 
 def test_a_gap_or_a_sidestep_ends_a_strand():
-    # rows 0, 1 then nothing in row 2: the bond of row 3 starts a new strand
-    assert strands(*bonds((0, 0, 1, 5.0), (1, 1, 2, 5.0), (3, 3, 4, 5.0))) == [[0, 1], [2]]
+    # rows 0, 1 then nothing in row 2: the bond of row 3 at the same site starts a new strand
+    assert strands(*bonds((0, 0, 1, 5.0), (1, 1, 2, 5.0), (3, 2, 3, 5.0))) == [[0, 1], [2]]
     # the chain lands at (1, 1) but row 1's strong bond leaves from (1, 3)
     assert strands(*bonds((0, 0, 1, 5.0), (1, 3, 4, 5.0))) == [[0], [1]]
 

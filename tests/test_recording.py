@@ -1,5 +1,7 @@
 """Rerun recordings, read back with rerun's own reader (rerun.chunk.RrdReader)."""
 
+import re
+
 import numpy as np
 import pytest
 from typer.testing import CliRunner
@@ -111,6 +113,11 @@ def last_chains(chunks, entity="/piles/0/chains"):
     return best
 
 
+def deepest_chain_row(chunks):
+    """The row of the deepest bond in the last snapshot of pile 0's chains (each strand's rows "r0..r1")."""
+    return max(int(rows.split("..")[1]) for rows in last_chains(chunks)[1]["rows"])
+
+
 def chains_of(scene, rows):
     """(row, k, to_k, force, force / row mean) of every bond above chain_factor x its row's mean."""
     out = []
@@ -195,29 +202,49 @@ def test_grains_and_bonds_per_row_follow_the_pile(detailed):
 
 
 def test_each_chain_is_one_instance_with_its_force_row_and_sites(recorded):
-    """The last snapshot of the chains holds every bond above the threshold once (instance keys unique
-    across the pile), each with its force, force over its row's mean, row and sites, and a radius in UI
-    points (negative: it reads as a line at the overview and at any zoom)."""
+    """The last snapshot of the chains holds one instance per strand of the pile's strong bonds (instance
+    keys unique across the pile), each a line through its grains, with its largest force and force over
+    its row's mean, its mean force, rows, bond count and sites (the strip's points), and a radius in UI
+    points from its largest force over its row's mean (negative: a line at the overview and at any zoom)."""
+    from granwarp.io.chain_strands import SITES_SHOWN, strands
+    from granwarp.io.recording import chain_radius
+
     scene, res, path, _ = recorded
     _, chunks = read(path)
-    want = chains_of(scene, res.networks[0])
-    assert len(want) > 10
-    row, got = last_chains(chunks)
-    assert row == scene.rows - 1
+    want = np.array(chains_of(scene, res.networks[0]))
+    row, k, to_k, force, rel = (
+        want[:, 0].astype(int),
+        want[:, 1].astype(int),
+        want[:, 2].astype(int),
+        want[:, 3],
+        want[:, 4],
+    )
+    paths = strands(row, k, to_k, force)
+    assert len(paths) > 10 and max(map(len, paths)) > SITES_SHOWN  # some strands are long enough to be cut
+    last, got = last_chains(chunks)
+    assert last == scene.rows - 1
     assert len(chunks_of(path, "/piles/0/chains")) >= 2  # earlier snapshots: the last one holds them all
     strips = got["LineStrips2D:strips"]
-    assert len(strips) == len(want) == len(got["force"]) == len(got["bond_row"]) == len(got["sites"])
+    n = len(paths)
+    assert len(strips) == len(got["force"]) == len(got["rows"]) == len(got["sites"]) == len(got["bonds"]) == n
     h = np.tan(scene.theta_mean) / 2
-    order = sorted(range(len(want)), key=lambda i: want[i][:3])
-    have = sorted(
-        range(len(strips)), key=lambda i: (got["bond_row"][i], round(2 * strips[i][0][0]), round(2 * strips[i][1][0]))
-    )
-    for i, j in zip(order, have):
-        r, k, to, f, rel = want[i]
-        np.testing.assert_allclose(strips[j], [[k / 2, r * h], [to / 2, (r + 1) * h]], atol=1e-5)
-        assert got["bond_row"][j] == r and got["force"][j] == pytest.approx(f, rel=1e-12)
-        assert got["force_over_row_mean"][j] == pytest.approx(rel, rel=1e-6)
-        assert got["sites"][j] == f"({r}, {k / 2:g}) -> ({r + 1}, {to / 2:g})"
+    for j, p in enumerate(paths):
+        pts = np.array(strips[j])
+        grains = [(row[i], k[i]) for i in p] + [(row[p[-1]] + 1, to_k[p[-1]])]
+        np.testing.assert_allclose(pts, [[x / 2, r * h] for r, x in grains], atol=1e-5)
+        assert got["force"][j] == pytest.approx(force[p].max(), rel=1e-12)
+        assert got["force_over_row_mean"][j] == pytest.approx(rel[p].max(), rel=1e-6)
+        assert got["mean_force"][j] == pytest.approx(force[p].mean(), rel=1e-12)
+        assert got["rows"][j] == f"{row[p[0]]}..{row[p[-1]]}" and got["bonds"][j] == len(p)
+        assert got["LineStrips2D:radii"][j] == chain_radius(np.float32([rel[p].max()]), scene.option("chain_factor"))[0]
+        # the sites text names the strip's points top-down: all of them, or the first ones and the last
+        text = got["sites"][j]
+        shown = [(int(r), float(x)) for r, x in re.findall(r"\((-?\d+), (-?[\d.]+)\)", text)]
+        at = [(round(y / h), float(x)) for x, y in pts]
+        if len(at) <= SITES_SHOWN:
+            assert shown == at and "..." not in text
+        else:
+            assert shown == at[: SITES_SHOWN - 2] + at[-1:] and text.endswith(f"({len(at)} sites)")
     assert all(x < 0 for x in got["LineStrips2D:radii"])
 
 
@@ -265,7 +292,7 @@ def test_large_pile_keeps_chains_only_past_the_budget_and_says_so(tmp_path):
     widths = [len(r.k) for r in res.networks[0]]
     full = int(np.searchsorted(np.cumsum(widths), 300, side="right"))
     assert sorted(grains) == list(range(full))
-    assert max(last_chains(chunks)[1]["bond_row"]) > full
+    assert deepest_chain_row(chunks) > full
     assert max(by_row(chunks["/piles/0/pushes"], "LineStrips2D:strips")) < full
     assert len(left) == 1 and f"rows {full}..{scene.rows - 1} keep only their body, outline and force chains" in left[0]
     notes = static(chunks, "/notes", "TextDocument:text")[0]
@@ -504,7 +531,7 @@ def test_the_default_recording_is_small_and_the_detail_keeps_to_its_budget(tmp_p
     bonds = by_row(chunks["/piles/0/bonds"], "LineStrips2D:strips")
     pushes = by_row(chunks["/piles/0/pushes"], "LineStrips2D:strips")
     grains = by_row(chunks["/piles/0/grains"], "Points2D:positions")
-    assert sorted(grains) == list(range(scene.rows)) and max(last_chains(chunks)[1]["bond_row"]) > detail
+    assert sorted(grains) == list(range(scene.rows)) and deepest_chain_row(chunks) > detail
     assert max(pushes) < detail
     for r in (detail - 1, detail, scene.rows - 1):
         row = rows[r]

@@ -55,11 +55,12 @@ class StrandBuilder:
         if np.any(np.all(key[1:] == key[:-1], axis=1)):
             raise ValueError("strong bonds: a bond (row, k, to_k) is given twice")
         base = self.n_bonds
-        for r, in_row in itertools.groupby(order.tolist(), key=lambda i: int(row[i])):
+        rows, ks, tos, fs = row.tolist(), k.tolist(), to_k.tolist(), force.tolist()  # Python's scalars: faster here
+        for r, in_row in itertools.groupby(order.tolist(), key=rows.__getitem__):
             arriving = self._open if self._open_row == r else {}
             leaving: dict[int, list[int]] = {}
-            for site, bonds in itertools.groupby(in_row, key=lambda i: int(k[i])):
-                self._grain(site, arriving.get(site, []), list(bonds), to_k, force, base, leaving)
+            for site, bonds in itertools.groupby(in_row, key=ks.__getitem__):
+                self._grain(site, arriving.get(site, []), list(bonds), tos, fs, base, leaving)
             self._open, self._open_row = leaving, r + 1
         self._last_row = int(row.max())
         self.n_bonds += len(row)
@@ -76,9 +77,9 @@ class StrandBuilder:
                 self._end_force.append(0.0)
                 self._end_k.append(0)
             self.paths[s].append(base + i)
-            self._end_force[s] = float(force[i])
+            self._end_force[s] = force[i]
             self._end_k[s] = site
-            leaving.setdefault(int(to_k[i]), []).append(s)
+            leaving.setdefault(to_k[i], []).append(s)
 
 
 def strands(row, k, to_k, force) -> list[list[int]]:

@@ -12,9 +12,11 @@ Entity paths:
     piles/<p>/body              one faint band per row, from the row's first site to its last
     piles/<p>/outline           pile: its two flanks and the inner region's boundaries |x| = r/2;
                                 layer: its two sides
-    piles/<p>/chains            force chains: bonds above chain_factor x their row's mean bond force, one
-                                instance per chain bond of the pile so far, each with its force, force over
-                                the row's mean, row and sites (shown in the selection panel)
+    piles/<p>/chains            force chains: paths of bonds above chain_factor x their row's mean bond
+                                force running down the pile (chain_strands), one instance per strand of the
+                                pile so far, a line through its grains, with its largest force and force
+                                over the row's mean, mean force, rows, bond count and sites (shown in the
+                                selection panel)
     piles/<p>/floor             floor forces of the bottom row, as arrows (at the last row)
     piles/<p>/key, key_swatches the colour key: labelled points under the floor (beside a tall layer)
     piles/<p>/grains, rolled, bonds, pushes
@@ -29,10 +31,9 @@ Entity paths:
 
 Chunks: the recorder logs whole blocks of CHUNK_ROWS rows (rows 0..99, 100..199, ...), however the run
 hands it the rows (20 at a time under a progress bar, or all at once), so a recording's chunks are the
-same with or without a progress bar. The chains are one snapshot of the pile so far, logged at a block's
-last row whenever their number has doubled since the last snapshot and at the bottom row: the total is
-at most twice the pile's chain count, and the last snapshot, which the first view shows, holds each chain
-once.
+same with or without a progress bar. The chains are one snapshot of the pile's strands so far, logged at
+a block's last row whenever their number has doubled since the last snapshot and at the bottom row; the
+last snapshot, which the first view shows, holds each strand once.
 
 Budget with detail (what keeps a 400-row pile's detailed recording a few MB): the first DETAIL_SITES
 sites of a recorded pile (whole rows) keep everything; deeper rows, up to `max_sites` sites, keep their
@@ -58,6 +59,7 @@ from ..core.files import remove_stale_temps, temp_beside
 from ..observables.response import ResponseStats
 from ..scene import scene_to_toml
 from . import plots
+from .chain_strands import StrandBuilder, strand_fields
 from .recording_layout import (
     BODY_COLOR,
     CHAIN_COLOR,
@@ -110,14 +112,21 @@ def chain_radius(rel: np.ndarray, top: float) -> np.ndarray:
 def _segments(rr, a: np.ndarray, b: np.ndarray):
     """Two-point line strips a[i] -> b[i] as the arrow array rerun stores, built without rerun's
     per-strip Python loop (the cost of a recording is mostly this conversion otherwise)."""
+    pts = np.empty((2 * len(a), 2), dtype=np.float32)
+    pts[0::2], pts[1::2] = a, b
+    return _polylines(rr, pts, np.full(len(a), 2))
+
+
+def _polylines(rr, pts: np.ndarray, counts: np.ndarray):
+    """Line strips through consecutive runs of `pts`, counts[i] points in strip i, as rerun's arrow array."""
     import pyarrow as pa
     from rerun.components import LineStrip2DBatch
     from rerun.encodings import Vec2DBatch
 
-    pts = np.empty((2 * len(a), 2), dtype=np.float32)
-    pts[0::2], pts[1::2] = a, b
-    offsets = pa.array(np.arange(0, 2 * len(a) + 1, 2, dtype=np.int32))
-    return pa.ListArray.from_arrays(offsets, Vec2DBatch(pts).as_arrow_array(), type=LineStrip2DBatch._ARROW_DATATYPE)
+    offsets = pa.array(np.concatenate([[0], np.cumsum(counts)]).astype(np.int32))
+    return pa.ListArray.from_arrays(
+        offsets, Vec2DBatch(np.asarray(pts, np.float32)).as_arrow_array(), type=LineStrip2DBatch._ARROW_DATATYPE
+    )
 
 
 def _rerun():
@@ -229,8 +238,9 @@ class Recorder:
         self.full_rows = {p: 0 for p in self.piles}
         self.rows_seen = {p: 0 for p in self.piles}  # rows logged
         self.pending = {p: [] for p in self.piles}  # rows handed over, waiting for their block to fill
-        self.chains = {p: [] for p in self.piles}  # per logged block: its chains' fields
-        self.snapshot = {p: 0 for p in self.piles}  # chains in the last logged snapshot
+        self.chains = {p: [] for p in self.piles}  # per logged block: its strong bonds' fields
+        self.strands = {p: StrandBuilder() for p in self.piles}  # the strong bonds as strands, top-down
+        self.snapshot = {p: (0, 0) for p in self.piles}  # strands and strong bonds in the last logged snapshot
         self.bottom = {}
         self.extent = {p: [math.inf, -math.inf] for p in self.piles}  # x range of the pile's sites
         self.seconds = 0.0  # time spent recording, for the cost report
@@ -298,38 +308,39 @@ class Recorder:
         if pend:
             self._block(pile, self.rows_seen[pile], list(pend))
             pend.clear()
-        if sum(len(c["force"]) for c in self.chains[pile]) > self.snapshot[pile]:
+        if self.strands[pile].n_bonds > self.snapshot[pile][1]:
             self._snapshot(pile)
 
     def _block(self, pile: int, first_row: int, rows) -> None:
         self._rows(pile, first_row, rows)
-        n = sum(len(c["force"]) for c in self.chains[pile])
-        if n >= max(2 * self.snapshot[pile], 1):
+        if len(self.strands[pile].paths) >= max(2 * self.snapshot[pile][0], 1):
             self._snapshot(pile)
 
     def _snapshot(self, pile: int) -> None:
-        """The pile's chains so far, at its last logged row: one instance per chain bond, with its fields."""
+        """The pile's strands so far, at its last logged row: one instance per strand, a line through its
+        grains, with its fields."""
         rr, _ = _rerun()
         c = {k: np.concatenate([b[k] for b in self.chains[pile]]) for k in self.chains[pile][0]}
-        n = len(c["force"])
-        sites = [
-            f"({r}, {k / 2:g}) -> ({r + 1}, {t / 2:g})"
-            for r, k, t in zip(c["row"].tolist(), c["k"].tolist(), c["to_k"].tolist())
-        ]
+        paths = self.strands[pile].paths
+        fields = strand_fields(paths, c["row"], c["k"], c["to_k"], c["force"], c["rel"])
+        n = len(paths)
+        # a strand's points: the upper grain of each of its bonds, then the lower grain of its last
+        upper = np.concatenate([np.asarray(p) for p in paths])
+        last = np.cumsum([len(p) for p in paths]) - 1
+        pts = np.insert(c["a"][upper], last + 1, c["b"][upper[last]], axis=0)
         self.rec.send_columns(
             f"piles/{pile}/chains",
             indexes=[rr.TimeColumn("row", sequence=[self.rows_seen[pile] - 1])],
             columns=[
                 *rr.LineStrips2D.columns(
-                    strips=_segments(rr, c["a"], c["b"]), radii=chain_radius(c["rel"], self.c)
+                    strips=_polylines(rr, pts, fields["bonds"] + 1),
+                    radii=chain_radius(fields["force_over_row_mean"], self.c),
                 ).partition([n]),
                 *rr.LineStrips2D.columns(colors=np.array([CHAIN_COLOR], np.uint8)),
-                *rr.AnyValues.columns(
-                    force=c["force"], force_over_row_mean=c["rel"], bond_row=c["row"], sites=sites
-                ).partition([n]),
+                *rr.AnyValues.columns(**fields).partition([n]),
             ],
         )
-        self.snapshot[pile] = n
+        self.snapshot[pile] = (n, self.strands[pile].n_bonds)
 
     def _tiers(self, pile: int, n: np.ndarray) -> np.ndarray:
         """Per row: 2 = everything, 1 = grains, rolled grains and the strong bonds, 0 = none of the detail."""
@@ -386,17 +397,17 @@ class Recorder:
             self._detail(rr, pile, rows, r_idx, tier, n, k, rr_site, pos, end, rel)
         strong = rel > self.c
         site = np.nonzero(strong)[0]
-        self.chains[pile].append(
-            {
-                "a": pos[site],
-                "b": end[strong],
-                "force": f[strong],
-                "rel": rel[strong].astype(np.float32),
-                "row": rr_site[site].astype(np.int32),
-                "k": k[site].astype(np.int32),
-                "to_k": (k[site] + np.where(np.nonzero(strong)[1] == 0, -1, 1)).astype(np.int32),
-            }
-        )
+        c = {
+            "a": pos[site],
+            "b": end[strong],
+            "force": f[strong],
+            "rel": rel[strong].astype(np.float32),
+            "row": rr_site[site].astype(np.int32),
+            "k": k[site].astype(np.int32),
+            "to_k": (k[site] + np.where(np.nonzero(strong)[1] == 0, -1, 1)).astype(np.int32),
+        }
+        self.chains[pile].append(c)
+        self.strands[pile].add(c["row"], c["k"], c["to_k"], c["force"])
         self._outline(rr, pile, rows, r_idx, np.ones(len(rows), bool))
 
     def _detail(self, rr, pile, rows, r_idx, tier, n, k, rr_site, pos, end, rel) -> None:
@@ -822,12 +833,14 @@ class Recorder:
         ]
         if self.response is None:
             notes[-1] += (
-                f", the force chains (red: bonds above {self.c:g} x their row's mean bond force, a few pixels "
-                "wide at any zoom, wider the stronger) and the floor forces of the bottom row (arrows, the "
-                "largest 5% of the base long). Click a chain for its force [W], its force over its row's mean, "
-                "its row and its two sites (row, x) in the selection panel (the panel's icon, top right). The "
-                f"chains are snapshots of the {word} so far, one each time their number has doubled and one "
-                "at the bottom row: while scrubbing they may lag the body."
+                f", the force chains (red: paths of bonds above {self.c:g} x their row's mean bond force "
+                f"running down the {word}, where two meet or one forks the stronger going on; a few pixels wide "
+                "at any zoom, wider the stronger) and the floor forces of the bottom row (arrows, the largest "
+                "5% of the base long). Click a chain for, in the selection panel (the panel's icon, top "
+                "right), its largest force [W] and force over its row's mean, its mean force, the rows of its "
+                "first and last bond, its bond count and its sites (row, x) from top to bottom. The chains "
+                f"are snapshots of the {word} so far, one each time their number has doubled and one at the "
+                "bottom row: while scrubbing they may lag the body."
             )
         else:
             r = self.response
