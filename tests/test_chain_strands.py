@@ -136,6 +136,7 @@ def test_strand_fields_are_the_strands_own_bonds(pile):
     paths = strands(row, k, to_k, force)
     f = strand_fields(paths, row, k, to_k, force, rel)
     assert len(f["force"]) == len(f["sites"]) == len(paths)
+    assert all(len(v) == 0 for v in strand_fields([], row, k, to_k, force, rel).values())
     for j, p in enumerate(paths):
         assert f["force"][j] == force[p].max() and f["mean_force"][j] == pytest.approx(force[p].mean(), rel=1e-14)
         assert f["force_over_row_mean"][j] == pytest.approx(rel[p].max(), rel=1e-6)

@@ -104,20 +104,27 @@ def strand_fields(paths, row, k, to_k, force, rel) -> dict[str, np.ndarray | lis
     last row ("r0..r1"), its bond count and its sites (sites_text)."""
     row, k, to_k = (np.asarray(a) for a in (row, k, to_k))
     force, rel = np.asarray(force, np.float64), np.asarray(rel)
-    out = {"force": [], "force_over_row_mean": [], "mean_force": [], "rows": [], "bonds": [], "sites": []}
-    for p in paths:
-        p = np.asarray(p)
-        out["force"].append(force[p].max())
-        out["force_over_row_mean"].append(rel[p].max())
-        out["mean_force"].append(force[p].mean())
-        out["rows"].append(f"{int(row[p[0]])}..{int(row[p[-1]])}")
-        out["bonds"].append(len(p))
-        out["sites"].append(sites_text(row[p].tolist(), k[p].tolist(), int(to_k[p[-1]])))
+    counts = np.array([len(p) for p in paths], np.int64)
+    if not len(paths):
+        empty = np.zeros(0)
+        return {
+            "force": empty,
+            "force_over_row_mean": empty.astype(np.float32),
+            "mean_force": empty,
+            "rows": [],
+            "bonds": counts.astype(np.int32),
+            "sites": [],
+        }
+    idx = np.concatenate([np.asarray(p, np.int64) for p in paths])
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    last = first + counts - 1
+    r, kk = row[idx].tolist(), k[idx].tolist()
+    r0, r1, below = row[idx[first]].tolist(), row[idx[last]].tolist(), to_k[idx[last]].tolist()
     return {
-        "force": np.array(out["force"], np.float64),
-        "force_over_row_mean": np.array(out["force_over_row_mean"], np.float32),
-        "mean_force": np.array(out["mean_force"], np.float64),
-        "rows": out["rows"],
-        "bonds": np.array(out["bonds"], np.int32),
-        "sites": out["sites"],
+        "force": np.maximum.reduceat(force[idx], first),
+        "force_over_row_mean": np.maximum.reduceat(rel[idx], first).astype(np.float32),
+        "mean_force": np.add.reduceat(force[idx], first) / counts,
+        "rows": [f"{a}..{b}" for a, b in zip(r0, r1)],
+        "bonds": counts.astype(np.int32),
+        "sites": [sites_text(r[a : b + 1], kk[a : b + 1], t) for a, b, t in zip(first.tolist(), last.tolist(), below)],
     }
