@@ -79,7 +79,8 @@ def test_sites_text_lists_short_strands_and_cuts_long_ones():
     text = sites_text(list(range(20)), list(range(20)), 20)
     assert text.startswith("(0, 0) -> (1, 0.5) -> ") and text.endswith("-> ... -> (20, 10) (21 sites)")
     assert text.count("->") == 11  # ten sites, the cut, the last site
-    assert sites_text(list(range(11)), list(range(11)), 11).count("->") == 11  # 12 sites: all of them
+    twelve = sites_text(list(range(11)), list(range(11)), 11)
+    assert "..." not in twelve and twelve.endswith("-> (10, 5) -> (11, 5.5)")  # 12 sites: all of them
 
 
 def strong_bonds(scene, rows):
