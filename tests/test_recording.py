@@ -759,6 +759,7 @@ def test_response_record_marks_the_force_and_draws_dv_row_by_row(tmp_path):
     assert np.max(np.abs(ys - (scene.rows - 1) * h)) == pytest.approx(6 * h, rel=1e-4)
     scale = by_row(chunks["/piles/0/response/profile_scale"], "Points2D:labels")
     assert sorted(scale) == sorted(prof) and scale[scene.rows - 1][0].startswith(f"depth {scene.rows}: 6 rows = ")
+    _field_follows_the_profile(chunks, prof, h)
     # the ensemble's mean response at the measured depths, against k
     from granwarp.workflows.response import simulate_response
 
@@ -766,14 +767,20 @@ def test_response_record_marks_the_force_and_draws_dv_row_by_row(tmp_path):
     assert static(chunks, "/plots/response/legend", "Points2D:labels") == [f"depth {d}" for d in scene.measured_depths]
     titles = static(chunks, "/plots/response/titles", "Points2D:labels")
     assert titles == ["x - x0 [grain diameters]", "dV/dF [1]"]
+    # the force is off the pile's axis: no mirror average, each line the file's profile and its band the
+    # profile's standard error, the notes under the legend saying so
+    assert static(chunks, "/plots/response/legend_notes", "Points2D:labels") == ["band: +- 1 standard error"]
     for d, depth in enumerate(scene.measured_depths):
         want = res.variables()["response_fy"].data[0, d] / 0.01
-        np.testing.assert_allclose(
-            static(chunks, f"/plots/response/depth_{depth}", "data_x"), res.stats.x[want != 0] - x0
-        )
-        np.testing.assert_allclose(static(chunks, f"/plots/response/depth_{depth}", "data_y"), want[want != 0])
-        strips = static(chunks, f"/plots/response/depth_{depth}", "LineStrips2D:strips")
+        se = res.variables()["response_fy_se"].data[0, d] / 0.01
+        line = f"/plots/response/depth_{depth}"
+        np.testing.assert_allclose(static(chunks, line, "data_x"), res.stats.x[want != 0] - x0)
+        np.testing.assert_allclose(static(chunks, line, "data_y"), want[want != 0])
+        np.testing.assert_allclose(static(chunks, line, "file_mean"), want[want != 0])
+        np.testing.assert_allclose(static(chunks, line, "band_half_width"), se[want != 0])
+        strips = static(chunks, line, "LineStrips2D:strips")
         assert max(len(s) for s in strips) > 2  # a line, not bars
+        _band_surrounds_its_line(chunks, line, se[want != 0])
     arrow_color = arrow.column("Arrows2D:colors").to_pylist()[0][0]
     assert arrow_color == (FORCE_COLOR[0] << 24) | (FORCE_COLOR[1] << 16) | (FORCE_COLOR[2] << 8) | FORCE_COLOR[3]
     notes = static(chunks, "/notes", "TextDocument:text")[0]
@@ -785,3 +792,185 @@ def test_response_record_marks_the_force_and_draws_dv_row_by_row(tmp_path):
     # without --record, no recording
     r = CliRunner().invoke(app, ["response", str(path), "--out", str(tmp_path / "p"), "-q"])
     assert r.exit_code == 0 and not list((tmp_path / "p").rglob("*.rrd"))
+
+
+def _field_follows_the_profile(chunks, prof, h):
+    """A row's dots are its sites with |dV| at least FIELD_FLOOR of the row's largest (read from the row's
+    curve, y = r h - 6 h dV / max |dV|), sized in UI points (rerun's negative radii), their area by |dV|,
+    at least FIELD_POINTS[0]; the smallest first (the largest on top); purple more load, green less."""
+    from granwarp.io.recording import LESS_LOAD_COLOR, MORE_LOAD_COLOR
+    from granwarp.io.recording_response import FIELD_FLOOR, FIELD_POINTS
+
+    def packed(c):
+        return (c[0] << 24) | (c[1] << 16) | (c[2] << 8) | c[3]
+
+    field = by_row(chunks["/piles/0/response/field"], "Points2D:positions")
+    radii = by_row(chunks["/piles/0/response/field"], "Points2D:radii")
+    colors = by_row(chunks["/piles/0/response/field"], "Points2D:colors")
+    dropped = sized = 0
+    for r, (strip,) in prof.items():
+        strip = np.array(strip)
+        rel = (r * h - strip[:, 1]) / (6 * h)  # dV over the row's largest |dV|
+        at = {round(float(x), 3): i for i, x in enumerate(strip[:, 0])}
+        idx = np.array([at[round(float(p[0]), 3)] for p in field.get(r, [])], int)
+        off = np.setdiff1d(np.arange(len(rel)), idx)
+        assert np.all(np.abs(rel[idx]) >= FIELD_FLOOR - 1e-4) and np.all(np.abs(rel[off]) < FIELD_FLOOR + 1e-4), r
+        want = np.maximum(FIELD_POINTS[1] * np.sqrt(np.abs(rel[idx])), FIELD_POINTS[0])
+        np.testing.assert_allclose(-np.array(radii[r]), want, rtol=1e-3)
+        assert np.all(np.diff(np.abs(rel[idx])) >= -1e-5), r
+        assert colors[r] == [packed(MORE_LOAD_COLOR) if v > 0 else packed(LESS_LOAD_COLOR) for v in rel[idx]]
+        dropped += np.count_nonzero(rel[off])
+        sized += np.count_nonzero(want > FIELD_POINTS[0])
+    assert dropped > 0 and sized > 0  # both rules at work: sites left out, dots above the smallest
+
+
+def _band_surrounds_its_line(chunks, line, half_width):
+    """A line's band: one vertical segment per point of the line, centred on it, as high as
+    2 x half_width in the figure's units, drawn under the line."""
+    origin, name = line.rsplit("/", 1)
+    band = f"{origin}/bands/{name}"
+    segs = np.array(static(chunks, band, "LineStrips2D:strips"))  # (points, 2 ends, xy)
+    (strip,) = static(chunks, line, "LineStrips2D:strips")
+    pts = np.array(strip)
+    y = np.array(static(chunks, line, "data_y"))
+    scale = -np.polyfit(y, pts[:, 1], 1)[0]  # plot box units per unit of dV/dF (y down in the view)
+    np.testing.assert_allclose(segs[:, 0, 0], pts[:, 0], atol=1e-6)
+    np.testing.assert_allclose(segs[:, 1, 0], pts[:, 0], atol=1e-6)
+    np.testing.assert_allclose((segs[:, 0, 1] + segs[:, 1, 1]) / 2, pts[:, 1], atol=1e-5)
+    np.testing.assert_allclose(np.abs(segs[:, 0, 1] - segs[:, 1, 1]) / 2, scale * half_width, atol=1e-5)
+    assert static(chunks, band, "LineStrips2D:draw_order") < static(chunks, line, "LineStrips2D:draw_order")
+
+
+AXIS = """name = "poke-axis"
+rows = 60
+runs = 24
+seed = 5
+[observables]
+depths = [30, 60]
+[response]
+forces = [0.01]
+depth = 9
+x = 0.0
+"""
+
+
+@pytest.fixture(scope="module")
+def on_axis(tmp_path_factory):
+    """`granwarp response --record` of a vertical force on a pile's axis: the recording and the file."""
+    d = tmp_path_factory.mktemp("axis")
+    (d / "axis.toml").write_text(AXIS)
+    r = CliRunner().invoke(app, ["response", str(d / "axis.toml"), "--out", str(d), "--record", "-q"])
+    assert r.exit_code == 0, r.output
+    return d / "poke-axis-response.rrd", d / "poke-axis-response.h5"
+
+
+def test_the_response_view_opens_on_the_pile_with_its_labels_inside(on_axis):
+    """The pile fills its view: in the smallest pile view laid out for, the view the recording opens on
+    (letterboxed to that view's shape) is less than 1.25 pile widths wide; dF's label, the curve's scale
+    at every row and the key lie inside it, the key under the floor."""
+    from granwarp.io.plots import CHAR_PX
+    from granwarp.io.recording import KEY_VIEW_PX
+
+    rrd, _ = on_axis
+    _, chunks = read(rrd)
+    views = _view_paths(rrd, "pile 0")
+    (bounds,) = [v for p, v in blueprint_values(rrd, "VisualBounds2D:range").items() if p.rsplit("/", 1)[0] in views]
+    (x0, x1), (y0, y1) = bounds[0]["x_range"], bounds[0]["y_range"]
+    body = by_row(chunks["/piles/0/body"], "LineStrips2D:strips")
+    lo, hi = min(s[0][0][0] for s in body.values()), max(s[0][1][0] for s in body.values())
+    floor = max(s[0][0][1] for s in body.values())
+    shown = max(x1 - x0, (y1 - y0) * KEY_VIEW_PX[0] / KEY_VIEW_PX[1])
+    assert (hi - lo) / shown > 0.8, ((lo, hi), (x0, x1, y0, y1))
+    per_px = shown / KEY_VIEW_PX[0]
+
+    def inside(at, text):
+        half = CHAR_PX * len(text) / 2 * per_px
+        return x0 <= at[0] - half and at[0] + half <= x1 and y0 <= at[1] <= y1
+
+    (label,) = chunks["/piles/0/response/label"]
+    (text,), (at,) = label.column("Points2D:labels").to_pylist()[0], label.column("Points2D:positions").to_pylist()[0]
+    assert inside(at, text), (at, text)
+    scales = by_row(chunks["/piles/0/response/profile_scale"], "Points2D:labels")
+    places = by_row(chunks["/piles/0/response/profile_scale"], "Points2D:positions")
+    assert len(scales) == 60 - 8 and all(inside(places[r][0], scales[r][0]) for r in scales)
+    key = np.array(static(chunks, "/piles/0/key", "Points2D:positions"))
+    for at, text in zip(key, static(chunks, "/piles/0/key", "Points2D:labels")):
+        assert inside(at, text) and at[1] > floor, text
+
+
+def test_the_response_figure_averages_mirror_images_on_the_axis_with_bands(on_axis):
+    """A vertical force on the pile's axis: the ensemble is mirror symmetric about x0 (the file's profile
+    at x0 + u and x0 - u agree within their errors), so each depth's line is the mean of the two, its band
+    the mean of their standard errors, and the notes under the legend say so; the file's own profile
+    rides along (file_mean)."""
+    import h5py
+
+    rrd, h5 = on_axis
+    _, chunks = read(rrd)
+    with h5py.File(h5) as f:
+        x, fy, se = f["x"][:], f["response_fy"][0] / 0.01, f["response_fy_se"][0] / 0.01
+    grid = {round(2 * v): i for i, v in enumerate(x)}
+
+    def at(values, u):
+        return np.array([values[grid[round(2 * v)]] if round(2 * v) in grid else 0.0 for v in u])
+
+    assert static(chunks, "/plots/response/legend", "Points2D:labels") == ["depth 30", "depth 60"]
+    notes = static(chunks, "/plots/response/legend_notes", "Points2D:labels")
+    assert notes == ["x0 + u and x0 - u averaged", "band: +- 1 standard error"]
+    for d, depth in enumerate((30, 60)):
+        line = f"/plots/response/depth_{depth}"
+        u = np.array(static(chunks, line, "data_x"))
+        assert sorted(np.round(u, 6)) == sorted(np.round(-u, 6))  # both sides of every site drawn
+        np.testing.assert_allclose(static(chunks, line, "data_y"), (at(fy[d], u) + at(fy[d], -u)) / 2, atol=1e-12)
+        np.testing.assert_allclose(static(chunks, line, "file_mean"), at(fy[d], u), atol=1e-12)
+        band = (at(se[d], u) + at(se[d], -u)) / 2
+        np.testing.assert_allclose(static(chunks, line, "band_half_width"), band, atol=1e-12)
+        _band_surrounds_its_line(chunks, line, band)
+        # the ensemble is symmetric: the two sides differ by no more than their errors allow
+        both = (at(se[d], u) > 0) & (at(se[d], -u) > 0) & (u > 0)
+        z = (at(fy[d], u) - at(fy[d], -u))[both] / np.hypot(at(se[d], u), at(se[d], -u))[both]
+        assert both.sum() > 10 and np.mean(np.abs(z) > 3) < 0.05, z
+    text = static(chunks, "/notes", "TextDocument:text")[0]
+    assert "mirror symmetric" in text and "x0 + u and at x0 - u" in text
+
+
+def test_the_mirror_average_is_taken_only_where_the_ensemble_is_symmetric():
+    """A vertical force on a pile's axis or anywhere on a layer without a point load: symmetric. Off the
+    axis, at an angle, with tilted links (ordered sweeps) or a point load on a layer: the profile as it is."""
+    from granwarp.io.recording_response import mirror_symmetric
+
+    pile = 'name = "m"\nrows = 20\n[observables]\ndepths = [20]\n[response]\nforces = [0.1]\ndepth = 3\n'
+    layer = pile.replace("rows = 20\n", 'rows = 20\ngeometry = "layer"\n[layer]\nwidth = 16\n')
+    assert mirror_symmetric(gw.parse_scene(pile + "x = 0.0\n"))
+    assert not mirror_symmetric(gw.parse_scene(pile + "x = 1.0\n"))
+    assert not mirror_symmetric(gw.parse_scene(pile + "x = 0.0\nangle_deg = 10.0\n"))
+    assert not mirror_symmetric(gw.parse_scene(pile + "x = 0.0\n[contact]\ntilt_deg = 5.0\n"))
+    assert mirror_symmetric(gw.parse_scene(layer + "x = 5.0\n"))
+    point = layer.replace("width = 16\n", 'width = 16\nload = "point"\nload_value = 1.0\nload_site = 3\n')
+    assert not mirror_symmetric(gw.parse_scene(point + "x = 5.0\n"))
+
+
+def test_mirror_images_leave_a_pile_and_wrap_round_a_layer():
+    """The mirror of site k about k0 is 2 k0 - k: on a pile's grid a site whose image no pile reaches is
+    averaged with 0; on a layer k wraps modulo twice its width."""
+    from types import SimpleNamespace
+
+    from granwarp.io.recording_response import depth_lines
+
+    v = np.arange(1.0, 9.0)
+    fy, se = (2 * v)[None, None], (0.2 * v)[None, None]
+    stats = SimpleNamespace(forces=np.array([2.0]), depths=(5,), x0=1.0, k_lo=0)
+    (ln,) = depth_lines(stats, fy, se, 0, symmetric=True, period=4)  # k = 0..7, k0 = 2
+    image = [4, 3, 2, 1, 0, 7, 6, 5]
+    np.testing.assert_allclose(ln.x, np.arange(8) / 2 - 1.0)
+    np.testing.assert_allclose(ln.y, (v + v[image]) / 2)
+    np.testing.assert_allclose(ln.band, 0.05 * (v + v[image]))
+    np.testing.assert_allclose(ln.mean, v)
+    pile = SimpleNamespace(forces=np.array([2.0]), depths=(5,), x0=0.0, k_lo=-3)  # k = -3..4, k0 = 0
+    (ln,) = depth_lines(pile, fy, se, 0, symmetric=True)
+    # the image of k is -k: k = -3 .. 3 land on the grid, k = 4 on -4, off it
+    mirrored = np.array([v[k + 3] if -3 <= k <= 4 else 0.0 for k in -np.arange(-3, 5)])
+    np.testing.assert_allclose(ln.y, (v + mirrored) / 2)
+    (ln,) = depth_lines(pile, fy, se, 0, symmetric=False)
+    np.testing.assert_allclose(ln.y, v)
+    np.testing.assert_allclose(ln.band, 0.1 * v)

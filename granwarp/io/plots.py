@@ -9,9 +9,14 @@ A figure at `path` logs, all static:
     path/frame      the axes' box and its ticks (line strips)
     path/ticks      the tick labels (labelled points)
     path/titles     the axis titles, with units
-    path/legend     one labelled point per series, in the series' colour, right of the box
+    path/legend     one labelled point per series, in the series' colour, right of the box, and under
+                    them the figure's notes (what is drawn), in grey
     path/<series>   each series as line strips (a gap where a value is missing), with its name and its
-                    values (data_x, data_y: what the selection panel shows)
+                    values (data_x, data_y and the series' own: what the selection panel shows)
+    path/bands/<series>
+                    a series' band (y +- its half-width), one vertical segment per point in a muted
+                    tint of its colour, under every line (rerun 0.41 draws 2D lines and points opaque,
+                    so a band cannot be a translucent fill)
 rerun's 2D views draw y downwards: the figure's y is flipped so that larger values are higher.
 Labels have a fixed size on screen; their offsets are in units of the box for a plot at least
 MIN_SCALE pixels per unit (a smaller view overlaps them).
@@ -25,6 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 BOX = (3.0, 1.0)  # the plot box's width and height (the views on the right are wide and low)
+LINE_ORDER = 21.0  # series' draw order: over the frame (rerun's default for lines: 20)
+BAND_ORDER = 15.0  # bands' draw order: under the frame and the lines
 MIN_SCALE = 110.0  # pixels per box unit of the smallest plot the label offsets are laid out for
 CHAR_PX, LINE_PX = 7.0, 14.0  # rerun's label font: an average character's width and a line's height
 AXIS_COLOR = (128, 128, 128, 255)  # mid grey: reads on the light and on the dark theme
@@ -38,6 +45,8 @@ class Series:
     x: np.ndarray
     y: np.ndarray
     color: tuple
+    band: np.ndarray | None = None  # the half-width of a band around y (an error), or none
+    values: dict | None = None  # more values per point for the selection panel, by name
 
 
 def label_colors(colors: np.ndarray) -> np.ndarray:
@@ -76,13 +85,37 @@ def _runs(ok: np.ndarray) -> list[slice]:
     return [slice(a, b) for a, b in zip(edges[0::2], edges[1::2])]
 
 
-def figure(rec, rr, path: str, series: list[Series], *, xlabel: str, ylabel: str, log_y: bool = False):
-    """Log the figure at `path` (static); returns the (x_min, x_max, y_min, y_max) its view opens on."""
-    W, H = BOX
+def band_color(color) -> tuple:
+    """A band's colour: its line's hue, muted towards a mid grey, so the line drawn over it stands out on
+    the light and on the dark theme."""
+    c = 0.45 * np.asarray(color[:3], float) + 0.55 * np.array([150.0, 150.0, 150.0])
+    return (*(int(round(v)) for v in c), 255)
+
+
+def figure(
+    rec,
+    rr,
+    path: str,
+    series: list[Series],
+    *,
+    xlabel: str,
+    ylabel: str,
+    log_y: bool = False,
+    notes=(),
+    box: tuple[float, float] = BOX,
+) -> tuple[float, float, float, float]:
+    """Log the figure at `path` (static); returns the (x_min, x_max, y_min, y_max) its view opens on.
+    notes: lines under the legend that say what is drawn (a band's meaning, an average); box: the plot
+    box's width and height (a figure alone in a tall view gets a taller one)."""
+    W, H = box
     ys = [np.log10(np.where(s.y > 0, s.y, np.nan)) if log_y else np.asarray(s.y, float) for s in series]
     finite = [np.isfinite(y) & np.isfinite(s.x) for s, y in zip(series, ys)]
     xs_all = np.concatenate([s.x[ok] for s, ok in zip(series, finite)] + [np.zeros(0)])
-    ys_all = np.concatenate([y[ok] for y, ok in zip(ys, finite)] + [np.zeros(0)])
+    ys_all = np.concatenate(
+        [y[ok] for y, ok in zip(ys, finite)]
+        + [(y + sign * s.band)[ok] for s, y, ok in zip(series, ys, finite) if s.band is not None for sign in (-1, 1)]
+        + [np.zeros(0)]
+    )
     if not len(xs_all):
         xs_all, ys_all = np.zeros(1), np.zeros(1)
     xt = nice_ticks(xs_all.min(), xs_all.max())
@@ -140,34 +173,76 @@ def figure(rec, rr, path: str, series: list[Series], *, xlabel: str, ylabel: str
         ),
         static=True,
     )
-    for s, y, ok in zip(series, ys, finite):
+    for i, (s, y, ok) in enumerate(zip(series, ys, finite)):
+        if s.band is not None and ok.any():
+            b = np.asarray(s.band, float)[ok]
+            _band(rec, rr, f"{path}/bands/{slug(s.name)}", (X(s.x[ok]), Y(y[ok] - b), Y(y[ok] + b)), s, ok, i)
         pts = np.stack([X(s.x), Y(np.where(ok, y, 0.0))], -1).astype(np.float32)
         runs = [pts[r] for r in _runs(ok)]
         single = [p for p in runs if len(p) == 1]
         strips = [p for p in runs if len(p) > 1] + [np.vstack([p, p]) for p in single]
         if strips:
+            more = {k: np.asarray(v)[ok] for k, v in (s.values or {}).items()}
             rec.log(
                 f"{path}/{slug(s.name)}",
-                rr.LineStrips2D(strips, colors=[s.color], radii=rr.Radius.ui_points(1.0)),
-                rr.AnyValues(series=s.name, data_x=s.x[ok], data_y=np.asarray(s.y, float)[ok]),
+                # the first series on top: a figure lists its narrowest, tallest lines first
+                rr.LineStrips2D(
+                    strips, colors=[s.color], radii=rr.Radius.ui_points(1.0), draw_order=LINE_ORDER - 0.01 * i
+                ),
+                rr.AnyValues(series=s.name, data_x=s.x[ok], data_y=np.asarray(s.y, float)[ok], **more),
                 static=True,
             )
-    # the legend right of the box, from its top, one line per series: it hides no data
-    legend = [(W + (CHAR_PX * len(s.name) / 2 + 10) * unit, (LINE_PX + 6) * i * unit) for i, s in enumerate(series)]
+    _legend(rec, rr, path, series, list(notes), unit, W)
+    right = (CHAR_PX * max([len(s.name) for s in series] + [len(t) for t in notes] + [0]) + 20) * unit
+    return (-left, W + right, -(2 * LINE_PX + 10) * unit, H + tick + (2 * LINE_PX + 12) * unit)
+
+
+def _band(rec, rr, path: str, box, s: Series, ok: np.ndarray, i: int) -> None:
+    """A series' band as one vertical segment per point, box = (x, lo, hi) in plot box units, packed a
+    pixel or less apart at the overview; the first series' band on top of the others', all under the lines."""
+    x, lo, hi = box
+    strips = np.stack([np.stack([x, lo], -1), np.stack([x, hi], -1)], 1).astype(np.float32)
+    rec.log(
+        path,
+        rr.LineStrips2D(
+            strips, colors=[band_color(s.color)], radii=rr.Radius.ui_points(0.75), draw_order=BAND_ORDER - 0.01 * i
+        ),
+        rr.AnyValues(series=f"{s.name}: band", data_x=s.x[ok], band_half_width=np.asarray(s.band, float)[ok]),
+        static=True,
+    )
+
+
+def _legend(rec, rr, path: str, series: list[Series], notes: list[str], unit: float, W: float) -> None:
+    """The legend right of the box, from its top, one line per series, then the notes in grey: it hides
+    no data."""
+    names = [s.name for s in series]
+    at = [(W + (CHAR_PX * len(t) / 2 + 10) * unit, (LINE_PX + 6) * i * unit) for i, t in enumerate(names)]
     if series:
         rec.log(
             f"{path}/legend",
             rr.Points2D(
-                np.array(legend, np.float32),
-                labels=[s.name for s in series],
+                np.array(at, np.float32),
+                labels=names,
                 colors=label_colors(np.array([s.color for s in series])),
                 radii=rr.Radius.ui_points(0.0),
                 show_labels=True,
             ),
             static=True,
         )
-    right = (CHAR_PX * max([len(s.name) for s in series] + [0]) + 20) * unit
-    return (-left, W + right, -(2 * LINE_PX + 10) * unit, H + tick + (2 * LINE_PX + 12) * unit)
+    if notes:
+        first = len(names) + 0.5
+        at = [(W + (CHAR_PX * len(t) / 2 + 10) * unit, (LINE_PX + 6) * (first + i) * unit) for i, t in enumerate(notes)]
+        rec.log(
+            f"{path}/legend_notes",
+            rr.Points2D(
+                np.array(at, np.float32),
+                labels=notes,
+                colors=[AXIS_COLOR],
+                radii=rr.Radius.ui_points(0.0),
+                show_labels=True,
+            ),
+            static=True,
+        )
 
 
 def slug(name: str) -> str:

@@ -79,6 +79,7 @@ from .recording_layout import (
     blueprint,
     figures,
 )
+from .recording_response import FIELD_FLOOR, FIELD_POINTS, depth_lines, field_dots, mirror_symmetric
 
 __all__ = ["CHAIN_COLOR", "FORCE_COLOR", "MORE_LOAD_COLOR", "ROLLED_COLOR", "Recorder", "blueprint", "force_colors"]
 
@@ -88,10 +89,10 @@ STRONG_BOND = 2.0  # with detail, past DETAIL_SITES: bonds above this x their ro
 BOND_RADIUS = 0.05  # grain diameters: a bond is thinner than a grain at any zoom
 CHAIN_POINTS = 1.0  # a chain's radius in UI points (pixels at 100% scaling), plus up to 1.5 for the strongest
 LINE_POINTS = 0.75  # the outline's radius in UI points: visible at any zoom, thinner than a chain
+RESPONSE_BOX = (3.0, 2.0)  # the response's figure: alone on the right, in a view about as tall as wide
 KEY_VIEW_PX = (480, 400)  # the smallest pile view the key's labels are spaced for (a larger one spreads them)
 KEY_ROW_PX = 34  # a key's point and its label below it
 KEY_COLUMN_PX = 240  # a key column's width: labels up to about 32 characters
-RESPONSE_LABEL_PX = 250  # the width a response curve's scale label takes right of the pile
 
 
 def force_colors(rel: np.ndarray, top: float) -> np.ndarray:
@@ -568,21 +569,27 @@ class Recorder:
             dV /= F
             top = np.abs(dV).max()
             tops.append(top)
-            on = np.abs(dV) > 1e-6 * max(top, 1e-300)
-            field_n.append(int(on.sum()))
-            pos.append(np.stack([k[on] / 2.0, np.full(on.sum(), r * self.h)], -1))
+            on, radii = field_dots(dV)
+            field_n.append(len(on))
+            pos.append(np.stack([k[on] / 2.0, np.full(len(on), r * self.h)], -1))
             col.append(
                 np.where(
                     (dV[on] > 0)[:, None], np.array(MORE_LOAD_COLOR, np.uint8), np.array(LESS_LOAD_COLOR, np.uint8)
                 )
             )
-            rad.append(0.45 * np.sqrt(np.abs(dV[on]) / max(top, 1e-300)))
+            rad.append(-radii)  # UI points
             prof.append(np.stack([k / 2.0, r * self.h - 6 * self.h * dV / max(top, 1e-300)], -1))
         if field_n:
-            self._response_field(rr, pile, np.asarray(list(rows)), field_n, pos, col, rad, prof, tops)
+            lo = min(row.k.min() for row in forced) / 2.0
+            hi = max(row.k.max() for row in forced) / 2.0
+            corner = (lo - 1.0, -0.04 * len(forced) * self.h, self._per_px(hi - lo))
+            self._response_field(rr, pile, np.asarray(list(rows)), (field_n, pos, col, rad), prof, tops, corner)
         self.seconds += time.perf_counter() - t0
 
-    def _response_field(self, rr, pile, r_idx, field_n, pos, col, rad, prof, tops) -> None:
+    def _response_field(self, rr, pile, r_idx, field, prof, tops, corner) -> None:
+        """The dots of dV/dF row by row, the curve of each row and its scale; corner: the top left corner
+        of the view the pile opens on (x, y) and its grain diameters per pixel, where the scale goes."""
+        field_n, pos, col, rad = field
         keep = np.asarray(field_n) > 0
         self._send(
             rr,
@@ -611,22 +618,20 @@ class Recorder:
                 ),
             ],
         )
-        # the curve's scale beside its right end (the label is centred on its point): six rows high for
-        # the row's largest |dV/dF|; the view opens with room for it (_layout)
+        # the curve's scale (six rows high for the row's largest |dV/dF|) in the view's top left corner,
+        # inside the pile's box and beside no grain (a pile is narrow at its top); a label is centred on
+        # its point, so the point moves with the text's length to keep the label's left edge in place
         texts = [f"depth {r + 1}: 6 rows = |dV/dF| {t:.3g}" for r, t in zip(r_idx, tops)]
-        per_px = self._per_px(max(p[:, 0].max() - p[:, 0].min() for p in prof))
-        ends = np.array(
-            [
-                [p[:, 0].max() + (plots.CHAR_PX * len(t) / 2 + 8) * per_px, r * self.h]
-                for p, r, t in zip(prof, r_idx, texts)
-            ],
+        x0, y0, per_px = corner
+        at = np.array(
+            [[x0 + (plots.CHAR_PX * len(t) / 2 + 6) * per_px, y0 + (plots.LINE_PX / 2 + 2) * per_px] for t in texts],
             np.float32,
         )
         self.rec.send_columns(
             f"piles/{pile}/response/profile_scale",
             indexes=[rr.TimeColumn("row", sequence=r_idx)],
             columns=rr.Points2D.columns(
-                positions=ends,
+                positions=at,
                 labels=texts,
                 colors=np.tile(np.array(FORCE_COLOR, np.uint8), (n, 1)),
                 radii=np.full(n, -1.0, np.float32),
@@ -635,9 +640,8 @@ class Recorder:
         )
 
     def _per_px(self, width: float) -> float:
-        """Grain diameters per pixel of the smallest pile view laid out for, for a pile `width` wide with
-        room on its right for a response's labels."""
-        return (width + 2.0) / (KEY_VIEW_PX[0] - (RESPONSE_LABEL_PX if self.response is not None else 0))
+        """Grain diameters per pixel of the smallest pile view laid out for, for a pile `width` wide."""
+        return (width + 2.0) / KEY_VIEW_PX[0]
 
     # -- the end of the run --------------------------------------------------------------------------
     def _layout(self, p: int, n_key: int) -> tuple[tuple[float, float, float, float], np.ndarray, float]:
@@ -648,8 +652,6 @@ class Recorder:
         lo, hi = self.extent[p]
         H = max(self.rows_seen[p], 2) * self.h
         x0, x1, y0, y1 = lo - 1.0, hi + 1.0, -0.04 * H, 1.1 * H
-        if self.response is not None:  # room for the labels of the response's curve, right of the pile
-            x1 += RESPONSE_LABEL_PX * self._per_px(hi - lo)
         scale = min(KEY_VIEW_PX[0] / (x1 - x0), KEY_VIEW_PX[1] / (y1 - y0))  # pixels per grain diameter
         if self.layer and hi - lo < H:  # a tall layer has room beside it, a pile or a wide layer below
             scale = min(KEY_VIEW_PX[0] / (x1 - x0 + (KEY_COLUMN_PX + 20) / scale), KEY_VIEW_PX[1] / (y1 - y0))
@@ -746,12 +748,16 @@ class Recorder:
         )
         self.rec.reset_time()
 
-    def _force_label(self, rr, p: int, per_px: float) -> None:
-        """dF's value beside its arrow, right of it, where it hides neither the site nor the arrow."""
+    def _force_label(self, rr, p: int, per_px: float, right: float) -> None:
+        """dF's value beside its arrow, where it hides neither the site nor the arrow: right of it, or left
+        of it where it would run past `right`, the right edge of the view the pile opens on."""
         r = self.response
         text = f"dF = {r['force']:g} W (depth {r['row'] + 1}, x = {r['k'] / 2:g})"
         L = max(8 * self.h, 0.05 * self.rows_seen[p] * self.h)
-        at = [[r["k"] / 2 + (plots.CHAR_PX * len(text) / 2 + 12) * per_px, r["row"] * self.h - 0.6 * L]]
+        half = plots.CHAR_PX * len(text) / 2 * per_px
+        off = half + 12 * per_px
+        side = 1 if r["k"] / 2 + off + half <= right else -1
+        at = [[r["k"] / 2 + side * off, r["row"] * self.h - 0.6 * L]]
         self.rec.set_time("row", sequence=int(r["row"]))
         self.rec.log(
             f"piles/{p}/response/label",
@@ -778,7 +784,7 @@ class Recorder:
             self._floor(rr, p)
             bounds[p], per_px = self._key(rr, p)
             if self.response is not None:
-                self._force_label(rr, p, per_px)
+                self._force_label(rr, p, per_px, bounds[p][1])
             d, f, seen = self.detail_rows[p], self.full_rows[p], self.rows_seen[p]
             if self.detail and d < f:
                 left_out.append(
@@ -855,11 +861,14 @@ class Recorder:
                     f"depth {r['row'] + 1} (the scene's [response] depth, rows counted 1 .. {self.scene.rows} from "
                     f"the top; orange arrow and ring). Below it each site is marked by its response dV/dF (the "
                     f"change of its vertical load per unit force, against the same {word} without the force): "
-                    "purple more, green less, the dot's area by |dV| over the row's largest. The orange curve is "
-                    "dV/dF of the row at the time cursor, six rows high for the row's largest |dV/dF| (its label "
-                    "gives the value). The figure on the right: the ensemble's mean dV/dF at the measured depths "
-                    "against x - x0, one line per depth."
+                    f"purple more, green less, the dot's area by |dV| over the row's largest, at least "
+                    f"{FIELD_POINTS[0]:g} UI point in radius, so that it reads at the overview; sites below "
+                    f"{FIELD_FLOOR:.0%} of their row's largest |dV| are not drawn. The orange curve is dV/dF of "
+                    "the row at the time cursor, six rows high for the row's largest |dV/dF| (the label in the "
+                    "view's top left corner gives the value)."
                 ),
+                "",
+                self._response_figure_note(),
             ]
         if self.detail:
             grains = "Grains (sand)" if self.layer else "Grains (sand: inner region, blue: buttresses)"
@@ -934,20 +943,58 @@ class Recorder:
             out[fig.origin] = self._draw(rr, fig, series)
         return out
 
+    def _response_figure_note(self) -> str:
+        text = (
+            "The figure on the right: the ensemble's mean dV/dF at the measured depths against x - x0, one line "
+            "per depth, its band one standard error either side (the file's `response_fy_se`)."
+        )
+        if mirror_symmetric(self.scene):
+            text += (
+                " The ensemble is mirror symmetric about the force's column (a vertical force on the axis of a "
+                "pile, or on a layer), so each line is the mean of the profile at x0 + u and at x0 - u: the "
+                "same expectation with less noise. Its band is the mean of the two sides' standard errors, "
+                "an upper bound on the average's. Click a line for its values: `data_y` as drawn, "
+                "`file_mean` the file's profile itself."
+            )
+        else:
+            text += " Click a line for its values (`data_y`, the file's profile; `band_half_width`)."
+        return text
+
     def _response_figure(self, rr, result) -> dict:
-        """The ensemble's mean dV / dF of the recorded force at each measured depth, against x - x0."""
+        """The ensemble's mean dV / dF of the recorded force at each measured depth, against x - x0, each
+        line with its band of standard errors; mirror-averaged about x0 where the ensemble is symmetric."""
         s = result.stats
         v = result.variables()
         j = int(np.argmin(np.abs(s.forces - self.response["force"])))
         (fig,) = figures(self.scene, self.response)
+        symmetric = mirror_symmetric(self.scene)
+        lines = depth_lines(
+            s,
+            v["response_fy"].data,
+            v["response_fy_se"].data,
+            j,
+            symmetric=symmetric,
+            period=self.scene.layer_width if self.layer else None,
+        )
         pal = plots.PALETTE
-        series = []
-        for d, depth in enumerate(s.depths):
-            y = v["response_fy"].data[j, d] / s.forces[j]
-            # a depth's sites lie on every other x of the profile (k of one parity): its line joins them
-            on = y != 0
-            series.append(plots.Series(f"depth {depth}", s.x[on] - self.response["k"] / 2, y[on], pal[d % len(pal)]))
-        return {fig.origin: self._draw(rr, fig, series)}
+        series = [
+            plots.Series(
+                f"depth {ln.depth}",
+                ln.x,
+                ln.y,
+                pal[d % len(pal)],
+                band=ln.band,
+                values={"band_half_width": ln.band, "file_mean": ln.mean},
+            )
+            for d, ln in enumerate(lines)
+        ]
+        notes = (
+            ["x0 + u and x0 - u averaged", "band: +- 1 standard error"] if symmetric else ["band: +- 1 standard error"]
+        )
+        out = plots.figure(
+            self.rec, rr, fig.origin, series, xlabel=fig.xlabel, ylabel=fig.ylabel, notes=notes, box=RESPONSE_BOX
+        )
+        return {fig.origin: out}
 
     def abort(self) -> None:
         try:
