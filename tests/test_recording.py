@@ -899,8 +899,8 @@ def test_the_response_view_opens_on_the_pile_with_its_labels_inside(on_axis):
 
 
 def test_the_response_figure_averages_mirror_images_on_the_axis_with_bands(on_axis):
-    """A vertical force on the pile's axis: the ensemble is mirror symmetric about x0 (the file's profile
-    at x0 + u and x0 - u agree within their errors), so each depth's line is the mean of the two, its band
+    """A vertical force on the pile's axis: the ensemble is mirror symmetric about x0 (the response's
+    centre lies on the axis within its errors), so each depth's line is the mean of the two, its band
     the mean of their standard errors, and the notes under the legend say so; the file's own profile
     rides along (file_mean)."""
     import h5py
@@ -909,6 +909,7 @@ def test_the_response_figure_averages_mirror_images_on_the_axis_with_bands(on_ax
     _, chunks = read(rrd)
     with h5py.File(h5) as f:
         x, fy, se = f["x"][:], f["response_fy"][0] / 0.01, f["response_fy_se"][0] / 0.01
+        centre, centre_se = f["response_centre"][0], f["response_centre_se"][0]
     grid = {round(2 * v): i for i, v in enumerate(x)}
 
     def at(values, u):
@@ -926,10 +927,9 @@ def test_the_response_figure_averages_mirror_images_on_the_axis_with_bands(on_ax
         band = (at(se[d], u) + at(se[d], -u)) / 2
         np.testing.assert_allclose(static(chunks, line, "band_half_width"), band, atol=1e-12)
         _band_surrounds_its_line(chunks, line, band)
-        # the ensemble is symmetric: the two sides differ by no more than their errors allow
-        both = (at(se[d], u) > 0) & (at(se[d], -u) > 0) & (u > 0)
-        z = (at(fy[d], u) - at(fy[d], -u))[both] / np.hypot(at(se[d], u), at(se[d], -u))[both]
-        assert both.sum() > 10 and np.mean(np.abs(z) > 3) < 0.05, z
+        # the ensemble is symmetric: the response's centre is on the axis to within 4 of its errors (a force
+        # 5 degrees from the vertical moves it 6 errors away in this scene)
+        assert abs(centre[d]) < 4 * centre_se[d], (centre[d], centre_se[d])
     text = static(chunks, "/notes", "TextDocument:text")[0]
     assert "mirror symmetric" in text and "x0 + u and at x0 - u" in text
 
