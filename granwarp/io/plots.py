@@ -185,7 +185,8 @@ def figure(
             more = {k: np.asarray(v)[ok] for k, v in (s.values or {}).items()}
             rec.log(
                 f"{path}/{slug(s.name)}",
-                # the first series on top: a figure lists its narrowest, tallest lines first
+                # the first series over the later ones (the response's shallowest depth, its tallest
+                # and narrowest line, over the deeper depths' noise)
                 rr.LineStrips2D(
                     strips, colors=[s.color], radii=rr.Radius.ui_points(1.0), draw_order=LINE_ORDER - 0.01 * i
                 ),
@@ -197,10 +198,10 @@ def figure(
     return (-left, W + right, -(2 * LINE_PX + 10) * unit, H + tick + (2 * LINE_PX + 12) * unit)
 
 
-def _band(rec, rr, path: str, box, s: Series, ok: np.ndarray, i: int) -> None:
-    """A series' band as one vertical segment per point, box = (x, lo, hi) in plot box units, packed a
+def _band(rec, rr, path: str, ends, s: Series, ok: np.ndarray, i: int) -> None:
+    """A series' band as one vertical segment per point, ends = (x, lo, hi) in plot box units, packed a
     pixel or less apart at the overview; the first series' band on top of the others', all under the lines."""
-    x, lo, hi = box
+    x, lo, hi = ends
     strips = np.stack([np.stack([x, lo], -1), np.stack([x, hi], -1)], 1).astype(np.float32)
     rec.log(
         path,
