@@ -315,6 +315,9 @@ def test_the_view_reads_like_the_papers_figure(recorded, detailed):
     scene, res, path, _ = recorded
     _, chunks = read(path)
     assert blueprint_values(path, "TimePanelBlueprint:play_state") == {"/time_panel": [3]}  # 3: following
+    # the time panel hidden (its data-density strip would keep the viewer redrawing), on the row timeline
+    assert blueprint_values(path, "TimePanelBlueprint:state") == {"/time_panel": [1]}  # 1: hidden
+    assert blueprint_values(path, "TimePanelBlueprint:timeline") == {"/time_panel": ["row"]}
     body = by_row(chunks["/piles/0/body"], "LineStrips2D:strips")
     top, bottom = body[0][0], body[scene.rows - 1][0]
     assert top[0][1] < bottom[0][1]  # y grows downwards in the view: top row on top
@@ -331,13 +334,21 @@ def test_the_view_reads_like_the_papers_figure(recorded, detailed):
     for entity in ("outline", "body"):
         cs = {c for v in by_row(chunks[f"/piles/0/{entity}"], "LineStrips2D:colors").values() for c in v}
         assert packed(CHAIN_COLOR) not in cs, entity
-    # the body: one band per row from the row's first site to its last, overlapping the next row's
+    # the body: one band per row from the row's first site to its last, each point of it inside two
+    # bands (at the overview a row is under a pixel high and one band alone is drawn part-transparent),
+    # the bottom band ending at the floor, where the floor arrows start
     h = np.tan(scene.theta_mean) / 2
     radii = by_row(chunks["/piles/0/body"], "LineStrips2D:radii")
+    centre = np.array([body[r][0][0][1] for r in range(scene.rows)])
+    reach = np.array([radii[r][0] for r in range(scene.rows)])
     for r, row in enumerate(res.networks[0]):
         (seg,) = body[r]
         assert seg[0][0] <= row.k.min() / 2 and seg[1][0] >= row.k.max() / 2
-        assert radii[r][0] > h / 2
+        assert seg[0][1] == seg[1][1] == pytest.approx(r * h, abs=1e-5)
+    ys = np.linspace(0, (scene.rows - 1) * h, 20 * scene.rows)
+    inside = (np.abs(ys[:, None] - centre[None, :]) <= reach[None, :] * (1 + 1e-6)).sum(1)
+    assert inside.min() >= 2
+    assert centre[-1] + reach[-1] == pytest.approx(origin_y.min(), rel=1e-6)
     # the outline: four segments per row (two flanks, two inner-region boundaries at |x| = r/2), in UI points
     outline = by_row(chunks["/piles/0/outline"], "LineStrips2D:strips")
     r = scene.rows - 1
@@ -375,6 +386,29 @@ def test_the_view_reads_like_the_papers_figure(recorded, detailed):
     assert not any("/chains/" in p or "/outline/" in p for p in hidden)
     _, chunks = read(detailed[2])
     assert any("buttress" in t for t in static(chunks, "/piles/0/key", "Points2D:labels"))
+
+
+def _lab(rgb):
+    """CIE L*a*b* (D65) of an sRGB colour."""
+    c = np.asarray(rgb[:3], float) / 255
+    c = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+    m = np.array([[0.4124, 0.3576, 0.1805], [0.2126, 0.7152, 0.0722], [0.0193, 0.1192, 0.9505]])
+    xyz = m @ c / np.array([0.95047, 1.0, 1.08883])
+    f = np.where(xyz > (6 / 29) ** 3, np.cbrt(xyz), xyz / (3 * (6 / 29) ** 2) + 4 / 29)
+    return np.array([116 * f[1] - 16, 500 * (f[0] - f[1]), 200 * (f[1] - f[2])])
+
+
+def test_the_lines_over_the_body_read_on_both_themes():
+    """The flanks, the inner region's boundaries and the chains lie on the sand-coloured body or beside
+    it on the theme's background (rerun's light theme white, its dark theme (13, 13, 13)): each differs
+    from all three by a colour difference (CIE76) of at least 50, a clearly different colour (a mid grey
+    reads as the body's anti-aliased edge on the dark theme: 36 from the body, 46 from white)."""
+    from granwarp.io.recording_layout import BODY_COLOR, CHAIN_COLOR, FLANK_COLOR, INNER_EDGE_COLOR
+
+    grounds = {"light theme": (255, 255, 255), "dark theme": (13, 13, 13), "body": BODY_COLOR}
+    for line in (FLANK_COLOR, INNER_EDGE_COLOR, CHAIN_COLOR):
+        for name, ground in grounds.items():
+            assert np.linalg.norm(_lab(line) - _lab(ground)) >= 50, (line, name)
 
 
 def _view_paths(path, name_start):

@@ -85,6 +85,7 @@ DETAIL_SITES = 30_000  # with detail: sites of a recorded pile (whole rows) that
 STRONG_BOND = 2.0  # with detail, past DETAIL_SITES: bonds above this x their row's mean bond force
 BOND_RADIUS = 0.05  # grain diameters: a bond is thinner than a grain at any zoom
 CHAIN_POINTS = 1.0  # a chain's radius in UI points (pixels at 100% scaling), plus up to 1.5 for the strongest
+BODY_ROWS = 1.0  # a body band's radius in rows: see _outline
 LINE_POINTS = 0.75  # the outline's radius in UI points: visible at any zoom, thinner than a chain
 KEY_VIEW_PX = (480, 400)  # the smallest pile view the key's labels are spaced for (a larger one spreads them)
 KEY_ROW_PX = 34  # a key's point and its label below it
@@ -482,8 +483,10 @@ class Recorder:
                 "strips": _segments(rr, band[0].astype(np.float32), band[1].astype(np.float32)),
             },
             {
-                # bands overlap their neighbours: no background shows between two rows
-                "radii": np.full(n, 0.75 * self.h, np.float32),
+                # each band reaches its neighbours' centre lines, so every point of the body lies inside
+                # two bands: at the overview a row is under a pixel high, and a band that only touches
+                # its neighbours is drawn part-transparent (anti-aliased), which shows as stripes
+                "radii": np.full(n, BODY_ROWS * self.h, np.float32),
                 "colors": np.tile(np.array(BODY_COLOR, np.uint8), (n, 1)),
             },
         )
@@ -807,7 +810,7 @@ class Recorder:
     def _notes(self, result, left_out) -> str:
         word = "layer" if self.layer else "pile"
         edges = (
-            "the sides (grey)" if self.layer else "the flanks (grey), the inner region's boundaries |x| = r/2 (blue)"
+            "the sides (teal)" if self.layer else "the flanks (teal), the inner region's boundaries |x| = r/2 (blue)"
         )
         notes = [
             "# granwarp recording",

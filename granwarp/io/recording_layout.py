@@ -2,7 +2,9 @@
 
 The layout opens on the finished pile: the time panel follows the newest row (rerun's "following" play
 state), so the first picture is the whole pile, not the top row; scrubbing the `row` timeline builds the
-pile top-down again.
+pile top-down again. The time panel opens hidden (its toggle in the viewer's top bar shows it): a shown
+time panel's data-density strip keeps the viewer redrawing for several frames after the first view is
+complete (it eases its scale in, frame by frame), which on a software-rendered display is seconds.
 """
 
 from __future__ import annotations
@@ -15,7 +17,9 @@ import numpy as np
 RAMP = np.array([[68, 1, 84], [65, 68, 135], [42, 120, 142], [34, 168, 132], [122, 209, 81], [253, 231, 37]], float)
 # colours chosen to read on both of rerun's themes (white and near-black backgrounds), one hue per meaning
 BODY_COLOR = (222, 205, 168, 255)
-FLANK_COLOR = (128, 128, 128, 255)
+# the flanks border the sand-coloured body on one side and the theme's background on the other: a hue
+# apart from all three (a grey reads as the body's anti-aliased edge on the dark theme)
+FLANK_COLOR = (0, 140, 150, 255)
 INNER_EDGE_COLOR = (60, 140, 220, 255)
 INNER_COLOR = (214, 178, 112, 255)
 OUTER_COLOR = (96, 140, 196, 255)
@@ -38,6 +42,7 @@ DRAW_ORDER = {
     "floor": 45.0,
 }
 DETAIL = ("grains", "bonds", "pushes", "rolled")  # recorded on request ([recording] detail), hidden at first
+TIME_PANEL_STATE = "hidden"  # see the module's docstring
 GROWING = ("body", "outline", "floor", *DETAIL, "response/field")  # drawn from the top row to the cursor's
 
 
@@ -160,5 +165,5 @@ def blueprint(
         ),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(state="collapsed", timeline="row", play_state="following"),
+        rrb.TimePanel(state=TIME_PANEL_STATE, timeline="row", play_state="following"),
     )
