@@ -334,17 +334,20 @@ def test_the_view_reads_like_the_papers_figure(recorded, detailed):
     for entity in ("outline", "body"):
         cs = {c for v in by_row(chunks[f"/piles/0/{entity}"], "LineStrips2D:colors").values() for c in v}
         assert packed(CHAIN_COLOR) not in cs, entity
-    # the body: one band per row from the row's first site to its last, each point of it inside two
-    # bands (at the overview a row is under a pixel high and one band alone is drawn part-transparent),
-    # the bottom band ending at the floor, where the floor arrows start
+    # the body: one band per row from the row's first site to its last, drawn twice: in scene units,
+    # each point of the body inside two bands (zoomed in), the bottom band ending at the floor, where the
+    # floor arrows start; and at least two pixels high on screen (UI points, negative), which fills the
+    # body at the overview, where a row is under a pixel high and a thinner band is drawn part-transparent
     h = np.tan(scene.theta_mean) / 2
     radii = by_row(chunks["/piles/0/body"], "LineStrips2D:radii")
+    for r, row in enumerate(res.networks[0]):
+        scene_band, screen_band = body[r]
+        assert scene_band == screen_band
+        assert scene_band[0][0] <= row.k.min() / 2 and scene_band[1][0] >= row.k.max() / 2
+        assert scene_band[0][1] == scene_band[1][1] == pytest.approx(r * h, abs=1e-5)
+        assert radii[r][0] > 0 and radii[r][1] <= -1.0
     centre = np.array([body[r][0][0][1] for r in range(scene.rows)])
     reach = np.array([radii[r][0] for r in range(scene.rows)])
-    for r, row in enumerate(res.networks[0]):
-        (seg,) = body[r]
-        assert seg[0][0] <= row.k.min() / 2 and seg[1][0] >= row.k.max() / 2
-        assert seg[0][1] == seg[1][1] == pytest.approx(r * h, abs=1e-5)
     ys = np.linspace(0, (scene.rows - 1) * h, 20 * scene.rows)
     inside = (np.abs(ys[:, None] - centre[None, :]) <= reach[None, :] * (1 + 1e-6)).sum(1)
     assert inside.min() >= 2

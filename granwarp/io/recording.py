@@ -9,7 +9,8 @@ without a recording (or on a machine without rerun) needs nothing but Warp.
 Entity paths:
     scene                       the scene TOML (static text)
     notes                       what the recording holds and what it left out (static text)
-    piles/<p>/body              one faint band per row, from the row's first site to its last
+    piles/<p>/body              one faint band per row, from the row's first site to its last, drawn
+                                twice (in scene units and in UI points: see _outline)
     piles/<p>/outline           pile: its two flanks and the inner region's boundaries |x| = r/2;
                                 layer: its two sides
     piles/<p>/chains            force chains: bonds above chain_factor x their row's mean bond force, one
@@ -85,7 +86,8 @@ DETAIL_SITES = 30_000  # with detail: sites of a recorded pile (whole rows) that
 STRONG_BOND = 2.0  # with detail, past DETAIL_SITES: bonds above this x their row's mean bond force
 BOND_RADIUS = 0.05  # grain diameters: a bond is thinner than a grain at any zoom
 CHAIN_POINTS = 1.0  # a chain's radius in UI points (pixels at 100% scaling), plus up to 1.5 for the strongest
-BODY_ROWS = 1.0  # a body band's radius in rows: see _outline
+BODY_ROWS = 1.0  # a body band's radius in rows (it reaches its neighbours' centre lines): see _outline
+BODY_POINTS = 1.0  # and its radius on screen, in UI points: see _outline
 LINE_POINTS = 0.75  # the outline's radius in UI points: visible at any zoom, thinner than a chain
 KEY_VIEW_PX = (480, 400)  # the smallest pile view the key's labels are spaced for (a larger one spreads them)
 KEY_ROW_PX = 34  # a key's point and its label below it
@@ -470,25 +472,24 @@ class Recorder:
         the inner region's boundaries |x| = r/2; a layer's is its two sides."""
         ext = np.array([[row.k.min() / 2.0, row.k.max() / 2.0] for row in rows])
         y1 = r_idx * self.h
-        band = np.stack([ext[:, 0] - 0.5, y1], -1), np.stack([ext[:, 1] + 0.5, y1], -1)
         n = len(rows)
+        # each row's band twice: once BODY_ROWS rows high (in scene units, which fills the body when
+        # zoomed in) and once BODY_POINTS high on screen (which fills it at the overview, where a row
+        # is under a pixel high and a band that thin is drawn part-transparent: stripes)
+        lo = np.repeat(np.stack([ext[:, 0] - 0.5, y1], -1), 2, axis=0).astype(np.float32)
+        hi = np.repeat(np.stack([ext[:, 1] + 0.5, y1], -1), 2, axis=0).astype(np.float32)
         self._send(
             rr,
             f"piles/{pile}/body",
             r_idx,
-            np.ones(n, int),
+            np.full(n, 2),
             ones,
             {
                 "_archetype": rr.LineStrips2D,
-                "strips": _segments(rr, band[0].astype(np.float32), band[1].astype(np.float32)),
+                "strips": _segments(rr, lo, hi),
+                "radii": np.tile(np.array([BODY_ROWS * self.h, -BODY_POINTS], np.float32), n),
             },
-            {
-                # each band reaches its neighbours' centre lines, so every point of the body lies inside
-                # two bands: at the overview a row is under a pixel high, and a band that only touches
-                # its neighbours is drawn part-transparent (anti-aliased), which shows as stripes
-                "radii": np.full(n, BODY_ROWS * self.h, np.float32),
-                "colors": np.tile(np.array(BODY_COLOR, np.uint8), (n, 1)),
-            },
+            {"colors": np.tile(np.array(BODY_COLOR, np.uint8), (n, 1))},
         )
         prev = self.edges.get(pile)
         prev_ext = np.vstack([[ext[0]] if prev is None else [prev], ext[:-1]])
