@@ -26,8 +26,10 @@ rest is drawn). The last try then writes
 window and zooms in there with ctrl + wheel until N notches have been turned in all
 (`<viewer>-<theme>-wheel-<N>.png`); then, for each --click X,Y (pixels, of the window), clicks there
 (`<viewer>-<theme>-click-<i>.png`: a chain, the selection panel's toggle at the top right, a tab, a
-timeline's name in the time panel). The times (and where the picture changed) are written to --out as
-JSON. Every process it starts is stopped (its whole process group) when it ends, also on an error or
+timeline's name in the time panel). In the web viewer each click comes after a middle click at the
+same spot (Page.click): the web viewer picks what lies under a pointer newly at rest only after the
+next click there, so a single click on a chain selected nothing in a fresh page, or the view itself. The times (and where the picture changed) are written to
+--out as JSON. Every process it starts is stopped (its whole process group) when it ends, also on an error or
 ctrl-c.
 """
 
@@ -54,6 +56,8 @@ REST = (0.3, 4)
 # a viewer (or browser) using less than this share of one core is idle: it draws nothing new then (a
 # headless Chromium at rest uses a few per cent; a starved viewer loading on a loaded machine more)
 IDLE = 0.10
+# web viewer: pointer moves onto a spot before a click there, one every 0.1 s (see Page.click)
+HOVER_EVENTS = 10
 # the time panel's strip at the bottom of the native window (px), where the viewer keeps refining its
 # data-density graph for seconds after everything above it is drawn
 TIME_PANEL = 40
@@ -178,13 +182,31 @@ class Page:
         self.call("Input.dispatchMouseEvent", type="mouseWheel", x=x, y=y, deltaX=0, deltaY=-50, modifiers=2)
 
     def click(self, x: float, y: float) -> None:
-        # as in Native.click: hover, nudge, wait, so that a click in a view selects what it picks
-        self.move(x + 1, y)
-        time.sleep(1.0)
-        self.move(x, y)
-        time.sleep(1.5)
-        for t in ("mousePressed", "mouseReleased"):
-            self.call("Input.dispatchMouseEvent", type=t, x=x, y=y, button="left", clickCount=1)
+        # a view selects what it picked under the pointer. The web viewer's pick of what lies under a
+        # pointer that came to rest somewhere new arrives only after the next click there, whatever the
+        # hover before it (seconds of pointer moves, to and fro by a pixel, the page focused): a single
+        # click selected nothing in a fresh page and the view itself later. So a middle click there
+        # first, which selects nothing and presses no button (and pans a view by nothing)
+        self._press(x, y, "middle", 4)
+        self._press(x, y, "left", 1)
+
+    def _press(self, x: float, y: float, button: str, held: int) -> None:
+        for i in range(HOVER_EVENTS, -1, -1):
+            # to and fro by a pixel: the page sends no event for a move to where the pointer already is
+            self.call("Input.dispatchMouseEvent", type="mouseMoved", x=x + i % 2, y=y, buttons=0, pointerType="mouse")
+            time.sleep(0.1)
+        for t, buttons in (("mousePressed", held), ("mouseReleased", 0)):
+            self.call(
+                "Input.dispatchMouseEvent",
+                type=t,
+                x=x,
+                y=y,
+                button=button,
+                buttons=buttons,
+                clickCount=1,
+                pointerType="mouse",
+            )
+            time.sleep(0.2)
         time.sleep(1.5)
 
 
@@ -481,6 +503,9 @@ def web_try(a, theme: str, last: bool, out: Path, W: int, H: int) -> float:
         page = Page(next(t for t in tabs if t.get("type") == "page")["webSocketDebuggerUrl"], chrome)
         page.call("Emulation.setDeviceMetricsOverride", width=W, height=H, deviceScaleFactor=1, mobile=False)
         page.call("Emulation.setEmulatedMedia", features=[{"name": "prefers-color-scheme", "value": theme}])
+        # a headless page has no focus until it is clicked, and the viewer does not pick under the pointer
+        # of an unfocused page: the first click on a chain would select nothing
+        page.call("Emulation.setFocusEmulationEnabled", enabled=True)
         page.move(W * REST[0], REST[1])
         url = f"http://127.0.0.1:{web}/?renderer=webgl&url=rerun%2Bhttp://127.0.0.1:{grpc}/proxy"
         t0 = time.time()
