@@ -503,8 +503,7 @@ def web_try(a, theme: str, last: bool, out: Path, W: int, H: int) -> float:
         page = Page(next(t for t in tabs if t.get("type") == "page")["webSocketDebuggerUrl"], chrome)
         page.call("Emulation.setDeviceMetricsOverride", width=W, height=H, deviceScaleFactor=1, mobile=False)
         page.call("Emulation.setEmulatedMedia", features=[{"name": "prefers-color-scheme", "value": theme}])
-        # a headless page has no focus until it is clicked, and the viewer does not pick under the pointer
-        # of an unfocused page: the first click on a chain would select nothing
+        # the page focused, as a user's browser window is (a headless page has none until it is clicked)
         page.call("Emulation.setFocusEmulationEnabled", enabled=True)
         page.move(W * REST[0], REST[1])
         url = f"http://127.0.0.1:{web}/?renderer=webgl&url=rerun%2Bhttp://127.0.0.1:{grpc}/proxy"
