@@ -838,8 +838,9 @@ class Recorder:
                 f"rows; recorded {word}s {', '.join(map(str, self.piles))} (recording `{self.recording_id}`)."
             ),
             "",
-            f"The {word} opens finished, drawn top row up, floor down (as the paper's Fig. 2); scrub the `row` "
-            f"timeline and it builds top-down. The key in the view names the colours: the faint body, {edges}",
+            f"The {word} opens finished, drawn top row up, floor down (as the paper's Fig. 2). The time panel "
+            "opens hidden: its toggle (the middle of the three panel icons, top right) shows it; scrub its `row` "
+            f"timeline and the {word} builds top-down. The key in the view names the colours: the faint body, {edges}",
         ]
         if self.response is None:
             notes[-1] += (
