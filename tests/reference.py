@@ -307,3 +307,16 @@ def displaced_field(seed: int, pile: int, rows: int, half_width: int, theta_mean
             t1[r, c] = math.atan2(y - yl, x - xl)
             t2[r, c] = math.atan2(y - yr, xr - x)
     return t1, t2
+
+
+def strong_bonds(rows, chain_factor: float) -> np.ndarray:
+    """SPEC's force chains: (row, k, to_k, force, force / row mean) of every bond of a pile's rows (RowForces)
+    above chain_factor x its row's mean bond force, row by row, left bond before right."""
+    out = []
+    for r, row in enumerate(rows):
+        mean = (row.f1.sum() + row.f2.sum()) / (2 * len(row.k))
+        for i, k in enumerate(row.k):
+            for f, to in ((row.f1[i], k - 1), (row.f2[i], k + 1)):
+                if f > chain_factor * mean:
+                    out.append((r, int(k), int(to), float(f), float(f / mean)))
+    return np.array(out)

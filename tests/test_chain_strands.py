@@ -6,6 +6,8 @@ import pytest
 import granwarp as gw
 from granwarp.io.chain_strands import StrandBuilder, sites_text, strand_fields, strands
 
+from reference import strong_bonds
+
 
 def bonds(*chain):
     """(row, k, to_k, force) columns of bonds given as (row, k, to_k, force) tuples."""
@@ -83,23 +85,11 @@ def test_sites_text_lists_short_strands_and_cuts_long_ones():
     assert "..." not in twelve and twelve.endswith("-> (10, 5) -> (11, 5.5)")  # 12 sites: all of them
 
 
-def strong_bonds(scene, rows):
-    """(row, k, to_k, force, force / row mean) of the bonds above chain_factor x their row's mean."""
-    out = []
-    for r, row in enumerate(rows):
-        mean = (row.f1.sum() + row.f2.sum()) / (2 * len(row.k))
-        for i, k in enumerate(row.k):
-            for f, to in ((row.f1[i], k - 1), (row.f2[i], k + 1)):
-                if f > scene.option("chain_factor") * mean:
-                    out.append((r, int(k), int(to), float(f), float(f / mean)))
-    return np.array(out)
-
-
 @pytest.fixture(scope="module")
 def pile():
     scene = gw.parse_scene('name = "s"\nrows = 150\nseed = 5\n[observables]\nchain_factor = 2.0\n')
     res = gw.simulate(scene, networks=1)
-    b = strong_bonds(scene, res.networks[0])
+    b = strong_bonds(res.networks[0], scene.option("chain_factor"))
     row, k, to_k = (b[:, i].astype(int) for i in range(3))
     return row, k, to_k, b[:, 3], b[:, 4]
 

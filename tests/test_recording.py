@@ -10,6 +10,8 @@ import granwarp as gw
 from granwarp.cli.main import app
 from granwarp.io.recording import Recorder, force_colors
 
+from reference import strong_bonds
+
 SCENE = """name = "rec"
 rows = 130
 runs = 3
@@ -118,18 +120,6 @@ def deepest_chain_row(chunks):
     return max(int(rows.split("..")[1]) for rows in last_chains(chunks)[1]["rows"])
 
 
-def chains_of(scene, rows):
-    """(row, k, to_k, force, force / row mean) of every bond above chain_factor x its row's mean."""
-    out = []
-    for r, row in enumerate(rows):
-        mean = (row.f1.sum() + row.f2.sum()) / (2 * len(row.k))
-        for i, k in enumerate(row.k):
-            for f, to in ((row.f1[i], k - 1), (row.f2[i], k + 1)):
-                if f > scene.option("chain_factor") * mean:
-                    out.append((r, int(k), int(to), float(f), float(f / mean)))
-    return out
-
-
 def record(scene, path, **kw):
     rec = Recorder(scene, path, piles=[0], max_sites=scene.recording_max_sites, **kw)
     res = gw.simulate(scene, recorder=rec, networks=1)
@@ -211,7 +201,7 @@ def test_each_chain_is_one_instance_with_its_force_row_and_sites(recorded):
 
     scene, res, path, _ = recorded
     _, chunks = read(path)
-    want = np.array(chains_of(scene, res.networks[0]))
+    want = strong_bonds(res.networks[0], scene.option("chain_factor"))
     row, k, to_k, force, rel = (
         want[:, 0].astype(int),
         want[:, 1].astype(int),
