@@ -767,6 +767,14 @@ def test_response_record_marks_the_force_and_draws_dv_row_by_row(tmp_path):
     assert at[0] > x0 + 1 and at[1] < r0 * h  # right of the site and above it: it hides neither
     site = np.array(chunks["/piles/0/response/site"][0].column("Points2D:positions").to_pylist()[0])
     np.testing.assert_allclose(site, [[x0, r0 * h]], atol=1e-5)
+    for part in ("force", "site"):  # the selection shows the force and its site as the scene gives them
+        (c,) = chunks[f"/piles/0/response/{part}"]
+        assert [c.column(f"{k}").to_pylist()[0] for k in ("force_W", "depth", "x", "angle_from_vertical_deg")] == [
+            [0.01],
+            [5],
+            [1.0],
+            [0.0],
+        ], part
     field = by_row(chunks["/piles/0/response/field"], "Points2D:positions")
     colors = by_row(chunks["/piles/0/response/field"], "Points2D:colors")
     assert min(field) == r0 and max(field) == scene.rows - 1

@@ -547,6 +547,9 @@ class Recorder:
         # as long as a twentieth of the pile's height, at least eight rows: visible at the overview
         L = max(8 * self.h, 0.05 * len(forced) * self.h)
         vec = np.array([[self.response["ux"] * L, self.response["uy"] * L]], np.float32)
+        # what the selection panel shows for either: the force in W and its site as the scene gives it
+        angle = float(np.degrees(np.arctan2(self.response["ux"], self.response["uy"])))
+        where = rr.AnyValues(force_W=float(F), depth=int(r0) + 1, x=float(x0), angle_from_vertical_deg=angle)
         self.rec.set_time("row", sequence=int(r0))
         self.rec.log(
             f"piles/{pile}/response/force",
@@ -557,10 +560,12 @@ class Recorder:
                 radii=rr.Radius.ui_points(2.0),
                 draw_order=48.0,
             ),
+            where,
         )
         self.rec.log(
             f"piles/{pile}/response/site",
             rr.Points2D([[x0, y0]], colors=[FORCE_COLOR], radii=rr.Radius.ui_points(5.0), draw_order=47.0),
+            where,
         )
         self.rec.reset_time()
         rows = range(r0, min(len(plain), len(forced)))
