@@ -450,8 +450,8 @@ def test_figures_have_titled_axes_and_hold_the_profiles(recorded):
     assert set(figs) == {"plots/lambda", "plots/floor", "plots/stress", "plots/pf"}
     for origin, f in figs.items():
         titles = static(chunks, f"/{origin}/titles", "Points2D:labels")
-        # units in brackets on both axes (a row number has none)
-        assert titles == [f.xlabel, f.ylabel] and all(t.endswith("]") or t == "row r" for t in titles), titles
+        # units in brackets on both axes ("[1]" for a number)
+        assert titles == [f.xlabel, f.ylabel] and all(t.endswith("]") for t in titles), titles
         assert len(static(chunks, f"/{origin}/ticks", "Points2D:labels")) >= 4
         legend = static(chunks, f"/{origin}/legend", "Points2D:labels")
         for name in legend:
@@ -887,6 +887,120 @@ forces = [0.01]
 depth = 9
 x = 0.0
 """
+
+
+def _figure_boxes(path, origin, title, n_figures):
+    """A figure's labels as rerun draws them in its view at the default window: {entity: [(text, box)]}
+    (boxes in the figure's units, y down), the range the view opens on (x0, x1, y0, y1) and the view's
+    units per pixel at that window (the range fitted to the view's shape)."""
+    from granwarp.io import plots
+    from granwarp.io.recording_layout import figure_view_px
+
+    _, chunks = read(path)
+    views = _view_paths(path, title)
+    (b,) = [v for p, v in blueprint_values(path, "VisualBounds2D:range").items() if p.rsplit("/", 1)[0] in views]
+    (x0, x1), (y0, y1) = b[0]["x_range"], b[0]["y_range"]
+    w, h = figure_view_px(n_figures)
+    px = max((x1 - x0) / w, (y1 - y0) / h)
+    out = {}
+    for part in ("ticks", "titles", "legend", "legend_notes"):
+        if f"/{origin}/{part}" in chunks["#static"]:
+            texts = static(chunks, f"/{origin}/{part}", "Points2D:labels")
+            ats = static(chunks, f"/{origin}/{part}", "Points2D:positions")
+            out[part] = [(t, plots.label_box(t, at, px)) for t, at in zip(texts, ats)]
+    return out, (x0, x1, y0, y1), px
+
+
+def _labels_fit_their_view(boxes, bounds, px):
+    """Every label inside the range the view opens on; the x title under the x tick labels and the y
+    title above the y tick labels, at least 3 pixels apart; no two labels overlap."""
+    x0, x1, y0, y1 = bounds
+    every = [box for part in boxes.values() for _, box in part]
+    for b in every:
+        assert x0 <= b[0] and b[1] <= x1 and y0 <= b[2] and b[3] <= y1, (b, bounds)
+    ticks = [b for _, b in boxes["ticks"]]
+    under = max(b[2] for b in ticks)  # the x tick labels: the lowest row
+    xticks, yticks = [b for b in ticks if b[2] == under], [b for b in ticks if b[2] != under]
+    (_, xt), (_, yt) = boxes["titles"]
+    assert xt[2] >= max(b[3] for b in xticks) + 3 * px, (xt, xticks)
+    assert yt[3] <= min(b[2] for b in yticks) - 3 * px, (yt, yticks)
+    for i, a in enumerate(every):
+        for b in every[i + 1 :]:
+            assert a[1] <= b[0] or b[1] <= a[0] or a[3] <= b[2] or b[3] <= a[2], (a, b)
+
+
+def test_figure_labels_lie_inside_their_view_apart(recorded):
+    """At the default window (1600 x 1000, the four figures stacked right of the pile), each figure's
+    labels as rerun 0.41 draws them (boxes centred under their points, sized by plots.label_box) lie
+    inside the range its view opens on, the axis titles clear of the tick labels, none over another."""
+    from granwarp.io.recording import figures
+
+    scene, _, path, _ = recorded
+    figs = figures(scene)
+    for f in figs:
+        boxes, bounds, px = _figure_boxes(path, f.origin, f.title, len(figs))
+        _labels_fit_their_view(boxes, bounds, px)
+
+
+def test_legend_boxes_line_up_on_the_left(recorded, on_axis):
+    """rerun centres a label on its point: each legend entry (and note) is placed so that its box's left
+    edge is the legend's, right of the plot box, in every figure of both recording kinds."""
+    from granwarp.io.recording import figures
+
+    scene, _, path, _ = recorded
+    kinds = [(path, f, len(figures(scene))) for f in figures(scene)]
+    resp = gw.parse_scene(AXIS)
+    (f,) = figures(resp, {"force": min(resp.option("response.forces"))})
+    kinds.append((on_axis[0], f, 1))
+    several = 0
+    for rrd, f, n in kinds:
+        boxes, bounds, px = _figure_boxes(rrd, f.origin, f.title, n)
+        lefts = [b[0] for part in ("legend", "legend_notes") for _, b in boxes.get(part, [])]
+        assert max(lefts) - min(lefts) < 0.5 * px, (f.origin, lefts)
+        several += len(lefts) > 1
+        _labels_fit_their_view(boxes, bounds, px)
+    assert several >= 4  # lambda, floor, stress and the response (with its notes)
+
+
+def test_label_widths_are_rerun_s():
+    """plots.text_px against label boxes measured on a native screenshot at the window's own pixels
+    (rerun 0.41, `benchmarks/recording_screenshots.py`, pile-400): the box is the text's width plus
+    LABEL_PAD either side, to within 5 pixels."""
+    from granwarp.io.plots import LABEL_PAD, text_px
+
+    measured = {"lambda(r)": 69, "fraction that roll": 106, "row r": 42, "0": 20, "100": 33}
+    for text, width in measured.items():
+        assert abs(text_px(text) + 2 * LABEL_PAD[0] - width) <= 5, (text, text_px(text))
+
+
+def test_figure_and_response_colours_are_apart_on_both_themes(on_axis):
+    """The figures' first five series colours (the response's depths) differ pairwise and from both
+    themes' backgrounds by a CIE76 distance of at least 40, and a recording draws its depths in them in
+    order; the response's curve differs by at least 40 from every other colour of its key, the body and
+    both backgrounds."""
+    from granwarp.io import plots
+    from granwarp.io.recording_layout import BODY_COLOR
+
+    grounds = [(255, 255, 255), (13, 13, 13)]
+    five = plots.PALETTE[:5]
+    for i, a in enumerate(five):
+        for b in five[i + 1 :] + grounds:
+            assert np.linalg.norm(_lab(a) - _lab(b)) >= 40, (a, b)
+
+    def rgb(c):
+        return (c >> 24 & 255, c >> 16 & 255, c >> 8 & 255)
+
+    _, chunks = read(on_axis[0])
+    scene = gw.parse_scene(AXIS)
+    for d, depth in enumerate(scene.measured_depths):
+        (c,) = static(chunks, f"/plots/response/depth_{depth}", "LineStrips2D:colors")
+        assert rgb(c) == plots.PALETTE[d][:3], depth
+    curve = {rgb(c) for v in by_row(chunks["/piles/0/response/profile"], "LineStrips2D:colors").values() for c in v}
+    (curve,) = curve
+    key = {rgb(c) for c in static(chunks, "/piles/0/key_swatches", "Points2D:colors")} - {curve}
+    assert len(key) >= 5
+    for other in [*key, BODY_COLOR, *grounds]:
+        assert np.linalg.norm(_lab(curve) - _lab(other)) >= 40, (curve, other)
 
 
 @pytest.fixture(scope="module")

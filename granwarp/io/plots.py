@@ -18,8 +18,10 @@ A figure at `path` logs, all static:
                     tint of its colour, under every line (rerun 0.41 draws 2D lines and points opaque,
                     so a band cannot be a translucent fill)
 rerun's 2D views draw y downwards: the figure's y is flipped so that larger values are higher.
-Labels have a fixed size on screen; their offsets are in units of the box for a plot at least
-MIN_SCALE pixels per unit (a smaller view overlaps them).
+Labels have a fixed size on screen (rerun 0.41 draws a point's label in a box centred under the point,
+text_px wide and LABEL_PX high, see label_box); their offsets are laid out in pixels of the view the figure
+opens in at the default window (the figure's `view`), converted to box units at the scale that view
+shows the returned range at. A larger view spreads the labels apart, a smaller one overlaps them.
 """
 
 from __future__ import annotations
@@ -32,11 +34,20 @@ import numpy as np
 BOX = (3.0, 1.0)  # the plot box's width and height (the views on the right are wide and low)
 LINE_ORDER = 21.0  # series' draw order: over the frame (rerun's default for lines: 20)
 BAND_ORDER = 15.0  # bands' draw order: under the frame and the lines
-MIN_SCALE = 110.0  # pixels per box unit of the smallest plot the label offsets are laid out for
+VIEW_PX = (636, 190)  # a figure's view at the default window (1600 x 1000, four figures stacked)
+MIN_SCALE = 40.0  # pixels per box unit at the least, in a view too small for its labels
 CHAR_PX, LINE_PX = 7.0, 14.0  # rerun's label font: an average character's width and a line's height
+# rerun 0.41's label font (measured on its screenshots): narrow characters, digits and capitals, the rest
+NARROW, NARROW_PX, WIDE_PX, OTHER_PX = set("fijlrt ()[]|.,:;'!-/"), 4.5, 9.5, 7.0
+LABEL_PAD = (6.0, 1.0)  # a label's box: this wider than its text either side, its top this below its point
+LABEL_PX = 23.0  # a label's box height
+LEGEND_PX = 10.0  # the legend's left edge right of the box
+GAP_PX = 5.0  # between labels that follow each other, and between a label and the view's edge
 AXIS_COLOR = (128, 128, 128, 255)  # mid grey: reads on the light and on the dark theme
-# Okabe and Ito's colour-blind safe set, without its yellow (too light on white) and black (on dark)
-PALETTE = [(0, 114, 178), (213, 94, 0), (0, 158, 115), (204, 121, 167), (230, 159, 0), (86, 180, 233)]
+# Okabe and Ito's colour-blind safe set: neighbours (and any five of the first) at least 40 apart in CIE76
+# on both themes; its orange, 33 from its vermillion, and its black (on dark) left out, its sky blue last
+# (26 from its blue: the two meet only in a sixth series)
+PALETTE = [(0, 114, 178), (213, 94, 0), (0, 158, 115), (204, 121, 167), (240, 228, 66), (86, 180, 233)]
 
 
 @dataclass
@@ -47,6 +58,19 @@ class Series:
     color: tuple
     band: np.ndarray | None = None  # the half-width of a band around y (an error), or none
     values: dict | None = None  # more values per point for the selection panel, by name
+
+
+def text_px(text: str) -> float:
+    """A label's text width on screen in pixels, estimated from its characters."""
+    return sum(NARROW_PX if c in NARROW else WIDE_PX if c in "mwMW" else OTHER_PX for c in text)
+
+
+def label_box(text: str, at, px: float) -> tuple[float, float, float, float]:
+    """The box (x_min, x_max, y_min, y_max) rerun draws the label of a point at `at` in, in the view's
+    units at `px` units per pixel (y down): centred under the point."""
+    half = (text_px(text) / 2 + LABEL_PAD[0]) * px
+    top = at[1] + LABEL_PAD[1] * px
+    return (at[0] - half, at[0] + half, top, top + LABEL_PX * px)
 
 
 def label_colors(colors: np.ndarray) -> np.ndarray:
@@ -103,10 +127,12 @@ def figure(
     log_y: bool = False,
     notes=(),
     box: tuple[float, float] = BOX,
+    view: tuple[float, float] = VIEW_PX,
 ) -> tuple[float, float, float, float]:
     """Log the figure at `path` (static); returns the (x_min, x_max, y_min, y_max) its view opens on.
     notes: lines under the legend that say what is drawn (a band's meaning, an average); box: the plot
-    box's width and height (a figure alone in a tall view gets a taller one)."""
+    box's width and height (a figure alone in a tall view gets a taller one); view: the pixels of its
+    view at the default window, which the returned range fills."""
     W, H = box
     ys = [np.log10(np.where(s.y > 0, s.y, np.nan)) if log_y else np.asarray(s.y, float) for s in series]
     finite = [np.isfinite(y) & np.isfinite(s.x) for s, y in zip(series, ys)]
@@ -131,7 +157,15 @@ def figure(
     def Y(y):
         return H - (np.asarray(y, float) - y0) / (y1 - y0) * H
 
-    unit = 1.0 / MIN_SCALE  # box units per pixel at the smallest scale laid out for
+    xstep, ystep = xt[1] - xt[0], yt[1] - yt[0]
+    xlabels = [tick_text(v, xstep, False) for v in xt]
+    ylabels = [tick_text(v, ystep, log_y) for v in yt]
+    # the x tick labels under their ticks, or under the lowest y tick label where the first one reaches
+    # left of the axis into the y tick labels' column
+    drop = 5 if text_px(xlabels[0]) / 2 + LABEL_PAD[0] <= 5 + GAP_PX else LABEL_PX / 2 + 1 - LABEL_PAD[1]
+    left, right, top, bottom = _margins(ylabels, [s.name for s in series] + list(notes), drop)
+    scale = max(min((view[0] - left - right) / W, (view[1] - top - bottom) / H), MIN_SCALE)
+    unit = 1.0 / scale  # box units per pixel of the figure's view at the default window
     tick = 5 * unit
     strips = [np.array([[0, 0], [W, 0], [W, H], [0, H], [0, 0]], np.float32)]
     strips += [np.array([[X(v), H], [X(v), H + tick]], np.float32) for v in xt]
@@ -139,40 +173,24 @@ def figure(
     if not log_y and y0 < 0 < y1:
         strips.append(np.array([[0, Y(0)], [W, Y(0)]], np.float32))
     rec.log(f"{path}/frame", rr.LineStrips2D(strips, colors=[AXIS_COLOR], radii=rr.Radius.ui_points(0.5)), static=True)
-    xstep, ystep = xt[1] - xt[0], yt[1] - yt[0]
-    xlabels = [tick_text(v, xstep, False) for v in xt]
-    ylabels = [tick_text(v, ystep, log_y) for v in yt]
-    # a point's label is centred under it: x labels under their ticks, y labels left of theirs
-    at = [(X(v), H + tick) for v in xt]
-    at += [(-tick - (CHAR_PX * len(t) / 2 + 4) * unit, Y(v) - (LINE_PX / 2 + 3) * unit) for v, t in zip(yt, ylabels)]
-    rec.log(
-        f"{path}/ticks",
-        rr.Points2D(
-            np.array(at, np.float32),
-            labels=xlabels + ylabels,
-            colors=[AXIS_COLOR],
-            radii=rr.Radius.ui_points(0.0),
-            show_labels=True,
-        ),
-        static=True,
-    )
-    left = (CHAR_PX * max(len(t) for t in ylabels) + 16) * unit + tick  # the tick labels' margin
-    # the y title above the axis, starting at the view's left edge: a long one is not cut there
-    titles = [
-        (W / 2, H + tick + (LINE_PX + 6) * unit),
-        (-left + (CHAR_PX * len(ylabel) / 2 + 2) * unit, -(2 * LINE_PX + 6) * unit),
+    # a point's label is centred under it: x labels under their ticks, y labels left of theirs, their
+    # boxes' middles at the tick
+    at = [(X(v), H + drop * unit) for v in xt]
+    at += [
+        (-tick - (GAP_PX + text_px(t) / 2 + LABEL_PAD[0]) * unit, Y(v) - (LABEL_PAD[1] + LABEL_PX / 2) * unit)
+        for v, t in zip(yt, ylabels)
     ]
-    rec.log(
-        f"{path}/titles",
-        rr.Points2D(
-            np.array(titles, np.float32),
-            labels=[xlabel, ylabel],
-            colors=[AXIS_COLOR],
-            radii=rr.Radius.ui_points(0.0),
-            show_labels=True,
+    _labels(rec, rr, f"{path}/ticks", at, xlabels + ylabels, [AXIS_COLOR])
+    # the x title under the tick labels, the y title above the top y tick label from the view's left
+    # edge (a long one is not cut there)
+    titles = [
+        (W / 2, H + (drop + LABEL_PAD[1] + LABEL_PX + GAP_PX) * unit),
+        (
+            (-left + GAP_PX + text_px(ylabel) / 2 + LABEL_PAD[0]) * unit,
+            -(1.5 * LABEL_PX + GAP_PX + LABEL_PAD[1]) * unit,
         ),
-        static=True,
-    )
+    ]
+    _labels(rec, rr, f"{path}/titles", titles, [xlabel, ylabel], [AXIS_COLOR])
     for i, (s, y, ok) in enumerate(zip(series, ys, finite)):
         if s.band is not None and ok.any():
             b = np.asarray(s.band, float)[ok]
@@ -194,8 +212,29 @@ def figure(
                 static=True,
             )
     _legend(rec, rr, path, series, list(notes), unit, W)
-    right = (CHAR_PX * max([len(s.name) for s in series] + [len(t) for t in notes] + [0]) + 20) * unit
-    return (-left, W + right, -(2 * LINE_PX + 10) * unit, H + tick + (2 * LINE_PX + 12) * unit)
+    return (-left * unit, W + right * unit, -top * unit, H + bottom * unit)
+
+
+def _margins(ylabels: list[str], legend: list[str], drop: float) -> tuple[float, float, float, float]:
+    """The pixels of the view left, right, above and below the plot box: the y tick labels and the y
+    title above them, the legend, the x tick labels (`drop` under the box) and the x title under them,
+    GAP_PX apart and from the view's edges."""
+    tick_labels = max(text_px(t) for t in ylabels) + 2 * LABEL_PAD[0]
+    left = 5 + GAP_PX + tick_labels + GAP_PX
+    right = LEGEND_PX + max([text_px(t) for t in legend] + [0]) + 2 * LABEL_PAD[0] + GAP_PX
+    top = 1.5 * LABEL_PX + 2 * GAP_PX
+    bottom = drop + 2 * (LABEL_PAD[1] + LABEL_PX) + 2 * GAP_PX
+    return left, right, top, bottom
+
+
+def _labels(rec, rr, path: str, at, labels: list[str], colors) -> None:
+    rec.log(
+        path,
+        rr.Points2D(
+            np.array(at, np.float32), labels=labels, colors=colors, radii=rr.Radius.ui_points(0.0), show_labels=True
+        ),
+        static=True,
+    )
 
 
 def _band(rec, rr, path: str, ends, s: Series, ok: np.ndarray, i: int) -> None:
@@ -215,35 +254,17 @@ def _band(rec, rr, path: str, ends, s: Series, ok: np.ndarray, i: int) -> None:
 
 def _legend(rec, rr, path: str, series: list[Series], notes: list[str], unit: float, W: float) -> None:
     """The legend right of the box, from its top, one line per series, then the notes in grey: it hides
-    no data."""
-    names = [s.name for s in series]
-    at = [(W + (CHAR_PX * len(t) / 2 + 10) * unit, (LINE_PX + 6) * i * unit) for i, t in enumerate(names)]
+    no data. Each label's point is half its box right of the legend's left edge, so that the boxes line
+    up on the left."""
+    lines = [s.name for s in series] + notes
+    step = LABEL_PX + 2 * LABEL_PAD[1] + 1  # one label under the other, boxes apart
+    rows = list(range(len(series))) + [len(series) + 0.5 + i for i in range(len(notes))]
+    at = [(W + (LEGEND_PX + text_px(t) / 2 + LABEL_PAD[0]) * unit, step * r * unit) for t, r in zip(lines, rows)]
     if series:
-        rec.log(
-            f"{path}/legend",
-            rr.Points2D(
-                np.array(at, np.float32),
-                labels=names,
-                colors=label_colors(np.array([s.color for s in series])),
-                radii=rr.Radius.ui_points(0.0),
-                show_labels=True,
-            ),
-            static=True,
-        )
+        colors = label_colors(np.array([s.color for s in series]))
+        _labels(rec, rr, f"{path}/legend", at[: len(series)], lines[: len(series)], colors)
     if notes:
-        first = len(names) + 0.5
-        at = [(W + (CHAR_PX * len(t) / 2 + 10) * unit, (LINE_PX + 6) * (first + i) * unit) for i, t in enumerate(notes)]
-        rec.log(
-            f"{path}/legend_notes",
-            rr.Points2D(
-                np.array(at, np.float32),
-                labels=notes,
-                colors=[AXIS_COLOR],
-                radii=rr.Radius.ui_points(0.0),
-                show_labels=True,
-            ),
-            static=True,
-        )
+        _labels(rec, rr, f"{path}/legend_notes", at[len(series) :], notes, [AXIS_COLOR])
 
 
 def slug(name: str) -> str:

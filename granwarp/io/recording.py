@@ -64,6 +64,7 @@ from .chain_strands import StrandBuilder, strand_fields
 from .recording_layout import (
     BODY_COLOR,
     CHAIN_COLOR,
+    CURVE_COLOR,
     DETAIL,
     DRAW_ORDER,
     FLANK_COLOR,
@@ -78,6 +79,7 @@ from .recording_layout import (
     RAMP,
     ROLLED_COLOR,
     blueprint,
+    figure_view_px,
     figures,
 )
 from .recording_response import FIELD_FLOOR, FIELD_POINTS, depth_lines, field_dots, mirror_symmetric
@@ -621,7 +623,7 @@ class Recorder:
             columns=[
                 *rr.LineStrips2D.columns(strips=[p.astype(np.float32) for p in prof]),
                 *rr.LineStrips2D.columns(
-                    colors=np.tile(np.array(FORCE_COLOR, np.uint8), (n, 1)),
+                    colors=np.tile(np.array(CURVE_COLOR, np.uint8), (n, 1)),
                     radii=np.full(n, -1.5, np.float32),
                     draw_order=np.full(n, 44.0, np.float32),
                 ),
@@ -642,7 +644,7 @@ class Recorder:
             columns=rr.Points2D.columns(
                 positions=at,
                 labels=texts,
-                colors=np.tile(np.array(FORCE_COLOR, np.uint8), (n, 1)),
+                colors=np.tile(plots.label_colors(np.array([CURVE_COLOR])), (n, 1)),
                 radii=np.full(n, -1.0, np.float32),
                 show_labels=np.ones(n, bool),
             ),
@@ -689,7 +691,7 @@ class Recorder:
                 (FORCE_COLOR, "the extra force dF, its site"),
                 (MORE_LOAD_COLOR, "dV/dF > 0: more load"),
                 (LESS_LOAD_COLOR, "dV/dF < 0: less load"),
-                (FORCE_COLOR, "curve: dV/dF of the cursor's row"),
+                (CURVE_COLOR, "curve: dV/dF of the cursor's row"),
                 (CHAIN_COLOR, "force chain (hidden: chains)"),
             ]
         else:
@@ -873,7 +875,7 @@ class Recorder:
                     f"change of its vertical load per unit force, against the same {word} without the force): "
                     f"purple more, green less, the dot's area by |dV| over the row's largest, at least "
                     f"{FIELD_POINTS[0]:g} UI point in radius, so that it reads at the overview; sites below "
-                    f"{FIELD_FLOOR:.0%} of their row's largest |dV| are not drawn. The orange curve is dV/dF of "
+                    f"{FIELD_FLOOR:.0%} of their row's largest |dV| are not drawn. The pink curve is dV/dF of "
                     "the row at the time cursor, six rows high for the row's largest |dV/dF| (the label in the "
                     "view's top left corner gives the value)."
                 ),
@@ -915,7 +917,10 @@ class Recorder:
         os.replace(self.tmp, self.path)
 
     def _draw(self, rr, fig, series) -> tuple[float, float, float, float]:
-        return plots.figure(self.rec, rr, fig.origin, series, xlabel=fig.xlabel, ylabel=fig.ylabel, log_y=fig.log_y)
+        view = figure_view_px(len(figures(self.scene)))
+        return plots.figure(
+            self.rec, rr, fig.origin, series, xlabel=fig.xlabel, ylabel=fig.ylabel, log_y=fig.log_y, view=view
+        )
 
     def _ensemble_figures(self, rr, result) -> dict:
         """The scene's profiles as figures; returns each figure's bounds by origin."""
@@ -1002,7 +1007,15 @@ class Recorder:
             ["x0 + u and x0 - u averaged", "band: +- 1 standard error"] if symmetric else ["band: +- 1 standard error"]
         )
         out = plots.figure(
-            self.rec, rr, fig.origin, series, xlabel=fig.xlabel, ylabel=fig.ylabel, notes=notes, box=RESPONSE_BOX
+            self.rec,
+            rr,
+            fig.origin,
+            series,
+            xlabel=fig.xlabel,
+            ylabel=fig.ylabel,
+            notes=notes,
+            box=RESPONSE_BOX,
+            view=figure_view_px(1),
         )
         return {fig.origin: out}
 

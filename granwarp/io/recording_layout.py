@@ -26,6 +26,9 @@ OUTER_COLOR = (96, 140, 196, 255)
 ROLLED_COLOR = (250, 250, 250, 255)  # a small white dot on the grain: its region colour stays a ring
 PUSH_COLOR = (255, 140, 0, 255)
 CHAIN_COLOR = (220, 20, 20, 255)
+# the response's curve of the cursor's row: over the body, beside the force's orange and the dots'
+# purple and green, at least 50 from each and from both themes' backgrounds (CIE76)
+CURVE_COLOR = (240, 100, 150, 255)
 FLOOR_COLOR = (150, 100, 50, 255)
 FORCE_COLOR = (230, 120, 0, 255)
 MORE_LOAD_COLOR = (170, 30, 190, 255)
@@ -44,6 +47,17 @@ DRAW_ORDER = {
 DETAIL = ("grains", "bonds", "pushes", "rolled")  # recorded on request ([recording] detail), hidden at first
 TIME_PANEL_STATE = "hidden"  # see the module's docstring
 GROWING = ("body", "outline", "floor", *DETAIL, "response/field")  # drawn from the top row to the cursor's
+
+
+WINDOW_PX = (1600, 1000)  # the viewer's default window, which the figures' labels are laid out for
+CHROME_PX = (4, 36, 24)  # the right column's borders, the viewer's top bar and a view's title bar
+
+
+def figure_view_px(n_figures: int) -> tuple[float, float]:
+    """The pixels of a figure's view at the default window: the right column (2 of 5 column shares),
+    its height shared 2 : 2 : .. : 1 by the figures and the notes (see blueprint)."""
+    side, bar, title = CHROME_PX
+    return (WINDOW_PX[0] * 2 / 5 - side, (WINDOW_PX[1] - bar) * 2 / (2 * n_figures + 1) - title)
 
 
 @dataclass(frozen=True)
@@ -75,7 +89,7 @@ def figures(scene, response: dict | None = None) -> list[Figure]:
             Figure(
                 "plots/lambda",
                 "fraction of sites that roll" if layer else "lambda(r) and the fraction of sites that roll",
-                "row r",
+                "row r [1]",
                 "fraction [1]" if layer else "lambda, fraction [1]",
             )
         )
