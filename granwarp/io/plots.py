@@ -38,7 +38,7 @@ VIEW_PX = (636, 190)  # a figure's view at the default window (1600 x 1000, four
 MIN_SCALE = 40.0  # pixels per box unit at the least, in a view too small for its labels
 CHAR_PX, LINE_PX = 7.0, 14.0  # rerun's label font: an average character's width and a line's height
 # rerun 0.41's label font (measured on its screenshots): narrow characters, digits and capitals, the rest
-NARROW, NARROW_PX, WIDE_PX, OTHER_PX = set("fijlrt ()[]|.,:;'!-/"), 4.5, 9.5, 7.0
+NARROW, NARROW_PX, WIDE_PX, OTHER_PX = set("fijlrt ()[]|.,:;'!-/"), 4.2, 11.0, 7.0
 LABEL_PAD = (6.0, 1.0)  # a label's box: this wider than its text either side, its top this below its point
 LABEL_PX = 23.0  # a label's box height
 LEGEND_PX = 10.0  # the legend's left edge right of the box
